@@ -1,0 +1,171 @@
+"""The log contract: topics, message schemas, units and metadata of a trial log.
+
+This module is the single source of truth for ``docs/log-format.md``. A trial log is an
+MCAP file whose schemas are ``ros2msg`` text and whose messages are CDR (little endian),
+so Foxglove, Rerun and ROS 2 tools decode it without this project's code.
+
+In memory, the fixed-layout topics travel as numpy structured arrays (one row a message)
+with the dtypes below: ``time_ns`` (int64 nanoseconds; it becomes ``log_time``,
+``publish_time`` and the message's ``stamp``) followed by the message fields in schema
+order. Readers must find fields by name in the embedded schema, never by position, so
+that new fields never break old readers.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import numpy as np
+
+__all__ = [
+    "CAN_FRAME_SCHEMA",
+    "CDR_HEADER",
+    "EVENT_KINDS",
+    "METADATA_KEYS",
+    "METADATA_NAME",
+    "MSGDEF",
+    "NOZZLE_DTYPE",
+    "PLANT_DTYPE",
+    "PLANT_FIELDS",
+    "PLAN_ATTACHMENT_MEDIA_TYPE",
+    "SCHEMA_NAME",
+    "SCHEMA_VERSION",
+    "STATE_DTYPE",
+    "STATE_FIELDS",
+    "TOPIC_CAN_FRAMES",
+    "TOPIC_EVENTS",
+    "TOPIC_NOZZLES",
+    "TOPIC_PLANT",
+    "TOPIC_STATE",
+]
+
+#: Bumped when a change would make an older reader misread a log. Adding a field or a
+#: topic does not bump it.
+SCHEMA_VERSION: Final = 1
+
+TOPIC_STATE: Final = "/sprayer/state"
+TOPIC_PLANT: Final = "/sprayer/plant"
+TOPIC_NOZZLES: Final = "/sprayer/nozzles"
+TOPIC_EVENTS: Final = "/sprayer/events"
+TOPIC_CAN_FRAMES: Final = "/can/frames"
+
+SCHEMA_NAME: Final = {
+    TOPIC_STATE: "sprayer_msgs/msg/ControllerState",
+    TOPIC_PLANT: "sprayer_msgs/msg/PlantTruth",
+    TOPIC_NOZZLES: "sprayer_msgs/msg/NozzleState",
+    TOPIC_EVENTS: "sprayer_msgs/msg/TrialEvent",
+}
+CAN_FRAME_SCHEMA: Final = "sprayer_msgs/msg/CanFrame"
+
+_TIME_DEF = (
+    "\n================================================================================\n"
+    "MSG: builtin_interfaces/Time\n"
+    "int32 sec\n"
+    "uint32 nanosec\n"
+)
+
+#: Message definitions in the ros2msg text format (dependencies appended, as ROS 2 does).
+MSGDEF: Final = {
+    SCHEMA_NAME[TOPIC_STATE]: (
+        "builtin_interfaces/Time stamp\n"
+        "uint64 tick\n"
+        "float64 pressure_bar\n"
+        "float64 setpoint_bar\n"
+        "float64 voltage_v\n"
+        "float64 angle_est_deg\n"
+        "float64 angle_meas_deg\n"
+        "float64 sliding_deg\n" + _TIME_DEF
+    ),
+    SCHEMA_NAME[TOPIC_PLANT]: (
+        "builtin_interfaces/Time stamp\n"
+        "float64 valve_angle_deg\n"
+        "float64 delay_s\n"
+        "float64 valve_pressure_bar\n"
+        "float64 motor_current_a\n"
+        "float64 pump_flow_lpm\n"
+        "float64 return_flow_lpm\n"
+        "float64 nozzle_flow_lpm\n" + _TIME_DEF
+    ),
+    SCHEMA_NAME[TOPIC_NOZZLES]: (
+        "builtin_interfaces/Time stamp\nuint32 open_mask\nuint8 sections\n" + _TIME_DEF
+    ),
+    SCHEMA_NAME[TOPIC_EVENTS]: (
+        "builtin_interfaces/Time stamp\nstring kind\nstring detail\n" + _TIME_DEF
+    ),
+    CAN_FRAME_SCHEMA: (
+        "builtin_interfaces/Time stamp\n"
+        "uint32 arbitration_id\n"
+        "bool is_extended_id\n"
+        "bool is_error_frame\n"
+        "bool is_remote_frame\n"
+        "uint8 dlc\n"
+        "uint8[] data\n"
+        "string channel\n" + _TIME_DEF
+    ),
+}
+
+#: Fields of ``/sprayer/state`` after the stamp, in schema order, each with its unit.
+STATE_FIELDS: Final = (
+    "tick",
+    "pressure_bar",
+    "setpoint_bar",
+    "voltage_v",
+    "angle_est_deg",
+    "angle_meas_deg",
+    "sliding_deg",
+)
+#: Fields of ``/sprayer/plant`` (simulator only) after the stamp, in schema order.
+PLANT_FIELDS: Final = (
+    "valve_angle_deg",
+    "delay_s",
+    "valve_pressure_bar",
+    "motor_current_a",
+    "pump_flow_lpm",
+    "return_flow_lpm",
+    "nozzle_flow_lpm",
+)
+
+STATE_DTYPE: Final = np.dtype(
+    [("time_ns", "<i8"), ("tick", "<u8")] + [(f, "<f8") for f in STATE_FIELDS[1:]]
+)
+PLANT_DTYPE: Final = np.dtype([("time_ns", "<i8")] + [(f, "<f8") for f in PLANT_FIELDS])
+NOZZLE_DTYPE: Final = np.dtype([("time_ns", "<i8"), ("open_mask", "<u4"), ("sections", "u1")])
+
+#: CDR encapsulation header: representation CDR_LE, options 0.
+CDR_HEADER: Final = b"\x00\x01\x00\x00"
+
+#: The known kinds of ``/sprayer/events`` (readers must accept others).
+EVENT_KINDS: Final = (
+    "start",
+    "stop",
+    "setpoint",
+    "nozzles",
+    "pump",
+    "annotation",
+    "fault",
+    "bus",
+)
+
+METADATA_NAME: Final = "trial"
+#: Keys the ``trial`` metadata record always holds (all values are strings).
+METADATA_KEYS: Final = (
+    "schema_version",
+    "source",
+    "plan",
+    "plant",
+    "controller",
+    "E",
+    "a",
+    "h_hat_s",
+    "u_d_deg_s",
+    "Km_deg_per_vs",
+    "c0_v",
+    "c1_v",
+    "h_min_s",
+    "h_max_s",
+    "sample_rate_hz",
+    "seed",
+    "software_version",
+    "started_at",
+)
+PLAN_ATTACHMENT_MEDIA_TYPE: Final = "application/toml"

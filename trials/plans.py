@@ -1,0 +1,370 @@
+"""Trial plans: what to run, read from TOML (bundled plans are package data).
+
+A plan is a TOML document::
+
+    name = "paper-fig2"
+    description = "..."
+    duration_s = 45.0
+    seed = 1
+    sample_rate_hz = 1000.0
+
+    [plant]             # model = "full" | "reduced"; other keys override simulator
+    model = "full"      # parameters by name (validated by the simulator)
+
+    [controller]        # kind = "smc" | "pid" | "open_loop", then that kind's gains
+    kind = "smc"
+    E = 7.0
+
+    [setpoint]          # piecewise constant, [time_s, pressure_bar], first at 0
+    schedule = [[0.0, 2.0], [15.0, 3.0], [30.0, 2.0]]
+
+    [nozzles]           # piecewise constant, [time_s, open_mask]
+    sections = 7
+    schedule = [[0.0, 127]]
+
+    [pump]              # linear interpolation, [time_s, shaft_rpm]
+    schedule = [[0.0, 690.0]]
+
+    [noise]
+    pressure_sd_bar = 0.005
+
+``--set key=value`` overrides any key by its dotted path (``controller.E=30``); the value
+is read as a TOML value (``setpoint.schedule=[[0,2],[5,3]]``), else as a string.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Final
+
+from trials.errors import PlanError
+
+__all__ = [
+    "CONTROLLER_KEYS",
+    "RELIEF_PRESSURE_BAR",
+    "Plan",
+    "apply_overrides",
+    "bundled_plan_names",
+    "load_plan",
+    "parse_plan",
+]
+
+#: The relief (check) valve of the paper's rig opens at 7 bar: no set point may exceed it.
+RELIEF_PRESSURE_BAR: Final = 7.0
+
+#: The keys each controller kind takes, with their defaults (None: required).
+CONTROLLER_KEYS: Final[dict[str, dict[str, Any]]] = {
+    "smc": {
+        "E": 7.0,
+        "a": 10.0,
+        "h_hat_s": 0.0,
+        "sign_zero": "zero",  # sign(0): "zero" (sign(0) = 0) or "one" (sign(0) = +1)
+        "u_max_v": 14.0,
+    },
+    "pid": {
+        "kp_v_per_bar": None,
+        "ki_v_per_bar_s": None,
+        "kd_v_s_per_bar": 0.0,
+        "inner_kp_v_per_deg": None,
+        "derivative_filter_s": 0.02,
+        "u_max_v": 14.0,
+    },
+    "open_loop": {
+        "voltage_schedule": [[0.0, 0.0]],  # piecewise constant, [time_s, voltage_v]
+        "u_max_v": 14.0,
+    },
+}
+
+_TOP_KEYS: Final = {
+    "name",
+    "description",
+    "duration_s",
+    "seed",
+    "sample_rate_hz",
+    "plant",
+    "controller",
+    "setpoint",
+    "nozzles",
+    "pump",
+    "noise",
+}
+_TABLE_KEYS: Final = {
+    "setpoint": {"schedule"},
+    "nozzles": {"sections", "schedule"},
+    "pump": {"schedule"},
+    "noise": {"pressure_sd_bar", "seed_offset"},
+}
+_PLANT_MODELS: Final = ("full", "reduced")
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A validated trial plan. ``raw`` is the document it came from, after overrides."""
+
+    name: str
+    description: str
+    duration_s: float
+    seed: int
+    sample_rate_hz: float
+    plant_model: str
+    plant_params: Mapping[str, Any]
+    controller_kind: str
+    controller: Mapping[str, Any]
+    setpoint_schedule: tuple[tuple[float, float], ...]
+    nozzle_sections: int
+    nozzle_schedule: tuple[tuple[float, int], ...]
+    pump_schedule: tuple[tuple[float, float], ...]
+    pressure_noise_sd_bar: float
+    raw: Mapping[str, Any]
+
+    @property
+    def ticks(self) -> int:
+        """Controller samples in the trial."""
+        return int(round(self.duration_s * self.sample_rate_hz))
+
+    def to_toml(self) -> str:
+        """The plan as TOML text (the effective plan, attached to every log)."""
+        return _dump_toml(self.raw)
+
+
+def bundled_plan_names() -> list[str]:
+    """Names of the plans shipped with the package, sorted."""
+    root = resources.files("trials") / "plans"
+    return sorted(p.name[: -len(".toml")] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def _read_plan_text(name_or_path: str) -> tuple[str, str]:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        try:
+            return path.read_text(encoding="utf-8"), str(path)
+        except OSError as exc:
+            raise PlanError(f"{path}: cannot read plan ({exc.strerror})") from None
+    if name_or_path in bundled_plan_names():
+        text = (resources.files("trials") / "plans" / f"{name_or_path}.toml").read_text("utf-8")
+        return text, name_or_path
+    names = ", ".join(bundled_plan_names())
+    raise PlanError(f"unknown plan {name_or_path!r}: not a file, nor a bundled plan ({names})")
+
+
+def load_plan(name_or_path: str, overrides: Sequence[str] = ()) -> Plan:
+    """Read a bundled plan by name or a TOML file by path, then apply ``--set`` overrides.
+
+    Raises :class:`PlanError` naming the file (and line, for malformed TOML) or the key.
+    """
+    text, origin = _read_plan_text(name_or_path)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PlanError(f"{origin}: malformed TOML: {exc}") from None
+    return parse_plan(apply_overrides(doc, overrides), origin=origin)
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(doc: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Return a copy of ``doc`` with each ``key=value`` (dotted key) applied."""
+    out: dict[str, Any] = {k: (dict(v) if isinstance(v, dict) else v) for k, v in doc.items()}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise PlanError(f"--set {item!r}: expected key=value, e.g. controller.E=30")
+        parts = key.split(".")
+        if len(parts) > 2:
+            raise PlanError(f"--set {key}: keys have at most one dot (table.key)")
+        if parts[0] not in _TOP_KEYS:
+            raise PlanError(f"--set {key}: unknown key; valid: {', '.join(sorted(_TOP_KEYS))}")
+        if len(parts) == 1:
+            out[key] = _parse_value(value)
+        else:
+            table = out.setdefault(parts[0], {})
+            if not isinstance(table, dict):
+                raise PlanError(f"--set {key}: {parts[0]} is not a table")
+            table[parts[1]] = _parse_value(value)
+    return out
+
+
+def _number(where: str, value: Any, *, minimum: float | None = None, strict: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise PlanError(f"{where}: expected a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise PlanError(f"{where}: must be finite, got {value!r}")
+    if minimum is not None and (x < minimum or (strict and x == minimum)):
+        op = ">" if strict else ">="
+        raise PlanError(f"{where}: must be {op} {minimum:g}, got {value!r}")
+    return x
+
+
+def _schedule(where: str, value: Any, *, first_at_zero: bool = True) -> list[tuple[float, float]]:
+    if not isinstance(value, list) or not value:
+        raise PlanError(f"{where}: expected a non-empty list of [time_s, value] pairs")
+    rows: list[tuple[float, float]] = []
+    for i, row in enumerate(value):
+        if not isinstance(row, list) or len(row) != 2:
+            raise PlanError(f"{where}[{i}]: expected [time_s, value], got {row!r}")
+        t = _number(f"{where}[{i}] time_s", row[0], minimum=0.0)
+        rows.append((t, _number(f"{where}[{i}] value", row[1])))
+    times = [t for t, _ in rows]
+    if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        raise PlanError(f"{where}: times must increase strictly")
+    if first_at_zero and times[0] != 0.0:
+        raise PlanError(f"{where}: the first entry must be at time 0")
+    return rows
+
+
+def _table(doc: Mapping[str, Any], name: str, origin: str) -> dict[str, Any]:
+    table = doc.get(name, {})
+    if not isinstance(table, dict):
+        raise PlanError(f"{origin}: [{name}] must be a table")
+    allowed = _TABLE_KEYS.get(name)
+    if allowed is not None:
+        unknown = set(table) - allowed
+        if unknown:
+            raise PlanError(
+                f"{origin}: unknown key {name}.{sorted(unknown)[0]}; "
+                f"valid: {', '.join(f'{name}.{k}' for k in sorted(allowed))}"
+            )
+    return dict(table)
+
+
+def _controller(doc: Mapping[str, Any], origin: str) -> tuple[str, dict[str, Any]]:
+    table = _table(doc, "controller", origin)
+    kind = table.pop("kind", "smc")
+    if kind not in CONTROLLER_KEYS:
+        raise PlanError(f"{origin}: controller.kind {kind!r}; valid: {', '.join(CONTROLLER_KEYS)}")
+    spec = CONTROLLER_KEYS[kind]
+    unknown = set(table) - set(spec)
+    if unknown:
+        valid = ", ".join(f"controller.{k}" for k in ["kind", *spec])
+        raise PlanError(
+            f"{origin}: controller.{sorted(unknown)[0]} is not a key of a {kind} controller; "
+            f"valid: {valid}"
+        )
+    out: dict[str, Any] = {}
+    for key, default in spec.items():
+        value = table.get(key, default)
+        if value is None:
+            raise PlanError(f"{origin}: controller.{key} is required for a {kind} controller")
+        where = f"{origin}: controller.{key}"
+        if key == "sign_zero":
+            if value not in ("zero", "one"):
+                raise PlanError(f"{where}: expected 'zero' or 'one', got {value!r}")
+            out[key] = value
+        elif key == "voltage_schedule":
+            out[key] = _schedule(where, value)
+        elif key == "u_max_v":
+            out[key] = _number(where, value, minimum=0.0, strict=True)
+        else:
+            out[key] = _number(where, value, minimum=0.0)
+    return kind, out
+
+
+def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
+    """Validate a plan document. Raises :class:`PlanError` with ``origin`` and the key."""
+    unknown = set(doc) - _TOP_KEYS
+    if unknown:
+        raise PlanError(
+            f"{origin}: unknown key {sorted(unknown)[0]!r}; valid: {', '.join(sorted(_TOP_KEYS))}"
+        )
+    name = str(doc.get("name", Path(origin).stem))
+    duration_s = _number(f"{origin}: duration_s", doc.get("duration_s"), minimum=0.0, strict=True)
+    seed_value = doc.get("seed", 0)
+    if isinstance(seed_value, bool) or not isinstance(seed_value, int) or seed_value < 0:
+        raise PlanError(f"{origin}: seed: expected a non-negative integer, got {seed_value!r}")
+    rate = _number(
+        f"{origin}: sample_rate_hz", doc.get("sample_rate_hz", 1000.0), minimum=0.0, strict=True
+    )
+
+    plant = _table(doc, "plant", origin)
+    model = plant.pop("model", "full")
+    if model not in _PLANT_MODELS:
+        raise PlanError(f"{origin}: plant.model {model!r}; valid: {', '.join(_PLANT_MODELS)}")
+
+    kind, controller = _controller(doc, origin)
+
+    sp = _table(doc, "setpoint", origin)
+    setpoints = _schedule(f"{origin}: setpoint.schedule", sp.get("schedule", [[0.0, 2.0]]))
+    for t, p in setpoints:
+        if not 0.0 <= p < RELIEF_PRESSURE_BAR:
+            raise PlanError(
+                f"{origin}: setpoint.schedule: {p:g} bar at {t:g} s is outside "
+                f"[0, {RELIEF_PRESSURE_BAR:g}) bar (the relief valve opens at "
+                f"{RELIEF_PRESSURE_BAR:g} bar)"
+            )
+
+    nz = _table(doc, "nozzles", origin)
+    sections_f = _number(f"{origin}: nozzles.sections", nz.get("sections", 7), minimum=1.0)
+    if sections_f != int(sections_f) or sections_f > 32:
+        raise PlanError(f"{origin}: nozzles.sections: expected an integer 1..32")
+    sections = int(sections_f)
+    full_mask = (1 << sections) - 1
+    nozzle_rows = _schedule(f"{origin}: nozzles.schedule", nz.get("schedule", [[0.0, full_mask]]))
+    nozzle_schedule: list[tuple[float, int]] = []
+    for t, m in nozzle_rows:
+        if m != int(m) or not 0 <= int(m) <= full_mask:
+            raise PlanError(
+                f"{origin}: nozzles.schedule: mask {m!r} at {t:g} s is not an integer "
+                f"0..{full_mask} for {sections} sections"
+            )
+        nozzle_schedule.append((t, int(m)))
+
+    pump = _table(doc, "pump", origin)
+    pump_rows = _schedule(f"{origin}: pump.schedule", pump.get("schedule", [[0.0, 690.0]]))
+    for t, rpm in pump_rows:
+        if rpm <= 0.0:
+            raise PlanError(f"{origin}: pump.schedule: {rpm:g} rpm at {t:g} s must be > 0")
+
+    noise = _table(doc, "noise", origin)
+    sd = _number(f"{origin}: noise.pressure_sd_bar", noise.get("pressure_sd_bar", 0.0), minimum=0.0)
+
+    return Plan(
+        name=name,
+        description=str(doc.get("description", "")),
+        duration_s=duration_s,
+        seed=seed_value,
+        sample_rate_hz=rate,
+        plant_model=model,
+        plant_params=plant,
+        controller_kind=kind,
+        controller=controller,
+        setpoint_schedule=tuple(setpoints),
+        nozzle_sections=sections,
+        nozzle_schedule=tuple(nozzle_schedule),
+        pump_schedule=tuple(pump_rows),
+        pressure_noise_sd_bar=sd,
+        raw=dict(doc),
+    )
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+        return f'"{escaped}"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise PlanError(f"cannot write {value!r} as TOML")
+
+
+def _dump_toml(doc: Mapping[str, Any]) -> str:
+    lines = [f"{k} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict)]
+    for key, table in doc.items():
+        if isinstance(table, dict):
+            lines.append(f"\n[{key}]")
+            lines.extend(f"{k} = {_toml_value(v)}" for k, v in table.items())
+    return "\n".join(lines) + "\n"
