@@ -1,0 +1,210 @@
+"""Regression of the analysis on a folder of logs with golden reports beside them.
+
+Each log ``NAME.mcap`` has its golden report ``NAME.golden.json`` (the JSON the analysis
+gave when the golden was last written on purpose). :func:`compare_reports` flattens both
+reports to dotted paths (``steps[1].settling_time_s``) and compares every leaf under the
+tolerance of the first rule in :data:`TOLERANCES` whose pattern matches the path.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import math
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+from trials.errors import LogFormatError
+
+__all__ = [
+    "GOLDEN_SUFFIX",
+    "IGNORED",
+    "TOLERANCES",
+    "Difference",
+    "RegressionResult",
+    "Tolerance",
+    "compare_reports",
+    "flatten",
+    "golden_path",
+    "pair_logs",
+    "run_regression",
+]
+
+GOLDEN_SUFFIX: Final = ".golden.json"
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """A leaf passes when ``|new - old| <= abs + rel * |old|``."""
+
+    abs: float = 0.0
+    rel: float = 0.0
+
+    def allows(self, old: float, new: float) -> bool:
+        return abs(new - old) <= self.abs + self.rel * abs(old)
+
+
+#: Paths never compared: they describe the run of the analysis, not its result.
+IGNORED: Final = (
+    "log.path",
+    "log.file_size_bytes",
+    "analysis.*",
+    "metadata.started_at",
+    "metadata.software_version",
+    "*.reason",
+    "*.detail",
+    "checks[*].detail",
+)
+
+#: (pattern, tolerance), first match wins. Patterns are fnmatch over the dotted path.
+#: The figures are what a re-recording on another platform may move (floating-point
+#: order, sign decisions of a switching controller), far below what a user would notice.
+TOLERANCES: Final[tuple[tuple[str, Tolerance], ...]] = (
+    ("*_pct", Tolerance(abs=1.0, rel=0.05)),
+    ("*_bar_s", Tolerance(abs=0.005, rel=0.05)),
+    ("*_v_per_s", Tolerance(abs=1.0, rel=0.05)),
+    ("*time_s", Tolerance(abs=0.02, rel=0.05)),
+    ("*_s", Tolerance(abs=0.005, rel=0.05)),
+    ("*_hz", Tolerance(abs=0.02, rel=0.01)),
+    ("*_rpm", Tolerance(abs=1.0, rel=0.01)),
+    ("*_bar", Tolerance(abs=0.005, rel=0.05)),
+    ("*_deg", Tolerance(abs=0.002, rel=0.05)),
+    ("*", Tolerance(abs=1e-9, rel=0.02)),
+)
+
+
+def _tolerance(path: str) -> Tolerance:
+    for pattern, tol in TOLERANCES:
+        if fnmatch.fnmatchcase(path, pattern):
+            return tol
+    return Tolerance()
+
+
+def _ignored(path: str) -> bool:
+    generic = _generic(path)
+    return any(fnmatch.fnmatchcase(generic, p) or fnmatch.fnmatchcase(path, p) for p in IGNORED)
+
+
+def _generic(path: str) -> str:
+    out, depth = [], 0
+    for ch in path:
+        if ch == "[":
+            depth += 1
+            out.append("[*]")
+        elif ch == "]":
+            depth -= 1
+        elif depth == 0:
+            out.append(ch)
+    return "".join(out)
+
+
+def flatten(doc: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """Yield ``(dotted_path, leaf)`` for every scalar in a JSON document."""
+    if isinstance(doc, Mapping):
+        for key in sorted(doc):
+            yield from flatten(doc[key], f"{prefix}.{key}" if prefix else str(key))
+    elif isinstance(doc, list):
+        if not doc:
+            yield prefix, "[]"
+        for i, item in enumerate(doc):
+            yield from flatten(item, f"{prefix}[{i}]")
+    else:
+        yield prefix, doc
+
+
+@dataclass(frozen=True)
+class Difference:
+    """One leaf that moved beyond its tolerance (or appeared, or vanished)."""
+
+    path: str
+    golden: Any
+    new: Any
+    tolerance: Tolerance | None
+
+
+def _numeric(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def compare_reports(golden: Mapping[str, Any], new: Mapping[str, Any]) -> list[Difference]:
+    """Every leaf of ``golden`` and ``new`` that differs beyond its tolerance."""
+    old_leaves = {p: v for p, v in flatten(golden) if not _ignored(p)}
+    new_leaves = {p: v for p, v in flatten(new) if not _ignored(p)}
+    diffs: list[Difference] = []
+    for path in sorted(old_leaves.keys() | new_leaves.keys()):
+        old = old_leaves.get(path, "<absent>")
+        cur = new_leaves.get(path, "<absent>")
+        if _numeric(old) and _numeric(cur):
+            if math.isnan(old) and math.isnan(cur):
+                continue
+            tol = _tolerance(path)
+            if not tol.allows(float(old), float(cur)):
+                diffs.append(Difference(path, old, cur, tol))
+        elif old != cur:
+            diffs.append(Difference(path, old, cur, None))
+    return diffs
+
+
+def golden_path(log: Path) -> Path:
+    """Where the golden report of ``log`` lives."""
+    return log.with_name(log.name[: -len(".mcap")] + GOLDEN_SUFFIX)
+
+
+def pair_logs(folder: Path) -> list[tuple[Path, Path]]:
+    """(log, golden) pairs of ``folder``; raises :class:`LogFormatError` on an orphan."""
+    if not folder.is_dir():
+        raise LogFormatError(f"{folder}: not a folder of sample logs")
+    logs = sorted(folder.glob("*.mcap"))
+    goldens = sorted(folder.glob(f"*{GOLDEN_SUFFIX}"))
+    if not logs:
+        raise LogFormatError(f"{folder}: no .mcap logs to regress")
+    pairs = [(log, golden_path(log)) for log in logs]
+    expected = {g for _, g in pairs}
+    orphans = [g.name for g in goldens if g not in expected]
+    if orphans:
+        raise LogFormatError(f"{folder}: golden report without a log: {', '.join(orphans)}")
+    return pairs
+
+
+@dataclass
+class RegressionResult:
+    """What one run of the regression found, per log."""
+
+    differences: dict[str, list[Difference]] = field(default_factory=dict)
+    missing_goldens: list[str] = field(default_factory=list)
+    updated: list[str] = field(default_factory=list)
+
+    @property
+    def regressed(self) -> bool:
+        return any(self.differences.values()) or bool(self.missing_goldens)
+
+
+def run_regression(
+    folder: Path,
+    analyse_log: Callable[[Path], dict[str, Any]],
+    *,
+    update: bool = False,
+) -> RegressionResult:
+    """Re-analyse every log of ``folder`` and compare with (or, on ``update``, rewrite)
+    its golden report. ``analyse_log`` maps a log path to its JSON report."""
+    result = RegressionResult()
+    for log, golden in pair_logs(folder):
+        report = analyse_log(log)
+        if golden.exists():
+            try:
+                old = json.loads(golden.read_text(encoding="utf-8"))
+            except json.JSONDecodeError as exc:
+                msg = f"{golden}: not valid JSON ({exc.msg}, line {exc.lineno})"
+                raise LogFormatError(msg) from None
+            result.differences[log.name] = compare_reports(old, report)
+        elif not update:
+            result.missing_goldens.append(log.name)
+            continue
+        else:
+            result.differences[log.name] = compare_reports({}, report)
+        if update:
+            golden.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", "utf-8")
+            result.updated.append(golden.name)
+    return result
