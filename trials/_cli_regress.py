@@ -51,7 +51,7 @@ def regress(
         table.add_column(col)
     for log_name, diffs in result.differences.items():
         for d in diffs:
-            tol = "exact" if d.tolerance is None else f"±{d.tolerance.abs:g} + {d.tolerance.rel:.0%}"
+            tol = "exact" if d.tolerance is None else f"±{d.tolerance.abs:g}+{d.tolerance.rel:.0%}"
             table.add_row(log_name, d.path, _short(d.golden), _short(d.new), tol)
     if table.row_count:
         console.print(table)

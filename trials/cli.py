@@ -21,8 +21,8 @@ app = typer.Typer(
 
 #: Modules that each define ``register(app)``; order is the order in ``--help``.
 _COMMAND_MODULES = (
-    "trials._cli_record",  # record, plans, info, demo
-    "trials._cli_analyse",  # analyse, compare
+    "trials._cli_record",  # record, plans, demo
+    "trials._cli_analyse",  # analyse, compare, info
     "trials._cli_view",  # view, replay
     "trials._cli_can",  # emulate (and the CAN options of record/replay)
     "trials._cli_regress",  # regress
@@ -39,5 +39,8 @@ for _name in _COMMAND_MODULES:
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point. Ctrl-C before a command has taken over exits 130."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None

@@ -34,7 +34,9 @@ is read as a TOML value (``setpoint.schedule=[[0,2],[5,3]]``), else as a string.
 
 from __future__ import annotations
 
+import itertools
 import math
+import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -125,7 +127,7 @@ class Plan:
     @property
     def ticks(self) -> int:
         """Controller samples in the trial."""
-        return int(round(self.duration_s * self.sample_rate_hz))
+        return round(self.duration_s * self.sample_rate_hz)
 
     def to_toml(self) -> str:
         """The plan as TOML text (the effective plan, attached to every log)."""
@@ -217,7 +219,7 @@ def _schedule(where: str, value: Any, *, first_at_zero: bool = True) -> list[tup
         t = _number(f"{where}[{i}] time_s", row[0], minimum=0.0)
         rows.append((t, _number(f"{where}[{i}] value", row[1])))
     times = [t for t, _ in rows]
-    if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+    if any(b <= a for a, b in itertools.pairwise(times)):
         raise PlanError(f"{where}: times must increase strictly")
     if first_at_zero and times[0] != 0.0:
         raise PlanError(f"{where}: the first entry must be at time 0")
@@ -315,7 +317,7 @@ def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
     for t, m in nozzle_rows:
         if m != int(m) or not 0 <= int(m) <= full_mask:
             raise PlanError(
-                f"{origin}: nozzles.schedule: mask {m!r} at {t:g} s is not an integer "
+                f"{origin}: nozzles.schedule: mask {m:g} at {t:g} s is not an integer "
                 f"0..{full_mask} for {sections} sections"
             )
         nozzle_schedule.append((t, int(m)))
@@ -348,23 +350,40 @@ def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
     )
 
 
+_BARE_KEY: Final = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.fullmatch(key) else _toml_string(key)
+
+
+def _toml_string(value: str) -> str:
+    # TOML basic strings may not hold control characters other than tab: escape them all.
+    out = value.replace("\\", "\\\\").replace('"', '\\"')
+    out = "".join(f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c for c in out)
+    return f'"{out}"'
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int | float):
         return repr(value)
     if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
+        return _toml_string(value)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
     raise PlanError(f"cannot write {value!r} as TOML")
 
 
 def _dump_toml(doc: Mapping[str, Any]) -> str:
-    lines = [f"{k} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict)]
+    lines = [
+        f"{_toml_key(k)} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict)
+    ]
     for key, table in doc.items():
         if isinstance(table, dict):
-            lines.append(f"\n[{key}]")
-            lines.extend(f"{k} = {_toml_value(v)}" for k, v in table.items())
+            lines.append(f"\n[{_toml_key(key)}]")
+            lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in table.items())
     return "\n".join(lines) + "\n"

@@ -1,0 +1,303 @@
+"""Spectral helpers shared by the harmonics, chattering and limit-cycle stages.
+
+Everything here works on float seconds and plain arrays and respects gaps: a log is cut
+into *segments* (runs of finite samples whose spacing stays within 1.5 sample periods),
+filters and Welch estimates run on each segment on its own (so a gap or the end of the
+log never rings into the result), and least-squares sinusoid fits use the true sample
+times, so they need no uniform grid at all.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+from scipy.optimize import minimize_scalar
+
+__all__ = [
+    "HarmonicFit",
+    "Segments",
+    "band_mask",
+    "excerpt",
+    "fit_harmonics",
+    "harmonic_waveform_pp",
+    "line_mask",
+    "local_floor_ratio",
+    "nominal_rate_hz",
+    "refine_fundamental",
+    "segments_of",
+    "sos_filter_segments",
+    "welch_segments",
+]
+
+#: A segment is a half-open index range ``(start, stop)`` into the log's arrays.
+Segments = list[tuple[int, int]]
+
+
+def nominal_rate_hz(time_ns: np.ndarray, declared_hz: float | None) -> float:
+    """The sample rate: the declared one when plausible, else the median spacing's."""
+    # A median needs no million samples: every k-th spacing, at most ~100 000 of them.
+    k = max(1, time_ns.shape[0] // 100_000)
+    diffs = (time_ns[k::k] - time_ns[k - 1 : -1 : k]) if time_ns.shape[0] > 1 else time_ns[:0]
+    diffs = diffs[diffs > 0]
+    observed = 1e9 / float(np.median(diffs)) if diffs.size else 0.0
+    if (
+        declared_hz is not None
+        and declared_hz > 0
+        and (observed == 0.0 or abs(observed - declared_hz) < 0.1 * declared_hz)
+    ):
+        return float(declared_hz)
+    return observed
+
+
+def segments_of(
+    time_ns: np.ndarray, *columns: np.ndarray, rate_hz: float, min_samples: int = 2
+) -> Segments:
+    """Runs of samples with all ``columns`` finite and no gap, duplicate or backward time."""
+    n = int(time_ns.shape[0])
+    if n == 0 or rate_hz <= 0:
+        return []
+    finite = np.isfinite(columns[0]) if columns else np.ones(n, dtype=bool)
+    for col in columns[1:]:
+        finite &= np.isfinite(col)
+    d = np.diff(time_ns)
+    # brk[i]: sample i+1 does not continue sample i (a gap, a repeat, a step back, a NaN).
+    brk = (d <= 0) | (d > 1.5e9 / rate_hz) | ~finite[1:] | ~finite[:-1]
+    edges = np.flatnonzero(brk) + 1
+    starts = np.concatenate(([0], edges))
+    stops = np.concatenate((edges, [n]))
+    keep = (stops - starts >= min_samples) & finite[starts]
+    return [(int(a), int(b)) for a, b in zip(starts[keep], stops[keep], strict=True)]
+
+
+def excerpt(segments: Segments, *, max_samples: int, piece_samples: int) -> Segments:
+    """At most ``max_samples`` of the segments, as evenly spread pieces (for long logs)."""
+    total = sum(e - s for s, e in segments)
+    if total <= max_samples:
+        return list(segments)
+    pieces: Segments = []
+    for s, e in segments:
+        k = (e - s) // piece_samples
+        pieces.extend((s + i * piece_samples, s + (i + 1) * piece_samples) for i in range(k))
+    keep = max(1, max_samples // piece_samples)
+    if not pieces:
+        return sorted(segments, key=lambda se: se[0] - se[1])[:1]
+    idx = np.unique(np.linspace(0, len(pieces) - 1, num=min(keep, len(pieces))).astype(int))
+    return [pieces[i] for i in idx]
+
+
+def sos_filter_segments(
+    x: np.ndarray, segments: Segments, sos: np.ndarray, *, min_samples: int | None = None
+) -> tuple[np.ndarray, Segments]:
+    """Zero-phase ``sos`` filtering of each segment; too-short segments are dropped."""
+    out = np.full(x.shape, np.nan)
+    pad = 3 * (2 * sos.shape[0] + 1)
+    need = max(pad + 1, min_samples or 0)
+    kept: Segments = []
+    for s, e in segments:
+        if e - s < need:
+            continue
+        out[s:e] = signal.sosfiltfilt(sos, x[s:e])
+        kept.append((s, e))
+    return out, kept
+
+
+def notch_sos(rate_hz: float, freqs_hz: Sequence[float], halfwidth_hz: float) -> np.ndarray:
+    """A cascade of second-order band-stops, one per line below Nyquist."""
+    sections = []
+    for f in freqs_hz:
+        lo, hi = f - halfwidth_hz, f + halfwidth_hz
+        if lo <= 0 or hi >= 0.5 * rate_hz:
+            continue
+        sections.append(signal.butter(1, [lo, hi], btype="bandstop", fs=rate_hz, output="sos"))
+    if not sections:
+        return np.empty((0, 6))
+    return np.vstack(sections)
+
+
+def welch_segments(
+    x: np.ndarray,
+    segments: Segments,
+    *,
+    rate_hz: float,
+    nperseg: int,
+    y: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None, int] | None:
+    """Welch auto-spectra (and cross-spectrum with ``y``) averaged over segments.
+
+    Returns ``(f, Pxx, Pyy, Pxy, n_averages)`` (one-sided densities, Hann window, 50 %
+    overlap, constant detrend), or None when no segment holds ``nperseg`` samples.
+    """
+    pxx_sum: np.ndarray | None = None
+    pyy_sum: np.ndarray | None = None
+    pxy_sum: np.ndarray | None = None
+    f = np.empty(0)
+    weight = 0
+    for s, e in segments:
+        n = e - s
+        if n < nperseg:
+            continue
+        k = 1 + (n - nperseg) // (nperseg // 2)  # Welch averages in this segment
+        kw = {"fs": rate_hz, "nperseg": nperseg, "noverlap": nperseg // 2, "detrend": "constant"}
+        f, pxx = signal.welch(x[s:e], **kw)
+        pxx_sum = pxx * k if pxx_sum is None else pxx_sum + pxx * k
+        if y is not None:
+            _, pyy = signal.welch(y[s:e], **kw)
+            _, pxy = signal.csd(x[s:e], y[s:e], **kw)
+            pyy_sum = pyy * k if pyy_sum is None else pyy_sum + pyy * k
+            pxy_sum = pxy * k if pxy_sum is None else pxy_sum + pxy * k
+        weight += k
+    if pxx_sum is None:
+        return None
+    pyy = None if pyy_sum is None else pyy_sum / weight
+    pxy = None if pxy_sum is None else pxy_sum / weight
+    return f, pxx_sum / weight, pyy, pxy, weight
+
+
+def line_mask(f: np.ndarray, lines_hz: Sequence[float], halfwidth_hz: float) -> np.ndarray:
+    """True for frequencies within ``halfwidth_hz`` of any line."""
+    mask = np.zeros(f.shape, dtype=bool)
+    for line in lines_hz:
+        mask |= np.abs(f - line) <= halfwidth_hz
+    return mask
+
+
+def band_mask(f: np.ndarray, lo_hz: float, hi_hz: float) -> np.ndarray:
+    return (f >= lo_hz) & (f <= hi_hz)
+
+
+def local_floor_ratio(
+    psd: np.ndarray, i: int, *, halfwidth_bins: int, guard_bins: int, stride: int = 1
+) -> float:
+    """``psd[i]`` over the median of its neighbourhood without the peak's own bins.
+
+    ``stride`` > 1 samples the neighbourhood of a zero-padded spectrum at its true
+    resolution, so that the nulls between window sidelobes do not lower the floor."""
+    lo, hi = max(0, i - halfwidth_bins), min(psd.size, i + halfwidth_bins + 1)
+    left = psd[lo : max(lo, i - guard_bins)][::-1][::stride]
+    neigh = np.concatenate((left, psd[i + guard_bins + 1 : hi][::stride]))
+    if neigh.size == 0:
+        return float("nan")
+    floor = float(np.median(neigh))
+    if floor <= 0:
+        return float("inf") if psd[i] > 0 else float("nan")
+    return float(psd[i] / floor)
+
+
+@dataclass(frozen=True)
+class HarmonicFit:
+    """Least-squares fit of ``c + Σ_k A_k cos(2π k f0 t + φ_k)`` (k = 1..orders)."""
+
+    fundamental_hz: float
+    orders: tuple[int, ...]
+    amplitudes: np.ndarray  # one per order, same unit as the data
+    phases_rad: np.ndarray
+    residual_rms: float
+    explained: float  # sum of squares the sinusoids explain
+
+
+def _design(t_s: np.ndarray, f0_hz: float, orders: Sequence[int], trend: bool) -> np.ndarray:
+    """Columns 1, (t − t̄), cos kωt, sin kωt; the harmonics by complex powers of e^{iωt}
+    (one exponential for all orders: the fit is evaluated many times by the search)."""
+    n_lead = 2 if trend else 1
+    a = np.empty((t_s.size, n_lead + 2 * len(orders)))
+    a[:, 0] = 1.0
+    if trend:
+        a[:, 1] = t_s - t_s.mean()
+    z1 = np.exp(2j * np.pi * f0_hz * (t_s - t_s[0] if t_s.size else t_s))
+    want = {k: i for i, k in enumerate(orders)}
+    z = np.ones_like(z1)
+    for k in range(1, max(orders, default=0) + 1):
+        z = z * z1
+        if k in want:
+            j = n_lead + 2 * want[k]
+            a[:, j] = z.real
+            a[:, j + 1] = z.imag
+    return a
+
+
+def fit_harmonics(
+    t_s: np.ndarray,
+    x: np.ndarray,
+    f0_hz: float,
+    *,
+    orders: Sequence[int],
+    trend: bool = False,
+) -> HarmonicFit:
+    """Linear least squares at a fixed fundamental (IEEE 1057 three-parameter fit, extended
+    to a harmonic series). Times need not be uniform: gaps are simply absent rows.
+
+    Phases refer to the first sample's time ``t_s[0]``."""
+    orders = tuple(orders)
+    a = _design(t_s, f0_hz, orders, trend)
+    # Normal equations: the columns are close to orthogonal over a period or more, so the
+    # small Gram matrix is well conditioned; fall back to lstsq when it is singular.
+    gram = a.T @ a
+    try:
+        coef = np.linalg.solve(gram, a.T @ x)
+        if not np.all(np.isfinite(coef)):
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        coef, *_ = np.linalg.lstsq(a, x, rcond=None)
+    base = 2 if trend else 1
+    c = coef[base::2]
+    s = coef[base + 1 :: 2]
+    sinus = a[:, base:] @ coef[base:]
+    resid = x - a[:, :base] @ coef[:base] - sinus
+    return HarmonicFit(
+        fundamental_hz=float(f0_hz),
+        orders=orders,
+        amplitudes=np.hypot(c, s),
+        phases_rad=np.arctan2(-s, c),
+        residual_rms=float(np.sqrt(np.mean(resid**2))),
+        explained=float(np.sum(sinus**2)),
+    )
+
+
+def refine_fundamental(
+    t_s: np.ndarray,
+    x: np.ndarray,
+    f_guess_hz: float,
+    *,
+    orders: Sequence[int],
+    search_hz: float,
+    xatol_hz: float = 1e-5,
+) -> float:
+    """Fundamental that maximises the power a harmonic series explains (IEEE 1057 four-
+    parameter fit, by search): a grid on the fundamental alone (spacing 1/8 of its main
+    lobe) over ``f_guess_hz ± search_hz``, then Brent on the fit of all orders."""
+    span_s = float(t_s[-1] - t_s[0]) if t_s.size > 1 else 0.0
+    if span_s <= 0:
+        return f_guess_hz
+    step = 1.0 / (8.0 * span_s)
+    n_grid = max(1, int(np.ceil(search_hz / step)))
+    grid = f_guess_hz + step * np.arange(-n_grid, n_grid + 1)
+    tt = t_s - t_s[0]
+    xc = x - x.mean()
+    # |Σ x e^{-iωt}|² along the grid: one complex multiply a grid point (e^{-iΔω t}).
+    z = np.exp(-2j * np.pi * grid[0] * tt)
+    dz = np.exp(-2j * np.pi * step * tt)
+    power = np.empty(grid.size)
+    for i in range(grid.size):
+        power[i] = np.hypot(xc @ z.real, xc @ z.imag)  # two real dots: far faster than a mixed one
+        z = z * dz
+    power[grid <= 0] = -1.0
+    best = float(grid[int(np.argmax(power))])
+    res = minimize_scalar(
+        lambda f: -fit_harmonics(t_s, x, f, orders=orders).explained,
+        bounds=(best - step, best + step),
+        method="bounded",
+        options={"xatol": xatol_hz},
+    )
+    return float(res.x) if res.success else best
+
+
+def harmonic_waveform_pp(fit: HarmonicFit, *, points: int = 1024) -> float:
+    """Peak-to-peak of the fitted periodic waveform over one period (noise-free ripple)."""
+    phase = np.linspace(0.0, 2 * np.pi, points, endpoint=False)
+    wave = np.zeros(points)
+    for k, amp, ph in zip(fit.orders, fit.amplitudes, fit.phases_rad, strict=True):
+        wave += amp * np.cos(k * phase + ph)
+    return float(wave.max() - wave.min())

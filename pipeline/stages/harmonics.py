@@ -1,0 +1,498 @@
+"""Stage 4: the pump's pressure harmonics.
+
+The paper's pump has two pistons in anti-phase (eq 12, q ∝ |sin ωt|), so the pressure
+ripple's fundamental is twice the shaft frequency and its harmonics are multiples of that
+(23 Hz on the paper's rig, section VIII). This stage finds the fundamental, the amplitude
+of each order, the ripple's peak-to-peak and THD, follows the fundamental over time, and
+asks whether the voltage could have made the line (the paper's point: the 23 Hz is the
+pump, not chattering).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from scipy import signal
+
+from pipeline.log import TrialLog
+from pipeline.stages._check import Check, Status
+from pipeline.stages._spectral import (
+    Segments,
+    excerpt,
+    fit_harmonics,
+    harmonic_waveform_pp,
+    local_floor_ratio,
+    nominal_rate_hz,
+    refine_fundamental,
+    segments_of,
+    sos_filter_segments,
+    welch_segments,
+)
+
+__all__ = ["Harmonic", "HarmonicsParams", "PumpHarmonics", "TrackPoint", "pump_harmonics"]
+
+
+@dataclass(frozen=True)
+class HarmonicsParams:
+    """Parameters of :func:`pump_harmonics` (defaults cover 8–80 Hz pressure lines)."""
+
+    #: Band searched for the fundamental (pressure line, not shaft), Hz.
+    band_hz: tuple[float, float] = (8.0, 80.0)
+    #: Orders fitted (1 = fundamental); orders at or above Nyquist are left out.
+    orders: int = 6
+    #: Pressure pulses per shaft revolution: 2 for the paper's two-piston pump.
+    pulses_per_rev: int = 2
+    #: A line counts when its PSD bin exceeds the median of its ±2 Hz neighbourhood by this.
+    min_line_snr: float = 20.0
+    #: A fundamental smaller than this is not reported as pump ripple (a far harmonic of a
+    #: large slow oscillation can stand out of the floor at micro-bar level), bar.
+    min_amplitude_bar: float = 1e-3
+    #: Welch resolution of the coarse search, Hz.
+    psd_resolution_hz: float = 0.25
+    #: Tracking: window and hop, s; at most this many windows (evenly spread).
+    track_window_s: float = 2.0
+    track_hop_s: float = 1.0
+    max_track_windows: int = 240
+    #: The speed is steady when the tracked fundamental spans (5–95 %) at most this, Hz.
+    steady_tolerance_hz: float = 0.1
+    #: Data used for the refined fundamental and the amplitude fit (centre of the log), s.
+    fit_span_s: float = 30.0
+    #: Data used for spectra and coherence on long logs, s.
+    max_spectral_s: float = 120.0
+    #: Origin verdict: the voltage explains the line when its bound reaches this fraction.
+    explained_ratio_pump: float = 0.2
+    #: ... and the control made it when the bound reaches this with this coherence.
+    explained_ratio_control: float = 0.5
+    min_coherence_control: float = 0.5
+
+
+@dataclass(frozen=True)
+class Harmonic:
+    order: int
+    freq_hz: float
+    amplitude_bar: float
+
+
+@dataclass(frozen=True)
+class TrackPoint:
+    time_s: float
+    fundamental_hz: float
+    amplitude_bar: float
+
+
+@dataclass(frozen=True)
+class PumpHarmonics:
+    """Result of :func:`pump_harmonics`; ``None`` fields come with ``reason``."""
+
+    fundamental_hz: float | None
+    shaft_rpm: float | None
+    ripple_pp_bar: float | None
+    thd: float | None
+    harmonics: tuple[Harmonic, ...]
+    tracking: tuple[TrackPoint, ...]
+    speed_steady: bool | None
+    fundamental_range_hz: tuple[float, float] | None
+    line_snr: float | None
+    coherence_with_voltage: float | None
+    voltage_explained_ratio: float | None
+    origin: str | None  # "pump" | "control" | "undetermined"
+    origin_reason: str
+    reason: str | None
+    params: HarmonicsParams = field(default=HarmonicsParams(), repr=False)
+
+    def line_frequencies_hz(self) -> tuple[float, ...]:
+        """The fundamental and its harmonics (Hz), empty when no ripple was found."""
+        return tuple(h.freq_hz for h in self.harmonics)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "fundamental_hz": _f(self.fundamental_hz),
+            "shaft_rpm": _f(self.shaft_rpm),
+            "ripple_pp_bar": _f(self.ripple_pp_bar),
+            "thd": _f(self.thd),
+            "harmonics": [
+                {"order": h.order, "freq_hz": _f(h.freq_hz), "amplitude_bar": _f(h.amplitude_bar)}
+                for h in self.harmonics
+            ],
+            "tracking": [
+                {
+                    "time_s": _f(p.time_s),
+                    "fundamental_hz": _f(p.fundamental_hz),
+                    "amplitude_bar": _f(p.amplitude_bar),
+                }
+                for p in self.tracking
+            ],
+            "speed_steady": self.speed_steady,
+            "fundamental_range_hz": (
+                None if self.fundamental_range_hz is None else list(self.fundamental_range_hz)
+            ),
+            "line_snr": _f(self.line_snr),
+            "coherence_with_voltage": _f(self.coherence_with_voltage),
+            "voltage_explained_ratio": _f(self.voltage_explained_ratio),
+            "origin": self.origin,
+            "origin_reason": self.origin_reason,
+            "reason": self.reason,
+        }
+
+    def checks(self) -> list[Check]:
+        if self.fundamental_hz is None:
+            return [Check("Pump ripple", Status.SKIP, self.reason or "no ripple found")]
+        head = (
+            f"{self.fundamental_hz:.2f} Hz (shaft {self.shaft_rpm:.0f} rpm), "
+            f"{self.ripple_pp_bar:.3f} bar p-p, THD {100 * (self.thd or 0.0):.0f} %"
+        )
+        out = [Check("Pump ripple", Status.PASS, head)]
+        if self.speed_steady is False and self.fundamental_range_hz is not None:
+            lo, hi = self.fundamental_range_hz
+            out.append(Check("Pump speed", Status.WARN, f"varies: {lo:.2f}–{hi:.2f} Hz"))
+        status = {"pump": Status.PASS, "control": Status.WARN}.get(self.origin or "", Status.SKIP)
+        out.append(Check("Ripple comes from the pump", status, self.origin_reason))
+        return out
+
+
+def _f(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _none(reason: str, params: HarmonicsParams) -> PumpHarmonics:
+    return PumpHarmonics(
+        fundamental_hz=None,
+        shaft_rpm=None,
+        ripple_pp_bar=None,
+        thd=None,
+        harmonics=(),
+        tracking=(),
+        speed_steady=None,
+        fundamental_range_hz=None,
+        line_snr=None,
+        coherence_with_voltage=None,
+        voltage_explained_ratio=None,
+        origin=None,
+        origin_reason=reason,
+        reason=reason,
+        params=params,
+    )
+
+
+def _strongest_line(
+    f: np.ndarray,
+    psd: np.ndarray,
+    band: tuple[float, float],
+    min_snr: float,
+    *,
+    resolution_hz: float,
+) -> tuple[float, float] | None:
+    """(frequency, snr) of the strongest significant local peak in the band, refined by
+    a parabola through the log-PSD of the peak and its neighbours. The floor is the median
+    of ±max(2 Hz, 6 bins) around the peak without the Hann main lobe (±3 bins)."""
+    df = float(f[1] - f[0])
+    guard = math.ceil(3 * resolution_hz / df)
+    half = max(2 * guard, round(max(2.0, 6 * resolution_hz) / df))
+    inb = np.flatnonzero((f >= band[0]) & (f <= band[1]))
+    inb = inb[(inb > 0) & (inb < f.size - 1)]
+    if inb.size == 0:
+        return None
+    peaks = inb[(psd[inb] >= psd[inb - 1]) & (psd[inb] > psd[inb + 1])]
+    stride = max(1, round(resolution_hz / df))
+    # The strongest significant peak: try peaks from the strongest down, stop at the first.
+    for i in peaks[np.argsort(psd[peaks])[::-1]]:
+        snr = local_floor_ratio(psd, int(i), halfwidth_bins=half, guard_bins=guard, stride=stride)
+        if not snr >= min_snr:
+            continue
+        a, b, c = np.log(np.maximum(psd[i - 1 : i + 2], 1e-300))
+        den = a - 2 * b + c
+        delta = 0.5 * (a - c) / den if den != 0 else 0.0
+        return float(f[i] + np.clip(delta, -0.5, 0.5) * df), snr
+    return None
+
+
+def _track(
+    t_s: np.ndarray,
+    hp: np.ndarray,
+    segs: Segments,
+    rate_hz: float,
+    orders: list[int],
+    params: HarmonicsParams,
+) -> tuple[list[TrackPoint], int]:
+    """The fundamental in sliding windows, and how many windows were looked at."""
+    win = round(params.track_window_s * rate_hz)
+    hop = max(1, round(params.track_hop_s * rate_hz))
+    starts = [i for s, e in segs for i in range(s, e - win + 1, hop)]
+    if not starts:
+        return [], 0
+    if len(starts) > params.max_track_windows:
+        pick = np.linspace(0, len(starts) - 1, params.max_track_windows).astype(int)
+        starts = [starts[i] for i in pick]
+    nfft = 1 << math.ceil(math.log2(8 * win))  # zero padding: 8× finer peak grid
+    window = signal.windows.hann(win)
+    f = np.fft.rfftfreq(nfft, 1.0 / rate_hz)
+    out = []
+    for i in starts:
+        seg = hp[i : i + win]
+        spec = np.abs(np.fft.rfft((seg - seg.mean()) * window, nfft)) ** 2
+        line = _strongest_line(
+            f, spec, params.band_hz, params.min_line_snr, resolution_hz=rate_hz / win
+        )
+        if line is None:
+            continue
+        fit = fit_harmonics(t_s[i : i + win], seg, line[0], orders=orders[:1])
+        out.append(
+            TrackPoint(
+                time_s=float(t_s[i + win // 2]),
+                fundamental_hz=line[0],
+                amplitude_bar=float(fit.amplitudes[0]),
+            )
+        )
+    return out, len(starts)
+
+
+def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()) -> PumpHarmonics:
+    """The pump's ripple on ``/sprayer/state.pressure_bar``.
+
+    Method: the pressure is high-passed (zero-phase Butterworth at half the band's lower
+    edge, each gap-free segment on its own) to remove set-point steps. A Welch PSD finds
+    the strongest line in ``band_hz`` standing ``min_line_snr`` above its local floor; the
+    fundamental is refined by maximising the power a least-squares harmonic series
+    explains (IEEE 1057 four-parameter fit, generalised to orders 1–``orders``) over up to
+    ``fit_span_s`` of data; the amplitude of each order is the least-squares amplitude at
+    the refined fundamental (no FFT scalloping), corrected for the high-pass gain.
+    ``ripple_pp_bar`` is the peak-to-peak of the fitted waveform, ``thd`` =
+    √(Σ_{k≥2} A_k²)/A_1 (IEEE 1057 / IEC 61000 "THD_F", relative to the fundamental),
+    ``shaft_rpm`` = 60·f0/``pulses_per_rev``. Tracking: the fundamental in sliding windows;
+    when it is not steady the amplitudes are the medians of per-window fits.
+    ``coherence_with_voltage`` is the magnitude-squared coherence of pressure and voltage
+    at f0; ``voltage_explained_ratio`` bounds the valve motion the voltage's own line can
+    cause (Km·U/(2πf0), eq 16, the dead zone only lowers it) against the motion the line
+    shows in ``angle_meas_deg``. Below ``explained_ratio_pump`` the voltage cannot have
+    made the line: its origin is the pump.
+    """
+    st = log.state
+    if len(st) < 4 or "pressure_bar" not in st:
+        return _none("fewer than 4 pressure samples", params)
+    rate = nominal_rate_hz(st.time_ns, log.meta_float("sample_rate_hz"))
+    p = np.asarray(st["pressure_bar"], dtype=float)
+    t_s = log.seconds(st.time_ns)
+    segs = segments_of(st.time_ns, p, rate_hz=rate)
+    nyq = 0.5 * rate
+    lo_hz, hi_hz = params.band_hz[0], min(params.band_hz[1], 0.9 * nyq)
+    if rate <= 0 or lo_hz >= hi_hz:
+        return _none(f"sample rate {rate:.0f} Hz cannot resolve the {lo_hz:g} Hz band", params)
+    orders = [k for k in range(1, params.orders + 1) if k * lo_hz < 0.95 * nyq]
+    nperseg = 1 << math.ceil(math.log2(rate / params.psd_resolution_hz))
+    longest = max((e - s for s, e in segs), default=0)
+    while nperseg > longest and nperseg > 256:
+        nperseg //= 2
+    if longest < nperseg or longest < 4 * rate / lo_hz:
+        return _none(f"no gap-free stretch of {4 / lo_hz:.2f} s or more in the pressure", params)
+
+    sos = signal.butter(4, 0.5 * lo_hz, btype="highpass", fs=rate, output="sos")
+    hp, segs = sos_filter_segments(p, segs, sos)
+    spec_segs = excerpt(
+        segs, max_samples=int(params.max_spectral_s * rate), piece_samples=4 * nperseg
+    )
+    v = np.asarray(st["voltage_v"], dtype=float) if "voltage_v" in st else None
+    if v is not None and not all(np.all(np.isfinite(v[s:e])) for s, e in spec_segs):
+        v = None
+    w = welch_segments(hp, spec_segs, rate_hz=rate, nperseg=nperseg, y=v)
+    if w is None:
+        return _none("no gap-free stretch long enough for a spectrum", params)
+    f, pxx, _, _, _ = w
+    hp_rms = math.sqrt(float(np.sum(pxx[1:])) * float(f[1] - f[0]))
+    if math.sqrt(2) * hp_rms < params.min_amplitude_bar:
+        return _none(
+            f"the pressure above {0.5 * lo_hz:g} Hz holds {hp_rms:.2g} bar rms, less than a "
+            f"{params.min_amplitude_bar:g} bar line: no pump ripple",
+            params,
+        )
+    line = _strongest_line(
+        f, pxx, (lo_hz, hi_hz), params.min_line_snr, resolution_hz=rate / nperseg
+    )
+    tracking, n_windows = _track(t_s, hp, segs, rate, orders, params)
+    if line is None and len(tracking) < 0.5 * n_windows:
+        tracking = []  # a line in a few windows only is not a pump
+    if line is None and not tracking:
+        return _none(
+            f"no line {params.min_line_snr:g}× above the noise floor in "
+            f"{lo_hz:g}–{hi_hz:g} Hz: no pump ripple",
+            params,
+        )
+    track_f = np.array([tp.fundamental_hz for tp in tracking])
+    if track_f.size >= 3:
+        lo_q, hi_q = (float(q) for q in np.percentile(track_f, [5, 95]))
+    elif track_f.size:
+        lo_q, hi_q = float(track_f.min()), float(track_f.max())
+    else:
+        lo_q = hi_q = line[0] if line else float("nan")
+    steady = (hi_q - lo_q) <= params.steady_tolerance_hz
+    if track_f.size:
+        guess = float(np.median(track_f))
+    elif line is not None:
+        guess = line[0]
+    else:  # unreachable: returned above when neither a line nor tracking was found
+        return _none("no pump line", params)
+    orders = [k for k in orders if k * guess < 0.95 * nyq]
+
+    gain = signal.sosfreqz(sos, worN=[k * guess for k in orders], fs=rate)[1]
+    hp_gain = np.abs(gain) ** 2  # filtfilt applies the filter twice
+    if steady:
+        fit_segs = _centre(segs, int(params.fit_span_s * rate))
+        idx = np.concatenate([np.arange(s, e) for s, e in fit_segs])
+        span_s = float(t_s[idx[-1]] - t_s[idx[0]])
+        # Search a few main-lobe widths around the tracked median (or the PSD peak).
+        search = max(3.0 / span_s, hi_q - lo_q, 0.0 if track_f.size else rate / nperseg)
+        f0 = refine_fundamental(t_s[idx], hp[idx], guess, orders=orders, search_hz=search)
+        fit = fit_harmonics(t_s[idx], hp[idx], f0, orders=orders)
+        amps = fit.amplitudes / hp_gain
+        ripple_pp = harmonic_waveform_pp(replace(fit, amplitudes=amps))
+    else:
+        f0 = guess
+        amps, ripple_pp = _window_amplitudes(t_s, hp, tracking, rate, orders, params, hp_gain)
+    if not amps[0] >= params.min_amplitude_bar:
+        return _none(
+            f"the strongest line ({f0:.2f} Hz) is {amps[0]:.2g} bar, below "
+            f"{params.min_amplitude_bar:g} bar: no pump ripple",
+            params,
+        )
+    thd = float(np.sqrt(np.sum(amps[1:] ** 2)) / amps[0])
+
+    snr = line[1] if line else None
+    coh, explained, origin, why = _origin(log, v, hp, spec_segs, f0, t_s, segs, rate, params)
+    return PumpHarmonics(
+        fundamental_hz=f0,
+        shaft_rpm=60.0 * f0 / params.pulses_per_rev,
+        ripple_pp_bar=ripple_pp,
+        thd=thd,
+        harmonics=tuple(
+            Harmonic(order=k, freq_hz=k * f0, amplitude_bar=float(a))
+            for k, a in zip(orders, amps, strict=True)
+        ),
+        tracking=tuple(tracking),
+        speed_steady=steady,
+        fundamental_range_hz=(lo_q, hi_q) if track_f.size else None,
+        line_snr=snr,
+        coherence_with_voltage=coh,
+        voltage_explained_ratio=explained,
+        origin=origin,
+        origin_reason=why,
+        reason=None,
+        params=params,
+    )
+
+
+def _centre(segs: Segments, max_samples: int) -> Segments:
+    """The samples within ``max_samples`` around the middle of the data."""
+    total = sum(e - s for s, e in segs)
+    if total <= max_samples:
+        return list(segs)
+    skip = (total - max_samples) // 2
+    out: Segments = []
+    seen = 0
+    for s, e in segs:
+        lo = max(s, s + skip - seen)
+        hi = min(e, s + skip + max_samples - seen)
+        if hi > lo:
+            out.append((lo, hi))
+        seen += e - s
+    return out
+
+
+def _window_amplitudes(
+    t_s: np.ndarray,
+    hp: np.ndarray,
+    tracking: list[TrackPoint],
+    rate: float,
+    orders: list[int],
+    params: HarmonicsParams,
+    hp_gain: np.ndarray,
+) -> tuple[np.ndarray, float]:
+    """Medians over tracking windows of the amplitudes (and of the waveform p-p) fitted
+    at each window's own fundamental."""
+    half = round(params.track_window_s * rate) // 2
+    rows = []
+    pps = []
+    for tp in tracking:
+        c = int(np.searchsorted(t_s, tp.time_s))
+        sl = slice(max(0, c - half), c + half)
+        if any(k * tp.fundamental_hz >= 0.475 * rate for k in orders):
+            continue
+        fit = fit_harmonics(t_s[sl], hp[sl], tp.fundamental_hz, orders=orders)
+        amps = fit.amplitudes / hp_gain
+        rows.append(amps)
+        pps.append(harmonic_waveform_pp(replace(fit, amplitudes=amps)))
+    if not rows:
+        return np.full(len(orders), np.nan), float("nan")
+    return np.median(np.array(rows), axis=0), float(np.median(pps))
+
+
+def _origin(
+    log: TrialLog,
+    v: np.ndarray | None,
+    hp: np.ndarray,
+    spec_segs: Segments,
+    f0: float,
+    t_s: np.ndarray,
+    segs: Segments,
+    rate: float,
+    params: HarmonicsParams,
+) -> tuple[float | None, float | None, str, str]:
+    """Coherence with the voltage at f0 and whether the voltage could have made the line."""
+    if v is None:
+        return None, None, "undetermined", "no usable voltage: origin not judged"
+    # 1 Hz resolution: the line still owns its bin, and a 10 s log gives ~19 averages, so
+    # the coherence estimate's bias (≈ 1/averages) stays small.
+    nper = 1 << math.ceil(math.log2(rate / 1.0))
+    w = welch_segments(hp, spec_segs, rate_hz=rate, nperseg=nper, y=v)
+    coh: float | None = None
+    if w is not None:
+        f, pxx, pvv, ppv, n_avg = w
+    if w is not None and pvv is not None and ppv is not None and n_avg >= 4:
+        i = int(np.argmin(np.abs(f - f0)))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = float(np.abs(ppv[i]) ** 2 / (pxx[i] * pvv[i]))
+        coh = c if math.isfinite(c) else None
+    st = log.state
+    km = log.meta_float("Km_deg_per_vs")
+    explained: float | None = None
+    if km is not None and km > 0 and "angle_meas_deg" in st and "voltage_v" in st:
+        fit_segs = _centre(segs, int(params.fit_span_s * rate))
+        idx = np.concatenate([np.arange(s, e) for s, e in fit_segs])
+        ang = np.asarray(st["angle_meas_deg"], dtype=float)[idx]
+        volt = np.asarray(st["voltage_v"], dtype=float)[idx]
+        if np.all(np.isfinite(ang)) and np.all(np.isfinite(volt)):
+            a_ang = fit_harmonics(t_s[idx], ang, f0, orders=[1], trend=True).amplitudes[0]
+            a_u = fit_harmonics(t_s[idx], volt, f0, orders=[1], trend=True).amplitudes[0]
+            if a_ang > 0:
+                explained = float(km * a_u / (2 * np.pi * f0) / a_ang)
+    coh_txt = "n/a" if coh is None else f"{coh:.2f}"
+    if explained is not None:
+        bound = f"the voltage's {f0:.1f} Hz line can move the valve {100 * explained:.0f} %"
+        if explained < params.explained_ratio_pump:
+            return (
+                coh,
+                explained,
+                "pump",
+                (f"{bound} of what the pressure shows (coherence {coh_txt}): the pump"),
+            )
+        if (
+            coh is not None
+            and coh >= params.min_coherence_control
+            and explained >= params.explained_ratio_control
+        ):
+            return coh, explained, "control", f"{bound} and coherence is {coh_txt}: control"
+        return coh, explained, "undetermined", f"{bound}, coherence {coh_txt}: undetermined"
+    if coh is not None and coh < 0.3:
+        return (
+            coh,
+            None,
+            "pump",
+            (f"pressure and voltage are incoherent at {f0:.1f} Hz ({coh_txt}): not the control"),
+        )
+    return (
+        coh,
+        None,
+        "undetermined",
+        (f"coherence {coh_txt} at {f0:.1f} Hz, no Km in the metadata to bound the voltage's part"),
+    )

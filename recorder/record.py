@@ -1,0 +1,315 @@
+"""Drive a :class:`~trials.source.Source` into a :class:`~recorder.writer.LogWriter`.
+
+:func:`record` owns the end of a recording: SIGINT and SIGTERM stop it with a finished
+file (the summary says which signal), an exception from the source still finishes the
+file with what was recorded before it re-raises, and a failing live sink is dropped
+without costing the recording. Signals are caught only while :func:`record` runs, and
+only in the main thread (Python delivers them nowhere else).
+
+A signal that comes while the source is producing a block is raised inside it (as a
+``BaseException``, so a source can hand out one last block before it stops); one that
+comes while a block is written lets that block finish. Two optional methods of a source
+are used when present: ``final_block()`` (what it still held after an early stop) and
+``summary_metadata()`` (strings for the ``trial_end`` metadata record, e.g. bus counters).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import enum
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from recorder.writer import LogWriter
+from trials.source import Block, BlockSink, Source
+
+__all__ = ["END_METADATA_NAME", "EndedBy", "RecordSummary", "record"]
+
+#: The metadata record written when a recording ends: ``ended_by``, ``ticks``,
+#: ``lost_ticks``, ``messages``, ``finished_at`` (ISO 8601), ``error`` when one ended it,
+#: plus the source's own ``summary_metadata()`` when it has one.
+END_METADATA_NAME = "trial_end"
+
+#: Called after each block with (ticks recorded so far, ticks expected or None).
+ProgressCallback = Callable[[int, int | None], None]
+
+
+class EndedBy(enum.StrEnum):
+    """Why a recording stopped."""
+
+    COMPLETE = "complete"  # the source ran to its end
+    SIGINT = "SIGINT"  # Ctrl-C
+    SIGTERM = "SIGTERM"
+    ERROR = "error"  # the source raised; the file holds what came before
+
+
+@dataclass(frozen=True)
+class RecordSummary:
+    """What a recording wrote. ``duration_s`` spans the first to the last state sample
+    plus one sample period; ``lost_ticks`` counts the gaps in the ``tick`` counter."""
+
+    path: Path
+    ticks: int
+    duration_s: float
+    size_bytes: int
+    lost_ticks: int
+    ended_by: EndedBy
+    messages: int
+    wall_s: float
+    sink_errors: tuple[str, ...] = field(default=())
+
+    def line(self) -> str:
+        """The one-line summary ``trial record`` prints."""
+        how = "" if self.ended_by is EndedBy.COMPLETE else f", stopped by {self.ended_by}"
+        lost = f", {self.lost_ticks} lost ticks" if self.lost_ticks else ""
+        return (
+            f"recorded {self.ticks} ticks ({self.duration_s:.3f} s{lost}{how}), "
+            f"{self.messages} messages, {_human_bytes(self.size_bytes)} in {self.wall_s:.1f} s "
+            f"-> {self.path}"
+        )
+
+
+def _human_bytes(size: int) -> str:
+    value = float(size)
+    for unit in ("B", "KiB", "MiB"):
+        if value < 1024:
+            return f"{value:.0f} {unit}" if unit == "B" else f"{value:.1f} {unit}"
+        value /= 1024
+    return f"{value:.1f} GiB"
+
+
+class _Stop(BaseException):
+    """Raised from the signal handler to break a source out of a blocking wait.
+
+    A BaseException, so that a source's own ``except Exception`` does not swallow it.
+    """
+
+
+class _Tally:
+    """Counts ticks and tick gaps across blocks."""
+
+    def __init__(self) -> None:
+        self.ticks = 0
+        self.lost = 0
+        self.first_ns: int | None = None
+        self.last_ns = 0
+        self._last_tick: int | None = None
+
+    def add(self, block: Block) -> None:
+        state = block.state
+        if len(state) == 0:
+            return
+        ticks = state["tick"].astype(np.int64)
+        if self._last_tick is not None:
+            ticks = np.concatenate(([self._last_tick], ticks))
+        steps = np.diff(ticks)
+        self.lost += int(steps[steps > 1].sum() - np.count_nonzero(steps > 1))
+        self._last_tick = int(ticks[-1])
+        self.ticks += len(state)
+        if self.first_ns is None:
+            self.first_ns = int(state["time_ns"][0])
+        self.last_ns = int(state["time_ns"][-1])
+
+    def duration_s(self, sample_rate_hz: float | None) -> float:
+        if self.first_ns is None:
+            return 0.0
+        period_s = 1.0 / sample_rate_hz if sample_rate_hz else 0.0
+        return (self.last_ns - self.first_ns) / 1e9 + period_s
+
+
+class _SignalGuard:
+    """Turns SIGINT/SIGTERM into a stop request while active (main thread only)."""
+
+    def __init__(self) -> None:
+        self.received: EndedBy | None = None
+        self.in_source = False
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, _frame: FrameType | None) -> None:
+        if self.received is None:
+            self.received = EndedBy.SIGINT if signum == signal.SIGINT else EndedBy.SIGTERM
+        # Inside the writer or a sink, let the current step finish; a source waiting on a
+        # bus is interrupted at once.
+        if self.in_source:
+            raise _Stop
+
+    def __enter__(self) -> _SignalGuard:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+
+def _sample_rate_hz(metadata: Any) -> float | None:
+    try:
+        rate = float(metadata.get("sample_rate_hz", ""))
+    except (TypeError, ValueError):
+        return None
+    return rate if rate > 0 else None
+
+
+def _feed_sinks(sinks: list[BlockSink], block: Block, errors: list[str]) -> None:
+    for sink in list(sinks):
+        try:
+            sink.on_block(block)
+        except Exception as exc:  # a viewer going away must not cost the recording
+            errors.append(f"{type(sink).__name__}: {type(exc).__name__}: {exc}")
+            sinks.remove(sink)
+            with contextlib.suppress(Exception):
+                sink.close()
+
+
+def _drive(
+    source: Source, guard: _SignalGuard, take: Callable[[Block], None]
+) -> BaseException | None:
+    """Hand every block to ``take`` until the source ends or a signal comes.
+
+    Returns the exception that ended it early, if any (the caller finishes the file first).
+    """
+    blocks: Iterator[Block] | None = None
+    try:
+        blocks = iter(source.blocks())
+        while guard.received is None:
+            guard.in_source = True
+            try:
+                block = next(blocks)
+            except StopIteration:
+                break
+            finally:
+                guard.in_source = False
+            take(block)
+    except _Stop:
+        pass
+    except BaseException as exc:
+        return exc
+    finally:
+        guard.in_source = False
+        close = getattr(blocks, "close", None)
+        if close is not None:
+            # Stops a generator source (its finally blocks run: a bus is released).
+            with contextlib.suppress(Exception):
+                close()
+    return None
+
+
+def _final_words(source: Source, take: Callable[[Block], None]) -> BaseException | None:
+    """The optional ``final_block()`` of a source stopped early (what it still held)."""
+    final = getattr(source, "final_block", None)
+    if not callable(final):
+        return None
+    try:
+        block = final()
+        if isinstance(block, Block):
+            take(block)
+    except Exception as exc:
+        return exc
+    return None
+
+
+def _source_end_metadata(source: Source) -> dict[str, str]:
+    """The optional ``summary_metadata()`` of a source (e.g. a bus's error counters)."""
+    summary = getattr(source, "summary_metadata", None)
+    if not callable(summary):
+        return {}
+    try:
+        return {str(k): str(v) for k, v in summary().items()}
+    except Exception as exc:  # the counters are a bonus; the recording is what matters
+        return {"summary_metadata_error": f"{type(exc).__name__}: {exc}"}
+
+
+def record(
+    source: Source,
+    path: str | os.PathLike[str],
+    *,
+    force: bool = False,
+    plan_text: str | None = None,
+    plan_filename: str = "plan.toml",
+    sinks: Sequence[BlockSink] = (),
+    progress: ProgressCallback | None = None,
+) -> RecordSummary:
+    """Record every block of ``source`` to a new log at ``path`` and return a summary.
+
+    SIGINT/SIGTERM end the recording cleanly (``ended_by`` says which). An exception from
+    the source finishes the file, then propagates with a note saying what was kept.
+    Raises :class:`~trials.errors.OutputExistsError` if ``path`` exists and not ``force``.
+    """
+    started = time.monotonic()
+    tally = _Tally()
+    sink_errors: list[str] = []
+    live = list(sinks)
+    ended_by = EndedBy.COMPLETE
+    error: BaseException | None = None
+
+    def take(block: Block) -> None:
+        writer.write(block)
+        tally.add(block)
+        _feed_sinks(live, block, sink_errors)
+        if progress is not None:
+            progress(tally.ticks, source.expected_ticks)
+
+    try:
+        with _SignalGuard() as guard:
+            # Created under the guard: a Ctrl-C from here on always leaves a finished file.
+            writer = LogWriter(
+                path,
+                metadata=source.metadata,
+                plan_text=plan_text,
+                plan_filename=plan_filename,
+                force=force,
+            )
+            with writer:
+                error = _drive(source, guard, take)
+                if guard.received is not None:
+                    ended_by = guard.received
+                if error is None:
+                    error = _final_words(source, take)
+                if error is not None:
+                    ended_by = EndedBy.ERROR
+                end_meta = {
+                    "ended_by": str(ended_by),
+                    "ticks": str(tally.ticks),
+                    "lost_ticks": str(tally.lost),
+                    "messages": str(writer.message_count),
+                    "finished_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
+                }
+                if error is not None:
+                    end_meta["error"] = f"{type(error).__name__}: {error}"
+                end_meta.update(_source_end_metadata(source))
+                writer.add_metadata(END_METADATA_NAME, end_meta)
+            if error is not None:
+                error.add_note(
+                    f"the log {writer.path} was finished with the {tally.ticks} ticks "
+                    "recorded before the error"
+                )
+                raise error
+    finally:
+        for sink in live:
+            try:
+                sink.close()
+            except Exception as exc:
+                sink_errors.append(f"{type(sink).__name__}.close: {type(exc).__name__}: {exc}")
+    return RecordSummary(
+        path=writer.path,
+        ticks=tally.ticks,
+        duration_s=tally.duration_s(_sample_rate_hz(source.metadata)),
+        size_bytes=writer.path.stat().st_size,
+        lost_ticks=tally.lost,
+        ended_by=ended_by,
+        messages=writer.message_count,
+        wall_s=time.monotonic() - started,
+        sink_errors=tuple(sink_errors),
+    )

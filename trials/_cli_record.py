@@ -1,0 +1,381 @@
+"""``trial record``, ``trial plans`` and ``trial demo``: make trial logs.
+
+A recording that ends on Ctrl-C or SIGTERM is a finished, valid log and exits 0 (that is
+how an open-ended bus recording is stopped); one that ends on a fault of the source
+(simulator divergence, bus off) keeps what was recorded and exits 3.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import enum
+import functools
+import importlib
+import json
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, ParamSpec, TypeVar
+
+import typer
+
+from trials._cli_common import EXIT_FAULT, handles_errors
+from trials.errors import BusError, OutputExistsError, PlanError, SimulationError, TrialError
+from trials.plans import Plan, bundled_plan_names, load_plan
+
+__all__ = ["DemoAnalysis", "analyse_demo", "register"]
+
+DEMO_PLAN = "paper-fig2"
+
+
+P = ParamSpec("P")
+R = TypeVar("R")
+#: Exit code of a command stopped by Ctrl-C outside a recording (128 + SIGINT).
+EXIT_INTERRUPTED = 130
+
+
+def _interruptible(func: Callable[P, R]) -> Callable[P, R]:
+    """Ctrl-C outside :func:`recorder.record.record` (start-up, analysis): one line.
+
+    Inside a recording SIGINT is the normal way to stop, and the recorder handles it.
+    """
+
+    @functools.wraps(func)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        try:
+            return func(*args, **kwargs)
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+
+    return wrapper
+
+
+class SourceKind(enum.StrEnum):
+    SIM = "sim"
+    CAN = "can"
+
+
+def _optional(module: str) -> Any | None:
+    """An optional part of the product, or None when this build does not have it."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and module.startswith(exc.name):
+            return None
+        raise
+
+
+def _import(module: str, what: str) -> Any:
+    """Import an optional part of the product, or fail with one line saying which."""
+    found = _optional(module)
+    if found is None:
+        raise TrialError(f"{what} is not available in this build ({module} is missing)")
+    return found
+
+
+def _default_output(stem: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = Path("runs") / f"{stem}-{stamp}.mcap"
+    n = 1
+    while path.exists():  # two runs within a second: never clobber, never fail
+        n += 1
+        path = Path("runs") / f"{stem}-{stamp}-{n}.mcap"
+    return path
+
+
+def _check_output(path: Path, *, force: bool) -> None:
+    # Checked before the (slow) source starts; the writer checks again atomically.
+    if path.is_dir():
+        raise TrialError(f"{path}: is a directory; give a file name, e.g. {path / 'run.mcap'}")
+    if path.exists() and not force:
+        raise OutputExistsError(f"{path}: exists; pass --force to overwrite it")
+
+
+def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: int | None) -> Plan:
+    extra = list(overrides)
+    if duration_s is not None:
+        if not duration_s > 0:
+            raise PlanError(f"--duration: must be > 0 s, got {duration_s:g}")
+        extra.append(f"duration_s={duration_s!r}")
+    if seed is not None:
+        if seed < 0:
+            raise PlanError(f"--seed: must be a non-negative integer, got {seed}")
+        extra.append(f"seed={seed}")
+    return load_plan(name, extra)
+
+
+def _sim_source(plan: Plan) -> Any:
+    sim = _import("recorder.sim", "the simulator")
+    return sim.SimSource(plan)
+
+
+class _ProgressBar:
+    """A rich progress bar on stderr, redrawn at most 10 times a second."""
+
+    def __init__(self, label: str) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self._progress = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("ticks"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            transient=True,
+        )
+        self._task = self._progress.add_task(label, total=None)
+        self._last = 0.0
+
+    def __enter__(self) -> Callable[[int, int | None], None]:
+        self._progress.start()
+        return self.update
+
+    def __exit__(self, *_exc: object) -> None:
+        self._progress.stop()
+
+    def update(self, ticks: int, expected: int | None) -> None:
+        now = time.monotonic()
+        if now - self._last >= 0.1 or (expected is not None and ticks >= expected):
+            self._last = now
+            self._progress.update(self._task, completed=ticks, total=expected)
+
+
+def _record_to(
+    source: Any,
+    output: Path,
+    *,
+    force: bool,
+    plan: Plan | None,
+    sinks: Sequence[Any] = (),
+    show_progress: bool,
+) -> Any:
+    from recorder.record import record
+
+    kwargs: dict[str, Any] = {"force": force, "sinks": sinks}
+    if plan is not None:
+        kwargs.update(plan_text=plan.to_toml(), plan_filename=f"{plan.name}.toml")
+    label = f"recording {output.name}"
+    try:
+        if show_progress:
+            with _ProgressBar(label) as progress:
+                summary = record(source, output, progress=progress, **kwargs)
+        else:
+            summary = record(source, output, **kwargs)
+    except (SimulationError, BusError) as exc:
+        for note in getattr(exc, "__notes__", ()):
+            print(note, file=sys.stderr)
+        print(f"error: {exc}", file=sys.stderr)
+        raise typer.Exit(EXIT_FAULT) from None
+    for problem in summary.sink_errors:
+        print(f"warning: live view dropped ({problem}); the recording went on", file=sys.stderr)
+    return summary
+
+
+def _open_source(
+    kind: SourceKind,
+    plan: Plan | None,
+    *,
+    interface: str | None,
+    channel: str | None,
+    bitrate: int,
+    dbc: Path | None,
+    emulate: bool,
+) -> Any:
+    if kind is SourceKind.SIM:
+        assert plan is not None  # checked by the caller
+        return _sim_source(plan)
+    if interface is None:
+        raise BusError("--source can needs --interface (and --channel), e.g. socketcan can0")
+    if channel is None and not (emulate and interface == "virtual"):
+        raise BusError(f"--source can --interface {interface} needs --channel")
+    can = _import("recorder.can", "CAN recording")
+    return can.open_source(
+        interface=interface,
+        channel=channel or "",  # virtual + emulate: a private channel of its own
+        bitrate=bitrate,
+        dbc=str(dbc) if dbc is not None else None,
+        emulate_plan=plan if emulate else None,
+    )
+
+
+def _live_sinks(src: Any, *, view: bool, connect: str | None) -> list[Any]:
+    if not (view or connect):
+        return []
+    viewer = _import("pipeline.viewer", "the live viewer")
+    try:
+        return [viewer.LiveSink(metadata=src.metadata, spawn=view, connect=connect)]
+    except Exception as exc:  # a viewer that cannot start: say so before recording
+        close = getattr(src, "close", None)
+        if callable(close):
+            close()
+        raise TrialError(f"cannot start the live viewer ({type(exc).__name__}: {exc})") from None
+
+
+@handles_errors
+@_interruptible
+def record_command(
+    plan: Annotated[
+        str | None,
+        typer.Option("--plan", "-p", help="Bundled plan name (see `trial plans`) or a TOML file."),
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="Override a plan key, e.g. --set controller.E=30 (repeat)."),
+    ] = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Trial length in s (overrides the plan).")
+    ] = None,
+    output: Annotated[
+        Path | None,
+        typer.Option("--output", "-o", help="Log file (default: runs/<plan>-<time>.mcap)."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="Random seed (overrides the plan).")
+    ] = None,
+    source: Annotated[
+        SourceKind, typer.Option("--source", help="sim: the simulator; can: a CAN bus.")
+    ] = SourceKind.SIM,
+    interface: Annotated[
+        str | None, typer.Option("--interface", help="python-can interface (can source).")
+    ] = None,
+    channel: Annotated[
+        str | None, typer.Option("--channel", help="CAN channel, e.g. can0.")
+    ] = None,
+    bitrate: Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")] = 500_000,
+    dbc: Annotated[
+        Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")
+    ] = None,
+    emulate: Annotated[
+        bool, typer.Option("--emulate", help="Drive the bus with the simulated plan (can).")
+    ] = False,
+    view: Annotated[bool, typer.Option("--view", help="Show a live Rerun viewer.")] = False,
+    connect: Annotated[
+        str | None, typer.Option("--connect", help="Stream live to a Rerun viewer at this URL.")
+    ] = None,
+) -> None:
+    """Record a trial to an MCAP log: the simulator running a plan, or a CAN bus."""
+    overrides = set_ or []
+    if source is SourceKind.SIM and plan is None:
+        raise PlanError(f"--plan is required with --source sim; bundled: {_names()}")
+    if source is SourceKind.SIM and (interface or channel or dbc or emulate):
+        raise PlanError("--interface/--channel/--dbc/--emulate need --source can")
+    if emulate and plan is None:
+        raise PlanError("--emulate needs --plan: the plan the emulated rig runs")
+    the_plan = _plan(plan, overrides, duration, seed) if plan is not None else None
+    if the_plan is None and (overrides or duration is not None or seed is not None):
+        raise PlanError("--set/--duration/--seed change a plan: give --plan too")
+    out = output or _default_output(the_plan.name if the_plan is not None else "can")
+    _check_output(out, force=force)
+    src = _open_source(
+        source, the_plan, interface=interface, channel=channel, bitrate=bitrate, dbc=dbc,
+        emulate=emulate,
+    )  # fmt: skip
+    sinks = _live_sinks(src, view=view, connect=connect)
+    if output is None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    summary = _record_to(
+        src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty()
+    )
+    print(summary.line())
+
+
+def _names() -> str:
+    return ", ".join(bundled_plan_names())
+
+
+@handles_errors
+def plans_command() -> None:
+    """List the bundled trial plans with their descriptions."""
+    names = bundled_plan_names()
+    if not names:
+        raise TrialError("no bundled plans found in this installation")
+    plans = [load_plan(name) for name in names]
+    width = max(len(n) for n in names)
+    kinds = [f"{p.plant_model}/{p.controller_kind}" for p in plans]
+    kind_width = max(len(k) for k in kinds)
+    for name, plan, kind in zip(names, plans, kinds, strict=True):
+        print(
+            f"{name:<{width}}  {plan.duration_s:>6.1f} s  {kind:<{kind_width}}  {plan.description}"
+        )
+
+
+@dataclass(frozen=True)
+class DemoAnalysis:
+    """What :func:`analyse_demo` wrote, and how many checks passed, warned, failed."""
+
+    files: tuple[Path, ...]
+    check_counts: Mapping[str, int]
+
+    def line(self) -> str:
+        counts = ", ".join(f"{self.check_counts.get(s, 0)} {s}" for s in ("pass", "warn", "fail"))
+        return f"analysis: {counts}"
+
+
+def analyse_demo(log_path: Path, out_dir: Path) -> DemoAnalysis | None:
+    """Analyse the demo log: the JSON report and a Rerun .rrd beside it.
+
+    Returns None when this build has no analysis; without the viewer, only the JSON.
+    """
+    loader, analyse = _optional("pipeline.loader"), _optional("pipeline.analyse")
+    if loader is None or analyse is None:
+        return None
+    log = loader.load(log_path)
+    report = analyse.analyse(log).to_dict()
+    files: list[Path] = []
+    json_path = out_dir / f"{log_path.stem}.report.json"
+    json_path.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    files.append(json_path)
+    viewer = _optional("pipeline.viewer")
+    if viewer is not None:
+        rrd_path = out_dir / f"{log_path.stem}.rrd"
+        viewer.show_analysis(log, report, rrd=rrd_path)
+        files.append(rrd_path)
+    counts = Counter(str(c.get("status")) for c in report.get("checks", ()))
+    return DemoAnalysis(files=tuple(files), check_counts=dict(counts))
+
+
+@handles_errors
+@_interruptible
+def demo_command(
+    output_dir: Annotated[
+        Path, typer.Option("--output-dir", "-o", help="Where the demo's files go.")
+    ] = Path("trial-demo"),
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace an earlier demo's files.")
+    ] = False,
+) -> None:
+    """Record the paper's Fig. 2 trial (2 -> 3 -> 2 bar, SMC E = 7) and analyse it."""
+    plan = load_plan(DEMO_PLAN)
+    log_path = output_dir / f"{DEMO_PLAN}.mcap"
+    _check_output(log_path, force=force)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    src = _sim_source(plan)
+    summary = _record_to(src, log_path, force=force, plan=plan, show_progress=sys.stderr.isatty())
+    print(summary.line())
+    analysis = analyse_demo(log_path, output_dir)
+    if analysis is None:
+        print("analysis is not available in this build: recorded only")
+        return
+    for path in analysis.files:
+        print(f"wrote {path}")
+    print(f"{analysis.line()} (trial analyse {log_path} shows the table)")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``record``, ``plans`` and ``demo`` to the ``trial`` app."""
+    app.command("record")(record_command)
+    app.command("plans")(plans_command)
+    app.command("demo")(demo_command)
