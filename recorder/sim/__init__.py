@@ -1,1 +1,8 @@
-"""."""
+"""The bundled simulator: full and reduced plant models, controllers, one numba kernel."""
+
+from __future__ import annotations
+
+from recorder.sim.params import DELAY_MODELS, PlantParams
+from recorder.sim.source import SimSource, simulate
+
+__all__ = ["DELAY_MODELS", "PlantParams", "SimSource", "simulate"]
