@@ -1,0 +1,190 @@
+"""``trial view`` and ``trial replay``: logs and their analyses in the Rerun viewer.
+
+Both commands import the pipeline (and so ``rerun``) only when they run, so that
+``trial --help`` stays fast. ``replay`` dispatches on its target (``--to viewer``, the
+default); another area adds a target by putting a function in :data:`REPLAY_TARGETS`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from trials._cli_common import handles_errors
+from trials.errors import OutputExistsError, TrialError
+
+if TYPE_CHECKING:
+    from pipeline.log import TrialLog
+
+__all__ = ["REPLAY_TARGETS", "ReplayRequest", "register"]
+
+
+@dataclass(frozen=True)
+class ReplayRequest:
+    """What ``trial replay`` was asked for; times in log nanoseconds, [start, end)."""
+
+    start_ns: int
+    end_ns: int
+    speed: float
+    rrd: Path | None = None
+    connect: str | None = None
+    #: For bus targets (``--to can``): the python-can interface, channel and bit rate.
+    interface: str | None = None
+    channel: str | None = None
+    bitrate: int = 500_000
+
+
+def _replay_to_viewer(log: TrialLog, request: ReplayRequest) -> None:
+    from pipeline._viewer_replay import log_blocks, play
+    from pipeline.viewer import LiveSink
+
+    sink = LiveSink(
+        metadata=log.metadata,
+        spawn=request.rrd is None and request.connect is None,
+        connect=request.connect,
+        rrd=request.rrd,
+        origin_ns=log.start_ns,
+        name=f"replay of {Path(log.path).name}",
+    )
+    stats = play(
+        log_blocks(log, start_ns=request.start_ns, end_ns=request.end_ns),
+        sink,
+        speed=request.speed,
+        start_ns=request.start_ns,
+    )
+    typer.echo(
+        f"replayed {stats.log_s:.3f} s of log in {stats.wall_s:.3f} s "
+        f"(×{request.speed:g}, at most {stats.max_late_s * 1e3:.0f} ms late)"
+    )
+
+
+#: Replay targets by name: ``trial replay LOG --to NAME``.
+REPLAY_TARGETS: dict[str, Callable[[TrialLog, ReplayRequest], None]] = {
+    "viewer": _replay_to_viewer,
+}
+
+
+def _check_output(rrd: Path | None, *, force: bool) -> None:
+    if rrd is not None and rrd.exists() and not force:
+        raise OutputExistsError(f"{rrd}: exists (give --force to overwrite it).")
+
+
+def _split_to(values: list[str]) -> tuple[float | None, str]:
+    """``--to`` takes an end time in seconds or a target name (and may be given twice)."""
+    end_s: float | None = None
+    target = "viewer"
+    for value in values:
+        try:
+            number = float(value)
+        except ValueError:
+            if value not in REPLAY_TARGETS:
+                names = ", ".join(sorted(REPLAY_TARGETS))
+                msg = f"--to {value}: neither a time in seconds nor a replay target ({names})."
+                raise TrialError(msg) from None
+            target = value
+            continue
+        if not math.isfinite(number):
+            raise TrialError(f"--to {value}: not a finite time in seconds.")
+        end_s = number
+    return end_s, target
+
+
+def _load(path: Path) -> TrialLog:
+    from pipeline.loader import load
+
+    return load(path)
+
+
+@handles_errors
+def view(
+    logs: Annotated[
+        list[Path], typer.Argument(help="Trial logs (.mcap); several go side by side.")
+    ],
+    rrd: Annotated[Path | None, typer.Option(help="Save the recording to this .rrd file.")] = None,
+    connect: Annotated[
+        str | None, typer.Option(help="Stream to a running viewer (rerun+http://HOST:PORT/proxy).")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Overwrite an existing --rrd file.")] = False,
+) -> None:
+    """Open logs with their analyses in the Rerun viewer.
+
+    Without --rrd or --connect a viewer is spawned. Several logs share one recording,
+    one column each under runs/<file name>/, lined up on trial_time (seconds from each
+    log's start), so an SMC run and a PID run of the same plan compare step for step.
+    """
+    from pipeline.analyse import analyse
+    from pipeline.viewer import run_labels, show_runs
+
+    _check_output(rrd, force=force)
+    runs = []
+    for path in logs:
+        log = _load(path)
+        runs.append((log, analyse(log).to_dict()))
+    show_runs(
+        runs,
+        labels=run_labels([str(p) for p in logs]),
+        rrd=rrd,
+        spawn=rrd is None and connect is None,
+        connect=connect,
+    )
+    if rrd is not None:
+        typer.echo(f"wrote {rrd}")
+
+
+@handles_errors
+def replay(
+    log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The trial log (.mcap).")],
+    speed: Annotated[float, typer.Option(help="Replay speed: 2.0 plays twice as fast.")] = 1.0,
+    from_s: Annotated[
+        float | None, typer.Option("--from", help="Start at this time (s from the log start).")
+    ] = None,
+    to: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--to",
+            help="End time in s from the log start, or a target (viewer, can); may be twice.",
+        ),
+    ] = None,
+    rrd: Annotated[Path | None, typer.Option(help="Save the replay to this .rrd file.")] = None,
+    connect: Annotated[
+        str | None, typer.Option(help="Stream to a running viewer (rerun+http://HOST:PORT/proxy).")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Overwrite an existing --rrd file.")] = False,
+    interface: Annotated[
+        str | None, typer.Option(help="--to can: python-can interface, e.g. socketcan.")
+    ] = None,
+    channel: Annotated[str | None, typer.Option(help="--to can: CAN channel, e.g. can0.")] = None,
+    bitrate: Annotated[int, typer.Option(help="--to can: bit rate in bit/s.")] = 500_000,
+) -> None:
+    """Play a log into a viewer in scaled real time, as the trial looked live.
+
+    Without --rrd or --connect a viewer is spawned. Data go out in batches on a
+    wall-clock schedule: a block of the log is sent when it is due at --speed.
+
+    --to takes an end time or a target: viewer (the default) or can (the log's CAN
+    frames back on a bus, with --interface and --channel).
+    """
+    from pipeline._viewer_replay import replay_window
+
+    end_s, target = _split_to(to or [])
+    if not (math.isfinite(speed) and speed > 0):
+        raise TrialError(f"--speed {speed}: must be a positive number.")
+    _check_output(rrd, force=force)
+    log = _load(log_path)
+    start_ns, end_ns = replay_window(log, from_s=from_s, to_s=end_s)
+    request = ReplayRequest(
+        start_ns, end_ns, speed, rrd=rrd, connect=connect, interface=interface,
+        channel=channel, bitrate=bitrate,
+    )  # fmt: skip
+    REPLAY_TARGETS[target](log, request)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``view`` and ``replay`` to the ``trial`` app."""
+    app.command("view")(view)
+    app.command("replay")(replay)
