@@ -1,0 +1,520 @@
+"""Frames → trial blocks: the recorder's side of the rig protocol.
+
+:class:`RigDecoder` is fed every frame the bus gave (in arrival order, with the bus's
+timestamps) and hands out :class:`~trials.source.Block` objects: decoded state, nozzle
+changes and events, plus every raw frame. Nothing is fatal: frames it cannot use are
+counted (:class:`BusCounters`) and reported as ``/sprayer/events`` of kind ``bus``, at
+most one event per category a second so that a flood cannot swamp the log.
+
+Ticks: part A carries the tick modulo 2**16, part B modulo 2**8. The decoder unwraps them
+forward, using the arrival times to count whole wraps across long silences, and anchors
+the absolute value on the ``RigStatus`` heartbeat (once a second). Rows are held back
+until the first heartbeat (at most ``hold_s``) so that a recorder that joins a running
+rig still logs the rig's own tick numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Final
+
+import numpy as np
+
+from recorder.can.codec import (
+    CONFIG_PARAMS,
+    CONTROLLER_KINDS,
+    TEXT_CHUNK_BYTES,
+    RigCodec,
+)
+from trials.contract import NOZZLE_DTYPE, STATE_DTYPE
+from trials.source import Block, CanFrame, TrialEvent
+
+__all__ = ["CAN_ERR_BUSOFF", "BusCounters", "RigDecoder"]
+
+#: Linux/python-can error-frame class bit for bus-off (linux/can/error.h).
+CAN_ERR_BUSOFF: Final = 0x40
+_ERR_CLASSES: Final = (
+    (0x01, "tx-timeout"),
+    (0x02, "lost-arbitration"),
+    (0x04, "controller"),
+    (0x08, "protocol"),
+    (0x10, "transceiver"),
+    (0x20, "no-ack"),
+    (0x40, "bus-off"),
+    (0x80, "bus-error"),
+    (0x100, "restarted"),
+)
+_NAN: Final = math.nan
+_FIELDS: Final = (
+    "pressure_bar",
+    "setpoint_bar",
+    "voltage_v",
+    "angle_est_deg",
+    "angle_meas_deg",
+    "sliding_deg",
+)
+
+
+_LIST: Final = "list[str]"
+
+
+@dataclass
+class BusCounters:
+    """What the decoder counted; every field is a count since the start."""
+
+    frames: int = 0
+    rig_frames: int = 0
+    unknown_frames: int = 0
+    unknown_ids: int = 0
+    error_frames: int = 0
+    remote_frames: int = 0
+    malformed_frames: int = 0
+    ticks: int = 0
+    lost_ticks: int = 0
+    partial_ticks: int = 0
+    duplicate_ticks: int = 0
+    tick_jumps: int = 0
+    saturated_values: int = 0
+    events: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: int(getattr(self, f.name)) for f in fields(self) if f.type != _LIST}
+
+    def summary(self) -> str:
+        return " ".join(f"{k}={v}" for k, v in self.as_dict().items())
+
+    #: Up to 32 of the unknown ids seen, as ``0x1A3`` (``x`` suffix: extended), sorted.
+    unknown_id_list: list[str] = field(default_factory=list)
+
+
+def describe_error(arbitration_id: int) -> str:
+    """Names of the error classes set in an error frame's id (python-can/SocketCAN)."""
+    names = [name for bit, name in _ERR_CLASSES if arbitration_id & bit]
+    return ",".join(names) if names else f"0x{arbitration_id:X}"
+
+
+@dataclass
+class _Pending:
+    """Notes waiting for their once-a-second ``bus`` event."""
+
+    first_seen: set[str] = field(default_factory=set)
+    counts: dict[str, int] = field(default_factory=dict)
+    last_detail: dict[str, str] = field(default_factory=dict)
+    last_emit_ns: dict[str, int] = field(default_factory=dict)
+
+
+class SampleClock:
+    """Sample instants from arrival times: ``t = tick·P + offset``.
+
+    The rig samples on its own clock at a fixed period P; frames reach the host after a
+    varying latency (bus arbitration, adapter USB frames, host scheduling), sometimes in
+    bursts. Stamping rows with arrival times would turn that jitter into irregular steps
+    (and, to an analysis, into gaps). The offset is the least ``arrival − tick·P`` seen
+    (the least transport latency): it drops at once when a frame comes in faster, and
+    rises to the least value of the last second when that is higher (the rig's and the
+    host's clocks drift apart by up to ~100 ppm); a jump of more than a second (rig
+    restart, rate change) resets it. Steps are exactly P except where the offset moves,
+    and never less than half a period per tick.
+    """
+
+    def __init__(self, *, window_ticks: int = 1000) -> None:
+        self.window_ticks = window_ticks
+        self.offset_ns: int | None = None
+        self._tick: int | None = None
+        self._time_ns: int | None = None
+        self._win_min: int | None = None
+        self._win_start = 0
+
+    def stamp(self, ticks: list[int], arrivals_ns: list[int], period_ns: int) -> list[int]:
+        n = len(ticks)
+        env = [0] * n
+        off, prev = self.offset_ns, self._tick
+        win_min, win_start = self._win_min, self._win_start
+        for i in range(n):
+            tick = ticks[i]
+            lat = arrivals_ns[i] - tick * period_ns
+            if off is None or prev is None or tick <= prev or abs(lat - off) > 1_000_000_000:
+                off, win_min, win_start = lat, lat, tick
+            else:
+                off = min(off, lat)
+                win_min = lat if win_min is None else min(win_min, lat)
+                if tick - win_start >= self.window_ticks:
+                    off = max(off, win_min)  # the latency floor rose: clock drift
+                    win_min, win_start = None, tick
+            env[i] = off
+            prev = tick
+        for i in range(n - 2, -1, -1):  # a drop later in the block bounds the rows before
+            if ticks[i + 1] > ticks[i]:
+                env[i] = min(env[i], env[i + 1])
+        times = [t * period_ns + e for t, e in zip(ticks, env, strict=True)]
+        last, last_tick = self._time_ns, self._tick
+        for i in range(n):
+            if last is not None and last_tick is not None and ticks[i] > last_tick:
+                times[i] = max(times[i], last + (ticks[i] - last_tick) * period_ns // 2)
+            last, last_tick = times[i], ticks[i]
+        self.offset_ns, self._tick, self._time_ns = off, prev, last
+        self._win_min, self._win_start = win_min, win_start
+        return times
+
+
+class RigDecoder:
+    """Stateful decoder of one recording. Feed frames in arrival order, take blocks."""
+
+    def __init__(
+        self,
+        codec: RigCodec,
+        *,
+        default_rate_hz: float = 1000.0,
+        hold_s: float = 1.5,
+        note_interval_s: float = 1.0,
+    ) -> None:
+        self.codec = codec
+        self.counters = BusCounters()
+        self.rate_hz = default_rate_hz
+        self.hold_ns = int(hold_s * 1e9)
+        self.note_ns = int(note_interval_s * 1e9)
+        self.controller: str | None = None
+        self.params: dict[str, float] = {}
+        self.dbc_version: int | None = None
+        self.bus_off = False
+        self.rig_stopped = False
+        self._ids = codec.ids
+        self._a, self._b = self._ids["ControllerStateA"], self._ids["ControllerStateB"]
+        self._len = {name: codec.length(name) for name in codec.ids}
+        self._extended = {codec.ids[n]: codec.extended(n) for n in codec.ids}
+        self._sig = codec.state
+        self._unknown: set[tuple[int, bool]] = set()
+        # rows as [tick, time_ns, then the six fields]: ints stay Python ints (exact ns)
+        self._rows: list[list[float]] = []
+        self._open: list[float] | None = None  # row with part A, waiting for part B
+        self._prev_taken: int | None = None
+        self._last_tick: int | None = None
+        self._last_time_ns = 0
+        self._synced = False
+        self._first_row_ns: int | None = None
+        self._nozzles: list[tuple[int, int, int]] = []
+        self._last_nozzles: tuple[int, int] | None = None
+        self._events: list[TrialEvent] = []
+        self._event_ticks: list[tuple[int, int]] = []  # (index in _events, rig tick)
+        self.clock = SampleClock()
+        self._frames: list[CanFrame] = []
+        self._text: dict[str, object] | None = None
+        self._pending = _Pending()
+
+    # -- notes ---------------------------------------------------------------------------
+    def note(self, time_ns: int, category: str, detail: str) -> None:
+        """Count a ``bus`` finding; the first of a category is logged at once, the rest
+        once a second as a count."""
+        p = self._pending
+        if category not in p.first_seen:
+            p.first_seen.add(category)
+            p.last_emit_ns[category] = time_ns
+            self._events.append(TrialEvent(time_ns, "bus", f"{category}: {detail}"))
+            return
+        p.counts[category] = p.counts.get(category, 0) + 1
+        p.last_detail[category] = detail
+
+    def _flush_notes(self, now_ns: int, *, force: bool = False) -> None:
+        p = self._pending
+        for category in list(p.counts):
+            if force or now_ns - p.last_emit_ns.get(category, 0) >= self.note_ns:
+                n = p.counts.pop(category)
+                last = p.last_detail.pop(category)
+                p.last_emit_ns[category] = now_ns
+                self._events.append(
+                    TrialEvent(now_ns, "bus", f"{category}: {n} more (last: {last})")
+                )
+
+    # -- frames --------------------------------------------------------------------------
+    def feed(self, frame: CanFrame) -> None:
+        c = self.counters
+        c.frames += 1
+        self._frames.append(frame)
+        t = frame.time_ns
+        if frame.is_error_frame:
+            c.error_frames += 1
+            what = describe_error(frame.arbitration_id)
+            if frame.arbitration_id & CAN_ERR_BUSOFF:
+                self.bus_off = True
+            self.note(t, "error frame", what)
+            return
+        name = self.codec.by_id.get(frame.arbitration_id)
+        if name is None or self._extended[frame.arbitration_id] != frame.is_extended_id:
+            c.unknown_frames += 1
+            key = (frame.arbitration_id, frame.is_extended_id)
+            if key not in self._unknown:
+                self._unknown.add(key)
+                c.unknown_ids += 1
+                if len(c.unknown_id_list) < 32:
+                    c.unknown_id_list.append(
+                        f"0x{frame.arbitration_id:X}{'x' if frame.is_extended_id else ''}"
+                    )
+            self.note(t, "unknown id", f"0x{frame.arbitration_id:X}")
+            return
+        if frame.is_remote_frame:
+            c.remote_frames += 1
+            self.note(t, "remote frame", f"{name} (0x{frame.arbitration_id:X})")
+            return
+        if len(frame.data) != self._len[name]:
+            c.malformed_frames += 1
+            self.note(
+                t,
+                "malformed frame",
+                f"{name} with {len(frame.data)} bytes, expected {self._len[name]}",
+            )
+            return
+        c.rig_frames += 1
+        raw = self.codec.decode(name, frame.data)
+        if frame.arbitration_id == self._a:
+            self._on_a(t, raw)
+        elif frame.arbitration_id == self._b:
+            self._on_b(t, raw)
+        elif name == "RigStatus":
+            self._on_status(t, raw)
+        elif name == "RigConfig":
+            self._on_config(t, raw)
+        elif name == "NozzleState":
+            self._on_nozzles(t, raw)
+        elif name == "EventHeader":
+            self._on_event_header(t, raw)
+        elif name == "EventText":
+            self._on_event_text(t, raw)
+
+    def _phys(self, field_name: str, raw: int) -> float:
+        sig = self._sig[field_name]
+        if raw == sig.raw_min or raw == sig.raw_max:
+            self.counters.saturated_values += 1
+        return sig.to_physical(int(raw))
+
+    def _unwrap(self, t: int, low: int, modulus: int) -> int:
+        """The tick ≡ ``low`` (mod ``modulus``) nearest to the one expected at time ``t``."""
+        if self._last_tick is None:
+            return low
+        elapsed = max(1, round((t - self._last_time_ns) * 1e-9 * self.rate_hz))
+        expected = self._last_tick + elapsed
+        tick = expected - ((expected - low) % modulus)
+        if expected - tick > modulus // 2:
+            tick += modulus
+        while tick <= self._last_tick:
+            tick += modulus
+        return tick
+
+    def _on_a(self, t: int, raw: Mapping[str, int]) -> None:
+        if self._open is not None:  # part B of the previous tick never came
+            self._finish(self._open, partial=True)
+        low = int(raw["TickLow16"])
+        if self._last_tick is not None and (low - self._last_tick) % 65536 == 0:
+            self.counters.duplicate_ticks += 1
+            self.note(t, "duplicate tick", str(self._last_tick))
+            self._open = None
+            return
+        tick = self._unwrap(t, low, 65536)
+        self._open = [
+            tick,
+            t,
+            self._phys("pressure_bar", raw["Pressure"]),
+            self._phys("setpoint_bar", raw["Setpoint"]),
+            self._phys("voltage_v", raw["Voltage"]),
+            _NAN,
+            _NAN,
+            _NAN,
+        ]
+        self._last_tick, self._last_time_ns = tick, t
+
+    def _on_b(self, t: int, raw: Mapping[str, int]) -> None:
+        low = int(raw["TickLow8"])
+        row = self._open
+        if row is None or int(row[0]) % 256 != low:
+            if row is not None:
+                self._finish(row, partial=True)
+                self._open = None
+            if self._last_tick is not None and (low - self._last_tick) % 256 == 0:
+                # part B of a tick whose part A was already finished without it: late B
+                self.counters.duplicate_ticks += 1
+                self.note(t, "duplicate tick", f"part B of {self._last_tick}")
+                return
+            tick = self._unwrap(t, low, 256)
+            row = [tick, t, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN]
+            self._last_tick, self._last_time_ns = tick, t
+            partial = True
+        else:
+            partial = False
+        row[5] = self._phys("angle_est_deg", raw["AngleEst"])
+        row[6] = self._phys("angle_meas_deg", raw["AngleMeas"])
+        row[7] = self._phys("sliding_deg", raw["Sliding"])
+        self._open = None
+        self._finish(row, partial=partial)
+
+    def _finish(self, row: list[float], *, partial: bool) -> None:
+        c = self.counters
+        tick = int(row[0])
+        if partial:
+            c.partial_ticks += 1
+            self.note(int(row[1]), "partial tick", f"tick {tick} lacks part A or B")
+        prev = int(self._rows[-1][0]) if self._rows else self._prev_taken
+        if prev is not None and tick > prev + 1:
+            c.lost_ticks += tick - prev - 1
+            self.note(int(row[1]), "lost ticks", f"{tick - prev - 1} after tick {prev}")
+        c.ticks += 1
+        if self._first_row_ns is None:
+            self._first_row_ns = int(row[1])
+        self._rows.append(row)
+
+    def _on_status(self, t: int, raw: Mapping[str, int]) -> None:
+        rate = float(raw["SampleRate"]) * 0.1
+        if rate > 0:
+            self.rate_hz = rate
+        self.dbc_version = int(raw["DbcVersion"])
+        code = int(raw["ControllerKind"])
+        self.controller = CONTROLLER_KINDS[code] if code < len(CONTROLLER_KINDS) else "unknown"
+        abs_tick = int(raw["Tick"])
+        if self._last_tick is None:
+            self._synced = True
+            self._last_tick, self._last_time_ns = abs_tick - 1, t
+            return
+        # The heartbeat of tick H comes just before part A of tick H: predict H from the
+        # last tick and the time since (lost ticks included).
+        elapsed = max(1, round((t - self._last_time_ns) * 1e-9 * self.rate_hz))
+        predicted = self._last_tick + elapsed
+        if not self._synced:
+            self._synced = True
+            shift = 65536 * round((abs_tick - predicted) / 65536)
+            if shift:
+                self._shift_ticks(shift)
+            return
+        if abs(abs_tick - predicted) > max(1000.0, self.rate_hz):
+            self.counters.tick_jumps += 1
+            self.note(t, "tick jump", f"heartbeat says {abs_tick}, expected {predicted}")
+            self._last_tick, self._last_time_ns = abs_tick - 1, t
+
+    def _shift_ticks(self, shift: int) -> None:
+        for row in self._rows:
+            row[0] += shift
+        if self._open is not None:
+            self._open[0] += shift
+        if self._last_tick is not None:
+            self._last_tick += shift
+
+    def _on_config(self, t: int, raw: Mapping[str, float]) -> None:
+        pid = int(raw["ParamId"])
+        if pid < len(CONFIG_PARAMS):
+            key, sig = CONFIG_PARAMS[pid]
+            if sig in raw:
+                self.params[key] = float(raw[sig])
+
+    def _on_nozzles(self, t: int, raw: Mapping[str, int]) -> None:
+        state = (int(raw["OpenMask"]), int(raw["Sections"]))
+        if state != self._last_nozzles:
+            self._last_nozzles = state
+            self._nozzles.append((t, *state))
+
+    def _on_event_header(self, t: int, raw: Mapping[str, int]) -> None:
+        if self._text is not None:
+            self._drop_text(t, "a new event began before the text of the last one ended")
+        length = int(raw["TextLength"])
+        self._text = {
+            "seq": int(raw["EventSeq"]),
+            "time_ns": t,
+            "length": length,
+            "tick": int(raw["EventTick"]),
+            "chunks": {},
+        }
+        if length == 0:
+            self._emit_text()
+
+    def _on_event_text(self, t: int, raw: Mapping[str, int]) -> None:
+        txt = self._text
+        if txt is None or int(raw["EventSeq"]) != txt["seq"]:
+            self.counters.malformed_frames += 1
+            self.note(t, "malformed frame", "EventText without its EventHeader")
+            return
+        chunks = txt["chunks"]
+        assert isinstance(chunks, dict)
+        chunks[int(raw["ChunkIndex"])] = int(raw["TextBytes"]).to_bytes(TEXT_CHUNK_BYTES, "little")
+        length = txt["length"]
+        assert isinstance(length, int)
+        if len(chunks) * TEXT_CHUNK_BYTES >= length:
+            self._emit_text()
+
+    def _drop_text(self, t: int, why: str) -> None:
+        self.counters.malformed_frames += 1
+        self.note(t, "malformed event", why)
+        self._text = None
+
+    def _emit_text(self) -> None:
+        txt = self._text
+        assert txt is not None
+        self._text = None
+        chunks = txt["chunks"]
+        length, time_ns = txt["length"], txt["time_ns"]
+        assert isinstance(chunks, dict) and isinstance(length, int) and isinstance(time_ns, int)
+        n = -(-length // TEXT_CHUNK_BYTES)
+        if sorted(chunks) != list(range(n)):
+            self._drop_text(time_ns, "text chunks missing or out of range")
+            return
+        data = b"".join(chunks[i] for i in range(n))[:length]
+        kind, sep, detail = data.decode("utf-8", errors="replace").partition("\n")
+        if not sep or not kind:
+            self.counters.malformed_frames += 1
+            self.note(time_ns, "malformed event", "text is not kind LF detail")
+        self.counters.events += 1
+        tick = txt["tick"]
+        assert isinstance(tick, int)
+        self._event_ticks.append((len(self._events), tick))
+        self._events.append(TrialEvent(time_ns, kind or "other", detail))
+        if kind == "stop":
+            self.rig_stopped = True
+
+    # -- blocks --------------------------------------------------------------------------
+    def take_block(self, now_ns: int, *, final: bool = False) -> Block:
+        """Everything decoded since the last call. ``final`` also closes open state."""
+        if final and self._open is not None:
+            self._finish(self._open, partial=True)
+            self._open = None
+        hold = (
+            not final
+            and not self._synced
+            and self._first_row_ns is not None
+            and now_ns - self._first_row_ns < self.hold_ns
+        )
+        if not self._synced and self._first_row_ns is not None and (final or not hold):
+            self._synced = True
+            self.note(
+                now_ns,
+                "no heartbeat",
+                "no RigStatus frame: ticks unwrapped from the first 16-bit counter",
+            )
+        self._flush_notes(now_ns, force=final)
+        block = Block(frames=self._frames, events=self._events)
+        event_ticks = self._event_ticks
+        self._frames, self._events, self._event_ticks = [], [], []
+        period_ns = round(1e9 / self.rate_hz)
+        stamped: dict[int, int] = {}
+        if not hold and self._rows:
+            rows = self._rows
+            ticks = [int(r[0]) for r in rows]
+            times = self.clock.stamp(ticks, [int(r[1]) for r in rows], period_ns)
+            stamped = dict(zip(ticks, times, strict=True))
+            state = np.zeros(len(rows), dtype=STATE_DTYPE)
+            state["tick"] = np.array(ticks, dtype=np.int64).astype(np.uint64)
+            state["time_ns"] = np.array(times, dtype=np.int64)
+            values = np.array([r[2:] for r in rows], dtype=np.float64)
+            for i, name in enumerate(_FIELDS):
+                state[name] = values[:, i]
+            self._prev_taken = int(rows[-1][0])
+            self._rows = []
+            block.state = state
+        if self._nozzles:
+            block.nozzles = np.array(self._nozzles, dtype=NOZZLE_DTYPE)
+            self._nozzles = []
+        # A rig event carries its tick: stamp it like that tick's state row, unless the
+        # tick is not in the same numbering (more than a second from its arrival).
+        offset = self.clock.offset_ns
+        for index, tick in event_ticks:
+            ev = block.events[index]
+            t = stamped.get(tick, tick * period_ns + offset if offset is not None else None)
+            if t is not None and abs(t - ev.time_ns) < 1_000_000_000:
+                block.events[index] = ev._replace(time_ns=t)
+        return block

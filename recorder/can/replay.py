@@ -1,0 +1,94 @@
+"""Recorded frames back onto a bus, with their original timing.
+
+Frame k is due at ``t0 + (time_ns[k] − time_ns[0]) / speed`` on a monotonic clock. The
+replayer sleeps until shortly before that and spins the rest (``spin_s``), because a
+plain ``sleep`` oversleeps by 50–100 µs on Linux and more under load. Error frames are
+what a controller *reports*, not something one can transmit: they are skipped and counted.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from recorder.can._bus import open_bus
+from recorder.can.emulator import send_frame
+from trials.errors import BusError
+from trials.source import CanFrame
+
+__all__ = ["ReplaySummary", "replay_frames", "replay_onto"]
+
+
+@dataclass(frozen=True)
+class ReplaySummary:
+    """What a replay did."""
+
+    frames_sent: int
+    error_frames_skipped: int
+    duration_s: float
+    #: The latest any frame went out after its due time.
+    max_late_s: float
+
+
+def replay_onto(
+    bus: can.BusABC,
+    frames: Iterable[CanFrame],
+    *,
+    speed: float = 1.0,
+    spin_s: float = 0.0003,
+) -> ReplaySummary:
+    """Send ``frames`` (in the order given) onto an open ``bus`` at their recorded times."""
+    if not speed > 0:
+        raise BusError(f"speed must be > 0, got {speed!r}")
+    sent = skipped = 0
+    max_late_s = 0.0
+    t0_wall: float | None = None
+    t0_ns = 0
+    started = time.monotonic()
+    for frame in frames:
+        if frame.is_error_frame:
+            skipped += 1
+            continue
+        if t0_wall is None:
+            t0_wall, t0_ns = time.monotonic(), frame.time_ns
+        due = t0_wall + (frame.time_ns - t0_ns) * 1e-9 / speed
+        now = time.monotonic()
+        if due - now > spin_s:
+            time.sleep(due - now - spin_s)
+        while (now := time.monotonic()) < due:
+            pass
+        max_late_s = max(max_late_s, now - due)
+        send_frame(bus, frame)
+        sent += 1
+    return ReplaySummary(
+        frames_sent=sent,
+        error_frames_skipped=skipped,
+        duration_s=time.monotonic() - started,
+        max_late_s=max_late_s,
+    )
+
+
+def replay_frames(
+    frames: Iterable[CanFrame],
+    *,
+    interface: str,
+    channel: str,
+    bitrate: int = 500_000,
+    speed: float = 1.0,
+    bus_options: Mapping[str, Any] | None = None,
+) -> ReplaySummary:
+    """Open the bus, put ``frames`` on it with their original timing, close it.
+
+    ``frames`` are :class:`~trials.source.CanFrame` in log order (``/can/frames``);
+    ``bus_options`` go to python-can. Raises :class:`BusError` if the bus cannot be
+    opened or refuses frames.
+    """
+    bus = open_bus(interface=interface, channel=channel, bitrate=bitrate, **dict(bus_options or {}))
+    try:
+        return replay_onto(bus, frames, speed=speed)
+    finally:
+        bus.shutdown()

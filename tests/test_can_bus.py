@@ -1,0 +1,414 @@
+"""The CAN path on python-can's virtual bus: emulate → record, replay, faults, CLI."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import recorder.can as rcan
+from pipeline.loader import load, load_topic
+from recorder.record import record
+from recorder.sim import SimSource
+from trials._cli_can import frames_from_series
+from trials.cli import app
+from trials.plans import Plan, load_plan
+
+FIELDS = (
+    "pressure_bar",
+    "setpoint_bar",
+    "voltage_v",
+    "angle_est_deg",
+    "angle_meas_deg",
+    "sliding_deg",
+)
+RES = {
+    "pressure_bar": 0.0005,
+    "setpoint_bar": 0.0002,
+    "voltage_v": 0.001,
+    "angle_est_deg": 0.0005,
+    "angle_meas_deg": 0.0005,
+    "sliding_deg": 0.001,
+}
+
+
+def _channel() -> str:
+    return f"test-{uuid.uuid4().hex[:8]}"
+
+
+@pytest.fixture(scope="module")
+def plan() -> Plan:
+    return load_plan(
+        "paper-fig2",
+        [
+            "duration_s=2.5",
+            "setpoint.schedule=[[0.0, 2.0], [1.0, 3.0]]",
+            "nozzles.schedule=[[0.0, 127], [1.5, 63]]",
+        ],
+    )
+
+
+@pytest.fixture(scope="module")
+def recorded(plan: Plan, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The same plan recorded twice: straight from the simulator, and emulated on a
+    virtual bus and recorded from it."""
+    d = tmp_path_factory.mktemp("can")
+    sim_path, can_path = d / "sim.mcap", d / "can.mcap"
+    record(SimSource(plan), sim_path)
+    src = rcan.open_source(interface="virtual", channel="", emulate_plan=plan)
+    summary = record(src, can_path)
+    return {"sim": sim_path, "can": can_path, "source": src, "summary": summary}
+
+
+def test_emulate_then_record_equals_the_direct_simulator_record(
+    plan: Plan, recorded: dict[str, Any]
+) -> None:
+    sim, bus = load(recorded["sim"]), load(recorded["can"])
+    assert recorded["source"].end_reason == "rig sent stop"
+    np.testing.assert_array_equal(bus.state["tick"], sim.state["tick"])  # tick for tick
+    assert len(bus.state) == plan.ticks
+    for name in FIELDS:
+        np.testing.assert_allclose(
+            bus.state[name], sim.state[name], rtol=0, atol=RES[name] / 2 + 1e-9, err_msg=name
+        )
+    assert bus.plant is None  # the bus carries no plant truth
+    assert bus.quality.gaps == () and bus.quality.backward_times == 0
+    assert bus.nozzles is not None and sim.nozzles is not None
+    np.testing.assert_array_equal(bus.nozzles["open_mask"], sim.nozzles["open_mask"])
+    rig_events = [(e.kind, e.detail) for e in bus.events if e.kind != "bus"]
+    assert rig_events == [(e.kind, e.detail) for e in sim.events]
+    # rig events carry their tick: stamped exactly like that tick's state row
+    for ev_bus, ev_sim in zip([e for e in bus.events if e.kind != "bus"], sim.events, strict=True):
+        k = int(np.searchsorted(sim.state.time_ns, ev_sim.time_ns))
+        assert ev_bus.time_ns == int(bus.state.time_ns[k])
+    # stamps are the rig's sample instants: one period apart, whatever the bus jitter
+    steps = np.diff(bus.state.time_ns.astype(np.int64))
+    assert steps.min() >= 500_000 and np.median(steps) == 1_000_000
+    for key in ("controller", "E", "a", "h_hat_s", "u_d_deg_s", "sample_rate_hz", "plan"):
+        want = sim.metadata[key]
+        got = bus.metadata[key]
+        if key in ("controller", "plan"):
+            assert got == want
+        else:
+            assert float(got) == pytest.approx(float(want), rel=1e-6)
+    assert bus.metadata["source"] == "can"
+    summary = [e.detail for e in bus.events if e.kind == "bus" and "summary" in e.detail]
+    assert len(summary) == 1 and "lost_ticks=0" in summary[0] and "malformed_frames=0" in summary[0]
+    frames = load_topic(recorded["can"], "/can/frames")
+    assert len(frames) == recorded["source"].counters["frames"] > 2 * plan.ticks
+
+
+def test_replay_of_a_recording_records_the_same_frames_with_their_timing(
+    recorded: dict[str, Any], tmp_path: Path
+) -> None:
+    original = list(frames_from_series(load_topic(recorded["can"], "/can/frames")))
+    channel = _channel()
+    src = rcan.open_source(interface="virtual", channel=channel, announce_timeout_s=0.01)
+    result: dict[str, Any] = {}
+
+    def play() -> None:
+        result["summary"] = rcan.replay_frames(original, interface="virtual", channel=channel)
+
+    # Both ends share one interpreter here; the GIL's 5 ms switch interval, not the
+    # replayer, would set the timing (across processes, it does not arise).
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(0.0002)
+    try:
+        player = threading.Thread(target=play)
+        player.start()
+        record(src, tmp_path / "again.mcap")
+        player.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert src.end_reason == "rig sent stop"
+    again = list(frames_from_series(load_topic(tmp_path / "again.mcap", "/can/frames")))
+    assert result["summary"].frames_sent == len(original) == len(again)
+
+    def key(f: Any) -> tuple[Any, ...]:
+        return (f.arbitration_id, f.is_extended_id, f.is_remote_frame, f.dlc, f.data)
+
+    assert [key(f) for f in again] == [key(f) for f in original]  # same frames, same order
+    # Timing, up to the constant latency between the two recordings (reference: the
+    # least-late frame, so every error is lateness >= 0). Replayer and recorder share
+    # one interpreter and a busy 2-core machine here: the bulk is on time, the tail is
+    # the replayer being scheduled late, which it measures and reports (max_late_s).
+    err = np.array([f.time_ns for f in again]) - np.array([f.time_ns for f in original])
+    err_ms = (err - err.min()) / 1e6
+    median, within_1ms = float(np.median(err_ms)), float(np.mean(err_ms <= 1.0))
+    assert median < 0.25 and within_1ms >= 0.9, f"median {median:.3f} ms, {within_1ms:.1%}"
+    late_ms = result["summary"].max_late_s * 1e3
+    assert err_ms.max() <= late_ms + 1.0, f"worst {err_ms.max():.3f} ms, late {late_ms:.3f} ms"
+    assert (
+        load(tmp_path / "again.mcap").state["tick"].tolist()
+        == load(recorded["can"]).state["tick"].tolist()
+    )
+
+
+def _junk_sender(channel: str, stop: threading.Event) -> None:
+    bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        time.sleep(0.3)
+        for i in range(5):
+            bus.send(can.Message(arbitration_id=0x555 + i, data=b"\x01\x02", is_extended_id=False))
+            bus.send(
+                can.Message(arbitration_id=0x100, data=b"\x01\x02\x03", is_extended_id=False)
+            )  # state A with 3 bytes
+            bus.send(
+                can.Message(arbitration_id=0x101, is_remote_frame=True, dlc=8, is_extended_id=False)
+            )
+            bus.send(
+                can.Message(
+                    arbitration_id=0x04,
+                    is_error_frame=True,
+                    dlc=8,
+                    data=bytes(8),
+                    is_extended_id=False,
+                )
+            )
+            time.sleep(0.05)
+    finally:
+        bus.shutdown()
+
+
+def test_unknown_malformed_remote_and_error_frames_are_counted_not_fatal(
+    plan: Plan, tmp_path: Path
+) -> None:
+    channel = _channel()
+    short = load_plan("paper-fig2", ["duration_s=1.2"])
+    src = rcan.open_source(interface="virtual", channel=channel, emulate_plan=short)
+    stop = threading.Event()
+    junk = threading.Thread(target=_junk_sender, args=(channel, stop))
+    junk.start()
+    record(src, tmp_path / "junk.mcap")
+    junk.join()
+    c = src.counters
+    assert (c["unknown_frames"], c["unknown_ids"]) == (5, 5)
+    assert (c["malformed_frames"], c["remote_frames"], c["error_frames"]) == (5, 5, 5)
+    assert c["lost_ticks"] == 0 and c["ticks"] == short.ticks
+    log = load(tmp_path / "junk.mcap")
+    assert len(log.state) == short.ticks
+    bus_notes = [e.detail for e in log.events if e.kind == "bus"]
+    assert any(n.startswith("malformed frame: ControllerStateA with 3 bytes") for n in bus_notes)
+    assert any("unknown_id_list=0x555,0x556,0x557,0x558,0x559" in n for n in bus_notes)
+
+
+def test_silence_ends_the_recording_with_a_finished_log_and_the_reason(tmp_path: Path) -> None:
+    src = rcan.open_source(
+        interface="virtual", channel=_channel(), idle_timeout_s=0.4, announce_timeout_s=0.01
+    )
+    with pytest.raises(rcan.BusFault, match="no traffic on the bus"):
+        record(src, tmp_path / "idle.mcap")
+    faults = [e for e in load_topic(tmp_path / "idle.mcap", "/sprayer/events").columns["kind"]]
+    assert "fault" in faults and "bus" in faults
+
+
+def test_bus_off_ends_the_recording(tmp_path: Path) -> None:
+    channel = _channel()
+    short = load_plan("paper-fig2", ["duration_s=5.0"])
+    src = rcan.open_source(interface="virtual", channel=channel, emulate_plan=short)
+
+    def bus_off() -> None:
+        time.sleep(0.5)
+        with can.Bus(interface="virtual", channel=channel) as bus:
+            bus.send(
+                can.Message(
+                    arbitration_id=0x40,
+                    is_error_frame=True,
+                    dlc=8,
+                    data=bytes(8),
+                    is_extended_id=False,
+                )
+            )
+
+    th = threading.Thread(target=bus_off)
+    th.start()
+    started = time.monotonic()
+    with pytest.raises(rcan.BusFault, match="bus-off"):
+        record(src, tmp_path / "off.mcap")
+    th.join()
+    assert time.monotonic() - started < 3.0
+    log = load(tmp_path / "off.mcap")
+    assert log.quality.finished
+    assert 100 < len(log.state) < short.ticks
+    assert any(e.kind == "fault" and "bus-off" in e.detail for e in log.events)
+
+
+def test_cli_record_emulate_and_bad_input(tmp_path: Path) -> None:
+    runner = CliRunner()
+    out = tmp_path / "cli.mcap"
+    res = runner.invoke(
+        app,
+        [
+            "record",
+            "--source",
+            "can",
+            "--emulate",
+            "--plan",
+            "paper-fig2",
+            "--duration",
+            "0.5",
+            "--interface",
+            "virtual",
+            "--channel",
+            "",
+            "-o",
+            str(out),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert len(load(out).state) == 500
+    res = runner.invoke(app, ["emulate", "--interface", "nonsense", "--channel", "x"])
+    assert res.exit_code == 2 and "unknown CAN interface 'nonsense'" in res.output
+    res = runner.invoke(
+        app, ["emulate", "--interface", "virtual", "--channel", "x", "--plan", "no-such-plan"]
+    )
+    assert res.exit_code == 2 and "unknown plan" in res.output
+    res = runner.invoke(
+        app,
+        [
+            "emulate",
+            "--interface",
+            "virtual",
+            "--channel",
+            "x",
+            "--dbc",
+            str(tmp_path / "none.dbc"),
+        ],
+    )
+    assert res.exit_code == 2 and "no such DBC" in res.output
+    for line in res.output.splitlines():
+        assert "Traceback" not in line
+
+
+def test_cli_emulate_is_recorded_from_the_bus(tmp_path: Path) -> None:
+    channel = _channel()
+    src = rcan.open_source(
+        interface="virtual", channel=channel, announce_timeout_s=0.01, idle_timeout_s=10.0
+    )
+    result: dict[str, Any] = {}
+
+    def rec() -> None:
+        result["summary"] = record(src, tmp_path / "emu.mcap")
+
+    th = threading.Thread(target=rec)
+    th.start()
+    res = CliRunner().invoke(
+        app,
+        [
+            "emulate",
+            "--interface",
+            "virtual",
+            "--channel",
+            channel,
+            "--duration",
+            "0.6",
+            "--speed",
+            "2",
+        ],
+    )
+    th.join(timeout=20)
+    assert res.exit_code == 0, res.output
+    assert "sent" in res.output and "600 ticks" in res.output
+    log = load(tmp_path / "emu.mcap")
+    assert log.state["tick"].tolist() == list(range(600))
+    assert log.metadata["controller"] == "unknown"  # announced only after open returned
+    # at --speed 2 the 600 ticks took 0.3 s of bus time
+    span_s = (int(log.state.time_ns[-1]) - int(log.state.time_ns[0])) / 1e9
+    assert 0.25 < span_s < 0.45
+
+
+@pytest.mark.slow
+def test_ctrl_c_leaves_a_finished_log_with_the_bus_summary(tmp_path: Path) -> None:
+    out = tmp_path / "sigint.mcap"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "trials",
+            "record",
+            "--source",
+            "can",
+            "--emulate",
+            "--plan",
+            "paper-fig2",
+            "--duration",
+            "60",
+            "--interface",
+            "virtual",
+            "--channel",
+            "",
+            "-o",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not out.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.5)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    log = load(out)
+    assert log.quality.finished
+    assert 500 < len(log.state) < 60_000
+    assert log.quality.gaps == ()
+    summary = [e.detail for e in log.events if e.kind == "bus" and "summary" in e.detail]
+    assert len(summary) == 1 and "end='interrupted'" in summary[0]
+
+
+def test_cli_replay_to_can_puts_the_frames_back_on_the_bus(
+    recorded: dict[str, Any], tmp_path: Path
+) -> None:
+    channel = _channel()
+    src = rcan.open_source(interface="virtual", channel=channel, announce_timeout_s=0.01)
+    result: dict[str, Any] = {}
+    th = threading.Thread(target=lambda: result.update(s=record(src, tmp_path / "r.mcap")))
+    th.start()
+    res = CliRunner().invoke(
+        app,
+        [
+            "replay",
+            str(recorded["can"]),
+            "--to",
+            "can",
+            "--interface",
+            "virtual",
+            "--channel",
+            channel,
+            "--speed",
+            "4",
+        ],
+    )
+    th.join(timeout=20)
+    assert res.exit_code == 0, res.output
+    n = len(load_topic(recorded["can"], "/can/frames"))
+    assert f"replayed {n} frames" in res.output
+    assert (
+        load(tmp_path / "r.mcap").state["tick"].tolist()
+        == load(recorded["can"]).state["tick"].tolist()
+    )
+    res = CliRunner().invoke(
+        app,
+        ["replay", str(recorded["sim"]), "--to", "can", "--interface", "virtual", "--channel", "x"],
+    )
+    assert res.exit_code == 2 and "no topic /can/frames" in res.output

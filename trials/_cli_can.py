@@ -1,0 +1,186 @@
+"""``trial emulate`` and the ``can`` target of ``trial replay``.
+
+``recorder.can`` (python-can, cantools) is imported only when a command runs, so that
+``trial --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from trials._cli_common import EXIT_FAULT, handles_errors
+from trials.errors import BusError, TrialError
+from trials.plans import load_plan
+from trials.source import CanFrame
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+    from pipeline.log import Series, TrialLog
+    from trials._cli_view import ReplayRequest
+
+__all__ = ["frames_from_series", "register", "replay_log_to_can"]
+
+
+@handles_errors
+def emulate_command(
+    interface: Annotated[str, typer.Option("--interface", help="python-can interface.")],
+    channel: Annotated[str, typer.Option("--channel", help="CAN channel, e.g. can0.")],
+    plan: Annotated[
+        str, typer.Option("--plan", "-p", help="Bundled plan name or a TOML file.")
+    ] = "paper-fig2",
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="Override a plan key, e.g. --set controller.E=30 (repeat)."),
+    ] = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Trial length in s (overrides the plan).")
+    ] = None,
+    bitrate: Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")] = 500_000,
+    speed: Annotated[float, typer.Option("--speed", help="2.0 plays twice as fast.")] = 1.0,
+    dbc: Annotated[
+        Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")
+    ] = None,
+) -> None:
+    """Play the simulated rig onto a CAN bus in real time, as the rig's controller would."""
+    overrides = list(set_ or [])
+    if duration is not None:
+        overrides.append(f"duration_s={duration!r}")
+    if not (math.isfinite(speed) and speed > 0):
+        raise TrialError(f"--speed {speed}: must be a positive number.")
+    the_plan = load_plan(plan, overrides)
+    from recorder.can import BusOpenError, emulate
+
+    print(
+        f"emulating {the_plan.name} ({the_plan.duration_s:g} s) on {interface} {channel}",
+        file=sys.stderr,
+    )
+    try:
+        summary = emulate(
+            the_plan,
+            interface=interface,
+            channel=channel,
+            bitrate=bitrate,
+            speed=speed,
+            dbc=str(dbc) if dbc is not None else None,
+        )
+    except BusOpenError:
+        raise  # bad input: one line, exit 2
+    except BusError as exc:  # the bus failed while emulating
+        print(f"error: {exc}", file=sys.stderr)
+        raise typer.Exit(EXIT_FAULT) from None
+    how = ", stopped early" if summary.stopped_early else ""
+    clipped = (
+        f", {summary.clipped_values} values clamped to the DBC range"
+        if (summary.clipped_values)
+        else ""
+    )
+    typer.echo(
+        f"sent {summary.frames_sent} frames, {summary.ticks} ticks in {summary.duration_s:.2f} s "
+        f"(at most {summary.max_late_s * 1e3:.1f} ms late{clipped}{how})"
+    )
+
+
+def frames_from_series(
+    frames: Series, *, start_ns: int | None = None, end_ns: int | None = None
+) -> Iterator[CanFrame]:
+    """The ``/can/frames`` topic (as ``pipeline.loader.load_topic`` gives it) as frames,
+    in log order, within [start_ns, end_ns)."""
+    cols = frames.columns
+    t = frames.time_ns
+    for i in range(len(t)):
+        time_ns = int(t[i])
+        if start_ns is not None and time_ns < start_ns:
+            continue
+        if end_ns is not None and time_ns >= end_ns:
+            break
+        yield CanFrame(
+            time_ns=time_ns,
+            arbitration_id=int(cols["arbitration_id"][i]),
+            is_extended_id=bool(cols["is_extended_id"][i]),
+            is_error_frame=bool(cols["is_error_frame"][i]),
+            is_remote_frame=bool(cols["is_remote_frame"][i]),
+            dlc=int(cols["dlc"][i]),
+            data=bytes(cols["data"][i]),
+            channel=str(cols["channel"][i]),
+        )
+
+
+def replay_log_to_can(
+    log_path: str | Path,
+    *,
+    interface: str,
+    channel: str,
+    bitrate: int = 500_000,
+    speed: float = 1.0,
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+) -> Any:
+    """Put the log's ``/can/frames`` back on a bus with their original timing.
+
+    Returns :class:`recorder.can.ReplaySummary`. Raises ``LogFormatError`` when the log
+    has no frames (a simulator log), :class:`BusError` when the bus fails.
+    """
+    from pipeline.loader import load_topic
+    from recorder.can import replay_frames
+
+    series = load_topic(log_path, "/can/frames")
+    return replay_frames(
+        frames_from_series(series, start_ns=start_ns, end_ns=end_ns),
+        interface=interface,
+        channel=channel,
+        bitrate=bitrate,
+        speed=speed,
+    )
+
+
+def _replay_to_can(log: TrialLog, request: ReplayRequest) -> None:
+    interface = getattr(request, "interface", None)
+    channel = getattr(request, "channel", None)
+    if not interface or not channel:
+        raise BusError("replay --to can needs --interface and --channel (e.g. socketcan can0)")
+    bitrate = int(getattr(request, "bitrate", 500_000))
+    # The window comes from the state; without --from/--to every frame goes out (the
+    # heartbeat before the first tick, the stop event after the last).
+    times = log.state.time_ns
+    whole_start = len(times) and request.start_ns <= int(times[0])
+    whole_end = len(times) and request.end_ns > int(times[-1])
+    try:
+        summary = replay_log_to_can(
+            log.path,
+            interface=interface,
+            channel=channel,
+            bitrate=bitrate,
+            speed=request.speed,
+            start_ns=None if whole_start else request.start_ns,
+            end_ns=None if whole_end else request.end_ns,
+        )
+    except BusError as exc:
+        if type(exc).__name__ == "BusOpenError":
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        raise typer.Exit(EXIT_FAULT) from None
+    skipped = (
+        f", {summary.error_frames_skipped} error frames skipped"
+        if summary.error_frames_skipped
+        else ""
+    )
+    typer.echo(
+        f"replayed {summary.frames_sent} frames in {summary.duration_s:.2f} s "
+        f"(×{request.speed:g}, at most {summary.max_late_s * 1e3:.2f} ms late{skipped})"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``emulate``, and the ``can`` target of ``replay`` (``--to can``)."""
+    app.command("emulate")(emulate_command)
+    try:
+        from trials._cli_view import REPLAY_TARGETS
+    except ModuleNotFoundError:  # the viewer area is not installed
+        return
+    REPLAY_TARGETS["can"] = _replay_to_can
