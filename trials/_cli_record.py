@@ -265,6 +265,14 @@ def record_command(
     connect: Annotated[
         str | None, typer.Option("--connect", help="Stream live to a Rerun viewer at this URL.")
     ] = None,
+    speed: Annotated[
+        float | None,
+        typer.Option(
+            "--speed",
+            help="Pace the simulator at this multiple of real time (1 = as live); "
+            "default: as fast as it runs.",
+        ),
+    ] = None,
 ) -> None:
     """Record a trial to an MCAP log: the simulator running a plan, or a CAN bus."""
     overrides = set_ or []
@@ -274,6 +282,10 @@ def record_command(
         raise PlanError("--interface/--channel/--dbc/--emulate need --source can")
     if emulate and plan is None:
         raise PlanError("--emulate needs --plan: the plan the emulated rig runs")
+    if speed is not None and not speed > 0:
+        raise PlanError(f"--speed: must be > 0, got {speed:g}")
+    if speed is not None and source is not SourceKind.SIM:
+        raise PlanError("--speed paces the simulator: a bus runs at its own pace")
     the_plan = _plan(plan, overrides, duration, seed) if plan is not None else None
     if the_plan is None and (overrides or duration is not None or seed is not None):
         raise PlanError("--set/--duration/--seed change a plan: give --plan too")
@@ -283,6 +295,10 @@ def record_command(
         source, the_plan, interface=interface, channel=channel, bitrate=bitrate, dbc=dbc,
         emulate=emulate,
     )  # fmt: skip
+    if speed is not None:
+        from recorder.pace import PacedSource
+
+        src = PacedSource(src, speed=speed)
     sinks = _live_sinks(src, view=view, connect=connect)
     if output is None:
         out.parent.mkdir(parents=True, exist_ok=True)
