@@ -1,0 +1,176 @@
+"""Run every analysis stage on a loaded log and gather the results into a :class:`Report`.
+
+Data flow, in two waves: steps, pump harmonics and delay first; then settling (steps,
+notching the pump lines found), limit cycle (steps, pump lines), chattering (pump lines
+excluded) and the design check (metadata, with the delay the log shows). A stage that
+raises does not kill the report: its error becomes a failed check (``stage NAME``) and
+the stages that need its result say so. ``raise_errors=True`` re-raises instead (tests
+use it, so that a bug in a stage shows).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import trials
+from pipeline.log import TrialLog
+from pipeline.report import Report, jsonable, log_summary
+
+# Stages are called through their modules (not bound names), so that a test can make one
+# fail by replacing the module's function.
+from pipeline.stages import chattering, delay, design, harmonics, limit_cycle, settling, steps
+from pipeline.stages.chattering import ChatteringParams
+from pipeline.stages.delay import DelayParams
+from pipeline.stages.design import DesignParams
+from pipeline.stages.harmonics import HarmonicsParams
+from pipeline.stages.limit_cycle import LimitCycleParams
+from pipeline.stages.settling import SettlingParams
+from pipeline.stages.steps import StepParams
+
+__all__ = ["STAGE_ORDER", "AnalysisParams", "analyse", "analyse_file"]
+
+#: Stage names in the order they run.
+STAGE_ORDER = ("steps", "pump", "delay", "settling", "limit_cycle", "chattering", "design")
+
+
+@dataclass(frozen=True)
+class AnalysisParams:
+    """The parameters of every stage (each stage's own frozen dataclass, defaults)."""
+
+    steps: StepParams = field(default_factory=StepParams)
+    harmonics: HarmonicsParams = field(default_factory=HarmonicsParams)
+    settling: SettlingParams = field(default_factory=SettlingParams)
+    delay: DelayParams = field(default_factory=DelayParams)
+    chattering: ChatteringParams = field(default_factory=ChatteringParams)
+    limit_cycle: LimitCycleParams = field(default_factory=LimitCycleParams)
+    design: DesignParams = field(default_factory=DesignParams)
+
+
+def analyse(
+    log: TrialLog,
+    *,
+    params: AnalysisParams | None = None,
+    raise_errors: bool = False,
+    file_size_bytes: int | None = None,
+    workers: int | None = None,
+) -> Report:
+    """Analyse ``log`` with every stage; see the module docstring for the flow.
+
+    Stages that do not need each other run side by side on ``workers`` threads (default
+    min(2, cores)); they are pure functions, and their numpy/scipy work releases the GIL.
+    ``workers=1`` runs them one after the other. The results do not depend on it.
+    """
+    p = params or AnalysisParams()
+    results: dict[str, Any] = {}
+    errors: dict[str, str] = {}
+    timings: dict[str, float] = {}
+
+    def lines() -> tuple[float, ...]:
+        pump = results.get("pump")
+        return tuple(pump.line_frequencies_hz()) if pump is not None else ()
+
+    def delay_s() -> float | None:
+        found = results.get("delay")
+        return None if found is None else found.loop_delay_s
+
+    # (name, stages it cannot run without, call); each wave needs only earlier waves.
+    waves: tuple[tuple[tuple[str, tuple[str, ...], Callable[[], Any]], ...], ...] = (
+        (
+            ("steps", (), lambda: steps.find_steps(log, params=p.steps)),
+            ("pump", (), lambda: harmonics.pump_harmonics(log, params=p.harmonics)),
+            ("delay", (), lambda: delay.estimate_delay(log, params=p.delay)),
+        ),
+        (
+            (
+                "settling",
+                ("steps",),
+                lambda: settling.settle_all(
+                    log, results["steps"], ripple_hz=lines(), params=p.settling
+                ),
+            ),
+            (
+                "limit_cycle",
+                ("steps",),
+                lambda: limit_cycle.limit_cycle(
+                    log, results["steps"], pump=results.get("pump"), params=p.limit_cycle
+                ),
+            ),
+            (
+                "chattering",
+                (),
+                lambda: chattering.chattering(log, pump=results.get("pump"), params=p.chattering),
+            ),
+            (
+                "design",
+                (),
+                lambda: design.design_check(
+                    log.metadata, measured_delay_s=delay_s(), params=p.design
+                ),
+            ),
+        ),
+    )
+
+    def timed(fn: Callable[[], Any]) -> tuple[Any, BaseException | None, float]:
+        t0 = time.perf_counter()
+        try:
+            return fn(), None, time.perf_counter() - t0
+        except Exception as exc:
+            return None, exc, time.perf_counter() - t0
+
+    n_workers = max(1, workers if workers is not None else min(2, os.cpu_count() or 1))
+    with ThreadPoolExecutor(max_workers=n_workers) as pool:
+        for wave in waves:
+            runnable = []
+            for name, needs, fn in wave:
+                missing = [n for n in needs if n not in results]
+                if missing:
+                    errors[name] = f"not run: needs {', '.join(missing)}, which failed"
+                else:
+                    runnable.append((name, fn))
+            done = list(pool.map(lambda task: timed(task[1]), runnable))
+            for (name, _fn), (value, exc, seconds) in zip(runnable, done, strict=True):
+                timings[name] = seconds
+                if exc is None:
+                    results[name] = value
+                elif raise_errors:
+                    raise exc
+                else:
+                    errors[name] = f"{type(exc).__name__}: {exc}"
+    timings = {k: timings[k] for k in STAGE_ORDER if k in timings}
+    analysis = {
+        "software_version": trials.__version__,
+        "stage_seconds": timings,
+        "params": {f.name: _params_dict(getattr(p, f.name)) for f in dataclasses.fields(p)},
+    }
+    return Report(
+        log=log_summary(log, file_size_bytes=file_size_bytes),
+        metadata=dict(log.metadata),
+        results=results,
+        errors=errors,
+        analysis=analysis,
+    )
+
+
+def _params_dict(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return jsonable({f.name: getattr(value, f.name) for f in dataclasses.fields(value)})
+    return None
+
+
+def analyse_file(path: str | os.PathLike[str], **kwargs: Any) -> tuple[TrialLog, Report]:
+    """Load ``path`` and analyse it (``kwargs`` go to :func:`analyse`)."""
+    from pipeline.loader import load
+
+    t0 = time.perf_counter()
+    log = load(Path(path))
+    load_s = time.perf_counter() - t0
+    report = analyse(log, file_size_bytes=Path(path).stat().st_size, **kwargs)
+    analysis = {**report.analysis, "load_seconds": load_s}
+    return log, dataclasses.replace(report, analysis=analysis)

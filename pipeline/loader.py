@@ -1,0 +1,451 @@
+"""Read a trial log (MCAP, ros2msg schemas, CDR messages) into a :class:`TrialLog`.
+
+Data convention (the one of :mod:`pipeline.log`): each topic becomes a
+:class:`~pipeline.log.Series` — ``time_ns`` (int64 nanoseconds, the message's
+``log_time``, unshifted) and one 1-D numpy array per field, named as in the schema, so the
+unit is in every name (``pressure_bar``). Nested fields are dotted (``stamp.sec``); the
+contract's ``stamp`` is dropped from the columns (it equals ``time_ns``, which the data
+quality checks). ``tick`` is int64; float fields are float64 as logged.
+
+Fields are found by name in the schema embedded in the log, never by position: another
+field order, extra fields and extra topics load. Two ways to decode:
+
+* the fast path, for any schema whose fields are all fixed-size (the contract's state,
+  plant and nozzle messages): the message index gives every message's offset inside its
+  decompressed chunk, and one numpy gather per chunk decodes them all;
+* the general path, for everything else (strings, sequences: events, CAN frames), or when
+  ``fast=False``: one message at a time through the parsed schema.
+
+Both give the same arrays (``tests/test_loader.py`` proves it). An unfinished file (the
+recorder was killed, so no summary) loads up to its last complete chunk, with a warning
+in ``log.quality.warnings`` saying how much is missing; a damaged chunk (bad CRC, does
+not decompress or parse) is skipped with a warning and its ticks show as a gap. Anything
+that is not a trial log this version reads raises :class:`~trials.errors.LogFormatError`
+with one line naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import struct
+import tomllib
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import _mcapscan as mc
+from pipeline._columns import Channel, lengths
+from pipeline._ros2msg import parse_schema
+from pipeline.log import LoggedEvent, Series, TrialLog
+from pipeline.quality import assess
+from trials.contract import (
+    METADATA_NAME,
+    PLAN_ATTACHMENT_MEDIA_TYPE,
+    PLANT_FIELDS,
+    SCHEMA_VERSION,
+    STATE_FIELDS,
+    TOPIC_EVENTS,
+    TOPIC_NOZZLES,
+    TOPIC_PLANT,
+    TOPIC_STATE,
+)
+from trials.errors import LogFormatError
+
+__all__ = ["LogInfo", "TopicInfo", "inspect", "load", "load_topic"]
+
+#: Fields a topic must have for the analysis to read it (by name, any order, extras ok).
+REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {
+    TOPIC_STATE: STATE_FIELDS,
+    TOPIC_PLANT: PLANT_FIELDS,
+    TOPIC_NOZZLES: ("open_mask", "sections"),
+    TOPIC_EVENTS: ("kind", "detail"),
+}
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a log as ``trial info`` shows it."""
+
+    topic: str
+    schema_name: str
+    message_count: int
+    fields: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """What :func:`inspect` found: every topic with its count, and the loaded log."""
+
+    log: TrialLog
+    topics: tuple[TopicInfo, ...]
+    file_size_bytes: int
+    attachments: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``log`` (as in a report), topics, metadata, attachments."""
+        from pipeline.report import log_summary
+
+        return {
+            "log": log_summary(self.log, file_size_bytes=self.file_size_bytes),
+            "file_size_bytes": self.file_size_bytes,
+            "topics": [
+                {
+                    "topic": t.topic,
+                    "schema": t.schema_name,
+                    "messages": t.message_count,
+                    "fields": list(t.fields),
+                }
+                for t in self.topics
+            ],
+            "metadata": dict(self.log.metadata),
+            "attachments": list(self.attachments),
+        }
+
+
+@dataclass
+class _Read:
+    """The result of one pass: decoded channels and message counts per channel."""
+
+    scan: mc.Scan
+    decoded: dict[int, Channel]
+    counts: dict[int, int]
+
+
+def _unindexed(
+    s: mc.Scan, buf: bytes, u8: np.ndarray, indexed: Mapping[int, np.ndarray]
+) -> dict[int, np.ndarray]:
+    """Messages of a chunk its index does not list; registers schemas and channels found.
+
+    Walks only the byte ranges the indexed messages do not cover (normally just the
+    schema and channel records at the start of the first chunk), so a chunk with a full
+    index costs one vectorised length lookup, and one without an index is walked whole.
+    """
+    found: dict[int, list[int]] = {}
+    starts: Iterable[int]
+    stops: Iterable[int]
+    if indexed:
+        allo = np.sort(np.concatenate(list(indexed.values())))
+        if int(allo[-1]) + 9 > len(buf) or np.any(u8[allo] != mc.OP_MESSAGE):
+            raise mc.DamagedChunk("a message index points outside its chunk's messages")
+        ends = allo + 9 + lengths(buf, len(buf), allo)
+        starts = np.concatenate([[0], ends]).tolist()
+        stops = np.concatenate([allo, [len(buf)]]).tolist()
+    else:
+        starts, stops = [0], [len(buf)]
+    for a, b in zip(starts, stops, strict=True):
+        if b <= a:
+            continue
+        for op, pos, _length in mc.walk_records(buf, a, b):
+            if op == mc.OP_MESSAGE:
+                (cid,) = struct.unpack_from("<H", buf, pos + 9)
+                found.setdefault(cid, []).append(pos)
+            elif op == mc.OP_SCHEMA:
+                rec = mc.parse_schema_record(buf, pos + 9)
+                s.schemas.setdefault(rec.id, rec)
+            elif op == mc.OP_CHANNEL:
+                ch = mc.parse_channel_record(buf, pos + 9)
+                s.channels.setdefault(ch.id, ch)
+    return {k: np.asarray(v, dtype=np.int64) for k, v in found.items()}
+
+
+def _decompressed(s: mc.Scan, *, ahead: int = 4) -> Iterator[tuple[mc.ChunkRef, bytes | None, str]]:
+    """The chunks in file order, decompressed by a worker thread a few chunks ahead.
+
+    zstd releases the GIL, so decompression overlaps the numpy gathers of the chunk
+    before; a bounded look-ahead keeps memory at a few chunks, not the whole file.
+    A chunk that does not decompress comes back as ``None`` with the reason.
+    """
+
+    def job(c: mc.ChunkRef) -> tuple[bytes | None, str]:
+        try:
+            return mc.decompress(s, c), ""
+        except mc.DamagedChunk as exc:
+            return None, str(exc)
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending: deque[tuple[mc.ChunkRef, Future[tuple[bytes | None, str]]]] = deque()
+        it = iter(s.chunks)
+        for c in it:
+            pending.append((c, pool.submit(job, c)))
+            if len(pending) >= ahead:
+                break
+        while pending:
+            c, fut = pending.popleft()
+            nxt = next(it, None)
+            if nxt is not None:
+                pending.append((nxt, pool.submit(job, nxt)))
+            try:
+                buf, damage = fut.result()
+            except BaseException:
+                for _c, f in pending:
+                    f.cancel()
+                raise
+            yield c, buf, damage
+
+
+def _read(s: mc.Scan, topics: set[str], *, fast: bool) -> _Read:
+    capacity: dict[int, int] = {}
+    for c in s.chunks:
+        for cid, offs in c.indexed.items():
+            capacity[cid] = capacity.get(cid, 0) + len(offs)
+    decoded: dict[int, Channel] = {}
+    counts: dict[int, int] = {}
+
+    def feed(buf: Any, u8: np.ndarray, per_channel: Mapping[int, np.ndarray]) -> int:
+        covered = 0
+        for cid, offs in per_channel.items():
+            counts[cid] = counts.get(cid, 0) + len(offs)
+            ch = s.channels.get(cid)
+            if ch is None or ch.topic not in topics:
+                covered += int(lengths(buf, len(u8), offs).sum()) + 9 * len(offs)
+                continue
+            if cid not in decoded:
+                decoded[cid] = Channel(s, ch, fast=fast, capacity=capacity.get(cid, 0))
+            covered += decoded[cid].add(buf, u8, offs, cid)
+        return covered
+
+    for chunk, buf, damage in _decompressed(s):
+        if buf is None:
+            s.damaged.append((chunk, damage))
+            continue
+        try:
+            _feed_chunk(s, chunk, buf, feed)
+        except mc.DamagedChunk as exc:
+            # Corrupt data inside one chunk: skip it (its ticks become a gap), keep the rest.
+            s.damaged.append((chunk, str(exc)))
+    if s.loose:
+        mm_u8 = np.frombuffer(s.mm, dtype=np.uint8)
+        feed(s.mm, mm_u8, {k: np.asarray(v, dtype=np.int64) for k, v in s.loose.items()})
+        del mm_u8
+    return _Read(s, decoded, counts)
+
+
+def _feed_chunk(
+    s: mc.Scan,
+    chunk: mc.ChunkRef,
+    buf: bytes,
+    feed: Callable[[Any, np.ndarray, Mapping[int, np.ndarray]], int],
+) -> None:
+    u8 = np.frombuffer(buf, dtype=np.uint8)
+    if chunk.indexed and all(cid in s.channels for cid in chunk.indexed):
+        # The usual case: decode what the index lists; walk the chunk only if those
+        # messages do not account for all its bytes (schema or channel records, or
+        # messages the index misses).
+        if feed(buf, u8, chunk.indexed) != len(buf):
+            feed(buf, u8, _unindexed(s, buf, u8, chunk.indexed))
+    else:  # no index (a killed recording's last chunk), or channels defined inside
+        extra = _unindexed(s, buf, u8, chunk.indexed)
+        per: dict[int, np.ndarray] = dict(chunk.indexed)
+        for cid, offs in extra.items():
+            per[cid] = np.sort(np.concatenate([per[cid], offs])) if cid in per else offs
+        feed(buf, u8, per)
+
+
+def _series(r: _Read, topic: str) -> Series | None:
+    chans = [c for cid, c in sorted(r.decoded.items()) if c.topic == topic]
+    if not chans:
+        return None
+    parts = [c.cols.finish() for c in chans if c.cols.n]
+    if not parts:
+        parts = [{k: np.zeros(0, dtype=v) for k, v in chans[0].dtypes.items()}]
+    if len(parts) == 1:
+        cols = parts[0]
+    else:  # one topic recorded on several channels: merge in time order
+        common = set.intersection(*(set(p) for p in parts))
+        cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k in common}
+        order = np.argsort(cols["time_ns"], kind="stable")
+        cols = {k: v[order] for k, v in cols.items()}
+    time_ns = cols.pop("time_ns")
+    return Series(time_ns=time_ns, columns=cols)
+
+
+def _check_fields(path: Path, topic: str, series: Series) -> None:
+    missing = [f for f in REQUIRED_FIELDS.get(topic, ()) if f not in series]
+    if missing:
+        raise LogFormatError(
+            f"{path}: {topic} schema lacks the contract fields {', '.join(missing)}"
+        )
+
+
+def _metadata(path: Path, s: mc.Scan) -> tuple[dict[str, str], list[str]]:
+    meta = dict(s.metadata.get(METADATA_NAME, {}))
+    warnings: list[str] = []
+    if not meta:
+        warnings.append(f"no '{METADATA_NAME}' metadata record: design checks are skipped")
+        return meta, warnings
+    raw = meta.get("schema_version")
+    if raw is None:
+        warnings.append("metadata has no schema_version; read as version 1")
+        return meta, warnings
+    try:
+        version = int(raw)
+    except ValueError:
+        raise LogFormatError(f"{path}: schema_version {raw!r} is not a number") from None
+    if version > SCHEMA_VERSION:
+        msg = f"{path}: log schema {version} is newer than this reader ({SCHEMA_VERSION})"
+        raise LogFormatError(msg)
+    return meta, warnings
+
+
+def _plan(s: mc.Scan) -> str | None:
+    for _name, media, data in s.attachments:
+        if media == PLAN_ATTACHMENT_MEDIA_TYPE:
+            return data.decode("utf-8", errors="replace")
+    return None
+
+
+def _plan_duration_s(plan_text: str | None) -> float | None:
+    if plan_text is None:
+        return None
+    try:
+        value = tomllib.loads(plan_text).get("duration_s")
+    except tomllib.TOMLDecodeError:
+        return None
+    return float(value) if isinstance(value, int | float) else None
+
+
+def _to_log(r: _Read) -> TrialLog:
+    s = r.scan
+    path = s.path
+    state = _series(r, TOPIC_STATE)
+    if state is None and not s.finished and not s.chunks and not s.loose:
+        raise LogFormatError(
+            f"{path}: unfinished file with no complete chunk ({s.file_size} bytes): "
+            "the recorder stopped before its first flush, there is no data to read"
+        )
+    if state is None:
+        found = sorted({c.topic for c in s.channels.values()})
+        what = ", ".join(found) if found else "no topics at all"
+        unfinished = "" if s.finished else " (unfinished file)"
+        raise LogFormatError(f"{path}: no {TOPIC_STATE} topic{unfinished}; it has {what}")
+    _check_fields(path, TOPIC_STATE, state)
+    if len(state) == 0:
+        why = f" (every chunk damaged: {s.damaged[0][1]})" if s.damaged else ""
+        raise LogFormatError(f"{path}: {TOPIC_STATE} has no messages{why}")
+    meta, warnings = _metadata(path, s)
+    for chunk, reason in s.damaged:
+        warnings.append(
+            f"damaged chunk at byte {chunk.file_offset} (log time "
+            f"{(chunk.start_time_ns - state.time_ns[0]) * 1e-9:.3f}–"
+            f"{(chunk.end_time_ns - state.time_ns[0]) * 1e-9:.3f} s) skipped: {reason}"
+        )
+    cols = dict(state.columns)
+    bad_stamps = sum(c.stamp_mismatches for c in r.decoded.values() if c.topic == TOPIC_STATE)
+    if bad_stamps:
+        warnings.append(f"{bad_stamps} {TOPIC_STATE} messages whose stamp differs from log_time")
+    tick = cols["tick"]
+    # uint64 ticks < 2**63 reinterpret exactly as int64: a view, not a 29 MB copy per hour
+    cols["tick"] = tick.view(np.int64) if tick.dtype == np.uint64 else tick.astype(np.int64)
+    for k in STATE_FIELDS[1:]:
+        cols[k] = cols[k].astype(np.float64, copy=False)
+    state = Series(time_ns=state.time_ns, columns=cols)
+    plant = _series(r, TOPIC_PLANT)
+    if plant is not None:
+        _check_fields(path, TOPIC_PLANT, plant)
+        pcols = dict(plant.columns)
+        for k in PLANT_FIELDS:
+            pcols[k] = pcols[k].astype(np.float64, copy=False)
+        plant = Series(time_ns=plant.time_ns, columns=pcols)
+    nozzles = _series(r, TOPIC_NOZZLES)
+    if nozzles is not None:
+        _check_fields(path, TOPIC_NOZZLES, nozzles)
+    events: tuple[LoggedEvent, ...] = ()
+    ev = _series(r, TOPIC_EVENTS)
+    if ev is not None:
+        _check_fields(path, TOPIC_EVENTS, ev)
+        events = tuple(
+            LoggedEvent(int(t), str(k), str(d))
+            for t, k, d in zip(ev.time_ns.tolist(), ev["kind"], ev["detail"], strict=True)
+        )
+    plan_text = _plan(s)
+    quality = assess(
+        state,
+        plant=plant,
+        metadata=meta,
+        finished=s.finished,
+        unreadable_bytes=s.unreadable_bytes,
+        plan_duration_s=_plan_duration_s(plan_text),
+        extra_warnings=tuple(warnings),
+    )
+    return TrialLog(
+        path=str(path),
+        metadata=meta,
+        state=state,
+        plant=plant,
+        nozzles=nozzles,
+        events=events,
+        quality=quality,
+        plan_text=plan_text,
+    )
+
+
+_LOG_TOPICS = {TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS}
+
+
+def load(path: str | Path, *, fast: bool = True) -> TrialLog:
+    """Load a trial log. ``fast=False`` forces the general decoder on every topic.
+
+    Raises :class:`LogFormatError` (one line naming the file) for a file that is not
+    MCAP, is empty, has a truncated header, has no ``/sprayer/state``, whose state schema
+    lacks a contract field, or whose ``schema_version`` is newer than this reader's.
+    """
+    s = mc.scan(path)
+    try:
+        return _to_log(_read(s, _LOG_TOPICS, fast=fast))
+    finally:
+        s.close()
+
+
+def load_topic(path: str | Path, topic: str, *, fast: bool = True) -> Series:
+    """Any one topic as a :class:`Series` (fields by schema name, dotted when nested).
+
+    Strings and sequences are object arrays (``uint8[]``: ``bytes``). Raises
+    :class:`LogFormatError` when the log has no such topic.
+    """
+    s = mc.scan(path)
+    try:
+        r = _read(s, {topic}, fast=fast)
+        series = _series(r, topic)
+        if series is None:
+            found = ", ".join(sorted({c.topic for c in s.channels.values()})) or "none"
+            raise LogFormatError(f"{s.path}: no topic {topic} (topics: {found})")
+        return series
+    finally:
+        s.close()
+
+
+def inspect(path: str | Path) -> LogInfo:
+    """Every topic with its message count, plus the loaded log (for ``trial info``)."""
+    s = mc.scan(path)
+    try:
+        r = _read(s, _LOG_TOPICS, fast=True)
+        log = _to_log(r)
+        by_topic: dict[str, tuple[str, int, tuple[str, ...]]] = {}
+        for cid, ch in sorted(s.channels.items()):
+            schema = s.schemas.get(ch.schema_id)
+            name = schema.name if schema else ""
+            dec = r.decoded.get(cid)
+            fields: tuple[str, ...] = ()
+            if dec is not None:
+                fields = tuple(k for k in dec.dtypes if k != "time_ns")
+            elif schema is not None and schema.encoding == "ros2msg":
+                try:
+                    msg = parse_schema(name, schema.data.decode("utf-8", "replace"))
+                    fields = tuple(f.name for f in msg.fields if f.name != "stamp")
+                except LogFormatError:
+                    fields = ()
+            _, n0, _ = by_topic.get(ch.topic, ("", 0, ()))
+            by_topic[ch.topic] = (name, n0 + r.counts.get(cid, 0), fields)
+        topics = tuple(TopicInfo(t, n, c, f) for t, (n, c, f) in sorted(by_topic.items()))
+        return LogInfo(
+            log=log,
+            topics=topics,
+            file_size_bytes=s.file_size,
+            attachments=tuple(name for name, _m, _d in s.attachments),
+        )
+    finally:
+        s.close()

@@ -1,0 +1,229 @@
+"""The analysis report: every stage's result, the checks, JSON, a DataFrame, a table.
+
+:meth:`Report.to_dict` is the JSON document of ``trial analyse --json`` (schema in
+``docs/analysis.md``, section "The report and its JSON schema"). Times are seconds from
+the first ``/sprayer/state`` message. A metric that cannot be trusted is ``null`` with a
+``reason``; non-finite numbers never reach the JSON (they become ``null``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+import numpy as np
+
+from pipeline.log import TrialLog
+from pipeline.quality import RATE_TOLERANCE
+from pipeline.stages._check import Check, Status
+
+__all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary"]
+
+#: Bumped when a key changes meaning or disappears (adding keys does not bump it).
+REPORT_SCHEMA: Final = "trial-report/1"
+#: Result sections in report order (the stage that fills each is in pipeline.analyse).
+SECTIONS: Final = ("steps", "delay", "pump", "chattering", "limit_cycle", "design")
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy scalars, tuples, enums and non-finite floats made JSON-safe."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [jsonable(v) for v in value.tolist()]
+    if isinstance(value, enum.Enum):
+        return jsonable(value.value)
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return jsonable(dataclasses.asdict(value))
+    return value
+
+
+def log_summary(log: TrialLog, *, file_size_bytes: int | None = None) -> dict[str, Any]:
+    """The ``log`` section: duration, ticks, gaps and the data quality of ``log``."""
+    q = log.quality
+    origin = log.start_ns
+    return {
+        "path": log.path,
+        "file_size_bytes": file_size_bytes,
+        "duration_s": log.duration_s,
+        "ticks": len(log.state),
+        "start_time_ns": origin,
+        "finished": q.finished,
+        "has_plant_truth": log.plant is not None and len(log.plant) > 0,
+        "gaps": [
+            {
+                "time_s": (g.time_ns - origin) * 1e-9,
+                "duration_s": g.duration_ns * 1e-9,
+                "missing_ticks": g.missing_ticks,
+            }
+            for g in q.gaps
+        ],
+        "lost_ticks": sum(g.missing_ticks for g in q.gaps),
+        "duplicate_times": q.duplicate_times,
+        "backward_times": q.backward_times,
+        "nan_counts": dict(q.nan_counts),
+        "declared_rate_hz": q.declared_rate_hz,
+        "observed_rate_hz": q.observed_rate_hz,
+        "warnings": list(q.warnings),
+    }
+
+
+def _quality_checks(log: Mapping[str, Any]) -> list[Check]:
+    out = []
+    if log["finished"]:
+        out.append(Check("Log complete", Status.PASS, "finished file"))
+    else:
+        out.append(Check("Log complete", Status.WARN, "unfinished file: see warnings"))
+    if log["gaps"]:
+        out.append(
+            Check(
+                "No lost samples",
+                Status.WARN,
+                f"{len(log['gaps'])} gaps, {log['lost_ticks']} ticks lost",
+            )
+        )
+    else:
+        out.append(Check("No lost samples", Status.PASS, f"{log['ticks']} ticks, no gaps"))
+    odd = log["duplicate_times"] + log["backward_times"]
+    if odd:
+        detail = f"{log['duplicate_times']} duplicate, {log['backward_times']} backward times"
+        out.append(Check("Times increase", Status.WARN, detail))
+    if log["nan_counts"]:
+        listed = ", ".join(f"{k}: {v}" for k, v in sorted(log["nan_counts"].items()))
+        out.append(Check("No NaN values", Status.WARN, listed))
+    seen, declared = log["observed_rate_hz"], log["declared_rate_hz"]
+    if seen is not None and declared:
+        ok = abs(seen / declared - 1.0) <= RATE_TOLERANCE
+        out.append(
+            Check(
+                "Sample rate",
+                Status.PASS if ok else Status.WARN,
+                f"{seen:.2f} Hz seen, {declared:g} Hz declared",
+            )
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class Report:
+    """The analysis of one log.
+
+    ``results`` maps a stage name (``steps``, ``settling``, ``pump``, ``delay``,
+    ``chattering``, ``limit_cycle``, ``design``) to its result object; ``errors`` maps a
+    stage that raised, or could not run because a stage it needs raised, to one line.
+    """
+
+    log: Mapping[str, Any]
+    metadata: Mapping[str, str]
+    results: Mapping[str, Any]
+    errors: Mapping[str, str] = field(default_factory=dict)
+    analysis: Mapping[str, Any] = field(default_factory=dict)
+
+    # -- checks -----------------------------------------------------------------------
+
+    def checks(self) -> list[Check]:
+        """Data quality, then every stage's checks, then one failed check per crash."""
+        out = _quality_checks(self.log)
+        for name in ("steps", "settling", "delay", "pump", "chattering", "limit_cycle", "design"):
+            result = self.results.get(name)
+            if result is not None:
+                out.extend(Check(c.name, Status(c.status), c.detail) for c in result.checks())
+        for name, message in self.errors.items():
+            out.append(Check(f"stage {name}", Status.FAIL, message))
+        return out
+
+    @property
+    def failed(self) -> bool:
+        """True when any check failed (``--strict`` exits 1 then)."""
+        return any(c.status is Status.FAIL for c in self.checks())
+
+    # -- JSON -------------------------------------------------------------------------
+
+    def steps_dicts(self) -> list[dict[str, Any]]:
+        """One dict a step: the window (time_s, from_bar, to_bar, …) and its settling."""
+        windows = self.results.get("steps")
+        settling = self.results.get("settling")
+        rows: list[dict[str, Any]] = []
+        if windows is not None:
+            rows = [dict(w) for w in windows.to_dicts()]
+        if settling is not None:
+            by_number = {d["number"]: d for d in settling.to_dicts()}
+            if rows:
+                for row in rows:
+                    row.update(by_number.get(row["number"], {}))
+            else:
+                rows = list(by_number.values())
+        return rows
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON document (see the module docstring; JSON-safe, no NaN)."""
+        doc: dict[str, Any] = {
+            "schema": REPORT_SCHEMA,
+            "log": dict(self.log),
+            "metadata": dict(self.metadata),
+            "steps": self.steps_dicts(),
+        }
+        for name in SECTIONS[1:]:
+            result = self.results.get(name)
+            doc[name] = None if result is None else result.to_dict()
+        doc["checks"] = [
+            {"name": c.name, "status": c.status.value, "detail": c.detail} for c in self.checks()
+        ]
+        doc["errors"] = dict(self.errors)
+        doc["analysis"] = dict(self.analysis)
+        clean: dict[str, Any] = jsonable(doc)
+        return clean
+
+    def to_json(self, *, indent: int | None = 2) -> str:
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    # -- tables -----------------------------------------------------------------------
+
+    def to_dataframe(self) -> Any:
+        """Every scalar of the report in long form: columns section, item, metric, value.
+
+        ``item`` is the step number for step metrics and harmonic order for harmonics,
+        else None; good for filtering and for stacking the reports of several runs.
+        """
+        import pandas as pd
+
+        doc = self.to_dict()
+        rows: list[dict[str, Any]] = []
+        for step in doc["steps"]:
+            for key, value in step.items():
+                if _scalar(value):
+                    rows.append(_row("steps", step.get("number"), key, value))
+        for name in SECTIONS[1:]:
+            section = doc.get(name) or {}
+            for key, value in section.items():
+                if _scalar(value):
+                    rows.append(_row(name, None, key, value))
+            for h in section.get("harmonics", []) if name == "pump" else []:
+                for key, value in h.items():
+                    if key != "order" and _scalar(value):
+                        rows.append(_row("pump.harmonics", h.get("order"), key, value))
+        for key in ("duration_s", "ticks", "lost_ticks", "observed_rate_hz"):
+            rows.append(_row("log", None, key, doc["log"][key]))
+        return pd.DataFrame(rows, columns=["section", "item", "metric", "value"])
+
+
+def _scalar(value: Any) -> bool:
+    return value is None or isinstance(value, bool | int | float | str)
+
+
+def _row(section: str, item: Any, metric: str, value: Any) -> dict[str, Any]:
+    return {"section": section, "item": item, "metric": metric, "value": value}

@@ -1,0 +1,266 @@
+"""Terminal rendering (rich) of reports, comparisons and ``trial info``.
+
+Everything here reads the JSON form (:meth:`Report.to_dict`), so a saved report renders
+the same as a fresh one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Final
+
+from rich.console import Group, RenderableType
+from rich.table import Table
+from rich.text import Text
+
+__all__ = ["MARKS", "compare_rows", "render_compare", "render_info", "render_report"]
+
+#: Status → (mark, style) in the check table.
+MARKS: Final = {
+    "pass": ("✔ pass", "green"),
+    "warn": ("! warn", "yellow"),
+    "fail": ("✘ fail", "bold red"),
+    "skip": ("– skip", "dim"),
+}
+
+
+def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}{unit}"
+    return f"{value}{unit}"
+
+
+def _get(doc: Mapping[str, Any] | None, key: str) -> Any:
+    return None if doc is None else doc.get(key)
+
+
+def _steps_table(steps: Sequence[Mapping[str, Any]]) -> Table:
+    t = Table(title="Steps (times in s from the step; band 2 % of the step)", title_justify="left")
+    for col in (
+        "#",
+        "at s",
+        "from→to bar",
+        "reaction",
+        "rise",
+        "settling",
+        "settled",
+        "overshoot %",
+        "ss error bar",
+        "IAE bar·s",
+    ):
+        t.add_column(col, justify="right")
+    for s in steps:
+        t.add_row(
+            str(s.get("number", "")),
+            _fmt(s.get("time_s"), digits=3),
+            f"{_fmt(s.get('from_bar'), digits=2)}→{_fmt(s.get('to_bar'), digits=2)}",
+            _fmt(s.get("reaction_time_s")),
+            _fmt(s.get("rise_time_s")),
+            _fmt(s.get("settling_time_s")),
+            _fmt(s.get("settled")),
+            _fmt(s.get("overshoot_pct"), digits=1),
+            _fmt(s.get("steady_state_error_bar"), digits=4),
+            _fmt(s.get("iae_bar_s"), digits=4),
+        )
+    return t
+
+
+#: (label, section, key, unit, digits) of the one-value metrics shown and compared.
+_METRICS: Final = (
+    ("loop delay", "delay", "loop_delay_s", " s", 3),
+    ("delay opening", "delay", "opening_s", " s", 3),
+    ("delay closing", "delay", "closing_s", " s", 3),
+    ("delay quality", "delay", "quality", "", 2),
+    ("delay truth (plant)", "delay", "truth_s", " s", 3),
+    ("pump fundamental", "pump", "fundamental_hz", " Hz", 3),
+    ("pump shaft speed", "pump", "shaft_rpm", " rpm", 0),
+    ("pump ripple p-p", "pump", "ripple_pp_bar", " bar", 4),
+    ("pump THD", "pump", "thd", "", 3),
+    ("switching of u", "chattering", "switching_hz", " Hz", 1),
+    ("u HF power ratio", "chattering", "hf_power_ratio", "", 3),
+    ("u total variation", "chattering", "total_variation_v_per_s", " V/s", 1),
+    ("chattering visible in p", "chattering", "visible_in_pressure", "", 0),
+    ("limit cycle", "limit_cycle", "detected", "", 0),
+    ("limit cycle frequency", "limit_cycle", "frequency_hz", " Hz", 3),
+    ("limit cycle p-p", "limit_cycle", "amplitude_pp_bar", " bar", 4),
+    ("design E", "design", "E", "", 2),
+    ("Theorem 1 bound (1/h_max)", "design", "bound_theorem1", "", 2),
+    ("Theorem 2 bound (π/2h_max)", "design", "bound_theorem2", "", 2),
+)
+
+
+def _metrics_table(doc: Mapping[str, Any]) -> Table:
+    t = Table(title="Metrics", title_justify="left", show_header=False)
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    t.add_column("note", style="dim", overflow="fold")
+    for label, section, key, unit, digits in _METRICS:
+        sec = doc.get(section)
+        if sec is None:
+            continue
+        value = sec.get(key)
+        note = "" if value is not None else str(sec.get("reason") or "")
+        t.add_row(label, _fmt(value, unit, digits), note)
+    return t
+
+
+def _checks_table(checks: Sequence[Mapping[str, Any]]) -> Table:
+    t = Table(title="Checks", title_justify="left")
+    t.add_column("status")
+    t.add_column("check")
+    t.add_column("detail", overflow="fold")
+    for c in checks:
+        mark, style = MARKS.get(c["status"], (c["status"], ""))
+        t.add_row(Text(mark, style=style), c["name"], c["detail"])
+    return t
+
+
+def _header(doc: Mapping[str, Any]) -> Text:
+    log = doc["log"]
+    meta = doc.get("metadata", {})
+    head = Text()
+    head.append(f"{log['path']}\n", style="bold")
+    head.append(
+        f"{_fmt(log['duration_s'], ' s')}, {log['ticks']} ticks, {len(log['gaps'])} gaps "
+        f"({log['lost_ticks']} ticks lost), "
+        f"{'finished' if log['finished'] else 'UNFINISHED'}; "
+        f"{meta.get('controller', '?')} on {meta.get('plant', '?')} plant "
+        f"(plan {meta.get('plan', '?')}, source {meta.get('source', '?')})"
+    )
+    return head
+
+
+def _warnings(doc: Mapping[str, Any]) -> list[Text]:
+    out = [Text(f"warning: {w}", style="yellow") for w in doc["log"]["warnings"]]
+    out += [Text(f"stage {k}: {v}", style="red") for k, v in doc.get("errors", {}).items()]
+    return out
+
+
+def render_report(doc: Mapping[str, Any]) -> RenderableType:
+    """The whole report of one log: header, warnings, steps, metrics, checks."""
+    parts: list[RenderableType] = [_header(doc), *_warnings(doc)]
+    if doc["steps"]:
+        parts.append(_steps_table(doc["steps"]))
+    parts.append(_metrics_table(doc))
+    parts.append(_checks_table(doc["checks"]))
+    return Group(*parts)
+
+
+def _step_keys(doc: Mapping[str, Any]) -> list[tuple[float, float, int]]:
+    """(from_bar, to_bar, occurrence) of each step of ``doc``, in order."""
+    seen: dict[tuple[float, float], int] = {}
+    keys = []
+    for step in doc["steps"]:
+        pair = (round(float(step["from_bar"]), 3), round(float(step["to_bar"]), 3))
+        seen[pair] = seen.get(pair, 0) + 1
+        keys.append((*pair, seen[pair]))
+    return keys
+
+
+def compare_rows(docs: Sequence[Mapping[str, Any]]) -> list[tuple[str, list[Any]]]:
+    """(label, value per log) for the metrics ``trial compare`` puts side by side.
+
+    Steps are matched by their set points: the k-th 2 → 3 bar step of one log faces the
+    k-th 2 → 3 bar step of the others (a log without it shows None), so logs whose
+    schedules differ (Fig. 4's PID run starts at 3 bar) still compare like with like.
+    """
+    rows: list[tuple[str, list[Any]]] = []
+
+    def add(label: str, pick: Callable[[Mapping[str, Any]], Any]) -> None:
+        rows.append((label, [pick(d) for d in docs]))
+
+    per_doc = {id(d): dict(zip(_step_keys(d), d["steps"], strict=True)) for d in docs}
+    order: list[tuple[float, float, int]] = []
+    for d in docs:
+        order += [k for k in _step_keys(d) if k not in order]
+
+    def step_value(key: tuple[float, float, int], name: str) -> Callable[[Mapping[str, Any]], Any]:
+        def pick(d: Mapping[str, Any]) -> Any:
+            step = per_doc[id(d)].get(key)
+            return None if step is None else step.get(name)
+
+        return pick
+
+    def section_value(section: str, key: str) -> Callable[[Mapping[str, Any]], Any]:
+        def pick(d: Mapping[str, Any]) -> Any:
+            return _get(d.get(section), key)
+
+        return pick
+
+    add("duration s", lambda d: d["log"]["duration_s"])
+    add("controller", lambda d: d.get("metadata", {}).get("controller"))
+    add("gaps", lambda d: len(d["log"]["gaps"]))
+    for key in order:
+        lo, hi, nth = key
+        head = f"step {lo:g}→{hi:g} bar" + (f" #{nth}" if nth > 1 else "")
+        for name, label in (
+            ("time_s", "at s"),
+            ("reaction_time_s", "reaction s"),
+            ("rise_time_s", "rise s"),
+            ("settling_time_s", "settling s"),
+            ("settled", "settled"),
+            ("overshoot_pct", "overshoot %"),
+            ("steady_state_error_bar", "ss error bar"),
+            ("iae_bar_s", "IAE bar·s"),
+        ):
+            add(f"{head} {label}", step_value(key, name))
+    for label, section, field, unit, _digits in _METRICS:
+        add(f"{label}{(' ' + unit.strip()) if unit else ''}", section_value(section, field))
+    add("failed checks", lambda d: sum(c["status"] == "fail" for c in d["checks"]))
+    return rows
+
+
+def render_compare(docs: Sequence[Mapping[str, Any]], names: Sequence[str]) -> Table:
+    """The metrics of several logs side by side, one column a log."""
+    t = Table(title="Comparison", title_justify="left")
+    t.add_column("metric")
+    for name in names:
+        t.add_column(name, justify="right", overflow="fold")
+    for label, values in compare_rows(docs):
+        t.add_row(label, *(_fmt(v, digits=4) for v in values))
+    return t
+
+
+def render_info(info: Mapping[str, Any]) -> RenderableType:
+    """``trial info``: topics with counts, duration, gaps, data quality, metadata."""
+    log = info["log"]
+    parts: list[RenderableType] = [
+        Text(
+            f"{log['path']}: {info['file_size_bytes']} bytes, "
+            f"{'finished' if log['finished'] else 'UNFINISHED (recorder did not close it)'}",
+            style="bold",
+        ),
+        Text(
+            f"duration {log['duration_s']:.3f} s, {log['ticks']} ticks, "
+            f"rate {_fmt(log['observed_rate_hz'], ' Hz', 2)} seen / "
+            f"{_fmt(log['declared_rate_hz'], ' Hz', 2)} declared, "
+            f"{len(log['gaps'])} gaps ({log['lost_ticks']} ticks lost)"
+        ),
+    ]
+    parts += [Text(f"warning: {w}", style="yellow") for w in log["warnings"]]
+    topics = Table(title="Topics", title_justify="left")
+    for col in ("topic", "schema", "messages", "fields"):
+        topics.add_column(col, justify="right" if col == "messages" else "left", overflow="fold")
+    for tp in info["topics"]:
+        topics.add_row(tp["topic"], tp["schema"], str(tp["messages"]), ", ".join(tp["fields"]))
+    parts.append(topics)
+    if log["gaps"]:
+        gaps = Table(title="Gaps (first 20)", title_justify="left")
+        for col in ("at s", "duration s", "ticks lost"):
+            gaps.add_column(col, justify="right")
+        for g in log["gaps"][:20]:
+            gaps.add_row(f"{g['time_s']:.3f}", f"{g['duration_s']:.3f}", str(g["missing_ticks"]))
+        parts.append(gaps)
+    meta = Table(title="Metadata 'trial'", title_justify="left", show_header=False)
+    meta.add_column("key")
+    meta.add_column("value", overflow="fold")
+    for k, v in info["metadata"].items():
+        meta.add_row(k, v)
+    parts.append(meta)
+    if info["attachments"]:
+        parts.append(Text(f"attachments: {', '.join(info['attachments'])}"))
+    return Group(*parts)

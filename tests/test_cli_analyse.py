@@ -1,0 +1,113 @@
+"""`trial analyse`, `trial compare` and `trial info` through typer's CliRunner."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from tests import _loader_logs as L
+from trials.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("cli")
+    short = ((0.0, 2.0), (2.0, 3.0))
+    # A low gain keeps the design check passing whatever delay the synthetic angles show,
+    # so that "good" has no failed check at all.
+    calm = L.meta(E="1")
+    return {
+        "good": L.write(d / "good.mcap", L.Truth(duration_s=5.0, schedule=short), metadata=calm),
+        "stuck": L.write(d / "stuck.mcap", L.Truth(duration_s=5.0, schedule=short, stuck=True)),
+        "killed": L.write_unfinished(d / "killed.mcap", L.Truth(duration_s=5.0), keep_blocks=20),
+    }
+
+
+def invoke(*args: str) -> tuple[int, str, str]:
+    result = runner.invoke(app, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+def test_analyse_prints_the_table(logs: dict[str, Path]) -> None:
+    code, out, err = invoke("analyse", str(logs["good"]))
+    assert code == 0, err
+    assert "Steps" in out and "Checks" in out and "✔ pass" in out
+    assert "2.00→3.00" in out
+
+
+def test_analyse_json_to_a_file_and_to_stdout(logs: dict[str, Path], tmp_path: Path) -> None:
+    target = tmp_path / "report.json"
+    code, _out, err = invoke("analyse", str(logs["good"]), "--json", str(target))
+    assert code == 0, err
+    doc = json.loads(target.read_text())
+    assert doc["steps"][0]["to_bar"] == 3.0 and doc["log"]["ticks"] == 5000
+    code, out, err = invoke("analyse", str(logs["good"]), "--json", "-")
+    assert code == 0, err
+    assert json.loads(out)["log"]["ticks"] == 5000  # stdout is pure JSON
+    assert "Checks" in err  # the table went to stderr
+
+
+def test_strict_exits_1_on_a_failed_check(logs: dict[str, Path]) -> None:
+    code, out, _ = invoke("analyse", str(logs["stuck"]))
+    assert code == 0 and "✘ fail" in out and "did not settle" in out
+    code, _, _ = invoke("analyse", str(logs["stuck"]), "--strict")
+    assert code == 1
+    code, _, err = invoke("analyse", str(logs["good"]), "--strict")
+    assert code == 0, err
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log")
+    for command in ("analyse", "info"):
+        code, out, err = invoke(command, str(bad))
+        assert code == 2
+        assert err.strip() == f"error: {bad}: not an MCAP file (no MCAP magic at the start)"
+        assert "Traceback" not in out + err
+    code, _, err = invoke("analyse", str(tmp_path / "absent.mcap"))
+    assert code == 2 and "no such file" in err
+    code, _, err = invoke("analyse", str(tmp_path / "x.mcap"), "--json", str(tmp_path))
+    assert code == 2
+
+
+def test_json_target_that_cannot_be_written(logs: dict[str, Path], tmp_path: Path) -> None:
+    code, _, err = invoke("analyse", str(logs["good"]), "--json", str(tmp_path / "no" / "r.json"))
+    assert code == 2 and "cannot write the JSON report" in err and "Traceback" not in err
+
+
+def test_compare_puts_logs_side_by_side(logs: dict[str, Path]) -> None:
+    code, out, err = invoke("compare", str(logs["good"]), str(logs["stuck"]), "--json", "-")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["logs"] == [str(logs["good"]), str(logs["stuck"])]
+    rows = {r["metric"]: r["values"] for r in doc["table"]}
+    assert rows["step 2→3 bar settled"] == [True, False]
+    assert rows["duration s"] == [pytest.approx(4.999)] * 2
+    assert "good.mcap" in err and "stuck.mcap" in err
+    code, _, err = invoke("compare", str(logs["good"]))
+    assert code == 2 and "at least two logs" in err
+
+
+def test_info_on_finished_and_unfinished_logs(logs: dict[str, Path]) -> None:
+    code, out, err = invoke("info", str(logs["good"]))
+    assert code == 0, err
+    assert "/sprayer/state" in out and "5000" in out and "plan.toml" in out
+    code, out, err = invoke("info", str(logs["killed"]), "--json", "-")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["log"]["finished"] is False and doc["log"]["ticks"] == 2000
+    assert any("unfinished file" in w for w in doc["log"]["warnings"])
+    assert {t["topic"]: t["messages"] for t in doc["topics"]}["/sprayer/state"] == 2000
+    assert "UNFINISHED" in err
+
+
+def test_analyse_writes_an_rrd(logs: dict[str, Path], tmp_path: Path) -> None:
+    rrd = tmp_path / "out.rrd"
+    code, _, err = invoke("analyse", str(logs["good"]), "--rrd", str(rrd))
+    assert code == 0, err
+    assert rrd.stat().st_size > 1000

@@ -1,0 +1,120 @@
+"""``trial analyse``, ``trial compare`` and ``trial info``: the analysis side of the CLI.
+
+The pipeline is imported only when a command runs, so ``trial --help`` stays quick.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from trials._cli_common import EXIT_CHECKS_FAILED, handles_errors
+from trials.errors import TrialError
+
+__all__ = ["register"]
+
+_JSON_HELP = "Write the JSON report to PATH ('-': stdout, and the table goes to stderr)."
+
+
+def _write_json(doc: Any, target: str) -> None:
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    if target == "-":
+        sys.stdout.write(text)
+        return
+    try:
+        Path(target).write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise TrialError(f"{target}: cannot write the JSON report ({exc.strerror})") from None
+
+
+def _console(json_target: str | None) -> Console:
+    # With the JSON on stdout, the human-readable part must not corrupt it.
+    return Console(stderr=json_target == "-", soft_wrap=False, width=120)
+
+
+@handles_errors
+def analyse(
+    log: Annotated[Path, typer.Argument(help="The trial log (.mcap).")],
+    json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
+    strict: Annotated[bool, typer.Option("--strict", help="Exit 1 when any check fails.")] = False,
+    rrd: Annotated[
+        Path | None, typer.Option("--rrd", help="Also save the log and analysis as .rrd.")
+    ] = None,
+    view: Annotated[bool, typer.Option("--view", help="Also open the Rerun viewer.")] = False,
+    connect: Annotated[
+        str | None, typer.Option("--connect", metavar="URL", help="Send to a running viewer.")
+    ] = None,
+) -> None:
+    """Analyse a trial log: its metrics and checks, optionally as JSON and in Rerun.
+
+    Steps and settling, loop delay, pump ripple, chattering, limit cycle and the design
+    bounds, in a table with pass/warn/fail marks. Exit 0 analysed, 1 a check failed with
+    --strict, 2 bad input.
+    """
+    from pipeline.analyse import analyse_file
+    from pipeline.report_table import render_report
+
+    loaded, report = analyse_file(log)
+    doc = report.to_dict()
+    _console(json_out).print(render_report(doc))
+    if json_out is not None:
+        _write_json(doc, json_out)
+    if rrd is not None or view or connect is not None:
+        _show(loaded, doc, rrd=rrd, spawn=view, connect=connect)
+    if strict and report.failed:
+        raise typer.Exit(EXIT_CHECKS_FAILED)
+
+
+def _show(log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | None) -> None:
+    try:
+        from pipeline.viewer import show_analysis
+    except ImportError as exc:
+        raise TrialError(f"the Rerun viewer is not available in this build ({exc})") from None
+    show_analysis(log, doc, rrd=rrd, spawn=spawn, connect=connect)
+
+
+@handles_errors
+def compare(
+    logs: Annotated[list[Path], typer.Argument(help="Two or more trial logs (.mcap).")],
+    json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
+) -> None:
+    """Put the metrics of several logs side by side (e.g. SMC against PID, Fig. 4)."""
+    from pipeline.analyse import analyse_file
+    from pipeline.report_table import compare_rows, render_compare
+
+    if len(logs) < 2:
+        raise TrialError("compare needs at least two logs")
+    docs = [analyse_file(p)[1].to_dict() for p in logs]
+    names = [p.name for p in logs]
+    _console(json_out).print(render_compare(docs, names))
+    if json_out is not None:
+        rows = [{"metric": label, "values": values} for label, values in compare_rows(docs)]
+        _write_json({"logs": [str(p) for p in logs], "table": rows, "reports": docs}, json_out)
+
+
+@handles_errors
+def info(
+    log: Annotated[Path, typer.Argument(help="The trial log (.mcap); may be unfinished.")],
+    json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
+) -> None:
+    """Topics, message counts, duration, gaps, data quality and metadata of a log."""
+    from pipeline.loader import inspect
+    from pipeline.report import jsonable
+    from pipeline.report_table import render_info
+
+    doc = jsonable(inspect(log).to_dict())
+    _console(json_out).print(render_info(doc))
+    if json_out is not None:
+        _write_json(doc, json_out)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``analyse``, ``compare`` and ``info`` to ``app``."""
+    app.command("analyse")(analyse)
+    app.command("compare")(compare)
+    app.command("info")(info)
