@@ -76,9 +76,13 @@ def analyse(
         pump = results.get("pump")
         return tuple(pump.line_frequencies_hz()) if pump is not None else ()
 
-    def delay_s() -> float | None:
+    def delay_s(*, slower: bool) -> float | None:
+        # Theorem 2 must cover the slower direction; the oscillation it predicts is set
+        # by the loop delay as a whole (both directions pooled).
         found = results.get("delay")
-        return None if found is None else found.loop_delay_s
+        if found is None:
+            return None
+        return found.max_s if slower else found.loop_delay_s
 
     # (name, stages it cannot run without, call); each wave needs only earlier waves.
     waves: tuple[tuple[tuple[str, tuple[str, ...], Callable[[], Any]], ...], ...] = (
@@ -99,7 +103,11 @@ def analyse(
                 "limit_cycle",
                 ("steps",),
                 lambda: limit_cycle.limit_cycle(
-                    log, results["steps"], pump=results.get("pump"), params=p.limit_cycle
+                    log,
+                    results["steps"],
+                    pump=results.get("pump"),
+                    params=p.limit_cycle,
+                    delay_s=delay_s(slower=False),
                 ),
             ),
             (
@@ -111,7 +119,7 @@ def analyse(
                 "design",
                 (),
                 lambda: design.design_check(
-                    log.metadata, measured_delay_s=delay_s(), params=p.design
+                    log.metadata, measured_delay_s=delay_s(slower=True), params=p.design
                 ),
             ),
         ),

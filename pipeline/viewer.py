@@ -28,8 +28,10 @@ line up) and ``log_time`` (the absolute timestamp).
 from __future__ import annotations
 
 import re
+import socket
 import sys
 import time
+import urllib.parse
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -218,14 +220,28 @@ def blueprint_for(prefixes: Sequence[str], *, plant: Sequence[bool], analysis: b
 _FLUSH_TIMEOUT_S: Final = 120.0
 
 
+def _check_reachable(url: str, *, timeout_s: float = 3.0) -> None:
+    """Fail fast on a viewer that is not there: the gRPC sink would wait for it at exit."""
+    parts = urllib.parse.urlsplit(url.replace("rerun+", "", 1))
+    host = parts.hostname or "127.0.0.1"
+    port = parts.port or 9876
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise TrialError(f"{url}: no Rerun viewer answers there ({exc.strerror or exc}).") from None
+
+
 def _check_outputs(*, rrd: str | Path | None, spawn: bool, connect: str | None) -> None:
     """Raise :class:`TrialError` for outputs that cannot work, before anything starts."""
     if rrd is not None:
         parent = Path(rrd).expanduser().resolve().parent
         if not parent.is_dir():
             raise TrialError(f"{rrd}: cannot write the recording, {parent} is not a folder.")
-    if connect is not None and not re.match(r"^rerun(\+https?)?://", connect):
-        raise TrialError(f"{connect}: not a Rerun viewer URL (rerun+http://HOST:PORT/proxy).")
+    if connect is not None:
+        if not re.match(r"^rerun(\+https?)?://", connect):
+            raise TrialError(f"{connect}: not a Rerun viewer URL (rerun+http://HOST:PORT/proxy).")
+        _check_reachable(connect)
     if rrd is None and connect is None and not spawn:
         raise TrialError("nothing to show the recording on: give an .rrd path, spawn or a URL.")
 

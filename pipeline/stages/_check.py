@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 from typing import NamedTuple
 
 __all__ = ["Check", "Status"]
 
 
-class Status(str, Enum):
+class Status(StrEnum):
     """How a check came out."""
 
     PASS = "pass"

@@ -287,7 +287,8 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
         closing=by_dir["closing"],
         reference=reference,
         ripple_removal=removal.describe(),
-        truth_s=truth_all,
+        # the delay in force during the motion the estimate used, else over the whole log
+        truth_s=by_dir["pooled"].truth_s if by_dir["pooled"].truth_s is not None else truth_all,
         notes=notes,
         truth_tolerance=(params.truth_tolerance_s, params.truth_tolerance_frac),
     )
