@@ -145,7 +145,18 @@ def main() -> None:
     )
 
     ref = simulate(_plan(["plant.substeps_per_tick=1000"])).state["pressure_bar"]
-    print("\naccuracy vs 1 µs reference, paper-fig2 10 s, and speed (best of 5):")
+    # the default play's exact motor phases against 1 µs RK2 steps of motor and valve
+    ref_rk2 = simulate(_plan(["plant.substeps_per_tick=1000", "plant.motor_integrator=rk2"])).state[
+        "pressure_bar"
+    ]
+    print(
+        "\n1 µs references: exact motor against 1 µs RK2 motor steps, max |Δp| "
+        f"{float(np.abs(ref - ref_rk2).max()):.5f} bar"
+    )
+    print(
+        f"\naccuracy vs 1 µs reference, paper-fig2 10 s, delay model "
+        f"{PlantParams().delay_model} (default), and speed (best of 5):"
+    )
     print(
         f"{'hydraulic step':>15s} {'max |Δp| bar':>13s} {'wall s':>8s} {'x real (wall)':>14s} "
         f"{'CPU s':>8s} {'x real (CPU)':>13s}"
@@ -170,13 +181,24 @@ def main() -> None:
         f"{cpu_600:.2f} s CPU ({600 / cpu_600:.0f}x real time on CPU)"
     )
 
-    print("\nsolve_ivp(LSODA), restarted every 1 ms, same 10 s run ...")
-    p_lsoda, wall_lsoda = lsoda_run(_plan())
+    # the LSODA model implements the pure delay: compare it with the kernel on that model
+    pure = ["plant.delay_model=pure"]
+    ref_pure = simulate(_plan([*pure, "plant.substeps_per_tick=1000"])).state["pressure_bar"]
+    plan_pure = _plan(pure)
+    err_pure = float(np.abs(simulate(plan_pure).state["pressure_bar"] - ref_pure).max())
+    _wall_pure, cpu_pure = best_of(plan_pure)
+    print(
+        f"\npure delay model, default step: max |Δp| {err_pure:.5f} bar, "
+        f"{10.0 / cpu_pure:.0f}x real time (CPU)"
+    )
+    print("\nsolve_ivp(LSODA), restarted every 1 ms, same 10 s run, pure delay model ...")
+    p_lsoda, wall_lsoda = lsoda_run(plan_pure)
     print(
         f"LSODA: {wall_lsoda:.1f} s CPU ({10.0 / wall_lsoda:.2f}x real time); kernel "
-        f"{default_cpu:.4f} s CPU: ratio {wall_lsoda / default_cpu:.0f}x"
+        f"{cpu_pure:.4f} s CPU: ratio {wall_lsoda / cpu_pure:.0f}x "
+        f"(default model: {wall_lsoda / default_cpu:.0f}x)"
     )
-    dev = np.abs(p_lsoda - ref)
+    dev = np.abs(p_lsoda - ref_pure)
     print(
         f"LSODA vs reference (regularised friction): max |Δp| {dev.max():.4f} bar, "
         f"mean {dev.mean():.4f} bar"

@@ -11,8 +11,12 @@ Prints one row per model variant (docs/simulator.md quotes this table):
   peak-to-peak and the largest mean offset. The paper: settles, reaction 0.7 s.
 - E = 30 (paper-fig3): peak-to-peak of the last 5 s and the 5 % reaction time ("cycle":
   a limit cycle). The rig: stable, closed-loop delay ≈ 0.15 s.
+- robustness: E = 7 on paper-fig2 at 540 / 760 / 900 rpm, 1 → 2 → 1 and 3 → 5 → 3 bar,
+  one or two of seven sections closed: how many of the 16 steps settle (5 s, 2 %, no
+  sustained oscillation), the worst settling time, the largest overshoot; and E = 30 at
+  900 rpm.
 
-Run: ``python bench/sim_delay_models.py`` (about 10 s after the JIT warm-up).
+Run: ``python bench/sim_delay_models.py`` (about 30 s after the JIT warm-up).
 """
 
 from __future__ import annotations
@@ -23,42 +27,62 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from _sim_metrics import plan_from, ripple_free, step_metrics
+from _sim_metrics import StepMetrics, plan_from, ripple_free, step_metrics
 
 from recorder.sim import simulate
 from trials.plans import load_plan
 
+_OLD_PLAY = [
+    "plant.backlash_deg=2.6",
+    "plant.gap_friction_v=0",
+    "plant.gap_damping_after_up_nms_per_rad=0",
+    "plant.accumulator_gas_l=0.12",
+]
 VARIANTS: dict[str, list[str]] = {
-    "pure, paper text 0.15 / 0.23 s": ["plant.delay_up_s=0.15", "plant.delay_down_s=0.23"],
-    "pure, Table II 0.10 / 0.20 s": ["plant.delay_up_s=0.1", "plant.delay_down_s=0.2"],
-    "pure, calibrated 0.098 / 0.173 s (default)": [],
-    "pure, default, slow motor (L/R 0.5 ms, I 1)": [
-        "plant.motor_inductance_h=0.002",
-        "plant.inertia_kg_m2=1.0",
+    "backlash 0.9°, 1.8× slower after up (default)": [],
+    "  same, symmetric crossing": ["plant.gap_damping_after_up_nms_per_rad=0"],
+    "  same, accumulator 0.12 L": ["plant.accumulator_gas_l=0.12"],
+    "  symmetric + 0.09 s transport delay down": [
+        "plant.gap_damping_after_up_nms_per_rad=0",
+        "plant.transport_delay_down_extra_s=0.09",
     ],
-    "compliance, spring k 500, c_r 5": [
-        "plant.delay_model=compliance",
-        "plant.support_stiffness_nm_per_rad=500",
-        "plant.support_damping_nms_per_rad=5",
+    "backlash 2.6°, frictionless, 0.12 L (before)": _OLD_PLAY,
+    "backlash 1.5°, frictionless, 0.12 L (before)": [*_OLD_PLAY, "plant.backlash_deg=1.5"],
+    "pure, paper text 0.15 / 0.23 s": [
+        "plant.delay_model=pure",
+        "plant.delay_up_s=0.15",
+        "plant.delay_down_s=0.23",
     ],
-    "compliance, k 500, c_r 30": [
-        "plant.delay_model=compliance",
-        "plant.support_stiffness_nm_per_rad=500",
-        "plant.support_damping_nms_per_rad=30",
+    "pure, calibrated 0.106 / 0.182 s": ["plant.delay_model=pure"],
+    "pure, 0.098 / 0.173 s, 0.12 L (before)": [
+        "plant.delay_model=pure",
+        "plant.delay_up_s=0.098",
+        "plant.delay_down_s=0.173",
+        "plant.accumulator_gas_l=0.12",
     ],
-    "compliance, k 800, c_r 30": [
+    "compliance, k 500, c_r 30": ["plant.delay_model=compliance"],
+    "compliance, k 500, c_r 30, 0.12 L (before)": [
         "plant.delay_model=compliance",
-        "plant.support_stiffness_nm_per_rad=800",
-        "plant.support_damping_nms_per_rad=30",
+        "plant.accumulator_gas_l=0.12",
     ],
     "compliance, viscoelastic k 500, c_r 300": [
         "plant.delay_model=compliance",
-        "plant.support_stiffness_nm_per_rad=500",
         "plant.support_damping_nms_per_rad=300",
     ],
-    "backlash 2.6°": ["plant.delay_model=backlash"],
-    "backlash 1.5°": ["plant.delay_model=backlash", "plant.backlash_deg=1.5"],
     "none (hydraulic lag only)": ["plant.delay_model=none"],
+}
+
+#: The robustness cases: paper-fig2 (E = 7) with one thing changed (pump speed, step
+#: levels, closed sections from t = 0), as users will run it.
+CASES: dict[str, tuple[float, list[str]]] = {
+    "2-3-2": (690.0, []),
+    "540rpm": (540.0, ["pump.schedule=[[0.0, 540.0]]"]),
+    "760rpm": (760.0, ["pump.schedule=[[0.0, 760.0]]"]),
+    "900rpm": (900.0, ["pump.schedule=[[0.0, 900.0]]"]),
+    "1-2-1": (690.0, ["setpoint.schedule=[[0.0, 1.0], [10.0, 2.0], [20.0, 1.0]]"]),
+    "3-5-3": (690.0, ["setpoint.schedule=[[0.0, 3.0], [10.0, 5.0], [20.0, 3.0]]"]),
+    "1closed": (690.0, ["nozzles.schedule=[[0.0, 63]]"]),
+    "2closed": (690.0, ["nozzles.schedule=[[0.0, 31]]"]),
 }
 
 
@@ -98,22 +122,55 @@ def dead_times_s(overrides: list[str], *, volts: float = 8.0) -> tuple[float, fl
     return out[0], out[1]
 
 
-def closed_loop(plan: str, overrides: list[str]) -> tuple[list, np.ndarray]:
+def closed_loop(
+    plan: str, overrides: list[str], *, rpm: float = 690.0
+) -> tuple[list[StepMetrics], np.ndarray]:
     blk = simulate(load_plan(plan, overrides))
-    y = ripple_free(blk.state["pressure_bar"], pump_rpm=690.0, rate_hz=1000.0)
+    y = ripple_free(blk.state["pressure_bar"], pump_rpm=rpm, rate_hz=1000.0)
     sp = blk.state["setpoint_bar"]
     steps = step_metrics(y, sp, rate_hz=1000.0)
     return steps, y - sp
 
 
+def overshoot_pct(steps: list[StepMetrics], err: np.ndarray) -> list[float]:
+    out = []
+    for s in steps:
+        k0 = int(s.start_s * 1000)
+        seg = err[k0 : k0 + 10_000] * np.sign(s.size_bar)
+        out.append(100.0 * float(seg.max()) / abs(s.size_bar))
+    return out
+
+
+def robustness(overrides: list[str]) -> str:
+    """Steps (of 16) that settle within 5 s into 2 % without a sustained oscillation,
+    the worst settling time and the largest overshoot, over :data:`CASES`; and E = 30 at
+    900 rpm (peak-to-peak of the last 5 s)."""
+    ok, worst, osh = 0, 0.0, 0.0
+    failed = []
+    for name, (rpm, extra) in CASES.items():
+        steps, err = closed_loop("paper-fig2", [*overrides, *extra], rpm=rpm)
+        for s, o in zip(steps, overshoot_pct(steps, err), strict=True):
+            good = s.settling_s < 5.0 and s.tail_ptp_bar < 0.02 * abs(s.size_bar)
+            ok += good
+            worst = max(worst, s.settling_s)
+            osh = max(osh, o)
+            if not good and name not in failed:
+                failed.append(name)
+    _, e30 = closed_loop("paper-fig3", [*overrides, "pump.schedule=[[0.0, 900.0]]"], rpm=900.0)
+    worst_txt = f"{worst:.1f}" if worst < 9.9 else ">10"
+    return f"{ok:2d}/16 {worst_txt:>6s} {osh:6.0f}  {float(np.ptp(e30[-5000:])):7.3f}  " + (
+        ",".join(failed) or "-"
+    )
+
+
 def main() -> None:
     simulate(load_plan("paper-fig2", ["duration_s=0.1"]))  # JIT warm-up
     head = (
-        f"{'model':44s} {'dead time':>14s} {'E=7 react':>10s} {'settle':>9s} {'overshoot':>10s} "
+        f"{'model':46s} {'dead time':>14s} {'E=7 react':>10s} {'settle':>9s} {'overshoot':>10s} "
         f"{'p-p':>6s} {'offset':>7s} {'E=30 p-p':>9s} {'react':>7s}"
     )
     units = (
-        f"{'':44s} {'down / up s':>14s} {'s':>10s} {'s':>9s} {'%':>10s} "
+        f"{'':46s} {'down / up s':>14s} {'s':>10s} {'s':>9s} {'%':>10s} "
         f"{'bar':>6s} {'bar':>7s} {'bar':>9s} {'s':>7s}"
     )
     print(head)
@@ -123,24 +180,25 @@ def main() -> None:
         dn, up = dead_times_s(ov)
         s7, e7 = closed_loop("paper-fig2", ov)
         s30, e30 = closed_loop("paper-fig3", ov)
-        offsets, overshoot = [], []
+        offsets = []
         for s in s7:
-            k0 = int(s.start_s * 1000)
-            k_end = k0 + 10_000
+            k_end = int(s.start_s * 1000) + 10_000
             offsets.append(float(np.abs(e7[k_end - 2000 : k_end].mean())))
-            overshoot.append(
-                100.0 * float((e7[k0:k_end] * np.sign(s.size_bar)).max()) / abs(s.size_bar)
-            )
         react = "/".join(f"{s.reaction_s:.2f}" for s in s7)
         settle = "/".join(f"{s.settling_s:.1f}" if s.settling_s < 9.9 else ">10" for s in s7)
-        osh = "/".join(f"{o:.0f}" for o in overshoot)
+        osh = "/".join(f"{o:.0f}" for o in overshoot_pct(s7, e7))
         ptp7 = max(s.tail_ptp_bar for s in s7)
         ptp30 = float(np.ptp(e30[-5000:]))
         r30 = f"{s30[0].reaction_s:.3f}" if ptp30 < 0.1 else "cycle"
         print(
-            f"{name:44s} {dn:6.3f} / {up:5.3f} {react:>10s} {settle:>9s} {osh:>10s} "
+            f"{name:46s} {dn:6.3f} / {up:5.3f} {react:>10s} {settle:>9s} {osh:>10s} "
             f"{ptp7:6.3f} {max(offsets):7.3f} {ptp30:9.3f} {r30:>7s}"
         )
+    print()
+    print("robustness of E = 7 over: " + ", ".join(CASES))
+    print(f"{'model':46s} {'ok':>5s} {'worst':>6s} {'osh %':>6s}  {'E30@900':>7s}  failing")
+    for name, ov in VARIANTS.items():
+        print(f"{name:46s} {robustness(ov)}")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _sim_metrics import plan_from
+from _sim_metrics import plan_from, ripple_free
 
 from recorder.sim import PlantParams, simulate
 from trials.plans import load_plan
@@ -26,10 +26,11 @@ def _open_loop(schedule: list[list[float]], *, duration_s: float, extra=(), mode
 
 @pytest.mark.parametrize(("volts", "field"), [(8.0, "delay_up_s"), (-8.0, "delay_down_s")])
 def test_pure_delay_holds_the_return_valve_for_exactly_h(volts: float, field: str) -> None:
-    prm = PlantParams()
+    prm = PlantParams(delay_model="pure")
     h_s = getattr(prm, field)
-    still = _open_loop([[0.0, 0.0]], duration_s=1.0)
-    moved = _open_loop([[0.0, 0.0], [0.3, volts]], duration_s=1.0)
+    pure = ["plant.delay_model=pure"]
+    still = _open_loop([[0.0, 0.0]], duration_s=1.0, extra=pure)
+    moved = _open_loop([[0.0, 0.0], [0.3, volts]], duration_s=1.0, extra=pure)
     # the valve itself moves at once...
     assert moved.plant["valve_angle_deg"][302] != still.plant["valve_angle_deg"][302]
     # ...the valve pressure not before the delay (plus the hysteresis travel, < 1 ms)
@@ -46,7 +47,7 @@ def test_reduced_plant_is_eq20_of_the_delayed_angle() -> None:
         [[0.0, 0.0], [0.2, 6.0], [0.6, -6.0]],
         duration_s=1.5,
         model="reduced",
-        extra=["plant.delay_up_s=0.2", "plant.delay_down_s=0.2"],
+        extra=["plant.delay_model=pure", "plant.delay_up_s=0.2", "plant.delay_down_s=0.2"],
     )
     angle = blk.plant["valve_angle_deg"]
     y = blk.state["pressure_bar"]
@@ -73,10 +74,14 @@ def test_compliance_winds_up_on_reversal_then_moves_at_km_fd() -> None:
 
 
 def test_exact_motor_matches_fine_rk2() -> None:
+    # the exact step serves the direct drive (pure, none); the play is always RK2
     sched = [[0.0, 0.0], [0.1, 9.0], [0.4, 2.0], [0.5, -12.0], [0.8, 3.5]]
-    exact = _open_loop(sched, duration_s=1.0)
+    pure = ["plant.delay_model=pure"]
+    exact = _open_loop(sched, duration_s=1.0, extra=pure)
     rk2 = _open_loop(
-        sched, duration_s=1.0, extra=["plant.motor_integrator=rk2", "plant.motor_step_max_us=1"]
+        sched,
+        duration_s=1.0,
+        extra=[*pure, "plant.motor_integrator=rk2", "plant.motor_step_max_us=1"],
     )
     np.testing.assert_allclose(
         exact.plant["valve_angle_deg"], rk2.plant["valve_angle_deg"], atol=2e-5
@@ -84,6 +89,19 @@ def test_exact_motor_matches_fine_rk2() -> None:
     np.testing.assert_allclose(
         exact.plant["motor_current_a"], rk2.plant["motor_current_a"], atol=2e-3
     )
+
+
+def test_exact_backlash_matches_fine_rk2() -> None:
+    # contact, leaving it, the play (held, breakaway, stop, contact) and sample-rate flips
+    sched = [[0.0, 0.0], [0.1, 9.0], [0.4, 2.0], [0.5, -12.0], [0.8, 3.5], [1.2, -4.0]]
+    sched += [[1.201, 4.0], [1.202, -4.0], [1.203, 4.0], [1.3, -5.0]]
+    exact = _open_loop(sched, duration_s=2.0)
+    rk2 = _open_loop(
+        sched, duration_s=2.0, extra=["plant.motor_integrator=rk2", "plant.motor_step_max_us=1"]
+    )
+    angle = exact.plant["valve_angle_deg"]
+    assert np.ptp(angle[500:590]) == 0.0  # the reversal at 0.5 s crosses the play first
+    np.testing.assert_allclose(angle, rk2.plant["valve_angle_deg"], atol=1e-4)
 
 
 def test_default_steps_are_within_5_mbar_of_a_1_us_reference() -> None:
@@ -106,9 +124,16 @@ def test_smc_options_run_and_change_the_trajectory(option: str) -> None:
 def test_fewer_nozzles_raise_the_pressure_at_a_fixed_valve() -> None:
     extra = ["nozzles.schedule=[[0.0, 127], [1.0, 63]]", "plant.initial_angle_deg=69.91"]
     blk = _open_loop([[0.0, 0.0]], duration_s=2.0, extra=extra)
-    y = blk.plant["valve_pressure_bar"]
+    # the valve pressure ripples by ±0.46 bar at 23 Hz: its mean over whole periods, away
+    # from the end of the record (where the moving mean is padded)
+    y = ripple_free(blk.plant["valve_pressure_bar"], pump_rpm=690.0, rate_hz=1000.0)
     assert y[900:1000].mean() == pytest.approx(2.0, abs=0.05)
-    assert y[1900:2000].mean() > 2.2
+    # six of seven sections at the same valve: the quasi-steady state of eqs 11–14
+    prm = PlantParams()
+    f_ret = prm.return_slope_per_deg * (69.91 - prm.x1_zero_deg)
+    root = prm.pump_flow_m3_s / (1.0 / f_ret + (6.0 / 7.0) / prm.nozzle_resistance)
+    assert root**2 / 1e5 == pytest.approx(2.169, abs=0.001)
+    assert y[1850:1950].mean() == pytest.approx(root**2 / 1e5, rel=0.01)
     assert (
         blk.plant["nozzle_flow_lpm"][1900:2000].mean()
         < blk.plant["nozzle_flow_lpm"][900:1000].mean()
@@ -130,19 +155,32 @@ def test_sign_zero_convention_is_recorded() -> None:
     )
 
 
-def test_backlash_motor_crosses_the_gap_unloaded_then_drives_the_ball() -> None:
-    prm = PlantParams(delay_model="backlash")
-    blk = _open_loop(
-        [[0.0, 8.0], [0.5, -8.0]], duration_s=1.5, extra=["plant.delay_model=backlash"]
-    )
-    angle = blk.plant["valve_angle_deg"]
-    turn = int(np.argmax(angle))
+def _stand_after_reversal_s(angle: np.ndarray, *, reversal_s: float, up_first: bool) -> float:
+    turn = int(np.argmax(angle) if up_first else np.argmin(angle))
     stand = np.flatnonzero(np.abs(angle[turn:] - angle[turn]) < 1e-6)
-    stand_s = (stand[-1] + turn) / 1000.0 - 0.5
-    # in the gap the motor feels no ball friction: it turns at Km·u, without the dead zone
-    assert stand_s == pytest.approx(prm.backlash_deg / (prm.Km_deg_per_vs * 8.0), rel=0.05)
+    return float((stand[-1] + turn) / 1000.0 - reversal_s)
+
+
+@pytest.mark.parametrize("up_first", [True, False])
+def test_backlash_motor_crosses_the_gap_alone_then_drives_the_ball(up_first: bool) -> None:
+    prm = PlantParams(delay_model="backlash")
+    v = 8.0 if up_first else -8.0
+    blk = _open_loop([[0.0, v], [0.5, -v]], duration_s=1.5, extra=["plant.delay_model=backlash"])
+    angle = blk.plant["valve_angle_deg"]
+    stand_s = _stand_after_reversal_s(angle, reversal_s=0.5, up_first=up_first)
+    # in the gap the motor meets its own friction (gap_friction_v) and, after an upward
+    # motion, the extra damping: it turns at Km·(|u| − c)·factor
+    factor = prm.gap_speed_factor(after_up=up_first)
+    crossing_s = prm.backlash_deg / (prm.Km_deg_per_vs * (8.0 - prm.gap_friction_v) * factor)
+    assert stand_s == pytest.approx(crossing_s, rel=0.05)
     speed = (angle[-1] - angle[-300]) / 0.299
-    assert speed == pytest.approx(-prm.Km_deg_per_vs * (8.0 - prm.c0_v), rel=0.01)
+    assert speed == pytest.approx(-np.sign(v) * prm.Km_deg_per_vs * (8.0 - prm.c0_v), rel=0.01)
+
+
+def test_backlash_default_crosses_more_slowly_after_an_upward_motion() -> None:
+    prm = PlantParams()
+    assert prm.delay_model == "backlash"
+    assert prm.gap_speed_factor(after_up=True) < prm.gap_speed_factor(after_up=False)
 
 
 def test_backlash_reduced_plant_is_a_play() -> None:
@@ -155,6 +193,8 @@ def test_backlash_reduced_plant_is_a_play() -> None:
     angle = blk.plant["valve_angle_deg"]
     turn = int(np.argmax(angle))
     stand = np.flatnonzero(np.abs(angle[turn:] - angle[turn]) < 1e-9)
-    # the motor runs at Km·f_d(u) through the 2° play
-    expected_s = 2.0 / (1.71 * (6.0 - 2.72))
+    # the motor runs at Km·f_d(u) through the 2° play, slowed as the full plant's after an
+    # upward motion
+    factor = PlantParams().gap_speed_factor(after_up=True)
+    expected_s = 2.0 / (1.71 * (6.0 - 2.72) * factor)
     assert (stand[-1] + turn) / 1000.0 - 0.5 == pytest.approx(expected_s, abs=0.003)

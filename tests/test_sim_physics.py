@@ -51,8 +51,16 @@ def test_reduced_model_is_quasi_steady_state_of_full(angle_deg: float) -> None:
     full_mean = full.state["pressure_bar"][-1000:].mean()
     np.testing.assert_allclose(full_mean, eq20, rtol=0.01, atol=0.005)
     np.testing.assert_allclose(reduced.state["pressure_bar"][-1:], eq20, rtol=1e-9)
-    # and the measured angle (eq 20 inverted) finds the valve again
-    np.testing.assert_allclose(full.state["angle_meas_deg"][-1000:].mean(), angle_deg, atol=0.02)
+    # and the measured angle (eq 20 inverted) finds the valve again, to the same 1 % of
+    # the pressure: the pump ripple (±0.46 bar at the valve) raises the mean pressure by
+    # up to 0.6 % through the square-root flows (0.025° at 71.46°, 0.04° at 73.5°)
+    slope_bar_per_deg = (
+        prm.pressure_for_angle_bar(angle_deg + 0.01) - prm.pressure_for_angle_bar(angle_deg - 0.01)
+    ) / 0.02
+    atol_deg = max(0.01 * eq20, 0.005) / slope_bar_per_deg
+    np.testing.assert_allclose(prm.angle_for_pressure_deg(full_mean), angle_deg, atol=atol_deg)
+    measured = full.state["angle_meas_deg"][-1000:].mean()
+    np.testing.assert_allclose(measured, angle_deg, atol=atol_deg)
 
 
 def test_eq20_maps_the_papers_pressures() -> None:
@@ -65,7 +73,7 @@ def test_eq20_maps_the_papers_pressures() -> None:
 
 # --- the motor -----------------------------------------------------------------------------
 @pytest.mark.parametrize("volts", [-10.0, -4.0, 3.5, 6.0, 12.0])
-@pytest.mark.parametrize("delay_model", ["pure", "compliance"])
+@pytest.mark.parametrize("delay_model", ["pure", "compliance", "backlash"])
 def test_unloaded_motor_moves_at_km_fd_u(volts: float, delay_model: str) -> None:
     prm = PlantParams()
     blk = _open_loop(volts, angle_deg=70.0, extra=[f"plant.delay_model={delay_model}"])
@@ -77,10 +85,12 @@ def test_unloaded_motor_moves_at_km_fd_u(volts: float, delay_model: str) -> None
 
 @pytest.mark.parametrize("volts", [-2.7, -1.0, 1.5, 2.7])
 def test_stiction_holds_the_valve_below_c1(volts: float) -> None:
-    blk = _open_loop(volts, angle_deg=70.0)
-    angle = blk.plant["valve_angle_deg"]
-    assert np.ptp(angle) == 0.0
-    moving = _open_loop(math.copysign(2.8, volts), angle_deg=70.0)
+    for model in ("backlash", "pure"):
+        blk = _open_loop(volts, angle_deg=70.0, extra=[f"plant.delay_model={model}"])
+        assert np.ptp(blk.plant["valve_angle_deg"]) == 0.0, model
+    # direct drive: in the play (default) the motor would first cross it at
+    # Km·(2.8 − 2.72 V)·0.56 = 0.08 °/s before it reaches the ball
+    moving = _open_loop(math.copysign(2.8, volts), angle_deg=70.0, extra=["plant.delay_model=pure"])
     assert np.ptp(moving.plant["valve_angle_deg"]) > 0.1
 
 

@@ -227,4 +227,7 @@ def test_initial_state_is_at_rest_at_the_first_set_point() -> None:
     prm = PlantParams()
     assert blk.plant["valve_angle_deg"][0] == pytest.approx(prm.angle_for_pressure_deg(2.0))
     assert blk.state["pressure_bar"][0] == pytest.approx(2.0, abs=1e-9)
-    assert math.isclose(blk.plant["delay_s"][0], prm.delay_up_s, abs_tol=1e-4)
+    # the default play has no transport delay; the pure delay starts in the up direction
+    assert math.isclose(blk.plant["delay_s"][0], prm.transport_delay_s, abs_tol=1e-4)
+    pure = simulate(load_plan("paper-fig2", ["duration_s=0.1", "plant.delay_model=pure"]))
+    assert math.isclose(pure.plant["delay_s"][0], prm.delay_up_s, abs_tol=1e-4)

@@ -257,7 +257,7 @@ def test_simulated_full_plant_model_follows_the_true_valve(tmp_path: Path) -> No
 
     from pipeline.log import Series
 
-    log = _simulated(tmp_path, "paper-fig2", ["duration_s=30"])
+    log = _simulated(tmp_path, "paper-fig2", ["duration_s=30", "plant.delay_model=pure"])
     res = estimate_delay(log)
     assert log.plant is not None
     columns = dict(log.state.columns)

@@ -54,7 +54,14 @@ P_E2 = 55
 P_G1 = 56
 P_G2 = 57
 P_DECAY = 58  # exp(−dt·R/L): the current of a stuck motor over one sub-step
-N_PARAMS = 59
+P_TRANSPORT_DOWN = 59  # extra transport delay while the valve last moved down [s]
+P_GAP_F = 60  # backlash: Coulomb friction of the motor alone in the play [N·m]
+P_GAP_C_AFTER_UP = 61  # backlash: extra damping in the play after an up motion [N·m·s/rad]
+P_GAP_C_AFTER_DOWN = 62  # ... after a down motion
+P_GAP_K_AFTER_UP = 63  # reduced plant: speed factor in the play after an up motion
+P_GAP_K_AFTER_DOWN = 64
+P_BACKLASH_EXACT = 65  # 1: the backlash phases are integrated exactly (see motor.py)
+N_PARAMS = 66
 
 # --- packed controller vector ---------------------------------------------------------
 C_KIND = 0  # 0 smc, 1 pid, 2 open loop
@@ -85,7 +92,7 @@ S_PID_I = 9  # PID integral [V]
 S_PID_D = 10  # filtered pressure derivative [bar/s]
 S_EXT = 11  # extreme angle since the last reversal [°]
 S_YPREV = 12  # previous measured pressure [bar]
-S_VM = 13  # motor speed while it crosses the backlash gap [rad/s]
+S_VM = 13  # motor speed while it crosses the backlash gap [rad/s] (0: held there)
 N_STATE = 14
 
 # --- integer state ----------------------------------------------------------------------

@@ -38,6 +38,7 @@ from recorder.sim._layout import (
     O_XHAT,
     P_ACC_CONST,
     P_ALPHA,
+    P_BACKLASH_EXACT,
     P_BETA,
     P_C0,
     P_C1,
@@ -51,6 +52,8 @@ from recorder.sim._layout import (
     P_EXACT,
     P_FULL,
     P_GAMMA,
+    P_GAP_K_AFTER_DOWN,
+    P_GAP_K_AFTER_UP,
     P_HYST_DEG,
     P_KAPPA,
     P_KM_DEG,
@@ -65,6 +68,7 @@ from recorder.sim._layout import (
     P_RPM_NOM,
     P_SQRT_EPS,
     P_TRANSPORT,
+    P_TRANSPORT_DOWN,
     P_WINDUP_DEG,
     P_X1_ZERO,
     S_D1,
@@ -79,7 +83,13 @@ from recorder.sim._layout import (
     S_YPREV,
 )
 from recorder.sim.controllers import dead_zone, pid_step, smc_step
-from recorder.sim.motor import FAST, motor_step_backlash, motor_step_exact, motor_step_rk2
+from recorder.sim.motor import (
+    FAST,
+    motor_step_backlash,
+    motor_step_backlash_exact,
+    motor_step_exact,
+    motor_step_rk2,
+)
 
 _DEG = math.pi / 180.0
 _LPM = 60_000.0
@@ -144,6 +154,7 @@ def _write_angle(
     lag_up: int,
     lag_down: int,
     lag_tr: int,
+    lag_extra: int,
     dmodel: int,
     hyst: float,
 ) -> None:
@@ -152,31 +163,32 @@ def _write_angle(
     nx = xbuf.shape[0]
     xbuf[ist[I_XW]] = x1_deg
     ist[I_XW] = (ist[I_XW] + 1) % nx
-    if dmodel == 0:
-        # direction of the last macroscopic motion, with hysteresis
-        if ist[I_DIR] > 0:
-            if x1_deg > st[S_EXT]:
-                st[S_EXT] = x1_deg
-            elif st[S_EXT] - x1_deg > hyst:
-                ist[I_DIR] = -1
-                st[S_EXT] = x1_deg
-        else:
-            if x1_deg < st[S_EXT]:
-                st[S_EXT] = x1_deg
-            elif x1_deg - st[S_EXT] > hyst:
-                ist[I_DIR] = 1
-                st[S_EXT] = x1_deg
-        target = lag_up if ist[I_DIR] > 0 else lag_down
-        # a longer delay holds the read point (time never runs backwards in the delay
-        # line); a shorter one makes it jump forward
-        if ist[I_LAG] < target:
-            ist[I_LAG] += 1
-        elif ist[I_LAG] > target:
-            ist[I_LAG] = target
-    elif dmodel == 1 or dmodel == 3:
-        ist[I_LAG] = lag_tr
+    # direction of the last macroscopic motion, with hysteresis (it sets the pure delay
+    # and the speed at which the backlash is crossed)
+    if ist[I_DIR] > 0:
+        if x1_deg > st[S_EXT]:
+            st[S_EXT] = x1_deg
+        elif st[S_EXT] - x1_deg > hyst:
+            ist[I_DIR] = -1
+            st[S_EXT] = x1_deg
     else:
-        ist[I_LAG] = 0
+        if x1_deg < st[S_EXT]:
+            st[S_EXT] = x1_deg
+        elif x1_deg - st[S_EXT] > hyst:
+            ist[I_DIR] = 1
+            st[S_EXT] = x1_deg
+    if dmodel == 0:
+        target = lag_up if ist[I_DIR] > 0 else lag_down
+    elif dmodel == 1 or dmodel == 3:
+        target = lag_tr if ist[I_DIR] > 0 else lag_tr + lag_extra
+    else:
+        target = 0
+    # a longer delay holds the read point (time never runs backwards in the delay
+    # line); a shorter one makes it jump forward
+    if ist[I_LAG] < target:
+        ist[I_LAG] += 1
+    elif ist[I_LAG] > target:
+        ist[I_LAG] = target
 
 
 @njit(cache=True, fastmath=_FAST)
@@ -216,6 +228,7 @@ def run_ticks(
     lag_up = round(p[P_DELAY_UP] / dt)
     lag_down = round(p[P_DELAY_DOWN] / dt)
     lag_tr = round(p[P_TRANSPORT] / dt)
+    lag_extra = round(p[P_TRANSPORT_DOWN] / dt)
     hyst = p[P_HYST_DEG]
     half_w = 0.5 * p[P_WINDUP_DEG] * _DEG
     eps = p[P_SQRT_EPS]
@@ -224,7 +237,7 @@ def run_ticks(
         rpm = pump_rpm[k]
         gfrac = nozzle_frac[k]
         omega = 2.0 * math.pi * rpm / 60.0
-        _write_angle(st, ist, xbuf, lag_up, lag_down, lag_tr, dmodel, hyst)
+        _write_angle(st, ist, xbuf, lag_up, lag_down, lag_tr, lag_extra, dmodel, hyst)
         lags[0] = ist[I_LAG]
         base = ist[I_XW] - 1
         # ---- the sample: sensor, eq 20 inverted -------------------------------------
@@ -285,10 +298,12 @@ def run_ticks(
         # ---- motor and valve over the tick (they do not feel the hydraulics) ----------
         for j in range(nh):
             if j > 0:
-                _write_angle(st, ist, xbuf, lag_up, lag_down, lag_tr, dmodel, hyst)
+                _write_angle(st, ist, xbuf, lag_up, lag_down, lag_tr, lag_extra, dmodel, hyst)
                 lags[j] = ist[I_LAG]
             if full and exact:
                 motor_step_exact(st, ist, u, dt, p)
+            elif full and dmodel == 3 and p[P_BACKLASH_EXACT] == 1.0:
+                motor_step_backlash_exact(st, ist, u, dt, p)
             elif full and dmodel == 3:
                 for _m in range(mph):
                     motor_step_backlash(st, ist, u, dtm, p)
@@ -297,16 +312,24 @@ def run_ticks(
                     motor_step_rk2(st, ist, u, dtm, p)
             else:
                 # reduced plant eq 16: the motor angle integrates Km·f_d(u) exactly
-                st[S_PHI] += dt * km * dead_zone(u, c0, c1) * _DEG
+                dphi = dt * km * dead_zone(u, c0, c1) * _DEG
                 if dmodel == 1 or dmodel == 3:
                     # compliance or backlash, quasi-static: the ball follows the motor with
-                    # a play (the wind-up from −Fc to +Fs, or the backlash)
+                    # a play (the wind-up from −Fc to +Fs, or the backlash), the motor
+                    # slowed in the play as the full model's (backlash)
+                    gap = st[S_PHI] - st[S_X1]
+                    touch = half_w - 1e-12
+                    pushing = (gap >= touch and dphi > 0.0) or (gap <= -touch and dphi < 0.0)
+                    if not pushing:
+                        dphi *= p[P_GAP_K_AFTER_UP] if ist[I_DIR] > 0 else p[P_GAP_K_AFTER_DOWN]
+                    st[S_PHI] += dphi
                     gap = st[S_PHI] - st[S_X1]
                     if gap > half_w:
                         st[S_X1] = st[S_PHI] - half_w
                     elif gap < -half_w:
                         st[S_X1] = st[S_PHI] + half_w
                 else:
+                    st[S_PHI] += dphi
                     st[S_X1] = st[S_PHI]
         # ---- hydraulics over the tick, driven by the delayed angle -------------------
         if full:

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from recorder.sim._layout import (
+    I_DIR,
     I_ENGAGED,
     I_SLIDE_DIR,
     I_STUCK,
@@ -29,6 +30,9 @@ from recorder.sim._layout import (
     P_FS,
     P_G1,
     P_G2,
+    P_GAP_C_AFTER_DOWN,
+    P_GAP_C_AFTER_UP,
+    P_GAP_F,
     P_I,
     P_K_SUP,
     P_L,
@@ -80,7 +84,7 @@ def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     return float(bl * i)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, inline="always", fastmath=FAST)
 def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """One RK2 step of motor and ball; stick/slip events located inside the step."""
     i0 = st[S_I]
@@ -128,18 +132,18 @@ def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.n
 
 @njit(cache=True, inline="always", fastmath=FAST)
 def _slide_coeffs(
-    i0: float, v0: float, u: float, sd: int, p: np.ndarray
+    i0: float, v0: float, u: float, sd: int, p: np.ndarray, b: int, fc: float
 ) -> tuple[float, float, float, float]:
     """Sliding motion from (i0, v0): the equilibrium (i_eq, v_eq) and the modal weights
     (q1, q2) of ``w(t) = w_eq + V·diag(exp(λt))·q``, M = [[−R/L, −Bl/L], [Bl/I, −C/I]]."""
     c0 = u / p[P_L]
-    c1 = -p[P_FC] * sd / p[P_I]
-    i_eq = -(p[P_MI] * c0 + p[P_MI + 1] * c1)
-    v_eq = -(p[P_MI + 2] * c0 + p[P_MI + 3] * c1)
+    c1 = -fc * sd / p[P_I]
+    i_eq = -(p[P_MI + b] * c0 + p[P_MI + b + 1] * c1)
+    v_eq = -(p[P_MI + b + 2] * c0 + p[P_MI + b + 3] * c1)
     d0 = i0 - i_eq
     d1 = v0 - v_eq
-    q1 = p[P_VI] * d0 + p[P_VI + 1] * d1
-    q2 = p[P_VI + 2] * d0 + p[P_VI + 3] * d1
+    q1 = p[P_VI + b] * d0 + p[P_VI + b + 1] * d1
+    q2 = p[P_VI + b + 2] * d0 + p[P_VI + b + 3] * d1
     return i_eq, v_eq, q1, q2
 
 
@@ -155,38 +159,66 @@ def _slide_eval(
     g1: float,
     g2: float,
     p: np.ndarray,
+    b: int,
 ) -> tuple[float, float, float]:
     """(i, v, Δx) after ``t`` of sliding, given e = exp(λt) and g = (e − 1)/λ."""
-    i1 = i_eq + p[P_V] * e1 * q1 + p[P_V + 1] * e2 * q2
-    v1 = v_eq + p[P_V + 2] * e1 * q1 + p[P_V + 3] * e2 * q2
-    dx = v_eq * t + p[P_V + 2] * g1 * q1 + p[P_V + 3] * g2 * q2
+    i1 = i_eq + p[P_V + b] * e1 * q1 + p[P_V + b + 1] * e2 * q2
+    v1 = v_eq + p[P_V + b + 2] * e1 * q1 + p[P_V + b + 3] * e2 * q2
+    dx = v_eq * t + p[P_V + b + 2] * g1 * q1 + p[P_V + b + 3] * g2 * q2
     return i1, v1, dx
 
 
 @njit(cache=True, inline="always", fastmath=FAST)
 def _slide_at(
-    i_eq: float, v_eq: float, q1: float, q2: float, t: float, p: np.ndarray
+    i_eq: float, v_eq: float, q1: float, q2: float, t: float, p: np.ndarray, b: int
 ) -> tuple[float, float, float]:
-    l1 = p[P_L1]
-    l2 = p[P_L2]
+    l1 = p[P_L1 + b]
+    l2 = p[P_L2 + b]
     e1 = math.exp(l1 * t)
     e2 = math.exp(l2 * t)
-    return _slide_eval(i_eq, v_eq, q1, q2, t, e1, e2, (e1 - 1.0) / l1, (e2 - 1.0) / l2, p)
+    return _slide_eval(i_eq, v_eq, q1, q2, t, e1, e2, (e1 - 1.0) / l1, (e2 - 1.0) / l2, p, b)
 
 
 @njit(cache=True, fastmath=FAST)
 def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """Motor and ball over ``dt``, exact between stick/slip events, events located exactly
     (breakaway: where Bl·i reaches Fs; stop: the speed's zero crossing, by regula falsi)."""
+    motor_step_exact_at(st, ist, u, dt, p, 0, p[P_FC], p[P_FS], 0)
+
+
+@njit(cache=True, inline="always", fastmath=FAST)
+def motor_step_exact_at(
+    st: np.ndarray,
+    ist: np.ndarray,
+    u: float,
+    dt: float,
+    p: np.ndarray,
+    b: int,
+    fc: float,
+    fs: float,
+    eng: int,
+) -> float:
+    """:func:`motor_step_exact` with the linear system's constants at offset ``b`` from
+    ``P_L1`` and the friction given. ``eng`` ≠ 0: the motor only pushes the ball that way
+    (backlash): when the stuck ball's current turns the other way the step ends there and
+    the time left is returned (0 otherwise)."""
     remaining = dt
     tau_e = p[P_L] / p[P_R]
-    i_s = p[P_FS] / p[P_BL]
+    i_s = fs / p[P_BL]
     i_inf = u / p[P_R]
     for _event in range(6):
         if remaining <= 0.0:
             break
         if ist[I_STUCK]:
             i0 = st[S_I]
+            if eng != 0 and i_inf * eng < 0.0:
+                # the current heads away from the ball: the motor leaves where it crosses 0
+                if i0 * eng <= 0.0:
+                    return float(remaining)
+                t_l = tau_e * math.log((i0 - i_inf) / (-i_inf))
+                if t_l < remaining:
+                    st[S_I] = 0.0
+                    return float(remaining - t_l)
             if abs(i0) > i_s:
                 t_b = 0.0
                 sgn = 1 if i0 > 0.0 else -1
@@ -209,13 +241,13 @@ def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np
         else:
             sd = ist[I_SLIDE_DIR]
             v0 = st[S_V1]
-            i_eq, v_eq, q1, q2 = _slide_coeffs(st[S_I], v0, u, sd, p)
+            i_eq, v_eq, q1, q2 = _slide_coeffs(st[S_I], v0, u, sd, p, b, fc)
             if remaining == dt:
                 i1, v1, dx = _slide_eval(
-                    i_eq, v_eq, q1, q2, dt, p[P_E1], p[P_E2], p[P_G1], p[P_G2], p
+                    i_eq, v_eq, q1, q2, dt, p[P_E1 + b], p[P_E2 + b], p[P_G1 + b], p[P_G2 + b], p, b
                 )
             else:
-                i1, v1, dx = _slide_at(i_eq, v_eq, q1, q2, remaining, p)
+                i1, v1, dx = _slide_at(i_eq, v_eq, q1, q2, remaining, p, b)
             if v1 * sd > 0.0:
                 st[S_I] = i1
                 st[S_V1] = v1
@@ -224,27 +256,27 @@ def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np
             else:
                 # the ball stops inside: the zero of its speed, by Newton's method kept
                 # inside the bracket [ta, tb] (v(t) is a sum of two exponentials)
-                l1 = p[P_L1]
-                l2 = p[P_L2]
-                a1 = p[P_V + 2] * q1 * sd
-                a2 = p[P_V + 3] * q2 * sd
+                l1 = p[P_L1 + b]
+                l2 = p[P_L2 + b]
+                a1 = p[P_V + b + 2] * q1 * sd
+                a2 = p[P_V + b + 3] * q2 * sd
                 ta, tb = 0.0, remaining
                 fa, fb = v0 * sd, v1 * sd
                 tc = ta + (tb - ta) * fa / (fa - fb) if fa > fb else 0.5 * (ta + tb)
                 for _it in range(12):
                     e1 = math.exp(l1 * tc)
                     e2 = math.exp(l2 * tc)
-                    fc = v_eq * sd + a1 * e1 + a2 * e2
-                    if fc > 0.0:
+                    fv = v_eq * sd + a1 * e1 + a2 * e2
+                    if fv > 0.0:
                         ta = tc
                     else:
                         tb = tc
-                    if abs(fc) < 1e-10 or tb - ta < 1e-10:
+                    if abs(fv) < 1e-10 or tb - ta < 1e-10:
                         break
                     dfc = a1 * l1 * e1 + a2 * l2 * e2
-                    tn = tc - fc / dfc if dfc != 0.0 else -1.0
+                    tn = tc - fv / dfc if dfc != 0.0 else -1.0
                     tc = tn if ta < tn < tb else 0.5 * (ta + tb)
-                ic, _vc, dxc = _slide_at(i_eq, v_eq, q1, q2, tc, p)
+                ic, _vc, dxc = _slide_at(i_eq, v_eq, q1, q2, tc, p, b)
                 st[S_I] = ic
                 st[S_V1] = 0.0
                 st[S_X1] += dxc
@@ -255,54 +287,284 @@ def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np
         # more events than the loop allows (a chatter of stops and breakaways at one
         # instant): hold the ball and let the current relax for the rest of the step
         st[S_I] = i_inf + (st[S_I] - i_inf) * math.exp(-remaining / tau_e)
+    return 0.0
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, inline="always", fastmath=FAST)
 def motor_step_backlash(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:
     """One RK2 step with a free play (backlash) of ``P_WINDUP_DEG`` between motor and ball.
 
-    In the gap the motor turns alone (no ball friction, its own inertia and damping) while
-    the ball stands; ``S_PHI`` is the motor's offset from the ball. At contact the ball is
-    pushed (an inelastic impact: it takes the motor's speed, then eq 3 decides), and the
-    motor leaves the contact when the stuck ball's torque turns the other way.
+    In the play the motor turns alone against its own friction (``P_GAP_F``, Coulomb: it
+    may stop and be held there), inertia and damping, plus an extra damping chosen by the
+    direction of the last macroscopic motion (``I_DIR``), while the ball stands; ``S_PHI``
+    is the motor's offset from the ball. At contact the ball is pushed (an inelastic
+    impact: it takes the motor's speed, then eq 3 decides); the contact only pushes, so
+    the motor leaves it when its torque turns away from the stuck ball.
     """
     half = 0.5 * p[P_WINDUP_DEG] * math.pi / 180.0
+    bl = p[P_BL]
     eng = ist[I_ENGAGED]
     if eng != 0:
+        i_before = st[S_I]
         motor_step_rk2(st, ist, u, dt, p)
-        if ist[I_STUCK] and p[P_BL] * st[S_I] * eng < 0.0:
-            ist[I_ENGAGED] = 0
-            st[S_VM] = 0.0
-        return
-    bl = p[P_BL]
-    c = p[P_C]
+        if not (ist[I_STUCK] and bl * st[S_I] * eng < 0.0):
+            return
+        # the torque turned away from the stuck ball inside the step: leave the contact
+        # where the current crossed zero (linear in the step) and cross for the rest
+        ist[I_ENGAGED] = 0
+        st[S_VM] = 0.0
+        i_after = st[S_I]
+        th = i_before / (i_before - i_after) if i_before * eng > 0.0 else 0.0
+        if th >= 1.0 or th <= 0.0:
+            return
+        st[S_I] = i_before + th * (i_after - i_before)
+        dt = (1.0 - th) * dt
+    f_gap = p[P_GAP_F]
+    c = p[P_C] + (p[P_GAP_C_AFTER_UP] if ist[I_DIR] > 0 else p[P_GAP_C_AFTER_DOWN])
     i0 = st[S_I]
     w0 = st[S_VM]
     d0 = st[S_PHI]
+    if w0 > 0.0:
+        mdir = 1
+    elif w0 < 0.0:
+        mdir = -1
+    elif bl * i0 > f_gap:
+        mdir = 1
+    elif bl * i0 < -f_gap:
+        mdir = -1
+    else:
+        # held by its friction: only the current moves (no back-EMF at rest); at the
+        # contact it is pushing toward, the motor takes the ball along again
+        i_inf = u / p[P_R]
+        st[S_I] = i_inf + (i0 - i_inf) * math.exp(-dt * p[P_R] / p[P_L])
+        if d0 >= half and st[S_I] > 0.0:
+            ist[I_ENGAGED] = 1
+        elif d0 <= -half and st[S_I] < 0.0:
+            ist[I_ENGAGED] = -1
+        return
+    fr = f_gap * mdir
     a_i = (u - p[P_R] * i0 - bl * w0) / p[P_L]
-    a_w = (bl * i0 - c * w0) / p[P_I]
+    a_w = (bl * i0 - c * w0 - fr) / p[P_I]
     h2 = 0.5 * dt
     im = i0 + h2 * a_i
     wm = w0 + h2 * a_w
     b_i = (u - p[P_R] * im - bl * wm) / p[P_L]
-    b_w = (bl * im - c * wm) / p[P_I]
+    b_w = (bl * im - c * wm - fr) / p[P_I]
     i1 = i0 + dt * b_i
     w1 = w0 + dt * b_w
+    if w1 * mdir <= 0.0:
+        # the motor stops in the play: its friction holds it from the next step on
+        w1 = 0.0
     d1 = d0 + dt * wm
     st[S_I] = i1
     st[S_VM] = w1
     if d1 >= half or d1 <= -half:
+        # contact inside the step: where the offset reaches the stop (linear in the step),
+        # then the ball is pushed for the rest of the step
         e = 1 if d1 >= half else -1
+        th = (e * half - d0) / (d1 - d0) if d1 != d0 else 1.0
+        th = min(max(th, 0.0), 1.0)
         st[S_PHI] = e * half
+        st[S_I] = i0 + th * (i1 - i0)
+        w_c = w0 + th * (w1 - w0)
         ist[I_ENGAGED] = e
-        if w1 * e > 0.0:
+        if w_c * e > 0.0:
             ist[I_STUCK] = 0
             ist[I_SLIDE_DIR] = e
-            st[S_V1] = w1
+            st[S_V1] = w_c
         else:
             ist[I_STUCK] = 1
             st[S_V1] = 0.0
+        if th < 1.0:
+            motor_step_rk2(st, ist, u, (1.0 - th) * dt, p)
     else:
         st[S_PHI] = d1
+
+
+@njit(cache=True, inline="always", fastmath=FAST)
+def _lin2_at(
+    t: float,
+    z1: float,
+    z2: float,
+    a11: float,
+    a12: float,
+    a21: float,
+    a22: float,
+) -> tuple[float, float, float, float]:
+    """e^{At}·z and the second row of A⁻¹(e^{At} − I)·z for a 2×2 A (real or complex
+    eigenvalues), closed form: e^{At} = e^{st}(c·I + sn·(A − s·I)), s = tr A / 2."""
+    s = 0.5 * (a11 + a22)
+    h = 0.5 * (a11 - a22)
+    disc = h * h + a12 * a21
+    if disc < 0.0:
+        q = math.sqrt(-disc)
+        c = math.cos(q * t)
+        sn = math.sin(q * t) / q
+    elif disc > 0.0:
+        q = math.sqrt(disc)
+        c = math.cosh(q * t)
+        sn = math.sinh(q * t) / q
+    else:
+        c = 1.0
+        sn = t
+    es = math.exp(s * t)
+    e11 = es * (c + sn * (a11 - s))
+    e12 = es * sn * a12
+    e21 = es * sn * a21
+    e22 = es * (c + sn * (a22 - s))
+    y1 = e11 * z1 + e12 * z2
+    y2 = e21 * z1 + e22 * z2
+    det = a11 * a22 - a12 * a21
+    # second row of A⁻¹ = (−a21, a11)/det, applied to (e^{At} − I)·z
+    dx = (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
+    return y1, y2, dx, es
+
+
+@njit(cache=True, inline="always", fastmath=FAST)
+def _gap_motion(
+    st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray, half: float
+) -> float:
+    """The motor alone in the play over ``dt``, exact (eqs 1–2 with the motor's own
+    Coulomb friction Fg and damping C + the extra of the last macroscopic direction):
+    held while |Bl·i| ≤ Fg, else linear in (i, w) between events. Returns the time left
+    after it reaches a stop of the play (0: no contact in the step)."""
+    bl = p[P_BL]
+    r = p[P_R]
+    ind = p[P_L]
+    inertia = p[P_I]
+    f = p[P_GAP_F]
+    cx = p[P_GAP_C_AFTER_UP] if ist[I_DIR] > 0 else p[P_GAP_C_AFTER_DOWN]
+    a11 = -r / ind
+    a12 = -bl / ind
+    a21 = bl / inertia
+    a22 = -(p[P_C] + cx) / inertia
+    det = a11 * a22 - a12 * a21
+    tau_e = ind / r
+    i_s = f / bl
+    i_inf = u / r
+    remaining = dt
+    i = st[S_I]
+    w = st[S_VM]
+    d = st[S_PHI]
+    for _event in range(6):
+        if remaining <= 0.0:
+            break
+        if w == 0.0:
+            # held: the current relaxes; breakaway where Bl·i reaches Fg
+            if abs(i) > i_s:
+                t_b = 0.0
+                mdir = 1 if i > 0.0 else -1
+            elif abs(i_inf) > i_s:
+                mdir = 1 if i_inf > 0.0 else -1
+                t_b = tau_e * math.log((i - i_inf) / (mdir * i_s - i_inf))
+            else:
+                t_b = math.inf
+                mdir = 0
+            if t_b >= remaining:
+                i = i_inf + (i - i_inf) * math.exp(-remaining / tau_e)
+                break
+            i = mdir * i_s if t_b > 0.0 else i
+            remaining -= t_b
+        else:
+            mdir = 1 if w > 0.0 else -1
+        # moving: w' = A·w + b, b = (u/L, −Fg·dir/I); equilibrium −A⁻¹·b
+        b1 = u / ind
+        b2 = -f * mdir / inertia
+        i_eq = -(a22 * b1 - a12 * b2) / det
+        w_eq = -(-a21 * b1 + a11 * b2) / det
+        z1 = i - i_eq
+        z2 = w - w_eq
+        t_end = remaining
+        y1, y2, dx, _es = _lin2_at(t_end, z1, z2, a11, a12, a21, a22)
+        stops = (w_eq + y2) * mdir <= 0.0
+        if stops:
+            # the speed's zero, by Newton kept inside the bracket
+            ta, tb = 0.0, t_end
+            g0 = w * mdir
+            g1 = (w_eq + y2) * mdir
+            tc = t_end * g0 / (g0 - g1) if g0 > g1 and g0 > 0.0 else 0.5 * t_end
+            for _it in range(30):
+                y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
+                g = (w_eq + y2) * mdir
+                if g > 0.0:
+                    ta = tc
+                else:
+                    tb = tc
+                if abs(g) < 1e-9 or tb - ta < 1e-9:
+                    break
+                dg = (a21 * y1 + a22 * y2) * mdir
+                tn = tc - g / dg if dg != 0.0 else -1.0
+                tc = tn if ta < tn < tb else 0.5 * (ta + tb)
+            t_end = tc
+            y1, y2, dx, _es = _lin2_at(t_end, z1, z2, a11, a12, a21, a22)
+        d_end = d + w_eq * t_end + dx
+        side = 1 if d_end >= half else (-1 if d_end <= -half else 0)
+        if side != 0:
+            # contact: where the (monotone) offset reaches the stop, Newton in the bracket
+            target = side * half
+            ta, tb = 0.0, t_end
+            tc = t_end * (target - d) / (d_end - d) if d_end != d else t_end
+            for _it in range(30):
+                y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
+                g = (d + w_eq * tc + dx - target) * side
+                if g < 0.0:
+                    ta = tc
+                else:
+                    tb = tc
+                if abs(g) < 1e-11 or tb - ta < 1e-9:
+                    break
+                dg = (w_eq + y2) * side
+                tn = tc - g / dg if dg != 0.0 else -1.0
+                tc = tn if ta < tn < tb else 0.5 * (ta + tb)
+            y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
+            st[S_PHI] = target
+            st[S_VM] = w_eq + y2
+            st[S_I] = i_eq + y1
+            return remaining - tc
+        i = i_eq + y1
+        w = 0.0 if stops else w_eq + y2
+        d = d_end
+        remaining -= t_end
+    st[S_I] = i
+    st[S_VM] = w
+    st[S_PHI] = d
+    return 0.0
+
+
+@njit(cache=True, fastmath=FAST)
+def motor_step_backlash_exact(
+    st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
+) -> None:
+    """:func:`motor_step_backlash` over a whole sub-step with exact phases: in contact the
+    motor and ball are the direct drive (:func:`motor_step_exact`), leaving it where the
+    current of the stuck ball crosses zero; in the play the first-order motion of
+    :func:`_gap_motion`, entering the contact where the offset reaches the stop."""
+    half = 0.5 * p[P_WINDUP_DEG] * math.pi / 180.0
+    remaining = dt
+    for _phase in range(4):
+        if remaining <= 0.0:
+            break
+        eng = ist[I_ENGAGED]
+        if eng != 0:
+            remaining = motor_step_exact_at(st, ist, u, remaining, p, 0, p[P_FC], p[P_FS], eng)
+            if remaining > 0.0:
+                ist[I_ENGAGED] = 0
+                st[S_VM] = 0.0
+            continue
+        left = _gap_motion(st, ist, u, remaining, p, half)
+        if left <= 0.0:
+            return
+        # contact: the ball takes the motor's speed (inelastic), then eq 3 decides
+        e = 1 if st[S_PHI] > 0.0 else -1
+        ist[I_ENGAGED] = e
+        w = st[S_VM]
+        if w * e > 0.0:
+            ist[I_STUCK] = 0
+            ist[I_SLIDE_DIR] = e
+            st[S_V1] = w
+        else:
+            ist[I_STUCK] = 1
+            st[S_V1] = 0.0
+        remaining = left

@@ -22,8 +22,9 @@ __all__ = ["DELAY_MODELS", "PlantParams"]
 #: ``compliance``: no transport delay; the motor support turns on rubber pins, so the
 #: motor winds the rubber up before the ball moves after every reversal (see docs).
 #: ``none``: no delay at all (the ideal plant of the observer).
-#: ``backlash``: no transport delay; a free play between motor and ball, crossed by the
-#: unloaded motor after every reversal.
+#: ``backlash`` (default): no transport delay; a free play between motor and ball, crossed
+#: by the motor (with its own friction) after every reversal, more slowly after an upward
+#: motion than after a downward one (the paper's two dead times; see docs).
 DELAY_MODELS: Final = ("pure", "compliance", "none", "backlash")
 
 _DEG: Final = math.pi / 180.0
@@ -60,17 +61,21 @@ class PlantParams:
 
     # --- the direction-dependent "delay" ------------------------------------------------
     #: Which model of the delay between motor and valve: one of :data:`DELAY_MODELS`.
-    delay_model: str = "pure"
-    #: Transport delay while the valve last moved toward larger angles (closing the
-    #: return, pressure rising) [s]. The paper's 0.15 s / 0.23 s are dead times measured
-    #: from voltage to pressure, which include the accumulator and duct lag (0.05–0.06 s
-    #: in this model); 0.098 s / 0.173 s reproduce 0.150 s / 0.229 s measured that way
-    #: (docs/simulator.md). Which direction is the slow one the paper does not say.
-    delay_up_s: float = 0.098
-    #: Transport delay while the valve last moved toward smaller angles (opening) [s].
-    delay_down_s: float = 0.173
-    #: How far the valve must move against its last direction before the delay switches
-    #: [°]: keeps sub-millidegree jitter of the sliding mode from toggling it every tick.
+    #: ``backlash`` (a play crossed at a direction-dependent speed) is the one under which
+    #: the paper's design E = 7 works robustly; ``pure`` is the paper's literal model.
+    delay_model: str = "backlash"
+    #: ``pure``: transport delay while the valve last moved toward larger angles (closing
+    #: the return, pressure rising) [s]. The paper's 0.15 s / 0.23 s are dead times
+    #: measured from voltage to pressure, which include the accumulator and duct lag
+    #: (0.04–0.05 s in this model); 0.106 s / 0.182 s reproduce 0.150 s / 0.230 s measured
+    #: that way (docs/simulator.md). Which direction is the slow one the paper does not say.
+    delay_up_s: float = 0.106
+    #: ``pure``: transport delay while the valve last moved toward smaller angles [s].
+    delay_down_s: float = 0.182
+    #: How far the valve must move against its last direction before the direction of
+    #: its last macroscopic motion switches (the ``pure`` delay, the ``backlash``
+    #: crossing speed) [°]: keeps the sliding mode's sub-millidegree jitter from toggling
+    #: it every tick.
     direction_hysteresis_deg: float = 0.01
     #: Rubber stiffness of the motor support (``compliance`` model) [N·m/rad]: a reversal
     #: winds the rubber from −Fc to +Fs, 2.6° of motor travel; with the damping below this
@@ -81,9 +86,24 @@ class PlantParams:
     support_damping_nms_per_rad: float = 30.0
     #: A transport delay kept in the ``compliance`` and ``backlash`` models [s].
     transport_delay_s: float = 0.0
-    #: Free play between motor and ball (``backlash`` model) [°]: 2.6°, the wind-up of the
-    #: compliance default, crossed in 0.19 s at 8 V.
-    backlash_deg: float = 2.6
+    #: Extra transport delay of ``compliance`` / ``backlash`` while the valve last moved
+    #: down (opening) [s] (for trying a play plus a direction-dependent delay).
+    transport_delay_down_extra_s: float = 0.0
+    #: Free play between motor and ball (``backlash`` model) [°]: with the crossing speeds
+    #: below it gives the paper's dead times, 0.14 s / 0.23 s measured at ±8 V.
+    backlash_deg: float = 0.9
+    #: Coulomb friction of the motor and gearbox, felt by the motor alone in the play
+    #: (``backlash``) [V of motor voltage]: c0, i.e. all of the dead zone sits in the motor
+    #: and gearbox, so in the play the motor moves at Km·f_d(u) as the observer assumes.
+    gap_friction_v: float = 2.72
+    #: Extra damping of the motor crossing the play after an upward motion (so crossing
+    #: downward) [N·m·s/rad]: 112 slows the crossing 1.8× (C + Bl²/R = 140), the paper's
+    #: 0.23 s against 0.15 s. Chosen by the direction of the last macroscopic motion,
+    #: not the instantaneous one: a speed that follows the instantaneous direction
+    #: ratchets the motor under the sliding-mode switching (offsets of 0.12–0.28 bar).
+    gap_damping_after_up_nms_per_rad: float = 112.0
+    #: The same after a downward motion (so crossing upward) [N·m·s/rad].
+    gap_damping_after_down_nms_per_rad: float = 0.0
 
     # --- motor and rotor (eqs 1–3), output-shaft referred ----------------------------
     #: Armature resistance R [Ω]: a 12 V, ~3 A gear motor.
@@ -109,8 +129,11 @@ class PlantParams:
     pump_rpm_nominal: float = 690.0
     #: Phase φ of the pump at t = 0 (eq 12) [rad].
     pump_phase_rad: float = 0.0
-    #: Gas volume of the accumulator at the reference pressure [L]; sets the 23 Hz ripple.
-    accumulator_gas_l: float = 0.12
+    #: Gas volume of the accumulator at the reference pressure [L]: sets the 23 Hz ripple
+    #: (0.07 bar at the sensor at 690 rpm) and the hydraulic lag (0.044–0.048 s). With
+    #: 0.12 L (0.04 bar) the default play overshot 24 % / 31 % on paper-fig2 instead of
+    #: 0 % / 1 % and E = 7 failed at 900 rpm (docs/simulator.md).
+    accumulator_gas_l: float = 0.07
     #: Gauge pressure at which the gas volume is ``accumulator_gas_l`` [bar].
     accumulator_ref_bar: float = 2.0
     #: Polytropic exponent κ of eq 8 [-]: 1.4 (adiabatic) for the fast pump ripple.
@@ -134,12 +157,13 @@ class PlantParams:
     #: Valve angle at t = 0 [°]; NaN: the quasi-steady angle of the first set point.
     initial_angle_deg: float = math.nan
     #: Hydraulic integration sub-steps per controller sample (fixed-step RK2) [-]; also
-    #: the resolution of the delay line. 5 (0.2 ms) keeps the pressure within 0.003 bar
-    #: of a 1 µs reference on paper-fig2 (bench/bench_sim.py).
-    substeps_per_tick: int = 5
+    #: the resolution of the delay line. 4 (0.25 ms) keeps the pressure within 0.005 bar
+    #: of a 1 µs reference on paper-fig2 at ≥ 1000× real time (bench/bench_sim.py).
+    substeps_per_tick: int = 4
     #: Largest RK2 step of motor and valve where they are not integrated exactly (the
-    #: ``compliance`` model) [µs]: the motor's poles (L/R, I/C) are fast. Elsewhere the
-    #: motor is linear between stick/slip events and is solved exactly.
+    #: ``compliance`` model, or ``motor_integrator = "rk2"``) [µs]: the motor's poles
+    #: (L/R, I/C) are fast. Elsewhere the motor (in contact, or alone in the play) is
+    #: linear between stick/slip/contact events and is solved exactly.
     motor_step_max_us: float = 25.0
     #: ``exact`` (default; falls back to ``rk2`` where the motor is not linear between
     #: events) or ``rk2`` (fixed steps of at most ``motor_step_max_us``, for checking).
@@ -217,6 +241,10 @@ class PlantParams:
             "direction_hysteresis_deg",
             "support_damping_nms_per_rad",
             "transport_delay_s",
+            "transport_delay_down_extra_s",
+            "gap_friction_v",
+            "gap_damping_after_up_nms_per_rad",
+            "gap_damping_after_down_nms_per_rad",
             "accumulator_ref_bar",
         ):
             need(getattr(self, key) >= 0.0, key, ">= 0")
@@ -224,6 +252,11 @@ class PlantParams:
         need(self.h_max_s >= self.h_min_s, "h_max_s", f">= h_min_s ({self.h_min_s:g})")
         for key in ("delay_up_s", "delay_down_s", "transport_delay_s"):
             need(getattr(self, key) <= 2.0, key, "<= 2 s (the delay line's length)")
+        need(
+            self.transport_delay_s + self.transport_delay_down_extra_s <= 2.0,
+            "transport_delay_down_extra_s",
+            "<= 2 s − transport_delay_s (the delay line's length)",
+        )
         need(0.0 < self.back_emf_share < 1.0, "back_emf_share", "in (0, 1)")
         need(1.0 <= self.kappa <= 1.67, "kappa", "in [1, 1.67] (isothermal .. monatomic)")
         need(0.0 < self.relief_bar <= 20.0, "relief_bar", "in (0, 20] bar")
@@ -304,6 +337,16 @@ class PlantParams:
     def play_deg(self) -> float:
         """Width of the play the reduced plant uses for ``compliance`` / ``backlash`` [°]."""
         return self.backlash_deg if self.delay_model == "backlash" else self.support_windup_deg
+
+    def gap_speed_factor(self, *, after_up: bool) -> float:
+        """Speed of the motor in the play relative to Km·f_d(u), after an up / down motion."""
+        extra = (
+            self.gap_damping_after_up_nms_per_rad
+            if after_up
+            else self.gap_damping_after_down_nms_per_rad
+        )
+        base = self.damping_nms_per_rad + self.Bl_nm_per_a**2 / self.motor_resistance_ohm
+        return base / (base + extra)
 
     @property
     def support_windup_deg(self) -> float:

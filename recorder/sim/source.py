@@ -35,24 +35,27 @@ def _pack_exact_motor(p: np.ndarray, params: PlantParams, dt_s: float) -> None:
     """Eigen-decomposition of the sliding motor/ball matrix, for the exact motor step.
 
     Falls back to RK2 (``P_EXACT = 0``) for the compliant support (three states) or when
-    the eigenvalues are not real and distinct (an underdamped motor, by user choice).
+    the eigenvalues are not real and distinct (an underdamped motor, by user choice). The
+    backlash uses it in contact (``P_BACKLASH_EXACT``).
     """
     r, ind, inertia = params.motor_resistance_ohm, params.motor_inductance_h, params.inertia_kg_m2
     bl, c = params.Bl_nm_per_a, params.damping_nms_per_rad
     m = np.array([[-r / ind, -bl / ind], [bl / inertia, -c / inertia]])
     lam, vec = np.linalg.eig(m)
     ok = (
-        params.delay_model not in ("compliance", "backlash")
+        params.delay_model != "compliance"
         and params.motor_integrator == "exact"
         and np.isrealobj(lam)
         and abs(lam[0] - lam[1]) > 1e-6 * abs(lam).max()
     )
+    p[K.P_EXACT] = 0.0
+    p[K.P_BACKLASH_EXACT] = 0.0
     if not ok:
-        p[K.P_EXACT] = 0.0
         return
     lam = lam.real
     vec = vec.real
-    p[K.P_EXACT] = 1.0
+    # the backlash's contact phase is the direct drive (its own exact step, motor.py)
+    p[K.P_BACKLASH_EXACT if params.delay_model == "backlash" else K.P_EXACT] = 1.0
     p[K.P_L1], p[K.P_L2] = lam
     p[K.P_V : K.P_V + 4] = vec.ravel()
     p[K.P_VI : K.P_VI + 4] = np.linalg.inv(vec).ravel()
@@ -81,6 +84,7 @@ def pack_params(params: PlantParams, *, full: bool, sample_rate_hz: float) -> np
     p[K.P_K_SUP] = params.support_stiffness_nm_per_rad
     p[K.P_C_SUP] = params.support_damping_nms_per_rad
     p[K.P_TRANSPORT] = params.transport_delay_s
+    p[K.P_TRANSPORT_DOWN] = params.transport_delay_down_extra_s
     p[K.P_R] = params.motor_resistance_ohm
     p[K.P_L] = params.motor_inductance_h
     p[K.P_I] = params.inertia_kg_m2
@@ -108,6 +112,16 @@ def pack_params(params: PlantParams, *, full: bool, sample_rate_hz: float) -> np
     p[K.P_DT_SUB] = dt_tick / params.substeps_per_tick
     p[K.P_DT_TICK] = dt_tick
     p[K.P_WINDUP_DEG] = params.play_deg
+    p[K.P_GAP_F] = params.gap_friction_v * params.Bl_nm_per_a / params.motor_resistance_ohm
+    p[K.P_GAP_C_AFTER_UP] = params.gap_damping_after_up_nms_per_rad
+    p[K.P_GAP_C_AFTER_DOWN] = params.gap_damping_after_down_nms_per_rad
+    if params.delay_model == "backlash":
+        p[K.P_GAP_K_AFTER_UP] = params.gap_speed_factor(after_up=True)
+        p[K.P_GAP_K_AFTER_DOWN] = params.gap_speed_factor(after_up=False)
+    else:
+        # the compliance's quasi-static play on the reduced plant: no extra damping
+        p[K.P_GAP_K_AFTER_UP] = 1.0
+        p[K.P_GAP_K_AFTER_DOWN] = 1.0
     return p
 
 
@@ -179,7 +193,11 @@ def initial_state(plan: Plan, params: PlantParams, p: np.ndarray, c: np.ndarray)
     ist[K.I_SLIDE_DIR] = 1
     ist[K.I_DIR] = 1
     dt = p[K.P_DT_SUB]
-    max_delay = max(params.delay_up_s, params.delay_down_s, params.transport_delay_s)
+    max_delay = max(
+        params.delay_up_s,
+        params.delay_down_s,
+        params.transport_delay_s + params.transport_delay_down_extra_s,
+    )
     nx = math.ceil(max_delay / dt) + params.substeps_per_tick + 4
     if params.delay_model == "pure":
         ist[K.I_LAG] = round(params.delay_up_s / dt)
@@ -266,8 +284,13 @@ class SimSource:
         elif prm.delay_model == "compliance":
             md["support_stiffness_nm_per_rad"] = _fmt(prm.support_stiffness_nm_per_rad)
             md["transport_delay_s"] = _fmt(prm.transport_delay_s)
+        if prm.delay_model in ("compliance", "backlash") and prm.transport_delay_down_extra_s:
+            md["transport_delay_down_extra_s"] = _fmt(prm.transport_delay_down_extra_s)
         elif prm.delay_model == "backlash":
             md["backlash_deg"] = _fmt(prm.backlash_deg)
+            md["gap_friction_v"] = _fmt(prm.gap_friction_v)
+            md["gap_damping_after_up_nms_per_rad"] = _fmt(prm.gap_damping_after_up_nms_per_rad)
+            md["gap_damping_after_down_nms_per_rad"] = _fmt(prm.gap_damping_after_down_nms_per_rad)
             md["transport_delay_s"] = _fmt(prm.transport_delay_s)
         if plan.controller_kind == "pid":
             for key in ("kp_v_per_bar", "ki_v_per_bar_s", "kd_v_s_per_bar", "inner_kp_v_per_deg"):

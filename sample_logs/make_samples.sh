@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Re-make every sample log and its golden report, on purpose. Run from the repository root:
+#   bash sample_logs/make_samples.sh
+# Each command is the one sample_logs/README.md names for its log.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=sample_logs
+rm -f "$out"/*.mcap "$out"/*.golden.json
+
+trial record --plan paper-fig2 -o "$out/paper-fig2.mcap"
+trial record --plan paper-fig3 -o "$out/paper-fig3.mcap"
+trial record --plan paper-fig4 -o "$out/paper-fig4.mcap"
+trial record --plan site-specific --duration 40 -o "$out/site-specific.mcap"
+trial record --plan theorem2 --duration 45 -o "$out/theorem2.mcap"
+trial record --plan theorem2-above --duration 45 -o "$out/theorem2-above.mcap"
+
+# A recording cut short: paced as live, killed with SIGKILL after 14 s (an unfinished file).
+trial record --plan paper-fig2 --speed 1 -o "$out/killed-paper-fig2.mcap" &
+pid=$!
+sleep 14
+kill -KILL "$pid"
+wait "$pid" || true
+
+# Over the bus: the simulated rig on python-can's virtual bus, recorded through the DBC.
+trial record --source can --interface virtual --emulate --plan paper-fig2 --duration 25 \
+    -o "$out/can-paper-fig2.mcap"
+
+trial regress "$out" --update
