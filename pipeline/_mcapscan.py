@@ -288,7 +288,7 @@ def _decompress(s: Scan, chunk: ChunkRef) -> bytes:
             out: bytes = _zstd().decompress(raw, max_output_size=chunk.uncompressed_size)
             return out
         if chunk.compression == "lz4":
-            import lz4.frame  # type: ignore[import-untyped]
+            import lz4.frame
 
             return bytes(lz4.frame.decompress(raw))
     except Exception as exc:  # a corrupt chunk, whatever the codec raises

@@ -82,7 +82,8 @@ def analyse(
         found = results.get("delay")
         if found is None:
             return None
-        return found.max_s if slower else found.loop_delay_s
+        value: float | None = found.max_s if slower else found.loop_delay_s
+        return value
 
     # (name, stages it cannot run without, call); each wave needs only earlier waves.
     waves: tuple[tuple[tuple[str, tuple[str, ...], Callable[[], Any]], ...], ...] = (
