@@ -93,6 +93,18 @@ def test_truth_check_flags_a_wrong_truth(two_delays) -> None:
     assert {c.status for c in checks} == {Status.WARN}
 
 
+def test_a_plant_without_transport_delay_is_not_compared_with_zero(two_delays) -> None:
+    # a play or compliance model logs delay_s = 0: the lag is real but not a transport delay
+    plant = two_delays.plant
+    zero = type(plant)(plant.time_ns, {**plant.columns, "delay_s": np.zeros(len(plant))})
+    log = type(two_delays)(**{**two_delays.__dict__, "plant": zero})
+    res = estimate_delay(log)
+    np.testing.assert_allclose(res.closing.delay_s, CLOSING_S, atol=0.3e-3)
+    assert res.truth_s is None and res.opening.truth_s is None
+    assert "no transport delay" in res.notes["truth"]
+    assert all(c.status is Status.PASS for c in res.checks())
+
+
 @settings(max_examples=12, deadline=None)
 @given(delay=st.floats(0.03, 0.5), seed=st.integers(0, 1000))
 def test_known_delays_are_recovered(delay: float, seed: int) -> None:

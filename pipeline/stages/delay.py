@@ -279,6 +279,13 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
             )
         by_dir[name] = result
     notes = {}
+    if _no_transport_delay(log):
+        model = log.metadata.get("delay_model", "this plant")
+        notes["truth"] = (
+            f"/sprayer/plant.delay_s is 0 throughout ({model}: no transport delay); the lag "
+            "measured here is the play or compliance plus the hydraulics, so it is not "
+            "compared with plant truth"
+        )
     if removal.kind is RemovalKind.LOWPASS:
         notes["ripple"] = "no pump line found in angle_meas_deg: " + removal.describe()
     return DelayResult(
@@ -490,12 +497,24 @@ def _correlate(
     return DirectionDelay(lag, quality, used, motion_s)
 
 
+def _no_transport_delay(log: TrialLog) -> bool:
+    """The plant logged a transport delay of exactly 0 throughout (nothing to compare)."""
+    plant = log.plant
+    if plant is None or "delay_s" not in plant or len(plant) == 0:
+        return False
+    values = np.asarray(plant["delay_s"], dtype=np.float64)
+    finite = values[np.isfinite(values)]
+    return bool(finite.size) and bool(np.all(finite == 0.0))
+
+
 def _truth(log: TrialLog, where: tuple[np.ndarray, list[tuple[int, int]]] | None) -> float | None:
     """Median /sprayer/plant.delay_s, overall or over the given state index ranges."""
     plant = log.plant
     if plant is None or "delay_s" not in plant or len(plant) == 0:
         return None
     values = np.asarray(plant["delay_s"], dtype=np.float64)
+    if _no_transport_delay(log):
+        return None  # a play or compliance model: delay_s is 0, the lag is elsewhere
     if where is not None:
         time_ns, ranges = where
         p_time = np.asarray(plant.time_ns, dtype=np.int64)
