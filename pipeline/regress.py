@@ -175,6 +175,7 @@ class RegressionResult:
     differences: dict[str, list[Difference]] = field(default_factory=dict)
     missing_goldens: list[str] = field(default_factory=list)
     updated: list[str] = field(default_factory=list)
+    created: list[str] = field(default_factory=list)
 
     @property
     def regressed(self) -> bool:
@@ -203,7 +204,7 @@ def run_regression(
             result.missing_goldens.append(log.name)
             continue
         else:
-            result.differences[log.name] = compare_reports({}, report)
+            result.created.append(golden.name)
         if update:
             golden.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", "utf-8")
             result.updated.append(golden.name)

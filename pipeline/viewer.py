@@ -77,7 +77,7 @@ __all__ = [
 
 APP_ID: Final = "trial"
 TRIAL_TIME: Final = "trial_time"
-LOG_TIME: Final = "log_time"
+LOG_TIME: Final = "stamp"  # not "log_time": Rerun keeps that name for its own wall clock
 
 # ---------------------------------------------------------------------------------------
 # The default blueprint, as data. Paths are relative to the run prefix.

@@ -285,3 +285,31 @@ def test_simulated_full_plant_model_follows_the_true_valve(tmp_path: Path) -> No
         atol=3e-3,
     )
     assert res.opening.delay_s > res.closing.delay_s  # the slower direction is opening
+
+
+def test_motion_around_a_nozzle_change_is_left_out(two_delays) -> None:
+    import dataclasses
+
+    from pipeline.log import Series
+
+    t0 = int(two_delays.state.time_ns[0])
+    change_s = np.array([5.05, 9.05])  # inside the moves that start at 5 s and 9 s
+    jump = 0.4 * ((T >= 5.05) & (T < 9.05))  # eq 20's map moves while a section is shut
+    state = two_delays.state
+    meas = state["angle_meas_deg"] + jump
+    nozzles = Series(
+        time_ns=np.concatenate(([t0], t0 + np.round(change_s * 1e9).astype(np.int64))),
+        columns={
+            "open_mask": np.array([127, 63, 127], dtype=np.uint32),
+            "sections": np.full(3, 7, dtype=np.uint8),
+        },
+    )
+    log = dataclasses.replace(
+        two_delays,
+        state=Series(state.time_ns, {**state.columns, "angle_meas_deg": meas}),
+        nozzles=nozzles,
+    )
+    res = estimate_delay(log)
+    assert "nozzle" in res.notes["nozzles"]
+    np.testing.assert_allclose(res.closing.delay_s, CLOSING_S, atol=0.5e-3)
+    np.testing.assert_allclose(res.opening.delay_s, OPENING_S, atol=0.5e-3)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from _viewer_rrd import Recording, synthetic_log
 
-from pipeline.viewer import PLANT_VIEWS, TIME_VIEWS, show_analysis, show_runs
+from pipeline.viewer import LOG_TIME, PLANT_VIEWS, TIME_VIEWS, show_analysis, show_runs
 from trials.contract import PLANT_FIELDS, STATE_FIELDS
 from trials.errors import TrialError
 
@@ -70,7 +70,7 @@ def test_topic_entities_hold_the_logs_values_on_its_own_times(log_and_rrd: Any) 
         )
     # trial_time: from the log's first sample; log_time: the log's own timestamps.
     np.testing.assert_array_equal(rec.times_ns("/sprayer/state"), log.state.time_ns - log.start_ns)
-    np.testing.assert_array_equal(rec.times_ns("/sprayer/state", "log_time"), log.state.time_ns)
+    np.testing.assert_array_equal(rec.times_ns("/sprayer/state", LOG_TIME), log.state.time_ns)
     assert "state:tick" not in rec.components("/sprayer/state")
 
 

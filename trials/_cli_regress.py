@@ -60,6 +60,8 @@ def regress(
     n_logs = len(result.differences) + len(result.missing_goldens)
     moved = sum(len(d) for d in result.differences.values())
     if update:
+        for name in result.created:
+            console.print(f"new golden report {name}")
         console.print(f"rewrote {len(result.updated)} golden reports ({moved} values changed)")
         return
     console.print(f"{n_logs} logs, {moved} metrics moved beyond tolerance")

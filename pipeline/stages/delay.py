@@ -80,6 +80,8 @@ class DelayParams:
     min_rate_deg_s: float = 0.01
     min_segment_s: float = 0.05
     min_quality: float = 0.5
+    #: Less valve motion than this in a direction cannot pin a lag of up to max_lag_s [s].
+    min_motion_s: float = 0.2
     #: runs of non-finite samples up to this long are interpolated, longer ones are gaps
     max_fill_s: float = 0.005
     #: how far from /sprayer/plant.delay_s still passes the truth check
@@ -259,6 +261,22 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
         rates.append(_rate(y, runs, fs))
     ref_rate, meas_rate = rates
     motion = _motion_segments(ref_rate, runs, fs, params)
+    # eq 20 maps pressure to angle for one nozzle configuration: around a section change
+    # angle_meas_deg jumps with no valve motion, so motion near a change is not used
+    changes = _nozzle_changes_ns(log)
+    if changes.size:
+        margin_ns = round(params.max_lag_s * 1e9)
+        kept = [
+            (a, b, sgn)
+            for a, b, sgn in motion
+            if not np.any(
+                (changes >= time_ns[a] - margin_ns) & (changes <= time_ns[b - 1] + margin_ns)
+            )
+        ]
+        dropped = len(motion) - len(kept)
+        motion = kept
+    else:
+        dropped = 0
     # where the measured rate is usable (not across a gap or a filter edge)
     usable = segments(time_ns, valid=np.isfinite(meas_rate), tick=tick)
     lag_lo = -round(params.min_lag_s * fs)
@@ -267,6 +285,17 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
     for name, sign in (("pooled", 0), ("opening", -1), ("closing", 1)):
         chosen = [(a, b) for a, b, s in motion if sign in (0, s)]
         result = _correlate(ref_rate, meas_rate, usable, chosen, lag_lo, lag_hi, fs, params)
+        if result.delay_s is not None and result.motion_s < params.min_motion_s:
+            result = DirectionDelay(
+                None,
+                None,
+                result.segments,
+                result.motion_s,
+                reason=(
+                    f"only {result.motion_s:.3f} s of valve motion "
+                    f"(min_motion_s = {params.min_motion_s:g} s)"
+                ),
+            )
         if result.delay_s is not None or result.segments:
             truth = _truth(log, (time_ns, chosen)) if chosen else None
             result = DirectionDelay(
@@ -279,6 +308,11 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
             )
         by_dir[name] = result
     notes = {}
+    if dropped:
+        notes["nozzles"] = (
+            f"{dropped} motion segments within max_lag_s of a nozzle-section change left out "
+            "(eq 20's angle-pressure map changes with the open sections)"
+        )
     if _no_transport_delay(log):
         model = log.metadata.get("delay_model", "this plant")
         notes["truth"] = (
@@ -495,6 +529,16 @@ def _correlate(
     frac = 0.5 * (y0 - y2) / curve if curve < 0 else 0.0
     lag = (j + lag_lo + float(np.clip(frac, -0.5, 0.5))) / fs
     return DirectionDelay(lag, quality, used, motion_s)
+
+
+def _nozzle_changes_ns(log: TrialLog) -> np.ndarray:
+    """Times of changes of the open sections (not the initial state), int64 ns."""
+    nz = log.nozzles
+    if nz is None or len(nz) < 2 or "open_mask" not in nz:
+        return np.zeros(0, dtype=np.int64)
+    mask = np.asarray(nz["open_mask"])
+    changed = np.flatnonzero(mask[1:] != mask[:-1]) + 1
+    return np.asarray(nz.time_ns, dtype=np.int64)[changed]
 
 
 def _no_transport_delay(log: TrialLog) -> bool:
