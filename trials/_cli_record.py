@@ -10,7 +10,6 @@ from __future__ import annotations
 import datetime as _dt
 import enum
 import functools
-import importlib
 import json
 import sys
 import time
@@ -59,24 +58,6 @@ class SourceKind(enum.StrEnum):
     CAN = "can"
 
 
-def _optional(module: str) -> Any | None:
-    """An optional part of the product, or None when this build does not have it."""
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name is not None and module.startswith(exc.name):
-            return None
-        raise
-
-
-def _import(module: str, what: str) -> Any:
-    """Import an optional part of the product, or fail with one line saying which."""
-    found = _optional(module)
-    if found is None:
-        raise TrialError(f"{what} is not available in this build ({module} is missing)")
-    return found
-
-
 def _default_output(stem: str) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     path = Path("runs") / f"{stem}-{stamp}.mcap"
@@ -109,7 +90,7 @@ def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: i
 
 
 def _sim_source(plan: Plan) -> Any:
-    sim = _import("recorder.sim", "the simulator")
+    import recorder.sim as sim  # lazily: numba loads only when a trial runs
     return sim.SimSource(plan)
 
 
@@ -200,7 +181,7 @@ def _open_source(
         raise BusError("--source can needs --interface (and --channel), e.g. socketcan can0")
     if channel is None and not (emulate and interface == "virtual"):
         raise BusError(f"--source can --interface {interface} needs --channel")
-    can = _import("recorder.can", "CAN recording")
+    import recorder.can as can
     return can.open_source(
         interface=interface,
         channel=channel or "",  # virtual + emulate: a private channel of its own
@@ -213,7 +194,7 @@ def _open_source(
 def _live_sinks(src: Any, *, view: bool, connect: str | None) -> list[Any]:
     if not (view or connect):
         return []
-    viewer = _import("pipeline.viewer", "the live viewer")
+    import pipeline.viewer as viewer  # lazily: rerun is a large import
     try:
         return [viewer.LiveSink(metadata=src.metadata, spawn=view, connect=connect)]
     except Exception as exc:  # a viewer that cannot start: say so before recording
@@ -340,25 +321,19 @@ class DemoAnalysis:
         return f"analysis: {counts}"
 
 
-def analyse_demo(log_path: Path, out_dir: Path) -> DemoAnalysis | None:
-    """Analyse the demo log: the JSON report and a Rerun .rrd beside it.
+def analyse_demo(log_path: Path, out_dir: Path) -> DemoAnalysis:
+    """Analyse the demo log: the JSON report and a Rerun .rrd beside it."""
+    from pipeline import analyse, loader, viewer
 
-    Returns None when this build has no analysis; without the viewer, only the JSON.
-    """
-    loader, analyse = _optional("pipeline.loader"), _optional("pipeline.analyse")
-    if loader is None or analyse is None:
-        return None
     log = loader.load(log_path)
     report = analyse.analyse(log).to_dict()
     files: list[Path] = []
     json_path = out_dir / f"{log_path.stem}.report.json"
     json_path.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     files.append(json_path)
-    viewer = _optional("pipeline.viewer")
-    if viewer is not None:
-        rrd_path = out_dir / f"{log_path.stem}.rrd"
-        viewer.show_analysis(log, report, rrd=rrd_path)
-        files.append(rrd_path)
+    rrd_path = out_dir / f"{log_path.stem}.rrd"
+    viewer.show_analysis(log, report, rrd=rrd_path)
+    files.append(rrd_path)
     counts = Counter(str(c.get("status")) for c in report.get("checks", ()))
     return DemoAnalysis(files=tuple(files), check_counts=dict(counts))
 
@@ -382,9 +357,6 @@ def demo_command(
     summary = _record_to(src, log_path, force=force, plan=plan, show_progress=sys.stderr.isatty())
     print(summary.line())
     analysis = analyse_demo(log_path, output_dir)
-    if analysis is None:
-        print("analysis is not available in this build: recorded only")
-        return
     for path in analysis.files:
         print(f"wrote {path}")
     print(f"{analysis.line()} (trial analyse {log_path} shows the table)")
