@@ -136,6 +136,9 @@ def test_pid_settles_more_slowly_than_smc(fig2: Block) -> None:
     smc_s, pid_s = settle(fig2), settle(pid)
     for a, b in zip(smc_s, pid_s, strict=True):
         assert b > a, (smc_s, pid_s)
+    # and it does settle, inside its 10 s window (3.1 s / 4.0 s measured, docs/simulator.md):
+    # a PID that never settled would also pass the comparison above
+    assert max(pid_s) < 8.0, pid_s
 
 
 # --- Theorem 2 on the reduced model --------------------------------------------------------
