@@ -117,6 +117,16 @@ def test_known_delays_are_recovered(delay: float, seed: int) -> None:
     np.testing.assert_allclose([res.opening.delay_s, res.closing.delay_s], delay, atol=0.5e-3)
 
 
+def test_a_peak_at_the_edge_of_the_search_range_is_not_a_delay() -> None:
+    t = T[:12000]
+    est = _moves(t, every_s=1.5)
+    meas = _moves(t - 0.59, every_s=1.5)  # 10 ms inside max_lag_s = 0.6 s
+    res = estimate_delay(_log(est, meas, t=t))
+    assert res.loop_delay_s is None and "search limit" in (res.reason or "")
+    near = estimate_delay(_log(est, meas, t=t), params=DelayParams(max_lag_s=0.8))
+    np.testing.assert_allclose(near.loop_delay_s, 0.59, atol=0.5e-3)
+
+
 @pytest.fixture(scope="module")
 def closed_loop():
     """The paper's design (ĥ = 0) on the reduced model with a 0.2 s delay."""

@@ -80,6 +80,8 @@ class DelayParams:
     min_rate_deg_s: float = 0.01
     min_segment_s: float = 0.05
     min_quality: float = 0.5
+    #: A correlation peak within this of a search limit is not trusted [s].
+    edge_margin_s: float = 0.02
     #: Less valve motion than this in a direction cannot pin a lag of up to max_lag_s [s].
     min_motion_s: float = 0.2
     #: runs of non-finite samples up to this long are interpolated, longer ones are gaps
@@ -517,8 +519,10 @@ def _correlate(
     rho = np.nan_to_num(rho, nan=-1.0)
     j = int(np.argmax(rho))
     quality = float(max(0.0, rho[j]))
-    if j == 0 or j == n_lags - 1:
-        edge = "max_lag_s" if j else "-min_lag_s"
+    # a peak this close to a limit may be the shoulder of one outside the range
+    margin = max(1, round(params.edge_margin_s * fs))
+    if j < margin or j > n_lags - 1 - margin:
+        edge = "max_lag_s" if j > n_lags // 2 else "-min_lag_s"
         why = f"the correlation peaks at the search limit ({edge}): no delay inside the range"
         return DirectionDelay(None, quality, used, motion_s, reason=why)
     if quality < params.min_quality:
