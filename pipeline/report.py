@@ -103,8 +103,17 @@ def _quality_checks(log: Mapping[str, Any]) -> list[Check]:
         detail = f"{log['duplicate_times']} duplicate, {log['backward_times']} backward times"
         out.append(Check("Times increase", Status.WARN, detail))
     if log["nan_counts"]:
-        listed = ", ".join(f"{k}: {v}" for k, v in sorted(log["nan_counts"].items()))
-        out.append(Check("No NaN values", Status.WARN, listed))
+        # a column NaN throughout is one this controller or plant does not have (the PID
+        # has no observer, the reduced plant no motor current): not a data problem
+        ticks = log["ticks"]
+        whole = sorted(k for k, v in log["nan_counts"].items() if ticks and v >= ticks)
+        partial = {k: v for k, v in log["nan_counts"].items() if k not in whole}
+        if partial:
+            listed = ", ".join(f"{k}: {v}" for k, v in sorted(partial.items()))
+            out.append(Check("No NaN values", Status.WARN, listed))
+        if whole:
+            detail = f"NaN throughout (not logged by this controller or plant): {', '.join(whole)}"
+            out.append(Check("Columns not logged", Status.PASS, detail))
     seen, declared = log["observed_rate_hz"], log["declared_rate_hz"]
     if seen is not None and declared:
         ok = abs(seen / declared - 1.0) <= RATE_TOLERANCE

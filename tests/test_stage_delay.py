@@ -123,6 +123,7 @@ def test_a_peak_at_the_edge_of_the_search_range_is_not_a_delay() -> None:
     meas = _moves(t - 0.59, every_s=1.5)  # 10 ms inside max_lag_s = 0.6 s
     res = estimate_delay(_log(est, meas, t=t))
     assert res.loop_delay_s is None and "search limit" in (res.reason or "")
+    assert res.opening.beyond_range and res.max_s is None  # the slower one is unknown
     near = estimate_delay(_log(est, meas, t=t), params=DelayParams(max_lag_s=0.8))
     np.testing.assert_allclose(near.loop_delay_s, 0.59, atol=0.5e-3)
 

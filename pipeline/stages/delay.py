@@ -109,9 +109,12 @@ class DirectionDelay:
     motion_s: float
     truth_s: float | None = None
     reason: str | None = None
+    #: the correlation peaked at max_lag_s: the delay is longer than the search range
+    beyond_range: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "beyond_range": self.beyond_range,
             "delay_s": self.delay_s,
             "quality": self.quality,
             "segments": self.segments,
@@ -145,7 +148,11 @@ class DelayResult:
 
     @property
     def max_s(self) -> float | None:
-        """The slower direction (what a delay bound such as Theorem 2 must cover)."""
+        """The slower direction (what a delay bound such as Theorem 2 must cover); None
+        when a direction's delay lies beyond the search range (it is the longest, and
+        unknown)."""
+        if any(d.beyond_range for d in (self.opening, self.closing)):
+            return None
         values = [d.delay_s for d in (self.opening, self.closing) if d.delay_s is not None]
         return max(values) if values else None
 
@@ -307,6 +314,7 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
                 result.motion_s,
                 truth_s=truth,
                 reason=result.reason,
+                beyond_range=result.beyond_range,
             )
         by_dir[name] = result
     notes = {}
@@ -524,7 +532,8 @@ def _correlate(
     if j < margin or j > n_lags - 1 - margin:
         edge = "max_lag_s" if j > n_lags // 2 else "-min_lag_s"
         why = f"the correlation peaks at the search limit ({edge}): no delay inside the range"
-        return DirectionDelay(None, quality, used, motion_s, reason=why)
+        beyond = edge == "max_lag_s"
+        return DirectionDelay(None, quality, used, motion_s, reason=why, beyond_range=beyond)
     if quality < params.min_quality:
         why = f"correlation {quality:.2f} below min_quality {params.min_quality}"
         return DirectionDelay(None, quality, used, motion_s, reason=why)
