@@ -91,6 +91,13 @@ from recorder.sim.motor import (
     motor_step_rk2,
 )
 
+#: SHA-256 (first 16 hex digits) of the modules whose numba functions this kernel inlines
+#: (_layout.py, controllers.py, motor.py). numba's on-disk cache is keyed on this file
+#: only, so a change there would silently keep running the old compiled kernel: the test
+#: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
+#: changes this file, which invalidates the cache.
+DEPENDENCY_STAMP = "339795daf6b188a4"
+
 _DEG = math.pi / 180.0
 _LPM = 60_000.0
 _FAST = FAST
