@@ -34,7 +34,7 @@ from recorder.sim._layout import (
 from recorder.sim.motor import FAST
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def dead_zone(u: float, c0: float, c1: float) -> float:
     """f_d of eq 17."""
     if abs(u) < c1:
@@ -42,7 +42,7 @@ def dead_zone(u: float, c0: float, c1: float) -> float:
     return u - c0 if u > 0.0 else u + c0
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def smc_step(
     st: np.ndarray,
     ist: np.ndarray,
@@ -79,7 +79,7 @@ def smc_step(
     return float(u), float(xhat), float(s)
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def pid_step(
     st: np.ndarray,
     ist: np.ndarray,

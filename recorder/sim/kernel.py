@@ -96,14 +96,14 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "339795daf6b188a4"
+DEPENDENCY_STAMP = "10ed60e174441cf7"
 
 _DEG = math.pi / 180.0
 _LPM = 60_000.0
 _FAST = FAST
 
 
-@njit(cache=True, inline="always", fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST)
 def _sqrt_reg(p: float, eps: float) -> float:
     # √p has an infinite slope at 0; below eps use the line through 0 and (eps, √eps).
     if p >= eps:
@@ -111,25 +111,25 @@ def _sqrt_reg(p: float, eps: float) -> float:
     return p / math.sqrt(eps)
 
 
-@njit(cache=True, inline="always", fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST)
 def _angle_from_sqrt_p(r: float, alpha: float, beta: float, gamma: float) -> float:
     # eq 20 inverted (eq 23)
     return (beta - gamma * r) / (r - alpha)
 
 
-@njit(cache=True, inline="always", fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST)
 def _return_resistance(xd_deg: float, p: np.ndarray) -> float:
     # eq 19, clamped at a residual opening so the fully open valve keeps a resistance
     return float(p[P_RET_B] * max(xd_deg - p[P_X1_ZERO], p[P_RET_MIN]))
 
 
-@njit(cache=True, inline="always", fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST)
 def _pump_flow(phase: float, rpm: float, p: np.ndarray) -> float:
     # eq 12; the flow scales with the shaft speed
     return float(p[P_KP] * (rpm / p[P_RPM_NOM]) * (0.5 * math.pi) * abs(math.sin(phase)))
 
 
-@njit(cache=True, inline="always", fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST)
 def _hydraulic_derivs(
     x3: float,
     d1: float,
@@ -153,7 +153,7 @@ def _hydraulic_derivs(
     return dx3, d2, dd2
 
 
-@njit(cache=True, inline="always", fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST)
 def _write_angle(
     st: np.ndarray,
     ist: np.ndarray,

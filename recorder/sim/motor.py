@@ -54,7 +54,7 @@ from recorder.sim._layout import (
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def _motor_derivs(
     i: float, v1: float, phi: float, stuck: int, sdir: int, u: float, p: np.ndarray
 ) -> tuple[float, float, float, float]:
@@ -75,7 +75,7 @@ def _motor_derivs(
     return di, dv1, dphi, torque
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     bl = p[P_BL]
     if p[P_DELAY_MODEL] == 1.0:
@@ -84,7 +84,7 @@ def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     return float(bl * i)
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """One RK2 step of motor and ball; stick/slip events located inside the step."""
     i0 = st[S_I]
@@ -130,7 +130,7 @@ def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.n
             st[S_V1] = v1
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def _slide_coeffs(
     i0: float, v0: float, u: float, sd: int, p: np.ndarray, b: int, fc: float
 ) -> tuple[float, float, float, float]:
@@ -147,7 +147,7 @@ def _slide_coeffs(
     return i_eq, v_eq, q1, q2
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def _slide_eval(
     i_eq: float,
     v_eq: float,
@@ -168,7 +168,7 @@ def _slide_eval(
     return i1, v1, dx
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def _slide_at(
     i_eq: float, v_eq: float, q1: float, q2: float, t: float, p: np.ndarray, b: int
 ) -> tuple[float, float, float]:
@@ -186,7 +186,7 @@ def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np
     motor_step_exact_at(st, ist, u, dt, p, 0, p[P_FC], p[P_FS], 0)
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def motor_step_exact_at(
     st: np.ndarray,
     ist: np.ndarray,
@@ -290,7 +290,7 @@ def motor_step_exact_at(
     return 0.0
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def motor_step_backlash(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:
@@ -383,7 +383,7 @@ def motor_step_backlash(
         st[S_PHI] = d1
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def _lin2_at(
     t: float,
     z1: float,
@@ -422,7 +422,7 @@ def _lin2_at(
     return y1, y2, dx, es
 
 
-@njit(cache=True, inline="always", fastmath=FAST)
+@njit(cache=True, fastmath=FAST)
 def _gap_motion(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray, half: float
 ) -> float:
