@@ -14,7 +14,7 @@ def test_kernel_dependency_stamp_is_current() -> None:
     h = hashlib.sha256()
     for name in ("_layout.py", "controllers.py", "motor.py"):
         h.update((SIM / name).read_bytes())
-    assert kernel.DEPENDENCY_STAMP == h.hexdigest()[:16], (
+    assert h.hexdigest()[:16] == kernel.DEPENDENCY_STAMP, (
         "recorder/sim/{_layout,controllers,motor}.py changed: set DEPENDENCY_STAMP in "
         f"recorder/sim/kernel.py to {h.hexdigest()[:16]!r} so numba recompiles the kernel"
     )

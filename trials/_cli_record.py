@@ -91,6 +91,7 @@ def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: i
 
 def _sim_source(plan: Plan) -> Any:
     import recorder.sim as sim  # lazily: numba loads only when a trial runs
+
     return sim.SimSource(plan)
 
 
@@ -182,6 +183,7 @@ def _open_source(
     if channel is None and not (emulate and interface == "virtual"):
         raise BusError(f"--source can --interface {interface} needs --channel")
     import recorder.can as can
+
     return can.open_source(
         interface=interface,
         channel=channel or "",  # virtual + emulate: a private channel of its own
@@ -195,6 +197,7 @@ def _live_sinks(src: Any, *, view: bool, connect: str | None) -> list[Any]:
     if not (view or connect):
         return []
     import pipeline.viewer as viewer  # lazily: rerun is a large import
+
     try:
         return [viewer.LiveSink(metadata=src.metadata, spawn=view, connect=connect)]
     except Exception as exc:  # a viewer that cannot start: say so before recording
