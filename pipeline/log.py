@@ -94,6 +94,15 @@ class TrialLog:
             return 0.0
         return float(self.state.time_ns[-1] - self.state.time_ns[0]) * 1e-9
 
+    def nozzle_changes_ns(self) -> np.ndarray:
+        """Times (int64 ns) at which the open sections changed; not the initial state."""
+        nz = self.nozzles
+        if nz is None or len(nz) < 2 or "open_mask" not in nz:
+            return np.zeros(0, dtype=np.int64)
+        mask = np.asarray(nz["open_mask"])
+        changed = np.flatnonzero(mask[1:] != mask[:-1]) + 1
+        return np.asarray(nz.time_ns, dtype=np.int64)[changed]
+
     def meta_float(self, key: str) -> float | None:
         """A metadata value as float, or None when absent or not a number."""
         try:

@@ -272,7 +272,7 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
     motion = _motion_segments(ref_rate, runs, fs, params)
     # eq 20 maps pressure to angle for one nozzle configuration: around a section change
     # angle_meas_deg jumps with no valve motion, so motion near a change is not used
-    changes = _nozzle_changes_ns(log)
+    changes = log.nozzle_changes_ns()
     if changes.size:
         margin_ns = round(params.max_lag_s * 1e9)
         kept = [
@@ -542,16 +542,6 @@ def _correlate(
     frac = 0.5 * (y0 - y2) / curve if curve < 0 else 0.0
     lag = (j + lag_lo + float(np.clip(frac, -0.5, 0.5))) / fs
     return DirectionDelay(lag, quality, used, motion_s)
-
-
-def _nozzle_changes_ns(log: TrialLog) -> np.ndarray:
-    """Times of changes of the open sections (not the initial state), int64 ns."""
-    nz = log.nozzles
-    if nz is None or len(nz) < 2 or "open_mask" not in nz:
-        return np.zeros(0, dtype=np.int64)
-    mask = np.asarray(nz["open_mask"])
-    changed = np.flatnonzero(mask[1:] != mask[:-1]) + 1
-    return np.asarray(nz.time_ns, dtype=np.int64)[changed]
 
 
 def _no_transport_delay(log: TrialLog) -> bool:

@@ -152,15 +152,6 @@ def _prediction(
     return 1.0 / (4.0 * h), source, h
 
 
-def _nozzle_changes_ns(log: TrialLog) -> np.ndarray:
-    nz = log.nozzles
-    if nz is None or len(nz) < 2 or "open_mask" not in nz:
-        return np.zeros(0, dtype=np.int64)
-    mask = np.asarray(nz["open_mask"])
-    changed = np.flatnonzero(mask[1:] != mask[:-1]) + 1
-    return np.asarray(nz.time_ns, dtype=np.int64)[changed]
-
-
 def _split_at(wins: list[tuple[int, int]], cuts_ns: np.ndarray) -> list[tuple[int, int]]:
     out: list[tuple[int, int]] = []
     for a, b in wins:
@@ -204,7 +195,7 @@ def limit_cycle(
         wins = [(int(st.time_ns[0]), int(st.time_ns[-1]) + 1)]
     # a nozzle-section change is a disturbance like a set-point step: its response is no
     # limit cycle, so the windows end there too
-    wins = _split_at(wins, _nozzle_changes_ns(log))
+    wins = _split_at(wins, log.nozzle_changes_ns())
     lines: list[float] = []
     halfwidth = params.line_halfwidth_hz
     if pump is not None and pump.fundamental_hz is not None:
