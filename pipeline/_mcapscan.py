@@ -114,6 +114,8 @@ class Scan:
     unreadable_bytes: int = 0
     #: Chunks skipped as damaged, with the reason (filled by the loader).
     damaged: list[tuple[ChunkRef, str]] = field(default_factory=list)
+    #: Records whose fields could not be read: (file offset, opcode, reason).
+    damaged_records: list[tuple[int, int, str]] = field(default_factory=list)
 
     def close(self) -> None:
         self.mm.close()
@@ -191,47 +193,57 @@ def scan(path: str | Path) -> Scan:
         body = pos + 9
         if body + length > size or op == 0:
             break  # a record cut off by a kill, or zero-filled space: stop here
-        if op == _OP_CHUNK:
-            start_t, end_t, usize, crc = struct.unpack_from("<QQQI", mm, body)
-            comp, p = _string(mm, body + 28)
-            (csize,) = _U64.unpack_from(mm, p)
-            last_chunk = ChunkRef(pos, p + 8, csize, usize, comp, start_t, end_t, crc)
-            out.chunks.append(last_chunk)
-        elif op == _OP_MESSAGE_INDEX:
-            (cid,) = _U16.unpack_from(mm, body)
-            (nbytes,) = _U32.unpack_from(mm, body + 2)
-            if last_chunk is not None and nbytes:
-                pairs = np.frombuffer(mm, dtype="<u8", count=nbytes // 8, offset=body + 6)
-                last_chunk.indexed[cid] = np.sort(pairs[1::2].astype(np.int64))
-                del pairs  # a view into the mmap would keep it from closing
-        elif op == _OP_SCHEMA:
-            rec = parse_schema_record(mm, body)
-            out.schemas.setdefault(rec.id, rec)
-        elif op == _OP_CHANNEL:
-            ch = parse_channel_record(mm, body)
-            out.channels.setdefault(ch.id, ch)
-        elif op == _OP_MESSAGE and not in_summary:
-            (cid,) = _U16.unpack_from(mm, body)
-            out.loose.setdefault(cid, []).append(pos)
+        try:
+            if op == _OP_CHUNK:
+                start_t, end_t, usize, crc = struct.unpack_from("<QQQI", mm, body)
+                comp, p = _string(mm, body + 28)
+                (csize,) = _U64.unpack_from(mm, p)
+                last_chunk = ChunkRef(pos, p + 8, csize, usize, comp, start_t, end_t, crc)
+                out.chunks.append(last_chunk)
+            elif op == _OP_MESSAGE_INDEX:
+                (cid,) = _U16.unpack_from(mm, body)
+                (nbytes,) = _U32.unpack_from(mm, body + 2)
+                if last_chunk is not None and nbytes:
+                    pairs = np.frombuffer(mm, dtype="<u8", count=nbytes // 8, offset=body + 6)
+                    last_chunk.indexed[cid] = np.sort(pairs[1::2].astype(np.int64))
+                    del pairs  # a view into the mmap would keep it from closing
+            elif op == _OP_SCHEMA:
+                rec = parse_schema_record(mm, body)
+                out.schemas.setdefault(rec.id, rec)
+            elif op == _OP_CHANNEL:
+                ch = parse_channel_record(mm, body)
+                out.channels.setdefault(ch.id, ch)
+            elif op == _OP_MESSAGE and not in_summary:
+                (cid,) = _U16.unpack_from(mm, body)
+                out.loose.setdefault(cid, []).append(pos)
+                last_chunk = None
+            elif op == _OP_METADATA:
+                name, p = _string(mm, body)
+                out.metadata[name], _ = _string_map(mm, p)
+            elif op == _OP_ATTACHMENT:
+                name, p = _string(mm, body + 16)
+                media, p = _string(mm, p)
+                (n,) = _U64.unpack_from(mm, p)
+                out.attachments.append((name, media, bytes(mm[p + 8 : p + 8 + n])))
+            elif op == _OP_STATISTICS:
+                out.statistics = _statistics(mm, body)
+            elif op == _OP_DATA_END:
+                in_summary = True
+            elif op == _OP_FOOTER:
+                pos = body + length
+                out.finished = in_summary and mm[pos : pos + 8] == MAGIC
+                if out.finished:
+                    pos += 8
+                break
+        except (struct.error, ValueError, IndexError, OverflowError) as exc:
+            # a record whose framing holds but whose fields do not (corrupt bytes): skip
+            # it, say so, and read on from the next record
+            out.damaged_records.append((pos, op, f"{type(exc).__name__}: {exc}"))
+            if op == _OP_CHUNK and out.chunks and out.chunks[-1].file_offset == pos:
+                out.chunks.pop()
             last_chunk = None
-        elif op == _OP_METADATA:
-            name, p = _string(mm, body)
-            out.metadata[name], _ = _string_map(mm, p)
-        elif op == _OP_ATTACHMENT:
-            name, p = _string(mm, body + 16)
-            media, p = _string(mm, p)
-            (n,) = _U64.unpack_from(mm, p)
-            out.attachments.append((name, media, bytes(mm[p + 8 : p + 8 + n])))
-        elif op == _OP_STATISTICS:
-            out.statistics = _statistics(mm, body)
-        elif op == _OP_DATA_END:
-            in_summary = True
-        elif op == _OP_FOOTER:
             pos = body + length
-            out.finished = in_summary and mm[pos : pos + 8] == MAGIC
-            if out.finished:
-                pos += 8
-            break
+            continue
         if op not in (_OP_CHUNK, _OP_MESSAGE_INDEX):
             last_chunk = None
         pos = body + length

@@ -224,6 +224,25 @@ def _read(s: mc.Scan, topics: set[str], *, fast: bool) -> _Read:
     return _Read(s, decoded, counts)
 
 
+def _index_fits(buf: bytes, u8: np.ndarray, indexed: Mapping[int, np.ndarray]) -> bool:
+    """Every offset of a chunk's message index starts a whole message of its channel."""
+    n = len(buf)
+    for cid, offs in indexed.items():
+        if len(offs) == 0:
+            continue
+        o = np.asarray(offs, dtype=np.int64)
+        if int(o.min()) < 0 or int(o.max()) + 11 > n:
+            return False
+        if np.any(u8[o] != mc.OP_MESSAGE):
+            return False
+        ch = u8[o + 9].astype(np.int64) | (u8[o + 10].astype(np.int64) << 8)
+        if np.any(ch != cid):
+            return False
+        if int((o + 9 + lengths(buf, n, o)).max()) > n:
+            return False
+    return True
+
+
 def _feed_chunk(
     s: mc.Scan,
     chunk: mc.ChunkRef,
@@ -231,6 +250,10 @@ def _feed_chunk(
     feed: Callable[[Any, np.ndarray, Mapping[int, np.ndarray]], int],
 ) -> None:
     u8 = np.frombuffer(buf, dtype=np.uint8)
+    if chunk.indexed and not _index_fits(buf, u8, chunk.indexed):
+        # the message index (which has no CRC) is damaged, the chunk itself is not: walk it
+        feed(buf, u8, _unindexed(s, buf, u8, {}))
+        return
     if chunk.indexed and all(cid in s.channels for cid in chunk.indexed):
         # The usual case: decode what the index lists; walk the chunk only if those
         # messages do not account for all its bytes (schema or channel records, or
@@ -333,6 +356,8 @@ def _to_log(r: _Read) -> TrialLog:
             f"{(chunk.start_time_ns - state.time_ns[0]) * 1e-9:.3f}–"
             f"{(chunk.end_time_ns - state.time_ns[0]) * 1e-9:.3f} s) skipped: {reason}"
         )
+    for offset, op, reason in s.damaged_records:
+        warnings.append(f"damaged record (opcode 0x{op:02x}) at byte {offset} skipped: {reason}")
     cols = dict(state.columns)
     bad_stamps = sum(c.stamp_mismatches for c in r.decoded.values() if c.topic == TOPIC_STATE)
     if bad_stamps:
