@@ -278,13 +278,21 @@ def test_another_layout_in_a_user_dbc_works(tmp_path: Path) -> None:
         .replace("SG_ 256 ", "SG_ 96 ")
         .replace("BO_ 256\n", "BO_ 96\n")
         .replace("(0.0005,0) [-16.3835|16.3835]", "(0.001,0) [-32.767|32.767]")
+        .replace("(0.1,0) [0|6553.5]", "(0.5,0) [0|32767.5]")  # RigStatus.SampleRate
     )
     codec = RigCodec(moved)
     assert codec.ids["ControllerStateA"] == 96
     assert codec.state["pressure_bar"].resolution == 0.001
-    enc = RigEncoder(codec, metadata={}, sample_rate_hz=1000.0)
-    block = _state_block(np.arange(0, 20))
-    out, _ = _decode(codec, _stamp(enc.frames(block)))
+    enc = RigEncoder(codec, metadata={}, sample_rate_hz=500.0)
+    block = _state_block(np.arange(0, 20), rate_hz=500.0)
+    frames = _stamp(enc.frames(block))
+    out, dec = _decode(codec, frames, default_rate_hz=1000.0)
+    assert dec.rate_hz == 500.0
+    # on the wire as the DBC scales it, as any other DBC tool (or the rig) reads it
+    status = [f for f in frames if f.arbitration_id == codec.ids["RigStatus"]]
+    assert status
+    physical = codec.db.decode_message(status[0].arbitration_id, status[0].data)
+    assert physical["SampleRate"] == 500.0
     np.testing.assert_allclose(
         out.state["pressure_bar"], block.state["pressure_bar"], atol=0.0005 + 1e-9
     )

@@ -188,6 +188,8 @@ class RigCodec:
             field: _scaled(self.messages[m].get_signal_by_name(s))
             for field, (m, s) in STATE_SIGNALS.items()
         }
+        #: RigStatus.SampleRate with the DBC's own scale (a user DBC may scale it otherwise).
+        self.sample_rate = _scaled(self.messages["RigStatus"].get_signal_by_name("SampleRate"))
         self.ids: dict[str, int] = {n: m.frame_id for n, m in self.messages.items()}
         self.by_id: dict[int, str] = {m.frame_id: n for n, m in self.messages.items()}
         ids = list(self.ids.values())
@@ -272,7 +274,7 @@ class RigEncoder:
                     "RigStatus",
                     {
                         "Tick": tick & 0xFFFFFFFF,
-                        "SampleRate": round(self.rate_hz * 10.0),
+                        "SampleRate": int(c.sample_rate.to_raw(np.array([self.rate_hz]))[0]),
                         "DbcVersion": DBC_VERSION,
                         "ControllerKind": self.kind_code,
                     },

@@ -363,7 +363,7 @@ class RigDecoder:
         self._rows.append(row)
 
     def _on_status(self, t: int, raw: Mapping[str, int]) -> None:
-        rate = float(raw["SampleRate"]) * 0.1
+        rate = self.codec.sample_rate.to_physical(int(raw["SampleRate"]))
         if rate > 0:
             self.rate_hz = rate
         self.dbc_version = int(raw["DbcVersion"])
