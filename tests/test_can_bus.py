@@ -23,16 +23,10 @@ from recorder.record import record
 from recorder.sim import SimSource
 from trials._cli_can import frames_from_series
 from trials.cli import app
+from trials.contract import STATE_FIELDS
 from trials.plans import Plan, load_plan
 
-FIELDS = (
-    "pressure_bar",
-    "setpoint_bar",
-    "voltage_v",
-    "angle_est_deg",
-    "angle_meas_deg",
-    "sliding_deg",
-)
+FIELDS = STATE_FIELDS[1:]
 RES = {
     "pressure_bar": 0.0005,
     "setpoint_bar": 0.0002,

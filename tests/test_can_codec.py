@@ -16,18 +16,11 @@ from recorder.can.codec import (
 )
 from recorder.can.decoder import RigDecoder
 from recorder.sim import SimSource
-from trials.contract import STATE_DTYPE
+from trials.contract import STATE_DTYPE, STATE_FIELDS
 from trials.plans import load_plan
 from trials.source import Block, CanFrame, TrialEvent
 
-FIELDS = (
-    "pressure_bar",
-    "setpoint_bar",
-    "voltage_v",
-    "angle_est_deg",
-    "angle_meas_deg",
-    "sliding_deg",
-)
+FIELDS = STATE_FIELDS[1:]
 T0 = 1_700_000_000_000_000_000
 
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from trials._cli_common import EXIT_FAULT, handles_errors
+from trials._cli_common import EXIT_FAULT, BitrateOption, DurationOption, SetOption, handles_errors
 from trials.errors import BusError, TrialError
 from trials.plans import load_plan
 from trials.source import CanFrame
@@ -34,14 +34,9 @@ def emulate_command(
     plan: Annotated[
         str, typer.Option("--plan", "-p", help="Bundled plan name or a TOML file.")
     ] = "paper-fig2",
-    set_: Annotated[
-        list[str] | None,
-        typer.Option("--set", help="Override a plan key, e.g. --set controller.E=30 (repeat)."),
-    ] = None,
-    duration: Annotated[
-        float | None, typer.Option("--duration", help="Trial length in s (overrides the plan).")
-    ] = None,
-    bitrate: Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")] = 500_000,
+    set_: SetOption = None,
+    duration: DurationOption = None,
+    bitrate: BitrateOption = 500_000,
     speed: Annotated[float, typer.Option("--speed", help="2.0 plays twice as fast.")] = 1.0,
     dbc: Annotated[
         Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")

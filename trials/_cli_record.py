@@ -21,7 +21,7 @@ from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
-from trials._cli_common import EXIT_FAULT, handles_errors
+from trials._cli_common import EXIT_FAULT, BitrateOption, DurationOption, SetOption, handles_errors
 from trials.errors import BusError, OutputExistsError, PlanError, SimulationError, TrialError
 from trials.plans import Plan, bundled_plan_names, load_plan
 
@@ -214,13 +214,8 @@ def record_command(
         str | None,
         typer.Option("--plan", "-p", help="Bundled plan name (see `trial plans`) or a TOML file."),
     ] = None,
-    set_: Annotated[
-        list[str] | None,
-        typer.Option("--set", help="Override a plan key, e.g. --set controller.E=30 (repeat)."),
-    ] = None,
-    duration: Annotated[
-        float | None, typer.Option("--duration", help="Trial length in s (overrides the plan).")
-    ] = None,
+    set_: SetOption = None,
+    duration: DurationOption = None,
     output: Annotated[
         Path | None,
         typer.Option("--output", "-o", help="Log file (default: runs/<plan>-<time>.mcap)."),
@@ -238,7 +233,7 @@ def record_command(
     channel: Annotated[
         str | None, typer.Option("--channel", help="CAN channel, e.g. can0.")
     ] = None,
-    bitrate: Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")] = 500_000,
+    bitrate: BitrateOption = 500_000,
     dbc: Annotated[
         Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")
     ] = None,

@@ -28,7 +28,7 @@ from recorder.can.codec import (
     TEXT_CHUNK_BYTES,
     RigCodec,
 )
-from trials.contract import NOZZLE_DTYPE, STATE_DTYPE
+from trials.contract import NOZZLE_DTYPE, STATE_DTYPE, STATE_FIELDS
 from trials.source import Block, CanFrame, TrialEvent
 
 __all__ = ["CAN_ERR_BUSOFF", "BusCounters", "RigDecoder"]
@@ -47,14 +47,7 @@ _ERR_CLASSES: Final = (
     (0x100, "restarted"),
 )
 _NAN: Final = math.nan
-_FIELDS: Final = (
-    "pressure_bar",
-    "setpoint_bar",
-    "voltage_v",
-    "angle_est_deg",
-    "angle_meas_deg",
-    "sliding_deg",
-)
+_FIELDS: Final = STATE_FIELDS[1:]  # the float fields, without tick
 
 
 _LIST: Final = "list[str]"
