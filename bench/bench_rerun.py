@@ -1,7 +1,7 @@
 """Benchmark: the Rerun viewer (issue 4). Prints its figures; not a timed test.
 
     /work/venv/bin/python bench/bench_rerun.py [--duration 3600] [--live-duration 600]
-                                               [--paced-duration 20] [--keep DIR]
+                                               [--paced-duration 30] [--keep DIR]
 
 1. An hour of 1 kHz log: the simulator runs the paper-fig2 plan for ``--duration`` s
    through the project's recorder (3.6 M ticks on ``/sprayer/state`` and on
@@ -12,7 +12,8 @@
    thread of the process, rerun's encoder threads included) recording ``--live-duration``
    s, without a sink and with a ``LiveSink`` streaming to a headless Rerun server in
    another process (``rerun --save``, which also shows that every row arrived). The
-   simulator runs as fast as it can, as in ``trial record --view``. Best of two each.
+   simulator runs as fast as it can, as in ``trial record --view``. Best of two each
+   (of four at 1× pace).
    The live view's own child process (``pipeline._viewer_child``) is reported apart.
    The same for the whole ``trial record`` command (its CPU from ``getrusage``, every
    process it ran included: interpreter start, imports, numba cache load, the viewer's
@@ -218,7 +219,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=3600.0)
     ap.add_argument("--live-duration", type=float, default=600.0)
-    ap.add_argument("--paced-duration", type=float, default=20.0)
+    ap.add_argument("--paced-duration", type=float, default=30.0)
     ap.add_argument("--keep", type=Path, default=None, help="keep the files in this folder")
     args = ap.parse_args()
     tmp = args.keep or Path(tempfile.mkdtemp(prefix="bench-rerun-"))
@@ -232,7 +233,7 @@ def main() -> None:
               f".rrd {hour['rrd_mb']:.1f} MB = {hour['rrd_over_mcap']:.3f} × the MCAP "
               f"({hour['mcap_mb']:.1f} MB; budget 1.5×)")  # fmt: skip
         for paced, dur in ((False, args.live_duration), (True, args.paced_duration)):
-            res = live_overhead(tmp, dur, paced=paced, reps=2)
+            res = live_overhead(tmp, dur, paced=paced, reps=4 if paced else 2)
             kind = "paced at 1×" if paced else "as fast as the simulator runs"
             print(f"live view, {kind}, {dur:.0f} s of log: recorder CPU "
                   f"{res['recorder_cpu_s']:.3f} s, with LiveSink → headless server "

@@ -2,99 +2,121 @@
 
 Rerun's encoder costs about 0.4 µs a tick (a row id, two times and the fields of each
 topic, LZ4-compressed), some 15–25 % of what the recorder itself spends per tick. In a
-child process it runs on the other core: the recorder only gathers each batch and a
-writer thread pickles it into the child's stdin. The child is a fresh interpreter
-(``python -m pipeline._viewer_child``; not ``multiprocessing``, which re-imports the
-parent's ``__main__``), so rerun's import and the blueprint are paid there too.
+child process it runs on the other core. The recorder copies each block into a ring in
+shared memory (:mod:`pipeline._viewer_ring`) and, once a batch (``batch_s`` of wall time)
+is in, writes the ring's new write position (8 bytes) to the child's stdin; the child
+takes the blocks out and sends each batch with one ``send_columns`` per topic. The child
+is a fresh interpreter (``python -m pipeline._viewer_child``; not ``multiprocessing``,
+which re-imports the parent's ``__main__``), so rerun's import and the blueprint are
+paid there too.
 
 A child that fails (a viewer that cannot start, a file that cannot be written) makes the
 next ``on_block`` or ``close`` raise :class:`TrialError` with its message; the recorder
-then drops the live view and records on.
+then drops the live view and records on. A child that falls behind until the ring is
+full holds the recorder for at most ``_FULL_WAIT_S``; then the batch is dropped and
+counted.
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import os
 import pickle
-import queue
+import struct
 import subprocess
 import sys
 import tempfile
-import threading
-from collections.abc import Callable, Mapping
-from typing import IO, Any, Final
+import time
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any, Final
 
 from pipeline._viewer_layout import gather
+from pipeline._viewer_ring import RING_BYTES, RingReader, RingWriter
 from trials.errors import TrialError
 from trials.source import Block
 
-__all__ = ["ChildSink"]
+__all__ = ["ChildSink", "child_supported"]
 
-#: Batches held for the child (at 75 ms a batch: 20 s) before batches are dropped.
-_QUEUE_BATCHES: Final = 256
+#: How long a full ring may hold the recorder before a batch is dropped.
+_FULL_WAIT_S: Final = 1.0
 #: How long closing waits for the child to send what it holds.
 _CLOSE_TIMEOUT_S: Final = 180.0
-_STOP: Final = None
+#: The message after the last write position: the recording is over.
+_STOP: Final = 2**64 - 1
+_MESSAGE: Final = struct.Struct("<Q")
 #: Marks the child's own error line among rerun's log lines on its stderr.
 _ERROR_MARK: Final = "trial-live-view error: "
+
+
+def child_supported() -> bool:
+    """Whether the live view can run in a child process here (POSIX: descriptors are
+    passed to it)."""
+    return os.name == "posix"
+
+
+def _keep_off_this_cpu(pid: int) -> None:
+    """Keep the child (and the threads it will start) off the CPU the recorder runs on.
+
+    Rerun's threads (a batcher, a forwarder, tokio workers, a file writer) otherwise
+    wake on the recorder's CPU while it sleeps between blocks and leave its caches cold;
+    measured, the live view's cost to a 1×-paced recorder fell from about +15 % to
+    +9–11 % (bench/README.md). Linux only; a no-op with one CPU or where not allowed.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    try:
+        with open("/proc/self/stat", "rb") as f:
+            here = int(f.read().rsplit(b")", 1)[1].split()[36])  # field 39: processor
+        others = os.sched_getaffinity(0) - {here}
+        if others:
+            os.sched_setaffinity(pid, others)
+    except (OSError, ValueError, IndexError):
+        pass
 
 
 class ChildSink:
     """Batches blocks on the wall clock and streams them through a child process."""
 
     def __init__(
-        self, kwargs: Mapping[str, Any], *, batch_s: float, clock: Callable[[], float]
+        self,
+        kwargs: Mapping[str, Any],
+        *,
+        batch_s: float,
+        clock: Callable[[], float],
+        ring_bytes: int = RING_BYTES,
     ) -> None:
+        self._ring = RingWriter(ring_bytes)
         # stderr to a file, not a pipe: a chatty child must never block on it.
-        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 (closed in close/_failure)
-        self._proc = subprocess.Popen(
-            [sys.executable, "-m", "pipeline._viewer_child"],
-            stdin=subprocess.PIPE,
-            stderr=self._stderr,
-        )
-        self._outbox: queue.Queue[Any] = queue.Queue(maxsize=_QUEUE_BATCHES)
-        self._outbox.put(dict(kwargs))
-        self._writer = threading.Thread(target=self._write, name="trial-live-view", daemon=True)
-        self._writer.start()
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 (closed in _finish)
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "pipeline._viewer_child",
+                 "--ring-fd", str(self._ring.fd), "--ring-bytes", str(ring_bytes)],
+                stdin=subprocess.PIPE,
+                stderr=self._stderr,
+                pass_fds=(self._ring.fd,),
+            )  # fmt: skip
+        except OSError as exc:
+            self._ring.close()
+            self._stderr.close()
+            raise TrialError(f"live view: cannot start its process: {exc}") from None
+        _keep_off_this_cpu(self._proc.pid)
+        assert self._proc.stdin is not None
+        self._pipe = self._proc.stdin
+        start = pickle.dumps(dict(kwargs), protocol=pickle.HIGHEST_PROTOCOL)
+        self._pipe.write(_MESSAGE.pack(len(start)) + start)
+        self._pipe.flush()
+        os.set_blocking(self._pipe.fileno(), False)  # a stuck child must not stall us
         self._batch_s = batch_s
         self._clock = clock
         self._last = clock()
         self._pending: list[Block] = []
+        self._told = 0  # the write position the child has been told of
         self._closed = False
         self.state_rows = 0
-        #: Batches dropped because the child fell 20 s behind.
+        #: Batches dropped because the child fell behind by a whole ring.
         self.dropped_batches = 0
-
-    def _write(self) -> None:
-        pipe: IO[bytes] | None = self._proc.stdin
-        assert pipe is not None
-        try:
-            while True:
-                item = self._outbox.get()
-                pickle.dump(item, pipe, protocol=pickle.HIGHEST_PROTOCOL)
-                pipe.flush()
-                if item is _STOP:
-                    break
-        except (BrokenPipeError, OSError, ValueError):
-            pass  # the child is gone: on_block/close report why
-        finally:
-            with contextlib.suppress(OSError):
-                pipe.close()
-
-    def _failure(self) -> TrialError:
-        """The child's last error line; the child, the writer and the files are done with."""
-        self._closed = True
-        self._proc.wait()
-        with contextlib.suppress(queue.Full):
-            self._outbox.put_nowait(_STOP)
-        self._writer.join(5.0)
-        self._stderr.seek(0)
-        err = self._stderr.read().decode(errors="replace").strip()
-        self._stderr.close()
-        lines = err.splitlines()
-        marked = [ln.removeprefix(_ERROR_MARK) for ln in lines if ln.startswith(_ERROR_MARK)]
-        why = marked[-1] if marked else (lines[-1] if lines else "")
-        return TrialError(f"live view: {why or f'exit code {self._proc.returncode}'}")
 
     def on_block(self, block: Block) -> None:
         self._pending.append(block)
@@ -108,64 +130,148 @@ class ChildSink:
             return
         if self._proc.poll() is not None:
             raise self._failure()
-        batch = Block(
-            state=gather([b.state for b in blocks]),
-            plant=gather([b.plant for b in blocks]),
-            nozzles=gather([b.nozzles for b in blocks]),
-            events=[e for b in blocks for e in b.events],
-        )
-        try:
-            self._outbox.put(batch, timeout=1.0)
-        except queue.Full:  # a stuck viewer must not stall the recording
-            self.dropped_batches += 1
+        rows = 0
+        for group in self._ring.records(blocks):
+            if not self._put(group):
+                self.dropped_batches += 1
+                break
+            rows += sum(int(b.state.shape[0]) for b in group)
+        self.state_rows += rows
+        self._tell()
+
+    def _put(self, blocks: list[Block]) -> bool:
+        """Into the ring, waiting (at most ``_FULL_WAIT_S``) for the child to make room."""
+        if self._ring.put(blocks):
+            return True
+        self._tell()  # it can only free what it has been told of
+        deadline = time.monotonic() + _FULL_WAIT_S
+        while time.monotonic() < deadline and self._proc.poll() is None:
+            time.sleep(0.002)
+            if self._ring.put(blocks):
+                return True
+        if self._proc.poll() is not None:
+            raise self._failure()
+        return False
+
+    def _tell(self) -> None:
+        """The child learns the write position (a message it missed is covered by the next)."""
+        if self._ring.write_pos == self._told:
             return
-        self.state_rows += int(batch.state.shape[0])
+        try:
+            os.write(self._pipe.fileno(), _MESSAGE.pack(self._ring.write_pos))
+        except BlockingIOError:
+            return  # its pipe is full: the next message carries a later position
+        except OSError:  # the child is gone
+            raise self._failure() from None
+        self._told = self._ring.write_pos
+
+    def _finish(self) -> None:
+        self._closed = True
+        with contextlib.suppress(OSError):
+            self._pipe.close()
+        self._ring.close()
+        self._stderr.close()
+
+    def _failure(self) -> TrialError:
+        """The child's last error line; the child and the files are done with."""
+        self._proc.wait()
+        self._stderr.seek(0)
+        err = self._stderr.read().decode(errors="replace").strip()
+        self._finish()
+        lines = err.splitlines()
+        marked = [ln.removeprefix(_ERROR_MARK) for ln in lines if ln.startswith(_ERROR_MARK)]
+        why = marked[-1] if marked else (lines[-1] if lines else "")
+        return TrialError(f"live view: {why or f'exit code {self._proc.returncode}'}")
 
     def close(self) -> None:
         """Send what is held, let the child finish its recording and wait for it."""
         if self._closed:
             return
-        self._closed = True
         try:
-            if self._proc.poll() is None:
-                self._send()
-        finally:
-            self._outbox.put(_STOP)
-            self._writer.join(_CLOSE_TIMEOUT_S)
-            try:
-                self._proc.wait(_CLOSE_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
-                self._stderr.close()
-                raise TrialError("live view: the viewer process did not finish in time") from None
+            self._send()
+            os.set_blocking(self._pipe.fileno(), True)
+            with contextlib.suppress(OSError):  # a child gone is reported below
+                self._pipe.write(_MESSAGE.pack(self._ring.write_pos) + _MESSAGE.pack(_STOP))
+                self._pipe.close()
+            self._proc.wait(_CLOSE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+            self._finish()
+            raise TrialError("live view: the viewer process did not finish in time") from None
         if self._proc.returncode != 0:
             raise self._failure()
-        self._stderr.close()
+        self._finish()
         if self.dropped_batches:
             msg = f"live view: {self.dropped_batches} batches dropped (the viewer fell behind)"
             raise TrialError(msg)
 
 
-def _main() -> int:
-    """The child: kwargs for :class:`LiveSink`, then blocks until ``None``, on stdin."""
+def _messages(fd: int) -> Iterator[int]:
+    """Write positions from the recorder, then ``_STOP``; ends early at end of file."""
+    held = b""
+    while chunk := os.read(fd, 65536):
+        held += chunk
+        whole = len(held) - len(held) % _MESSAGE.size
+        yield from (v for (v,) in _MESSAGE.iter_unpack(held[:whole]))
+        held = held[whole:]
+
+
+def _read_start(fd: int) -> dict[str, Any]:
+    def exactly(n: int) -> bytes:
+        out = b""
+        while len(out) < n:
+            if not (chunk := os.read(fd, n - len(out))):
+                raise EOFError
+            out += chunk
+        return out
+
+    (size,) = _MESSAGE.unpack(exactly(_MESSAGE.size))
+    kwargs: dict[str, Any] = pickle.loads(exactly(size))
+    return kwargs
+
+
+def _main(argv: list[str] | None = None) -> int:
+    """The child: kwargs for :class:`LiveSink`, then write positions, on stdin."""
     from pipeline.viewer import LiveSink
 
-    stdin = sys.stdin.buffer
+    ap = argparse.ArgumentParser(prog="python -m pipeline._viewer_child")
+    ap.add_argument("--ring-fd", type=int, required=True)
+    ap.add_argument("--ring-bytes", type=int, required=True)
+    args = ap.parse_args(argv)
+    stdin = sys.stdin.fileno()
+    ring = RingReader(args.ring_fd, args.ring_bytes)
     try:
-        kwargs = pickle.load(stdin)
-        sink = LiveSink(**kwargs, batch_s=0.0, in_process=True)
+        sink = LiveSink(**_read_start(stdin), batch_s=0.0, in_process=True)
         try:
-            while (block := pickle.load(stdin)) is not _STOP:
-                sink.on_block(block)
+            pos = 0
+            for msg in _messages(stdin):
+                if msg == _STOP:
+                    break
+                # Everything up to the newest position the pipe holds, as one batch.
+                pos = max(pos, msg)
+                blocks = list(ring.take(pos))
+                if blocks:
+                    sink.on_block(_joined(blocks))
         finally:
             sink.close()
-    except EOFError:  # the recorder went away without a goodbye: keep what came
+    except EOFError:  # the recorder went away before it began
         return 0
     except TrialError as exc:
         print(f"{_ERROR_MARK}{exc}", file=sys.stderr)
         return 2
+    finally:
+        ring.close()
     return 0
+
+
+def _joined(blocks: list[Block]) -> Block:
+    return Block(
+        state=gather([b.state for b in blocks]),
+        plant=gather([b.plant for b in blocks]),
+        nozzles=gather([b.nozzles for b in blocks]),
+        events=[e for b in blocks for e in b.events],
+    )
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMa
 
 from pipeline import _viewer_data as vd
 from pipeline import _viewer_pump as vp
-from pipeline._viewer_child import ChildSink
+from pipeline._viewer_child import ChildSink, child_supported
 from pipeline._viewer_layout import (
     COLORS,
     HARMONIC_COLORS,
@@ -582,10 +582,11 @@ class LiveSink:
     Blocks are held and sent together once ``batch_s`` of wall time has passed since
     the last send (50–100 ms keeps the view fluid at a fraction of the cost of a call
     per sample). By default the rerun side runs in a child process
-    (:mod:`pipeline._viewer_child`), so that the recorder keeps its CPU; ``in_process``
-    keeps it here. ``origin_ns`` is the zero of ``trial_time`` (default: the first state
-    sample seen); ``clock`` is the wall clock (for tests). Raises :class:`TrialError` for
-    outputs that cannot work; a viewer that fails later raises from ``on_block``/``close``.
+    (:mod:`pipeline._viewer_child`, POSIX only), so that the recorder keeps its CPU;
+    ``in_process`` keeps it here. ``origin_ns`` is the zero of ``trial_time`` (default:
+    the first state sample seen); ``clock`` is the wall clock (for tests). Raises
+    :class:`TrialError` for outputs that cannot work; a viewer that fails later raises
+    from ``on_block``/``close``.
     """
 
     def __init__(
@@ -606,7 +607,7 @@ class LiveSink:
         self._origin_ns = origin_ns
         self._closed = False
         self._child: ChildSink | None = None
-        if not in_process:
+        if not in_process and child_supported():
             _check_outputs(rrd=rrd, spawn=spawn, connect=connect)
             kwargs = {
                 "metadata": {str(k): str(v) for k, v in metadata.items()},
