@@ -38,6 +38,8 @@ from trials.source import Block
 
 __all__ = ["ChildSink", "child_supported"]
 
+#: How often the child looks for new blocks (and sends them to the viewer as one batch).
+_PERIOD_S: Final = 0.05
 #: How long a full ring may hold the recorder before a batch is dropped.
 _FULL_WAIT_S: Final = 1.0
 #: How long closing waits for the child to send what it holds.
@@ -128,9 +130,7 @@ class ChildSink:
         self._last = self._clock()
         if not blocks:
             return
-        if self._proc.poll() is not None:
-            raise self._failure()
-        rows = 0
+        rows = 0  # a child that died shows when _tell writes to its pipe
         for group in self._ring.records(blocks):
             if not self._put(group):
                 self.dropped_batches += 1
@@ -207,14 +207,40 @@ class ChildSink:
             raise TrialError(msg)
 
 
-def _messages(fd: int) -> Iterator[int]:
-    """Write positions from the recorder, then ``_STOP``; ends early at end of file."""
+def _positions(fd: int, period_s: float) -> Iterator[int]:
+    """Every ``period_s``, the newest write position the recorder has sent, then
+    ``_STOP``; ends early at end of file.
+
+    The child sleeps on its own clock and reads its pipe without blocking, so the
+    recorder's write never has a sleeper to wake (on another CPU, in a VM, that wake-up
+    cost the recorder ~70 µs a batch); the pipe still orders its memory writes before
+    the position it sends.
+    """
+    os.set_blocking(fd, False)
     held = b""
-    while chunk := os.read(fd, 65536):
-        held += chunk
+    while True:
+        time.sleep(period_s)
+        ended = False
+        while True:
+            try:
+                chunk = os.read(fd, 65536)
+            except BlockingIOError:
+                break
+            if not chunk:
+                ended = True
+                break
+            held += chunk
         whole = len(held) - len(held) % _MESSAGE.size
-        yield from (v for (v,) in _MESSAGE.iter_unpack(held[:whole]))
+        values = [v for (v,) in _MESSAGE.iter_unpack(held[:whole])]
         held = held[whole:]
+        positions = [v for v in values if v != _STOP]
+        if positions:
+            yield max(positions)
+        if _STOP in values:
+            yield _STOP
+            return
+        if ended:
+            return
 
 
 def _read_start(fd: int) -> dict[str, Any]:
@@ -244,13 +270,10 @@ def _main(argv: list[str] | None = None) -> int:
     try:
         sink = LiveSink(**_read_start(stdin), batch_s=0.0, in_process=True)
         try:
-            pos = 0
-            for msg in _messages(stdin):
-                if msg == _STOP:
+            for pos in _positions(stdin, _PERIOD_S):
+                if pos == _STOP:
                     break
-                # Everything up to the newest position the pipe holds, as one batch.
-                pos = max(pos, msg)
-                blocks = list(ring.take(pos))
+                blocks = list(ring.take(pos))  # all that came in one period: one batch
                 if blocks:
                     sink.on_block(_joined(blocks))
         finally:

@@ -15,8 +15,9 @@ Layout: a 64-byte header (``[0]`` the read position, written only by the consume
 position modulo the capacity. A record is a 64-byte head of eight little-endian
 ``uint64`` (kind, state rows, plant rows, nozzle rows, event bytes, record bytes, 0, 0)
 and the raw bytes of the three arrays (contract dtypes) and of the pickled events, padded
-to a multiple of 64 bytes. A record never wraps: where the end of the ring is too short
-for it, a ``_SKIP`` head sends the reader back to the start.
+to a multiple of 64 bytes. A record never wraps: where the end of the ring (or of the
+writer's lap, see :attr:`RingWriter.lap_bytes`) is too short for it, a ``_SKIP`` head
+sends the reader back to the start.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import contextlib
 import mmap
 import os
 import pickle
+import struct
 import tempfile
 from collections.abc import Iterator, Sequence
 from typing import Final
@@ -39,6 +41,7 @@ __all__ = ["RING_BYTES", "RingReader", "RingWriter"]
 #: Capacity of the ring: ~5 min of a 1 kHz trial at 1× pace, ~2 s of the simulator flat out.
 RING_BYTES: Final = 64 * 1024 * 1024
 _HEAD: Final = 64
+_FIRST_LAP: Final = 1024 * 1024
 _BLOCK: Final = 1
 _SKIP: Final = 2
 _DTYPES: Final = (STATE_DTYPE, PLANT_DTYPE, NOZZLE_DTYPE)
@@ -63,8 +66,14 @@ def _shared_fd(size: int) -> int:
     return fd
 
 
+_POS: Final = struct.Struct("<Q")
+_RECORD_HEAD: Final = struct.Struct("<6Q")
+
+
 class _Ring:
-    """The mapping both ends share."""
+    """The mapping both ends share. The writer's path is plain ``mmap`` and ``struct``
+    calls: with the recorder asleep between blocks its caches are cold, and each numpy
+    call it saves is worth several microseconds then."""
 
     def __init__(self, fd: int, capacity_bytes: int) -> None:
         if capacity_bytes <= 0 or capacity_bytes % _HEAD:
@@ -72,29 +81,36 @@ class _Ring:
         self.fd = fd
         self.capacity_bytes = capacity_bytes
         self._map = mmap.mmap(fd, _HEAD + capacity_bytes)
-        self._bytes = np.frombuffer(self._map, np.uint8)
-        self._header = self._bytes[:_HEAD].view("<u8")
-        self.data = self._bytes[_HEAD:]
 
     @property
     def read_pos(self) -> int:
-        return int(self._header[0])
+        (pos,) = _POS.unpack_from(self._map, 0)
+        return int(pos)
 
     @read_pos.setter
     def read_pos(self, pos: int) -> None:
-        self._header[0] = pos
+        _POS.pack_into(self._map, 0, pos)
 
-    def head_at(self, offset: int) -> np.ndarray:
-        return self.data[offset : offset + _HEAD].view("<u8")
+    def head_at(self, offset: int) -> tuple[int, ...]:
+        """The six words of the record head at ``offset`` (into the data)."""
+        return tuple(_RECORD_HEAD.unpack_from(self._map, _HEAD + offset))
+
+    def set_head(self, offset: int, *words: int) -> None:
+        _RECORD_HEAD.pack_into(self._map, _HEAD + offset, *words, *([0] * (6 - len(words))))
 
     def close(self) -> None:
         """Unmap and close the descriptor (idempotent)."""
         if self._map.closed:
             return
-        del self._header, self.data, self._bytes  # exported views keep a map open
         self._map.close()
         with contextlib.suppress(OSError):
             os.close(self.fd)
+
+
+def _raw(array: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    if array.dtype is not dtype and array.dtype != dtype:
+        array = array.astype(dtype)
+    return array if array.flags.c_contiguous else np.ascontiguousarray(array)
 
 
 class RingWriter(_Ring):
@@ -104,41 +120,49 @@ class RingWriter(_Ring):
         super().__init__(_shared_fd(_HEAD + capacity_bytes), capacity_bytes)
         #: Where the next record goes (absolute).
         self.write_pos = 0
+        #: Where the writer goes back to the start: it grows (to the capacity) when a
+        #: record finds the ring full or is over a quarter of it, so a recording at 1×
+        #: pace keeps reusing its first MiB instead of faulting in fresh pages (~4 µs
+        #: each, far more in a VM) for five minutes.
+        self.lap_bytes = min(capacity_bytes, _FIRST_LAP)
 
     def put(self, blocks: Sequence[Block]) -> bool:
         """Copy ``blocks`` in as one record (their arrays joined); ``False`` (nothing
         written) if it does not fit in the space the reader has handed back."""
         columns = [
-            [np.ascontiguousarray(a, dtype=dt).view(np.uint8).reshape(-1) for a in arrays]
-            for arrays, dt in (
-                ([b.state for b in blocks], STATE_DTYPE),
-                ([b.plant for b in blocks], PLANT_DTYPE),
-                ([b.nozzles for b in blocks], NOZZLE_DTYPE),
-            )
+            [_raw(b.state, STATE_DTYPE) for b in blocks],
+            [_raw(b.plant, PLANT_DTYPE) for b in blocks],
+            [_raw(b.nozzles, NOZZLE_DTYPE) for b in blocks],
         ]
         listed = [e for b in blocks for e in b.events]
         events = pickle.dumps(listed, protocol=pickle.HIGHEST_PROTOCOL) if listed else b""
-        nbytes = [sum(r.shape[0] for r in raw) for raw in columns]
-        size = _round_up(_HEAD + sum(nbytes) + len(events))
+        rows = [sum(a.shape[0] for a in arrays) for arrays in columns]
+        nbytes = sum(n * dt.itemsize for n, dt in zip(rows, _DTYPES, strict=True))
+        size = _round_up(_HEAD + nbytes + len(events))
+        if 4 * size > self.lap_bytes:
+            self._grow(4 * size)
         offset = self.write_pos % self.capacity_bytes
-        skip = self.capacity_bytes - offset if offset + size > self.capacity_bytes else 0
+        skip = self.capacity_bytes - offset if offset + size > self.lap_bytes else 0
         free = self.capacity_bytes - (self.write_pos - self.read_pos)
         if skip + size > free:
+            self._grow(2 * self.lap_bytes)
             return False
         if skip:
-            self.head_at(offset)[:2] = (_SKIP, skip)
+            self.set_head(offset, _SKIP, skip)
             self.write_pos += skip
             offset = 0
-        at = offset + _HEAD
-        for raw, n in zip(columns, nbytes, strict=True):
-            if n:
-                np.concatenate(raw, out=self.data[at : at + n])
-            at += n
-        self.data[at : at + len(events)] = np.frombuffer(events, np.uint8)
-        rows = [n // dt.itemsize for n, dt in zip(nbytes, _DTYPES, strict=True)]
-        self.head_at(offset)[:6] = (_BLOCK, *rows, len(events), size)
+        out = self._map
+        out.seek(_HEAD + offset + _HEAD)
+        for arrays in columns:
+            for a in arrays:
+                out.write(a.data)  # its buffer, copied once
+        out.write(events)
+        self.set_head(offset, _BLOCK, *rows, len(events), size)
         self.write_pos += size
         return True
+
+    def _grow(self, lap_bytes: int) -> None:
+        self.lap_bytes = min(self.capacity_bytes, _round_up(max(lap_bytes, self.lap_bytes)))
 
     def records(self, blocks: Sequence[Block]) -> Iterator[list[Block]]:
         """``blocks`` in groups of at most an eighth of the ring each, a block too large
@@ -183,23 +207,23 @@ class RingReader(_Ring):
         pos = self.read_pos
         while pos < upto_pos:
             offset = pos % self.capacity_bytes
-            head = [int(v) for v in self.head_at(offset)[:6]]
-            kind = head[0]
-            size = head[1] if kind == _SKIP else head[5]
+            kind, *counts, size = self.head_at(offset)
+            if kind == _SKIP:
+                size = counts[0]
             if kind not in (_BLOCK, _SKIP) or size <= 0 or size % _HEAD:
                 raise ValueError(f"live-view ring corrupt at byte {pos}")
-            if kind == _BLOCK:
-                block = self._block(offset + _HEAD, head[1:5])
+            block = self._block(offset + _HEAD, counts) if kind == _BLOCK else None
             pos += size
             self.read_pos = pos
-            if kind == _BLOCK:
+            if block is not None:
                 yield block
 
     def _block(self, at: int, counts: list[int]) -> Block:
         arrays = []
+        at += _HEAD  # the data start after the map's own header
         for n, dt in zip(counts[:3], _DTYPES, strict=True):
             nbytes = n * dt.itemsize
-            arrays.append(self.data[at : at + nbytes].copy().view(dt))
+            arrays.append(np.frombuffer(self._map[at : at + nbytes], dtype=dt))
             at += nbytes
-        events = pickle.loads(self.data[at : at + counts[3]].tobytes()) if counts[3] else []
+        events = pickle.loads(self._map[at : at + counts[3]]) if counts[3] else []
         return Block(state=arrays[0], plant=arrays[1], nozzles=arrays[2], events=events)

@@ -114,7 +114,14 @@ def test_replay_window_outside_the_log_is_one_clear_error(from_s: Any, to_s: Any
 def test_live_sink_batches_on_the_wall_clock(tmp_path: Path) -> None:
     log = synthetic_log(duration_s=1.2, gap_at_s=None)
     clock = FakeClock()
-    sink = LiveSink(metadata=log.metadata, rrd=tmp_path / "live.rrd", batch_s=0.09375, clock=clock)
+    # In this process: the child batches on its own wall clock (test below).
+    sink = LiveSink(
+        metadata=log.metadata,
+        rrd=tmp_path / "live.rrd",
+        batch_s=0.09375,
+        clock=clock,
+        in_process=True,
+    )
     start, end = replay_window(log, from_s=None, to_s=None)
     for block in log_blocks(log, start_ns=start, end_ns=end, block_s=0.1):
         clock.now += 0.03125  # three blocks make one batch
@@ -159,6 +166,8 @@ def test_live_sink_in_its_child_process_delivers_every_row(tmp_path: Path) -> No
     sink.close()
     assert sink.state_rows == len(log.state)
     rec = Recording(tmp_path / "child.rrd")
+    # 20 blocks handed over at once: the child sends them in one or two batches
+    assert 1 <= len(rec.temporal["/sprayer/state"]) <= 3
     np.testing.assert_array_equal(
         rec.values("/sprayer/state", "state:sliding_deg"), log.state["sliding_deg"]
     )

@@ -105,7 +105,7 @@ def test_a_block_larger_than_the_ring_allows_is_cut_into_records_that_join_back(
 def test_a_damaged_record_head_is_an_error_not_a_wild_read() -> None:
     writer, reader = _pair(64 * 1024)
     assert writer.put([_block(np.random.default_rng(2), 0, 10)])
-    writer.head_at(0)[0] = 99
+    writer.set_head(0, 99)
     with pytest.raises(ValueError, match="corrupt"):
         list(reader.take(writer.write_pos))
     writer.close()
@@ -133,3 +133,25 @@ def test_a_child_that_stops_reading_costs_dropped_batches_not_a_stalled_recordin
         sink.close()
     rows = Recording(tmp_path / "stalled.rrd").rows("/sprayer/state")
     assert rows == sink.state_rows == 97 * (12 - sink.dropped_batches)
+
+
+def test_the_writer_reuses_its_first_lap_while_the_reader_keeps_up_and_grows_it_when_not() -> None:
+    rng = np.random.default_rng(4)
+    writer, reader = _pair(8 * 1024 * 1024)
+    first_lap = writer.lap_bytes
+    assert first_lap < writer.capacity_bytes
+    block = _block(rng, 0, 97)  # ~12 kB
+    for _ in range(400):  # ~5 MB through a 1 MiB lap, taken as it goes
+        assert writer.put([block])
+        assert len(list(reader.take(writer.write_pos))) == 1
+        assert writer.write_pos % writer.capacity_bytes <= first_lap
+    assert writer.lap_bytes == first_lap and writer.write_pos > 4 * first_lap
+    while writer.put([block]):  # the reader stops: the ring fills, the lap grows
+        pass
+    assert writer.lap_bytes == 2 * first_lap
+    assert len(list(reader.take(writer.write_pos))) > 0
+    big = _block(rng, 0, 3000)  # 384 kB: over a quarter of the lap
+    assert writer.put([big]) and writer.lap_bytes >= 4 * 384_000
+    _same(next(reader.take(writer.write_pos)), big)
+    writer.close()
+    reader.close()

@@ -2,16 +2,20 @@
 
 Frame k is due at ``t0 + (time_ns[k] − time_ns[0]) / speed`` on a monotonic clock. The
 replayer sleeps until shortly before that and spins the rest (``spin_s``), because a
-plain ``sleep`` oversleeps by 50–100 µs on Linux and more under load. Error frames are
+plain ``sleep`` oversleeps by 50–100 µs on Linux and more under load; on Linux it also
+asks for 1 ns timer slack (the default 50 µs is what most of that oversleep is). Error frames are
 what a controller *reports*, not something one can transmit: they are skipped and counted.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import sys
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 import can
 
@@ -34,6 +38,31 @@ class ReplaySummary:
     max_late_s: float
 
 
+_PR_SET_TIMERSLACK: Final = 29
+_PR_GET_TIMERSLACK: Final = 30
+
+
+@contextlib.contextmanager
+def _fine_timer_slack() -> Iterator[None]:
+    """This thread's timer slack at 1 ns while replaying (Linux; elsewhere nothing)."""
+    if not sys.platform.startswith("linux"):
+        yield
+        return
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+        before = int(prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0))
+    except (OSError, AttributeError):
+        yield
+        return
+    if before <= 0 or prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) != 0:
+        yield
+        return
+    try:
+        yield
+    finally:
+        prctl(_PR_SET_TIMERSLACK, before, 0, 0, 0)
+
+
 def replay_onto(
     bus: can.BusABC,
     frames: Iterable[CanFrame],
@@ -49,21 +78,22 @@ def replay_onto(
     t0_wall: float | None = None
     t0_ns = 0
     started = time.monotonic()
-    for frame in frames:
-        if frame.is_error_frame:
-            skipped += 1
-            continue
-        if t0_wall is None:
-            t0_wall, t0_ns = time.monotonic(), frame.time_ns
-        due = t0_wall + (frame.time_ns - t0_ns) * 1e-9 / speed
-        now = time.monotonic()
-        if due - now > spin_s:
-            time.sleep(due - now - spin_s)
-        while (now := time.monotonic()) < due:
-            pass
-        max_late_s = max(max_late_s, now - due)
-        send_frame(bus, frame)
-        sent += 1
+    with _fine_timer_slack():
+        for frame in frames:
+            if frame.is_error_frame:
+                skipped += 1
+                continue
+            if t0_wall is None:
+                t0_wall, t0_ns = time.monotonic(), frame.time_ns
+            due = t0_wall + (frame.time_ns - t0_ns) * 1e-9 / speed
+            now = time.monotonic()
+            if due - now > spin_s:
+                time.sleep(due - now - spin_s)
+            while (now := time.monotonic()) < due:
+                pass
+            max_late_s = max(max_late_s, now - due)
+            send_frame(bus, frame)
+            sent += 1
     return ReplaySummary(
         frames_sent=sent,
         error_frames_skipped=skipped,
