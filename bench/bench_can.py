@@ -3,6 +3,10 @@ processes, over an slcan adapter emulated on a pseudo-terminal; frames lost and 
 recorder's CPU; python-can's stock slcan reader for comparison; replay timing.
 
     /work/venv/bin/python bench/bench_can.py [--seconds 60] [--background-fps 8000]
+        [--stock-seconds 10] [--replay-seconds 10] [--only PART ...]
+
+PART: record_over_slcan, stock_python_can_slcan_reader, emulate_in_one_process,
+replay_timing_across_processes (default: all).
 
 Prints its figures (they go into bench/README.md, section "CAN"). Not a timed test.
 """
@@ -17,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -265,16 +270,20 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         print(f"load average before: {os.getloadavg()}")
-        results = {
-            "record_over_slcan": bench_record(
+        parts: dict[str, Callable[[], dict[str, Any]]] = {
+            "record_over_slcan": lambda: bench_record(
                 args.seconds, args.background_fps, tmp / "bench.mcap"
             ),
-            "stock_python_can_slcan_reader": bench_stock_slcan(
+            "stock_python_can_slcan_reader": lambda: bench_stock_slcan(
                 args.stock_seconds, args.background_fps
             ),
-            "emulate_in_one_process": bench_inprocess(args.replay_seconds, tmp),
-            "replay_timing_across_processes": bench_replay(args.replay_seconds, tmp),
+            "emulate_in_one_process": lambda: bench_inprocess(args.replay_seconds, tmp),
+            "replay_timing_across_processes": lambda: bench_replay(args.replay_seconds, tmp),
         }
+        unknown = sorted(set(args.only or ()) - set(parts))
+        if unknown:
+            raise SystemExit(f"--only: no part {unknown[0]!r}; parts: {', '.join(parts)}")
+        results = {k: run() for k, run in parts.items() if args.only is None or k in args.only}
         print(f"load average after: {os.getloadavg()}")
     for name, figures in results.items():
         print(f"## {name}")

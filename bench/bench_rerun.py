@@ -1,7 +1,7 @@
 """Benchmark: the Rerun viewer (issue 4). Prints its figures; not a timed test.
 
     /work/venv/bin/python bench/bench_rerun.py [--duration 3600] [--live-duration 600]
-                                               [--paced-duration 30] [--keep DIR]
+                                               [--paced-duration 30] [--reps 4] [--keep DIR]
 
 1. An hour of 1 kHz log: the simulator runs the paper-fig2 plan for ``--duration`` s
    through the project's recorder (3.6 M ticks on ``/sprayer/state`` and on
@@ -12,8 +12,8 @@
    thread of the process, rerun's encoder threads included) recording ``--live-duration``
    s, without a sink and with a ``LiveSink`` streaming to a headless Rerun server in
    another process (``rerun --save``, which also shows that every row arrived). The
-   simulator runs as fast as it can, as in ``trial record --view``. Best of two each
-   (of four at 1× pace).
+   simulator runs as fast as it can, as in ``trial record --view``. Best of ``--reps``
+   (4) each, and every run's own pair (with vs without, run back to back) listed.
    The live view's own child process (``pipeline._viewer_child``) is reported apart.
    The same for the whole ``trial record`` command (its CPU from ``getrusage``, every
    process it ran included: interpreter start, imports, numba cache load, the viewer's
@@ -181,11 +181,13 @@ def live_overhead(tmp: Path, duration_s: float, *, paced: bool, reps: int) -> di
                    if c.entity_path == "/sprayer/state")  # fmt: skip
         rows_ok &= rows == sink.state_rows == round(duration_s * 1000)
     best_plain, best_live = min(plain), min(live)
+    pairs = sorted(100.0 * (b - a) / a for a, b in zip(plain, live, strict=True))
     return {
         "log_s": duration_s,
         "recorder_cpu_s": best_plain,
         "recorder_with_live_cpu_s": best_live,
         "added_pct": 100.0 * (best_live - best_plain) / best_plain,
+        "pair_pcts": pairs,
         "viewer_process_cpu_s": min(child),
         "all_rows_received": float(rows_ok),
     }
@@ -220,6 +222,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=3600.0)
     ap.add_argument("--live-duration", type=float, default=600.0)
     ap.add_argument("--paced-duration", type=float, default=30.0)
+    ap.add_argument("--reps", type=int, default=4, help="runs of each live measurement")
     ap.add_argument("--keep", type=Path, default=None, help="keep the files in this folder")
     args = ap.parse_args()
     tmp = args.keep or Path(tempfile.mkdtemp(prefix="bench-rerun-"))
@@ -233,12 +236,13 @@ def main() -> None:
               f".rrd {hour['rrd_mb']:.1f} MB = {hour['rrd_over_mcap']:.3f} × the MCAP "
               f"({hour['mcap_mb']:.1f} MB; budget 1.5×)")  # fmt: skip
         for paced, dur in ((False, args.live_duration), (True, args.paced_duration)):
-            res = live_overhead(tmp, dur, paced=paced, reps=4 if paced else 2)
+            res = live_overhead(tmp, dur, paced=paced, reps=args.reps)
             kind = "paced at 1×" if paced else "as fast as the simulator runs"
             print(f"live view, {kind}, {dur:.0f} s of log: recorder CPU "
                   f"{res['recorder_cpu_s']:.3f} s, with LiveSink → headless server "
                   f"{res['recorder_with_live_cpu_s']:.3f} s: +{res['added_pct']:.1f} % "
-                  f"(budget 10 %); the viewer's child process {res['viewer_process_cpu_s']:.3f}"
+                  f"(budget 10 %; run by run {', '.join(f'{p:+.1f}' for p in res['pair_pcts'])}"
+                  f" %); the viewer's child process {res['viewer_process_cpu_s']:.3f}"
                   f" s; all rows arrived: {bool(res['all_rows_received'])}")  # fmt: skip
         res = cli_overhead(tmp, args.live_duration, reps=2)
         print(f"the `trial record` command, {args.live_duration:.0f} s of log: CPU "

@@ -247,9 +247,6 @@ def _background(
 
 
 def main(argv: list[str] | None = None) -> int:
-    # Its pty threads stand for an adapter's hardware: a frame must not wait Python's
-    # default 5 ms for the GIL between the host side and the CAN side.
-    sys.setswitchinterval(0.0005)
     ap = argparse.ArgumentParser(prog="python -m recorder.can.slcan_device", description=__doc__)
     ap.add_argument("--plan", default="paper-fig2", help="'none': no rig, only the adapters")
     ap.add_argument(

@@ -19,11 +19,10 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import sys
 import threading
 import time
 from collections.abc import Iterator, Mapping
-from typing import Any, Final
+from typing import Any
 
 import can
 
@@ -43,27 +42,6 @@ class BusFault(BusError):
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
-
-
-#: The interpreter's thread switch interval while recording (Python's default: 5 ms).
-_SWITCH_INTERVAL_S: Final = 0.0005
-
-
-@contextlib.contextmanager
-def _prompt_reader() -> Iterator[None]:
-    """Let the reader thread have the GIL within 0.5 ms of a frame, not 5 ms.
-
-    Adapters without hardware time stamps (slcan and other serial adapters) are stamped
-    by python-can when the reader thread parses a line. A reader kept waiting for the
-    GIL while the main thread decodes and writes a chunk stamps late by up to the switch
-    interval (bench/README.md, CAN: replay timing). Restored when the recording ends.
-    """
-    before = sys.getswitchinterval()
-    sys.setswitchinterval(min(before, _SWITCH_INTERVAL_S))
-    try:
-        yield
-    finally:
-        sys.setswitchinterval(before)
 
 
 class _Reader(threading.Thread):
@@ -158,10 +136,6 @@ class CanSource:
 
     def blocks(self) -> Iterator[Block]:
         """Yield a block about every ``block_interval_s`` until the trial ends."""
-        with _prompt_reader():
-            yield from self._blocks()
-
-    def _blocks(self) -> Iterator[Block]:
         try:
             while True:
                 time.sleep(self.block_interval_s)
