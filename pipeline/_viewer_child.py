@@ -62,8 +62,9 @@ def _keep_off_this_cpu(pid: int) -> None:
 
     Rerun's threads (a batcher, a forwarder, tokio workers, a file writer) otherwise
     wake on the recorder's CPU while it sleeps between blocks and leave its caches cold;
-    measured, the live view's cost to a 1×-paced recorder fell from about +15 % to
-    +9–11 % (bench/README.md). Linux only; a no-op with one CPU or where not allowed.
+    measured on a 1×-paced recorder: +11.3 % pinned against +13–19 % unpinned, before
+    the ring's other changes (bench/README.md, Rerun). Linux only; a no-op with one CPU
+    or where not allowed.
     """
     if not hasattr(os, "sched_setaffinity"):
         return
