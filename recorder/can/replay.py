@@ -3,8 +3,9 @@
 Frame k is due at ``t0 + (time_ns[k] − time_ns[0]) / speed`` on a monotonic clock. The
 replayer sleeps until shortly before that and spins the rest (``spin_s``), because a
 plain ``sleep`` oversleeps by 50–100 µs on Linux and more under load; on Linux it also
-asks for 1 ns timer slack (the default 50 µs is what most of that oversleep is). Error frames are
-what a controller *reports*, not something one can transmit: they are skipped and counted.
+asks for 1 ns timer slack (with the default 50 µs a 0.4 ms sleep overshot by 72 µs at the
+median here, with 1 ns by 34 µs). Error frames are what a controller *reports*, not
+something one can transmit: they are skipped and counted.
 """
 
 from __future__ import annotations
