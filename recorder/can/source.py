@@ -2,7 +2,9 @@
 
 A reader thread takes every frame off the bus as soon as it arrives (so a slow disk or
 a busy writer never backs the adapter's receive queue up) and the generator turns them
-into blocks about ten times a second with :class:`~recorder.can.decoder.RigDecoder`.
+into blocks a hundred times a second with :class:`~recorder.can.decoder.RigDecoder`
+(short blocks keep the reader, which stamps frames on host-stamped adapters, from waiting
+long on the main thread; docs/can.md).
 
 How a recording ends:
 
@@ -81,7 +83,7 @@ class CanSource:
         metadata: Mapping[str, str],
         channel: str,
         idle_timeout_s: float = 5.0,
-        block_interval_s: float = 0.1,
+        block_interval_s: float = 0.01,
         expected_ticks: int | None = None,
         emulator: EmulatorThread | None = None,
         reader: _Reader | None = None,
