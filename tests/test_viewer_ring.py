@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from _viewer_rrd import Recording
 
-from pipeline._viewer_child import ChildSink
+from pipeline._viewer_child import ChildSink, _joined
 from pipeline._viewer_layout import gather
 from pipeline._viewer_ring import RingReader, RingWriter
 from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
@@ -57,12 +57,7 @@ def test_blocks_come_out_as_they_went_in_across_the_wrap_and_a_full_ring() -> No
         while not writer.put(group):  # full: nothing was written, the reader makes room
             refused += 1
             got.extend(reader.take(writer.write_pos))
-        sent.append(Block(
-            state=gather([b.state for b in group]),
-            plant=gather([b.plant for b in group]),
-            nozzles=gather([b.nozzles for b in group]),
-            events=[e for b in group for e in b.events],
-        ))  # fmt: skip
+        sent.append(_joined(group))
         if k % 6 == 5:
             got.extend(reader.take(writer.write_pos))
     got.extend(reader.take(writer.write_pos))
@@ -82,14 +77,7 @@ def test_a_block_larger_than_the_ring_allows_is_cut_into_records_that_join_back(
     small = _block(rng, 10**9, 5)
     records = list(writer.records([big, small]))
     assert len(records) > 8
-    parts = [b for group in records for b in group]
-    joined = Block(
-        state=gather([b.state for b in parts]),
-        plant=gather([b.plant for b in parts]),
-        nozzles=gather([b.nozzles for b in parts]),
-        events=[e for b in parts for e in b.events],
-    )
-    _same(joined, Block(
+    _same(_joined([b for group in records for b in group]), Block(
         state=gather([big.state, small.state]),
         plant=gather([big.plant, small.plant]),
         nozzles=big.nozzles,
