@@ -45,27 +45,19 @@ def _wait_rusage(proc: subprocess.Popen[Any]) -> tuple[int, float]:
     return proc.returncode, usage.ru_utime + usage.ru_stime
 
 
+def _slcan_record_command(channel: str, out: Path) -> list[str]:
+    """``trial record`` from an slcan adapter at ``channel`` into ``out``."""
+    return [PY, "-m", "trials", "record", "--source", "can", "--interface", "slcan",
+            "--channel", channel, "-o", str(out), "--force"]  # fmt: skip
+
+
 def bench_record(seconds: float, background_fps: float, out: Path) -> dict[str, Any]:
     device, (tty,) = _device(
         "--plan", "paper-fig2", "--duration", str(seconds), "--background-fps", str(background_fps)
     )
     started = time.monotonic()
     rec = subprocess.Popen(
-        [
-            PY,
-            "-m",
-            "trials",
-            "record",
-            "--source",
-            "can",
-            "--interface",
-            "slcan",
-            "--channel",
-            tty,
-            "-o",
-            str(out),
-            "--force",
-        ],
+        _slcan_record_command(tty, out),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -168,21 +160,7 @@ def bench_replay(seconds: float, tmp: Path) -> dict[str, Any]:
     )
     again = tmp / "again.mcap"
     rec = subprocess.Popen(
-        [
-            PY,
-            "-m",
-            "trials",
-            "record",
-            "--source",
-            "can",
-            "--interface",
-            "slcan",
-            "--channel",
-            port1,
-            "-o",
-            str(again),
-            "--force",
-        ],
+        _slcan_record_command(port1, again),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
