@@ -6,7 +6,7 @@ recorder's CPU; python-can's stock slcan reader for comparison; replay timing.
         [--stock-seconds 10] [--replay-seconds 10] [--only PART ...]
 
 PART: record_over_slcan, stock_python_can_slcan_reader, emulate_in_one_process,
-replay_timing_across_processes (default: all).
+replay_timing_across_processes, replay_timing_udp_multicast (default: all).
 
 Prints its figures (they go into bench/README.md, section "CAN"). Not a timed test.
 """
@@ -139,22 +139,8 @@ def bench_stock_slcan(seconds: float, background_fps: float) -> dict[str, Any]:
 def bench_replay(seconds: float, tmp: Path) -> dict[str, Any]:
     """Record an emulation (virtual bus), replay it from its own process through one
     emulated adapter onto a second (``--ports 2``), recorded again by ``trial record``."""
-    import recorder.can as rcan
-    from pipeline.loader import load_topic
-    from recorder.record import record
-    from trials._cli_can import frames_from_series
-    from trials.plans import load_plan
-
     first = tmp / "first.mcap"
-    record(
-        rcan.open_source(
-            interface="virtual",
-            channel="",
-            emulate_plan=load_plan("paper-fig2", [f"duration_s={seconds}"]),
-        ),
-        first,
-        force=True,
-    )
+    _emulated_recording(seconds, first)
     device, (port0, port1) = _device(
         "--plan", "none", "--ports", "2", "--run-timeout", str(seconds + 60), lines=2
     )
@@ -183,11 +169,36 @@ def bench_replay(seconds: float, tmp: Path) -> dict[str, Any]:
     device.wait(timeout=30)
     if device.stdout:
         device.stdout.close()
+    return {
+        **_timing(first, again),
+        "replayer_max_late_ms": float(player.stdout.strip()) * 1e3,
+    }
+
+
+def _emulated_recording(seconds: float, path: Path) -> None:
+    """An emulation of paper-fig2 recorded on python-can's virtual bus, in this process."""
+    import recorder.can as rcan
+    from recorder.record import record
+    from trials.plans import load_plan
+
+    plan = load_plan("paper-fig2", [f"duration_s={seconds}"])
+    record(rcan.open_source(interface="virtual", channel="", emulate_plan=plan), path, force=True)
+
+
+def _timing(first: Path, again: Path) -> dict[str, Any]:
+    """The frames of ``again`` against ``first``'s: same frames, and the timing errors
+    against the median latency (``err_ms_*``) and against the least-late frame."""
+    from pipeline.loader import load_topic
+    from trials._cli_can import frames_from_series
+
     a = list(frames_from_series(load_topic(first, "/can/frames")))
     b = list(frames_from_series(load_topic(again, "/can/frames")))
     same = [(f.arbitration_id, f.data) for f in a] == [(f.arbitration_id, f.data) for f in b]
-    err = (np.array([f.time_ns for f in b]) - np.array([f.time_ns for f in a])) / 1e6
-    err = np.abs(err - np.median(err))
+    if len(a) != len(b):
+        return {"frames": len(a), "frames_again": len(b), "same_frames_in_order": False}
+    raw = (np.array([f.time_ns for f in b]) - np.array([f.time_ns for f in a])) / 1e6
+    err = np.abs(raw - np.median(raw))
+    late = raw - raw.min()
     p50, p95, p99 = np.percentile(err, [50, 95, 99])
     return {
         "frames": len(a),
@@ -198,8 +209,41 @@ def bench_replay(seconds: float, tmp: Path) -> dict[str, Any]:
         "err_ms_p99": p99,
         "err_ms_max": err.max(),
         "frac_over_1ms": float((err > 1.0).mean()),
-        "replayer_max_late_ms": float(player.stdout.strip()) * 1e3,
+        "frac_over_1ms_after_least_late": float((late > 1.0).mean()),
     }
+
+
+def bench_replay_udp(seconds: float, tmp: Path) -> dict[str, Any]:
+    """The same replay between two ``trial`` processes on python-can's ``udp_multicast``
+    bus, whose frames the kernel stamps on arrival (as SocketCAN does): the errors left
+    are the replayer's own."""
+    import random
+
+    first, again = tmp / "udp-first.mcap", tmp / "udp-again.mcap"
+    _emulated_recording(seconds, first)
+    group = f"239.255.{random.randrange(1, 255)}.{random.randrange(1, 255)}"
+    env = dict(os.environ, CAN_CONFIG=json.dumps({"port": random.randrange(20000, 60000)}))
+    bus = ["--interface", "udp_multicast", "--channel", group]
+    rec = subprocess.Popen(
+        [PY, "-m", "trials", "record", "--source", "can", *bus, "-o", str(again)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    assert rec.stderr is not None
+    line = rec.stderr.readline()
+    if not line.startswith("listening on"):
+        rec.kill()
+        raise SystemExit(f"recorder failed: {line}{rec.stderr.read()[-3000:]}")
+    player = subprocess.run(
+        [PY, "-m", "trials", "replay", str(first), "--to", "can", *bus],
+        capture_output=True, text=True, env=env,
+    )  # fmt: skip
+    if player.returncode != 0:
+        rec.kill()
+        raise SystemExit(f"replayer failed: {player.stderr.strip()[-3000:]}")
+    rec.stderr.read()
+    rec.stderr.close()
+    rec.wait(timeout=60)
+    return {**_timing(first, again), "replayer": player.stdout.strip()}
 
 
 def bench_inprocess(seconds: float, tmp: Path) -> dict[str, Any]:
@@ -257,6 +301,7 @@ def main() -> None:
             ),
             "emulate_in_one_process": lambda: bench_inprocess(args.replay_seconds, tmp),
             "replay_timing_across_processes": lambda: bench_replay(args.replay_seconds, tmp),
+            "replay_timing_udp_multicast": lambda: bench_replay_udp(args.replay_seconds, tmp),
         }
         unknown = sorted(set(args.only or ()) - set(parts))
         if unknown:

@@ -1,7 +1,8 @@
 """Benchmark: the Rerun viewer (issue 4). Prints its figures; not a timed test.
 
     /work/venv/bin/python bench/bench_rerun.py [--duration 3600] [--live-duration 600]
-                                               [--paced-duration 30] [--reps 4] [--keep DIR]
+                                               [--paced-duration 30] [--reps 4] [--flat-reps 10]
+                                               [--keep DIR]
 
 1. An hour of 1 kHz log: the simulator runs the paper-fig2 plan for ``--duration`` s
    through the project's recorder (3.6 M ticks on ``/sprayer/state`` and on
@@ -12,14 +13,17 @@
    thread of the process, rerun's encoder threads included) recording ``--live-duration``
    s, without a sink and with a ``LiveSink`` streaming to a headless Rerun server in
    another process (``rerun --save``, which also shows that every row arrived). The
-   simulator runs as fast as it can, as in ``trial record --view``. Best of ``--reps``
-   (4) each, and every run's own pair (with vs without, run back to back) listed.
+   simulator runs as fast as it can, as in ``trial record --view``. Best of
+   ``--flat-reps`` (10) each, run in pairs whose order alternates (with first, then
+   without first) so that a drift in the machine's speed falls on both; every pair's own
+   difference and their median are listed.
    The live view's own child process (``pipeline._viewer_child``) is reported apart.
    The same for the whole ``trial record`` command (its CPU from ``getrusage``, every
    process it ran included: interpreter start, imports, numba cache load, the viewer's
    child), with and without ``--connect URL``.
 3. The same at the pace of a real trial (a rig logs in real time): the simulator's
-   blocks handed over on a 1× wall-clock schedule for ``--paced-duration`` s.
+   blocks handed over on a 1× wall-clock schedule for ``--paced-duration`` s, best of
+   ``--reps`` (4) pairs.
 """
 
 from __future__ import annotations
@@ -30,10 +34,12 @@ import resource
 import shutil
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -169,7 +175,8 @@ def live_overhead(tmp: Path, duration_s: float, *, paced: bool, reps: int) -> di
     child: list[float] = []
     rows_ok = True
     for k in range(reps):
-        plain.append(_cpu_of_record(source(), tmp / "plain.mcap", [])[0])
+        if k % 2 == 0:
+            plain.append(_cpu_of_record(source(), tmp / "plain.mcap", [])[0])
         received = tmp / f"received-{paced}-{k}.rrd"
         with headless_server(received) as url:
             src = source()
@@ -177,6 +184,8 @@ def live_overhead(tmp: Path, duration_s: float, *, paced: bool, reps: int) -> di
             own, viewer = _cpu_of_record(src, tmp / "live.mcap", [sink])
             live.append(own)
             child.append(viewer)
+        if k % 2 == 1:
+            plain.append(_cpu_of_record(source(), tmp / "plain.mcap", [])[0])
         rows = sum(c.num_rows for c in RrdReader(received).stream().to_chunks()
                    if c.entity_path == "/sprayer/state")  # fmt: skip
         rows_ok &= rows == sink.state_rows == round(duration_s * 1000)
@@ -188,6 +197,7 @@ def live_overhead(tmp: Path, duration_s: float, *, paced: bool, reps: int) -> di
         "recorder_with_live_cpu_s": best_live,
         "added_pct": 100.0 * (best_live - best_plain) / best_plain,
         "pair_pcts": pairs,
+        "median_pair_pct": statistics.median(pairs),
         "viewer_process_cpu_s": min(child),
         "all_rows_received": float(rows_ok),
     }
@@ -222,9 +232,12 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=3600.0)
     ap.add_argument("--live-duration", type=float, default=600.0)
     ap.add_argument("--paced-duration", type=float, default=30.0)
-    ap.add_argument("--reps", type=int, default=4, help="runs of each live measurement")
+    ap.add_argument("--reps", type=int, default=4, help="pairs of runs at 1× pace")
+    ap.add_argument("--flat-reps", type=int, default=10, help="pairs of runs flat out")
     ap.add_argument("--keep", type=Path, default=None, help="keep the files in this folder")
     args = ap.parse_args()
+    # The headless server's .rrd has no footer; reading it streams, which is all we need.
+    warnings.filterwarnings("ignore", message="RRD file has no footer")
     tmp = args.keep or Path(tempfile.mkdtemp(prefix="bench-rerun-"))
     tmp.mkdir(parents=True, exist_ok=True)
     record(SimSource(_plan(1.0)), tmp / "warmup.mcap", force=True)  # numba cache, imports
@@ -235,14 +248,17 @@ def main() -> None:
               f"analyse {hour['analyse_s']:.2f} s, record {hour['record_s']:.1f} s); "
               f".rrd {hour['rrd_mb']:.1f} MB = {hour['rrd_over_mcap']:.3f} × the MCAP "
               f"({hour['mcap_mb']:.1f} MB; budget 1.5×)")  # fmt: skip
-        for paced, dur in ((False, args.live_duration), (True, args.paced_duration)):
-            res = live_overhead(tmp, dur, paced=paced, reps=args.reps)
+        for paced, dur, reps in ((False, args.live_duration, args.flat_reps),
+                                 (True, args.paced_duration, args.reps)):  # fmt: skip
+            res = live_overhead(tmp, dur, paced=paced, reps=reps)
             kind = "paced at 1×" if paced else "as fast as the simulator runs"
+            pairs = ", ".join(f"{p:+.1f}" for p in res["pair_pcts"])
             print(f"live view, {kind}, {dur:.0f} s of log: recorder CPU "
                   f"{res['recorder_cpu_s']:.3f} s, with LiveSink → headless server "
-                  f"{res['recorder_with_live_cpu_s']:.3f} s: +{res['added_pct']:.1f} % "
-                  f"(budget 10 %; run by run {', '.join(f'{p:+.1f}' for p in res['pair_pcts'])}"
-                  f" %); the viewer's child process {res['viewer_process_cpu_s']:.3f}"
+                  f"{res['recorder_with_live_cpu_s']:.3f} s: {res['added_pct']:+.1f} % best "
+                  f"of {reps} (budget 10 %; pair by pair {pairs}"
+                  f" %, median {res['median_pair_pct']:+.1f} %); the viewer's child process "
+                  f"{res['viewer_process_cpu_s']:.3f}"
                   f" s; all rows arrived: {bool(res['all_rows_received'])}")  # fmt: skip
         res = cli_overhead(tmp, args.live_duration, reps=2)
         print(f"the `trial record` command, {args.live_duration:.0f} s of log: CPU "

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from pipeline.loader import load, load_topic
+from tests._processes import finish
 
 pytestmark = pytest.mark.slow
 
@@ -55,21 +56,12 @@ def _recorder(tty: str, out: Path) -> subprocess.Popen[str]:
     )
 
 
-def _finish(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
-    try:
-        return proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-
-
 def test_nothing_is_lost_between_two_processes_over_an_slcan_pty(tmp_path: Path) -> None:
     out = tmp_path / "slcan.mcap"
     device, tty = _device("--plan", "paper-fig2", "--duration", "4", "--background-fps", "2000")
     rec = _recorder(tty, out)
-    rec_out, rec_err = _finish(rec, 60)
-    dev_out, _ = _finish(device, 30)
+    rec_out, rec_err = finish(rec, 60)
+    dev_out, _ = finish(device, 30)
     assert rec.returncode == 0, rec_err
     counts: dict[str, Any] = json.loads(dev_out.strip().splitlines()[-1])
     assert counts["dropped"] == 0
@@ -98,7 +90,7 @@ def test_an_unplugged_adapter_ends_the_recording_with_a_finished_log(tmp_path: P
     finally:
         device.send_signal(signal.SIGKILL)  # the adapter vanishes: its pty closes
         device.communicate()
-    _, rec_err = _finish(rec, 30)
+    _, rec_err = finish(rec, 30)
     assert rec.returncode == 3, rec_err  # EXIT_FAULT
     assert "CAN adapter failed" in rec_err
     log = load(out)

@@ -165,9 +165,10 @@ def _replay_to_can(log: TrialLog, request: ReplayRequest) -> None:
         if summary.error_frames_skipped
         else ""
     )
+    late = f", {summary.late_frames} over 1 ms late" if summary.late_frames else ""
     typer.echo(
         f"replayed {summary.frames_sent} frames in {summary.duration_s:.2f} s "
-        f"(×{request.speed:g}, at most {summary.max_late_s * 1e3:.2f} ms late{skipped})"
+        f"(×{request.speed:g}, at most {summary.max_late_s * 1e3:.2f} ms late{late}{skipped})"
     )
 
 

@@ -184,12 +184,17 @@ def _open_source(
         raise BusError(f"--source can --interface {interface} needs --channel")
     import recorder.can as can
 
+    def listening() -> None:
+        if not emulate:  # an operator (or a script) may now start the rig
+            print(f"listening on {interface} {channel}", file=sys.stderr, flush=True)
+
     return can.open_source(
         interface=interface,
         channel=channel or "",  # virtual + emulate: a private channel of its own
         bitrate=bitrate,
         dbc=str(dbc) if dbc is not None else None,
         emulate_plan=plan if emulate else None,
+        on_listening=listening,
     )
 
 

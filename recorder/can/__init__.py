@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import time
 import uuid
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from recorder.can._bus import BusOpenError, open_bus
@@ -115,6 +115,7 @@ def open_source(
     announce_timeout_s: float = 1.5,
     speed: float = 1.0,
     bus_options: Mapping[str, Any] | None = None,
+    on_listening: Callable[[], None] | None = None,
 ) -> CanSource:
     """Open a bus and return a :class:`CanSource` recording the rig protocol from it.
 
@@ -122,7 +123,9 @@ def open_source(
     the metadata; missing ones read ``nan``/``unknown``). With ``emulate_plan`` the
     simulator plays that plan onto the same bus in this process (``interface="virtual"``
     and an empty ``channel`` give a private virtual channel). ``bus_options`` go to
-    python-can (e.g. ``{"sleep_after_open": 0}`` for slcan). Raises :class:`BusError`
+    python-can (e.g. ``{"sleep_after_open": 0}`` for slcan). ``on_listening`` is called
+    once the bus is open and its frames are being read (before the wait for the
+    heartbeat), so a caller can tell the rig's operator to start. Raises :class:`BusError`
     (cannot open), :class:`DbcError` (bad DBC), ``PlanError``/``SimulationError``.
     """
     codec = RigCodec(dbc)
@@ -137,6 +140,8 @@ def open_source(
     decoder = RigDecoder(codec, default_rate_hz=_cycle_rate_hz(codec))
     emulator = None
     try:
+        if on_listening is not None:
+            on_listening()
         if emulate_plan is not None:
             sim = _sim_source(emulate_plan)
             emu_bus = open_bus(interface=interface, channel=channel, bitrate=bitrate, **options)

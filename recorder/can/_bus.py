@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import logging
+import socket
+from collections.abc import Iterator
 from typing import Any
 
 import can
@@ -68,12 +73,53 @@ def open_bus(*, interface: str, channel: str, bitrate: int = 500_000, **options:
         raise BusOpenError(f"unknown CAN interface {interface!r}; python-can knows: {valid}")
     if not channel:
         raise BusOpenError(f"--channel is required for the {interface} interface")
+    failure = None
+    with _quiet_half_built_buses():
+        try:
+            if interface == "virtual":
+                return can.Bus(interface="virtual", channel=channel, **options)
+            if interface == "slcan":
+                return FastSlcanBus(channel=channel, bitrate=bitrate, **options)
+            bus = can.Bus(interface=interface, channel=channel, bitrate=bitrate, **options)
+        except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
+            detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            failure = BusOpenError(f"cannot open CAN {interface} channel {channel}: {detail}")
+        if failure is not None:
+            gc.collect()  # a bus whose constructor failed goes now, while its warning is muted
+    if failure is not None:
+        raise failure
+    if interface == "udp_multicast":
+        _widen_receive_buffer(bus)
+    return bus
+
+
+class _NotShutDown(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "was not properly shut down" not in record.getMessage()
+
+
+@contextlib.contextmanager
+def _quiet_half_built_buses() -> Iterator[None]:
+    """python-can warns "… was not properly shut down" when a bus whose constructor
+    raised is collected (``udp_multicast`` with a bad group does): that is not news after
+    the error line that says why it failed."""
+    logger, muted = logging.getLogger("can.bus"), _NotShutDown()
+    logger.addFilter(muted)
     try:
-        if interface == "virtual":
-            return can.Bus(interface="virtual", channel=channel, **options)
-        if interface == "slcan":
-            return FastSlcanBus(channel=channel, bitrate=bitrate, **options)
-        return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **options)
-    except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
-        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise BusOpenError(f"cannot open CAN {interface} channel {channel}: {detail}") from None
+        yield
+    finally:
+        logger.removeFilter(muted)
+
+
+#: What ``udp_multicast`` asks its socket to buffer. A frame's datagram takes ~830 bytes
+#: of it (measured here), so the default 208 KiB holds 256 frames, 0.13 s of the rig's
+#: 2,011 frames/s; Linux caps the request at ``net.core.rmem_max`` (4 MiB here, then
+#: doubled: ~5 s), so a recorder busy writing a chunk does not drop datagrams.
+_UDP_RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+
+
+def _widen_receive_buffer(bus: can.BusABC) -> None:
+    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)  # python-can 4.x
+    if isinstance(sock, socket.socket):
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _UDP_RECEIVE_BUFFER_BYTES)

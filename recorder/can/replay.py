@@ -25,7 +25,7 @@ from recorder.can.emulator import send_frame
 from trials.errors import BusError
 from trials.source import CanFrame
 
-__all__ = ["ReplaySummary", "replay_frames", "replay_onto"]
+__all__ = ["LATE_S", "ReplaySummary", "replay_frames", "replay_onto"]
 
 
 @dataclass(frozen=True)
@@ -37,8 +37,12 @@ class ReplaySummary:
     duration_s: float
     #: The latest any frame went out after its due time.
     max_late_s: float
+    #: Frames that went out more than ``LATE_S`` after their due time.
+    late_frames: int = 0
 
 
+#: A frame sent later than this after its due time counts as late (1 ms: issue 5's bound).
+LATE_S: Final = 0.001
 _PR_SET_TIMERSLACK: Final = 29
 _PR_GET_TIMERSLACK: Final = 30
 
@@ -74,7 +78,7 @@ def replay_onto(
     """Send ``frames`` (in the order given) onto an open ``bus`` at their recorded times."""
     if not speed > 0:
         raise BusError(f"speed must be > 0, got {speed!r}")
-    sent = skipped = 0
+    sent = skipped = late = 0
     max_late_s = 0.0
     t0_wall: float | None = None
     t0_ns = 0
@@ -93,6 +97,7 @@ def replay_onto(
             while (now := time.monotonic()) < due:
                 pass
             max_late_s = max(max_late_s, now - due)
+            late += now - due > LATE_S
             send_frame(bus, frame)
             sent += 1
     return ReplaySummary(
@@ -100,6 +105,7 @@ def replay_onto(
         error_frames_skipped=skipped,
         duration_s=time.monotonic() - started,
         max_late_s=max_late_s,
+        late_frames=late,
     )
 
 
