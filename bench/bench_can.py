@@ -208,8 +208,9 @@ def _timing(first: Path, again: Path) -> dict[str, Any]:
         "err_ms_p95": p95,
         "err_ms_p99": p99,
         "err_ms_max": err.max(),
+        "frames_over_1ms": int((err > 1.0).sum()),
         "frac_over_1ms": float((err > 1.0).mean()),
-        "frac_over_1ms_after_least_late": float((late > 1.0).mean()),
+        "frames_over_1ms_after_least_late": int((late > 1.0).sum()),
     }
 
 

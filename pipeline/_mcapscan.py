@@ -219,7 +219,8 @@ def scan(path: str | Path) -> Scan:
                 last_chunk = None
             elif op == _OP_METADATA:
                 name, p = _string(mm, body)
-                out.metadata[name], _ = _string_map(mm, p)
+                values, _ = _string_map(mm, p)
+                out.metadata.setdefault(name, {}).update(values)  # a later record wins
             elif op == _OP_ATTACHMENT:
                 name, p = _string(mm, body + 16)
                 media, p = _string(mm, p)

@@ -52,6 +52,7 @@ from trials.contract import (
     TOPIC_NOZZLES,
     TOPIC_PLANT,
     TOPIC_STATE,
+    UPDATE_METADATA_NAME,
 )
 from trials.errors import LogFormatError
 
@@ -296,6 +297,7 @@ def _check_fields(path: Path, topic: str, series: Series) -> None:
 
 def _metadata(path: Path, s: mc.Scan) -> tuple[dict[str, str], list[str]]:
     meta = dict(s.metadata.get(METADATA_NAME, {}))
+    meta.update(s.metadata.get(UPDATE_METADATA_NAME, {}))  # learned after the start
     warnings: list[str] = []
     if not meta:
         warnings.append(f"no '{METADATA_NAME}' metadata record: design checks are skipped")

@@ -8,9 +8,12 @@ only in the main thread (Python delivers them nowhere else).
 
 A signal that comes while the source is producing a block is raised inside it (as a
 ``BaseException``, so a source can hand out one last block before it stops); one that
-comes while a block is written lets that block finish. Two optional methods of a source
-are used when present: ``final_block()`` (what it still held after an early stop) and
-``summary_metadata()`` (strings for the ``trial_end`` metadata record, e.g. bus counters).
+comes while a block is written lets that block finish. Three optional methods of a
+source are used when present: ``final_block()`` (what it still held after an early stop),
+``summary_metadata()`` (strings for the ``trial_end`` metadata record, e.g. bus counters)
+and ``metadata_update()`` (asked after every block: keys of ``trial`` learned since, e.g.
+a rig's parameters announced after the recording began; written at once as a
+``trial_update`` record, so a killed recorder keeps them).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -31,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from recorder.writer import LogWriter
+from trials.contract import UPDATE_METADATA_NAME
 from trials.source import Block, BlockSink, Source
 
 __all__ = ["END_METADATA_NAME", "EndedBy", "RecordSummary", "record"]
@@ -253,9 +257,12 @@ def record(
     live = list(sinks)
     ended_by = EndedBy.COMPLETE
     error: BaseException | None = None
+    update: Callable[[], Mapping[str, str] | None] | None = getattr(source, "metadata_update", None)
 
     def take(block: Block) -> None:
         writer.write(block)
+        if update is not None and (learned := update()):
+            writer.add_metadata(UPDATE_METADATA_NAME, learned)
         tally.add(block)
         _feed_sinks(live, block, sink_errors)
         if progress is not None:

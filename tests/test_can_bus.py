@@ -316,7 +316,7 @@ def test_cli_emulate_is_recorded_from_the_bus(tmp_path: Path) -> None:
     assert "sent" in res.output and "600 ticks" in res.output
     log = load(tmp_path / "emu.mcap")
     assert log.state["tick"].tolist() == list(range(600))
-    assert log.metadata["controller"] == "unknown"  # announced only after open returned
+    assert log.metadata["controller"] == "smc"  # announced after open returned: trial_update
     # at --speed 2 the 600 ticks took 0.3 s of bus time
     span_s = (int(log.state.time_ns[-1]) - int(log.state.time_ns[0])) / 1e9
     assert 0.25 < span_s < 0.45
@@ -406,3 +406,35 @@ def test_cli_replay_to_can_puts_the_frames_back_on_the_bus(
         ["replay", str(recorded["sim"]), "--to", "can", "--interface", "virtual", "--channel", "x"],
     )
     assert res.exit_code == 2 and "no topic /can/frames" in res.output
+
+
+def test_a_rig_started_after_the_recorder_still_fills_the_metadata(
+    plan: Plan, tmp_path: Path
+) -> None:
+    """The recorder gives up waiting for the announcement; the rig starts later; its
+    parameters still reach the log (a ``trial_update`` record), and the design check
+    can run on it."""
+    channel = _channel()
+    src = rcan.open_source(interface="virtual", channel=channel, announce_timeout_s=0.05)
+    assert src.metadata["controller"] == "unknown" and src.metadata["E"] == "nan"
+    done: dict[str, Any] = {}
+
+    def rig() -> None:
+        time.sleep(0.3)  # well after the recorder's wait
+        done["summary"] = rcan.emulate(plan, interface="virtual", channel=channel)
+
+    thread = threading.Thread(target=rig)
+    thread.start()
+    out = tmp_path / "late.mcap"
+    record(src, out)
+    thread.join()
+    log = load(out)
+    assert log.metadata["controller"] == plan.controller_kind
+    assert float(log.metadata["E"]) == pytest.approx(float(plan.controller["E"]), rel=1e-6)
+    assert log.metadata["source"] == "can" and log.metadata["can_dbc_version"] == "1"
+    assert len(log.state) == plan.ticks
+    from mcap.reader import make_reader
+
+    with out.open("rb") as f:
+        names = [m.name for m in make_reader(f).iter_metadata()]
+    assert names == ["trial", "trial_update", "trial_end"]

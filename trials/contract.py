@@ -37,6 +37,7 @@ __all__ = [
     "TOPIC_NOZZLES",
     "TOPIC_PLANT",
     "TOPIC_STATE",
+    "UPDATE_METADATA_NAME",
 ]
 
 #: Bumped when a change would make an older reader misread a log. Adding a field or a
@@ -147,6 +148,10 @@ EVENT_KINDS: Final = (
 )
 
 METADATA_NAME: Final = "trial"
+#: Metadata records of keys of ``trial`` learned after the recording began (a rig that
+#: announced its parameters only after the recorder started); a reader applies them over
+#: ``trial`` in file order.
+UPDATE_METADATA_NAME: Final = "trial_update"
 #: Keys the ``trial`` metadata record always holds (all values are strings).
 METADATA_KEYS: Final = (
     "schema_version",

@@ -11,14 +11,13 @@ the DBC ``trials/rig.dbc`` (see ``docs/can.md``); cantools packs and unpacks it.
 
 from __future__ import annotations
 
-import math
 import time
 import uuid
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from recorder.can._bus import BusOpenError, open_bus
-from recorder.can.codec import CONFIG_PARAMS, DbcError, RigCodec, default_dbc_path
+from recorder.can.codec import DbcError, RigCodec, default_dbc_path
 from recorder.can.decoder import BusCounters, RigDecoder
 from recorder.can.emulator import EmulateSummary, EmulatorThread, run_emulation
 from recorder.can.replay import ReplaySummary, replay_frames, replay_onto
@@ -53,18 +52,13 @@ def _sim_source(plan: Plan) -> Source:
     return source
 
 
-def _fmt(value: float) -> str:
-    # float32 on the bus: 7 significant digits say all it holds
-    return "nan" if math.isnan(value) else f"{value:.7g}"
-
-
 def _wait_announcement(reader: _Reader, decoder: RigDecoder, timeout_s: float) -> None:
     """Feed frames until the rig has sent its heartbeat and every parameter."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         while reader.queue:
             decoder.feed(reader.queue.popleft())
-        if decoder.controller is not None and len(decoder.params) == len(CONFIG_PARAMS):
+        if decoder.announced:
             return
         if reader.error is not None:
             return
@@ -80,23 +74,20 @@ def _metadata(
     bitrate: int,
     plan: Plan | None,
 ) -> dict[str, str]:
-    meta = {
+    rig = decoder.announced_metadata()
+    return {
         "schema_version": str(SCHEMA_VERSION),
         "source": "can",
         "plan": plan.name if plan is not None else "unknown",
         "plant": f"emulated-{plan.plant_model}" if plan is not None else "rig",
-        "controller": decoder.controller or "unknown",
+        **{k: v for k, v in rig.items() if k != "can_dbc_version"},
+        "seed": str(plan.seed) if plan is not None else "unknown",
+        "can_interface": interface,
+        "can_channel": channel,
+        "can_bitrate": str(bitrate),
+        "can_dbc": codec.path.name,
+        "can_dbc_version": rig["can_dbc_version"],
     }
-    for key, _ in CONFIG_PARAMS:
-        meta[key] = _fmt(decoder.params.get(key, math.nan))
-    meta["sample_rate_hz"] = _fmt(decoder.rate_hz)
-    meta["seed"] = str(plan.seed) if plan is not None else "unknown"
-    meta["can_interface"] = interface
-    meta["can_channel"] = channel
-    meta["can_bitrate"] = str(bitrate)
-    meta["can_dbc"] = codec.path.name
-    meta["can_dbc_version"] = str(decoder.dbc_version) if decoder.dbc_version else "unknown"
-    return meta
 
 
 def _cycle_rate_hz(codec: RigCodec) -> float:

@@ -33,6 +33,12 @@ from trials.source import Block, CanFrame, TrialEvent
 
 __all__ = ["CAN_ERR_BUSOFF", "BusCounters", "RigDecoder"]
 
+
+def _fmt(value: float) -> str:
+    # float32 on the bus: 7 significant digits say all it holds
+    return "nan" if math.isnan(value) else f"{value:.7g}"
+
+
 #: Linux/python-can error-frame class bit for bus-off (linux/can/error.h).
 CAN_ERR_BUSOFF: Final = 0x40
 _ERR_CLASSES: Final = (
@@ -221,6 +227,22 @@ class RigDecoder:
                 )
 
     # -- frames --------------------------------------------------------------------------
+    @property
+    def announced(self) -> bool:
+        """Whether the rig's heartbeat (controller kind) and every parameter have come."""
+        return self.controller is not None and len(self.params) == len(CONFIG_PARAMS)
+
+    def announced_metadata(self) -> dict[str, str]:
+        """What the rig announced, as ``trial`` metadata strings (``nan``/``unknown``
+        for what it has not): ``controller``, the parameters, ``sample_rate_hz`` (the
+        DBC's cycle until a heartbeat gives it) and ``can_dbc_version``."""
+        meta = {"controller": self.controller or "unknown"}
+        for key, _ in CONFIG_PARAMS:
+            meta[key] = _fmt(self.params.get(key, math.nan))
+        meta["sample_rate_hz"] = _fmt(self.rate_hz)
+        meta["can_dbc_version"] = str(self.dbc_version) if self.dbc_version else "unknown"
+        return meta
+
     def feed(self, frame: CanFrame) -> None:
         c = self.counters
         c.frames += 1

@@ -104,6 +104,7 @@ class CanSource:
             self._reader.start()
         self._closed = False
         self._summarised = False
+        self._announced = self.decoder.announced  # all of it is in ``metadata`` then
 
     @property
     def counters(self) -> dict[str, int]:
@@ -203,6 +204,17 @@ class CanSource:
         self._stop_reader()
         self._drain()
         return self._last_block(time.time_ns(), reason=reason, fault=False)
+
+    def metadata_update(self) -> dict[str, str] | None:
+        """Once the rig has announced itself, if that came after the recording began
+        (a rig started after the recorder): the ``trial`` keys it changed."""
+        if self._announced or not self.decoder.announced:
+            return None
+        self._announced = True
+        rig = self.decoder.announced_metadata()
+        learned = {k: v for k, v in rig.items() if self.metadata.get(k) != v}
+        self.metadata.update(learned)
+        return learned or None
 
     def summary_metadata(self) -> dict[str, str]:
         """The counters as ``can_*`` metadata strings (for a metadata record at the end)."""
