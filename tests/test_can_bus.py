@@ -438,3 +438,30 @@ def test_a_rig_started_after_the_recorder_still_fills_the_metadata(
     with out.open("rb") as f:
         names = [m.name for m in make_reader(f).iter_metadata()]
     assert names == ["trial", "trial_update", "trial_end"]
+
+
+def test_late_announcements_fill_only_unknown_keys_once(plan: Plan) -> None:
+    from recorder.can.codec import RigEncoder
+
+    src = rcan.open_source(interface="virtual", channel=_channel(), announce_timeout_s=0.01)
+    try:
+        assert src.metadata_update() is None  # nothing announced yet
+        meta = {"controller": "smc", **{k: str(v) for k, v in plan.controller.items()}}
+        frames = RigEncoder(src.codec, metadata=meta, sample_rate_hz=500.0)._periodic(0, 0)
+        status, configs = frames[0], frames[1:]
+        src.decoder.feed(status)  # the heartbeat only, no parameters yet
+        src._next_look = 0.0
+        first = src.metadata_update()
+        assert first == {"controller": "smc", "sample_rate_hz": "500", "can_dbc_version": "1"}
+        for f in configs:
+            src.decoder.feed(f)
+        assert src.metadata_update() is None  # looked less than 0.5 s ago
+        src._next_look = 0.0
+        second = src.metadata_update() or {}
+        assert float(second["E"]) == pytest.approx(float(plan.controller["E"]), rel=1e-6)
+        assert "controller" not in second and src.metadata["E"] == second["E"]
+        src.decoder.params["E"] = 99.0  # a later, different value replaces nothing
+        src._next_look = 0.0
+        assert src.metadata_update() is None and src.metadata["E"] == second["E"]
+    finally:
+        src._stop_reader()

@@ -24,7 +24,7 @@ import contextlib
 import threading
 import time
 from collections.abc import Iterator, Mapping
-from typing import Any
+from typing import Any, Final
 
 import can
 
@@ -44,6 +44,10 @@ class BusFault(BusError):
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
+
+
+#: Metadata values that say the rig has not announced the key.
+_NOT_ANNOUNCED: Final = frozenset({"unknown", "nan"})
 
 
 class _Reader(threading.Thread):
@@ -104,7 +108,12 @@ class CanSource:
             self._reader.start()
         self._closed = False
         self._summarised = False
-        self._announced = self.decoder.announced  # all of it is in ``metadata`` then
+        # The keys the rig has not announced yet (it may do so once the recording runs).
+        rig = self.decoder.announced_metadata()
+        self._unlearned = {k for k, v in rig.items() if self.metadata.get(k, v) in _NOT_ANNOUNCED}
+        if self.decoder.controller is None:  # no heartbeat: the rate is the DBC's guess
+            self._unlearned.add("sample_rate_hz")
+        self._next_look = 0.0
 
     @property
     def counters(self) -> dict[str, int]:
@@ -206,13 +215,21 @@ class CanSource:
         return self._last_block(time.time_ns(), reason=reason, fault=False)
 
     def metadata_update(self) -> dict[str, str] | None:
-        """Once the rig has announced itself, if that came after the recording began
-        (a rig started after the recorder): the ``trial`` keys it changed."""
-        if self._announced or not self.decoder.announced:
+        """The ``trial`` keys the rig announced since the recording began (it started after
+        the recorder, or announced part of it late), each once; a value it announced
+        before is never replaced. Looks twice a second, and at the end."""
+        now = time.monotonic()
+        if not self._unlearned or (now < self._next_look and not self._summarised):
             return None
-        self._announced = True
+        self._next_look = now + 0.5
+        heartbeat = self.decoder.controller is not None
         rig = self.decoder.announced_metadata()
-        learned = {k: v for k, v in rig.items() if self.metadata.get(k) != v}
+        learned = {
+            k: rig[k]
+            for k in self._unlearned
+            if rig[k] not in _NOT_ANNOUNCED and (heartbeat or k != "sample_rate_hz")
+        }
+        self._unlearned -= learned.keys()
         self.metadata.update(learned)
         return learned or None
 
