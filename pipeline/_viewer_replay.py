@@ -30,12 +30,14 @@ def replay_window(log: TrialLog, *, from_s: float | None, to_s: float | None) ->
     """
     if len(log.state) == 0:
         raise TrialError(f"{log.path}: the log has no /sprayer/state samples to replay.")
-    if (from_s is not None and from_s < 0) or (to_s is not None and to_s <= 0):
-        msg = f"{log.path}: the replay window starts at 0 s at the earliest (got {from_s}, {to_s})."
-        raise TrialError(msg)
+    if from_s is not None and from_s < 0:
+        raise TrialError(f"--from {from_s:g}: the replay window starts at 0 s at the earliest.")
+    if to_s is not None and to_s <= 0:
+        raise TrialError(f"--to {to_s:g}: the replay window ends after 0 s.")
     first, last = int(log.state.time_ns[0]), int(log.state.time_ns[-1])
-    start = first if from_s is None else first + round(from_s * 1e9)
-    end = last + 1 if to_s is None else first + round(to_s * 1e9)
+    span_s = (last - first) * 1e-9  # compared in seconds first: 1e300 s has no int64 ns
+    start = first if from_s is None else first + round(min(from_s, span_s + 1.0) * 1e9)
+    end = last + 1 if to_s is None or to_s > span_s else first + round(to_s * 1e9)
     if end <= start or start > last:
         until = "the end" if to_s is None else f"{to_s:g} s"
         msg = (

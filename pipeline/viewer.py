@@ -70,6 +70,7 @@ __all__ = [
     "TRIAL_TIME",
     "LiveSink",
     "blueprint_for",
+    "check_outputs",
     "run_labels",
     "show_analysis",
     "show_runs",
@@ -232,7 +233,7 @@ def _check_reachable(url: str, *, timeout_s: float = 3.0) -> None:
         raise TrialError(f"{url}: no Rerun viewer answers there ({exc.strerror or exc}).") from None
 
 
-def _check_outputs(*, rrd: str | Path | None, spawn: bool, connect: str | None) -> None:
+def check_outputs(*, rrd: str | Path | None, spawn: bool, connect: str | None) -> None:
     """Raise :class:`TrialError` for outputs that cannot work, before anything starts."""
     if rrd is not None:
         parent = Path(rrd).expanduser().resolve().parent
@@ -249,7 +250,7 @@ def _check_outputs(*, rrd: str | Path | None, spawn: bool, connect: str | None) 
 def _open_stream(
     *, name: str, rrd: str | Path | None, spawn: bool, connect: str | None, blueprint: Any
 ) -> rr.RecordingStream:
-    _check_outputs(rrd=rrd, spawn=spawn, connect=connect)
+    check_outputs(rrd=rrd, spawn=spawn, connect=connect)
     sinks: list[Any] = []
     if rrd is not None:
         sinks.append(rr.FileSink(str(rrd)))
@@ -608,7 +609,7 @@ class LiveSink:
         self._closed = False
         self._child: ChildSink | None = None
         if not in_process and child_supported():
-            _check_outputs(rrd=rrd, spawn=spawn, connect=connect)
+            check_outputs(rrd=rrd, spawn=spawn, connect=connect)
             kwargs = {
                 "metadata": {str(k): str(v) for k, v in metadata.items()},
                 "spawn": spawn,

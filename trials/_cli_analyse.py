@@ -13,7 +13,7 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from trials._cli_common import EXIT_CHECKS_FAILED, handles_errors
+from trials._cli_common import EXIT_CHECKS_FAILED, ForceOption, check_outputs, handles_errors
 from trials.errors import TrialError
 
 __all__ = ["register"]
@@ -49,6 +49,7 @@ def analyse(
     connect: Annotated[
         str | None, typer.Option("--connect", metavar="URL", help="Send to a running viewer.")
     ] = None,
+    force: ForceOption = False,
 ) -> None:
     """Analyse a trial log: its metrics and checks, optionally as JSON and in Rerun.
 
@@ -59,6 +60,9 @@ def analyse(
     from pipeline.analyse import analyse_file
     from pipeline.report_table import render_report
 
+    check_outputs([json_out, rrd], inputs=[log], force=force)
+    if rrd is not None or view or connect is not None:
+        _check_viewer(rrd=rrd, spawn=view, connect=connect)
     loaded, report = analyse_file(log)
     doc = report.to_dict()
     _console(json_out).print(render_report(doc))
@@ -68,6 +72,16 @@ def analyse(
         _show(loaded, doc, rrd=rrd, spawn=view, connect=connect)
     if strict and report.failed:
         raise typer.Exit(EXIT_CHECKS_FAILED)
+
+
+def _check_viewer(*, rrd: Path | None, spawn: bool, connect: str | None) -> None:
+    """The viewer's outputs, checked before the analysis runs (a bad URL, an unreachable
+    viewer)."""
+    try:
+        from pipeline.viewer import check_outputs as check_viewer_outputs
+    except ImportError as exc:
+        raise TrialError(f"the Rerun viewer is not available in this build ({exc})") from None
+    check_viewer_outputs(rrd=rrd, spawn=spawn, connect=connect)
 
 
 def _show(log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | None) -> None:
@@ -82,6 +96,7 @@ def _show(log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | N
 def compare(
     logs: Annotated[list[Path], typer.Argument(help="Two or more trial logs (.mcap).")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
+    force: ForceOption = False,
 ) -> None:
     """Put the metrics of several logs side by side (e.g. SMC against PID, Fig. 4)."""
     from pipeline.analyse import analyse_file
@@ -89,6 +104,7 @@ def compare(
 
     if len(logs) < 2:
         raise TrialError("compare needs at least two logs")
+    check_outputs([json_out], inputs=logs, force=force)
     docs = [analyse_file(p)[1].to_dict() for p in logs]
     names = [p.name for p in logs]
     _console(json_out).print(render_compare(docs, names))
@@ -101,12 +117,14 @@ def compare(
 def info(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap); may be unfinished.")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
+    force: ForceOption = False,
 ) -> None:
     """Topics, message counts, duration, gaps, data quality and metadata of a log."""
     from pipeline.loader import inspect
     from pipeline.report import jsonable
     from pipeline.report_table import render_info
 
+    check_outputs([json_out], inputs=[log], force=force)
     doc = jsonable(inspect(log).to_dict())
     _console(json_out).print(render_info(doc))
     if json_out is not None:

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import functools
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Annotated, ParamSpec, TypeVar
 
 import typer
 
-from trials.errors import TrialError
+from trials.errors import OutputExistsError, TrialError
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -18,7 +20,9 @@ __all__ = [
     "EXIT_OK",
     "BitrateOption",
     "DurationOption",
+    "ForceOption",
     "SetOption",
+    "check_outputs",
     "handles_errors",
 ]
 
@@ -39,6 +43,52 @@ DurationOption = Annotated[
     float | None, typer.Option("--duration", help="Trial length in s (overrides the plan).")
 ]
 BitrateOption = Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")]
+ForceOption = Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")]
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))
+    except OSError:
+        return False
+
+
+def check_outputs(
+    outputs: Sequence[Path | str | None], *, inputs: Sequence[Path], force: bool
+) -> None:
+    """Before any work is done: an output that is one of the inputs is refused even with
+    ``force`` (it would destroy the log it is made from), an existing one without it,
+    and one whose folder is missing or not writable. ``None`` and ``-`` (stdout) pass."""
+    for out in outputs:
+        if out is None or str(out) == "-":
+            continue
+        path = Path(out)
+        for log in inputs:
+            if _same_file(path, log):
+                raise TrialError(f"{path}: is the log being read; give another output path.")
+        if path.is_dir():
+            raise TrialError(f"{path}: is a directory; give a file name.")
+        if path.exists() and not force:
+            raise OutputExistsError(f"{path}: exists (give --force to overwrite it).")
+        folder = path.parent
+        if not folder.is_dir():
+            raise TrialError(f"{path}: cannot write it, {folder} is not a folder.")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise TrialError(f"{path}: cannot write it, {folder} is not writable.")
+        if not path.exists():
+            _probe(path)
+
+
+def _probe(path: Path) -> None:
+    """Create and remove ``path``: what a folder accepts is only known by trying (a
+    read-only mount, ``/proc``, a full disk's metadata)."""
+    try:
+        with path.open("xb"):
+            pass
+    except OSError as exc:
+        raise TrialError(f"{path}: cannot write it ({exc.strerror or exc}).") from None
+    path.unlink(missing_ok=True)
+
 
 P = ParamSpec("P")
 R = TypeVar("R")

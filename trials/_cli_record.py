@@ -11,6 +11,7 @@ import datetime as _dt
 import enum
 import functools
 import json
+import os
 import sys
 import time
 from collections import Counter
@@ -68,12 +69,24 @@ def _default_output(stem: str) -> Path:
     return path
 
 
-def _check_output(path: Path, *, force: bool) -> None:
-    # Checked before the (slow) source starts; the writer checks again atomically.
+def _check_output(path: Path, *, force: bool, make_folder: bool = False) -> None:
+    """Checked before the (slow) source starts, so that a recorder never listens on a
+    bus, or says so, for a file it cannot write; the writer checks again atomically.
+    ``make_folder``: create the missing folder (the default ``runs/``, a demo's)."""
     if path.is_dir():
         raise TrialError(f"{path}: is a directory; give a file name, e.g. {path / 'run.mcap'}")
     if path.exists() and not force:
         raise OutputExistsError(f"{path}: exists; pass --force to overwrite it")
+    folder = path.parent
+    if make_folder:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise TrialError(f"{folder}: cannot create the folder ({exc.strerror})") from None
+    if not folder.is_dir():
+        raise TrialError(f"{path}: cannot create ({folder} is not a folder)")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise TrialError(f"{path}: cannot create ({folder} is not writable)")
 
 
 def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: int | None) -> Plan:
@@ -159,6 +172,13 @@ def _record_to(
         for note in getattr(exc, "__notes__", ()):
             print(note, file=sys.stderr)
         print(f"error: {exc}", file=sys.stderr)
+        raise typer.Exit(EXIT_FAULT) from None
+    except OSError as exc:  # the disk filled up, or went away, while recording
+        print(
+            f"error: writing {output} failed ({exc.strerror or exc}); what reached the disk "
+            f"before is readable: trial info {output}",
+            file=sys.stderr,
+        )
         raise typer.Exit(EXIT_FAULT) from None
     for problem in summary.sink_errors:
         print(f"warning: live view dropped ({problem}); the recording went on", file=sys.stderr)
@@ -274,7 +294,7 @@ def record_command(
     if the_plan is None and (overrides or duration is not None or seed is not None):
         raise PlanError("--set/--duration/--seed change a plan: give --plan too")
     out = output or _default_output(the_plan.name if the_plan is not None else "can")
-    _check_output(out, force=force)
+    _check_output(out, force=force, make_folder=output is None)
     src = _open_source(
         source, the_plan, interface=interface, channel=channel, bitrate=bitrate, dbc=dbc,
         emulate=emulate,
@@ -284,8 +304,6 @@ def record_command(
 
         src = PacedSource(src, speed=speed)
     sinks = _live_sinks(src, view=view, connect=connect)
-    if output is None:
-        out.parent.mkdir(parents=True, exist_ok=True)
     summary = _record_to(
         src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty()
     )
@@ -354,8 +372,7 @@ def demo_command(
     """Record the paper's Fig. 2 trial (2 -> 3 -> 2 bar, SMC E = 7) and analyse it."""
     plan = load_plan(DEMO_PLAN)
     log_path = output_dir / f"{DEMO_PLAN}.mcap"
-    _check_output(log_path, force=force)
-    output_dir.mkdir(parents=True, exist_ok=True)
+    _check_output(log_path, force=force, make_folder=True)
     src = _sim_source(plan)
     summary = _record_to(src, log_path, force=force, plan=plan, show_progress=sys.stderr.isatty())
     print(summary.line())

@@ -11,12 +11,12 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Final
 
 import typer
 
-from trials._cli_common import handles_errors
-from trials.errors import OutputExistsError, TrialError
+from trials._cli_common import check_outputs, handles_errors
+from trials.errors import TrialError
 
 if TYPE_CHECKING:
     from pipeline.log import TrialLog
@@ -69,29 +69,50 @@ REPLAY_TARGETS: dict[str, Callable[[TrialLog, ReplayRequest], None]] = {
 }
 
 
-def _check_output(rrd: Path | None, *, force: bool) -> None:
-    if rrd is not None and rrd.exists() and not force:
-        raise OutputExistsError(f"{rrd}: exists (give --force to overwrite it).")
-
-
 def _split_to(values: list[str]) -> tuple[float | None, str]:
-    """``--to`` takes an end time in seconds or a target name (and may be given twice)."""
+    """``--to`` takes an end time in seconds or a target name: at most one of each."""
     end_s: float | None = None
-    target = "viewer"
+    target: str | None = None
     for value in values:
         try:
             number = float(value)
         except ValueError:
+            number = None
+        if number is None:
             if value not in REPLAY_TARGETS:
                 names = ", ".join(sorted(REPLAY_TARGETS))
                 msg = f"--to {value}: neither a time in seconds nor a replay target ({names})."
-                raise TrialError(msg) from None
+                raise TrialError(msg)
+            if target is not None:
+                raise TrialError(f"--to {target} and --to {value}: one replay target at a time.")
             target = value
             continue
         if not math.isfinite(number):
             raise TrialError(f"--to {value}: not a finite time in seconds.")
+        if end_s is not None:
+            raise TrialError(f"--to {end_s:g} and --to {value}: give one end time.")
         end_s = number
-    return end_s, target
+    return end_s, target or "viewer"
+
+
+#: The replay speeds accepted: slower than 1/1000 or faster than 10,000× real time is a
+#: typo (and a due time at 1e-300× overflows the clock).
+_SPEED_RANGE: Final = (1e-3, 1e4)
+
+
+def _check_request(
+    target: str, *, speed: float, from_s: float | None, rrd: Path | None, connect: str | None,
+    interface: str | None, channel: str | None,
+) -> None:  # fmt: skip
+    low, high = _SPEED_RANGE
+    if not (math.isfinite(speed) and low <= speed <= high):
+        raise TrialError(f"--speed {speed:g}: must be between {low:g} and {high:g}.")
+    if from_s is not None and not math.isfinite(from_s):
+        raise TrialError(f"--from {from_s}: not a finite time in seconds.")
+    if target == "viewer" and (interface is not None or channel is not None):
+        raise TrialError("--interface/--channel are for --to can (a bus), not the viewer.")
+    if target != "viewer" and (rrd is not None or connect is not None):
+        raise TrialError(f"--rrd/--connect are for the viewer, not --to {target}.")
 
 
 def _load(path: Path) -> TrialLog:
@@ -120,7 +141,7 @@ def view(
     from pipeline.analyse import analyse
     from pipeline.viewer import run_labels, show_runs
 
-    _check_output(rrd, force=force)
+    check_outputs([rrd], inputs=logs, force=force)
     runs = []
     for path in logs:
         log = _load(path)
@@ -172,9 +193,11 @@ def replay(
     from pipeline._viewer_replay import replay_window
 
     end_s, target = _split_to(to or [])
-    if not (math.isfinite(speed) and speed > 0):
-        raise TrialError(f"--speed {speed}: must be a positive number.")
-    _check_output(rrd, force=force)
+    _check_request(
+        target, speed=speed, from_s=from_s, rrd=rrd, connect=connect, interface=interface,
+        channel=channel,
+    )  # fmt: skip
+    check_outputs([rrd], inputs=[log_path], force=force)
     log = _load(log_path)
     start_ns, end_ns = replay_window(log, from_s=from_s, to_s=end_s)
     request = ReplayRequest(

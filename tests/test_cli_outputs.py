@@ -1,0 +1,120 @@
+"""Outputs and arguments of the commands, as a user meets them: a log is never written
+over (not even with --force when it is the command's own input), an existing output
+needs --force, a bad argument is one line and exit 2, a full disk is one line and exit 3,
+all checked before any slow work starts."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from recorder.record import record
+from recorder.sim import SimSource
+from trials.plans import load_plan
+
+
+def _trial(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "trials", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=120,
+    )
+
+
+def _one_error_line(res: subprocess.CompletedProcess[str], code: int, *parts: str) -> None:
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == code, res.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    for part in parts:
+        assert part in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("outputs") / "run.mcap"
+    record(SimSource(load_plan("paper-fig2", ["duration_s=3"])), path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["analyse", "{log}", "--rrd", "{log}", "--force"],
+        ["analyse", "{log}", "--json", "{log}", "--force"],
+        ["info", "{log}", "--json", "{log}", "--force"],
+        ["view", "{log}", "--rrd", "{log}", "--force"],
+        ["replay", "{log}", "--rrd", "{log}", "--force"],
+    ],
+)
+def test_an_output_that_is_the_input_log_is_refused_even_with_force(
+    log: Path, args: list[str]
+) -> None:
+    before = log.read_bytes()
+    res = _trial(*(a.format(log=log) for a in args), cwd=log.parent)
+    _one_error_line(res, 2, "is the log being read")
+    assert log.read_bytes() == before
+    assert res.stdout == ""  # refused before the analysis ran
+
+
+def test_existing_outputs_need_force_and_bad_folders_are_one_line(log: Path) -> None:
+    report = log.parent / "report.json"
+    report.write_text("{}")
+    _one_error_line(_trial("analyse", str(log), "--json", str(report), cwd=log.parent), 2, "exists")
+    assert report.read_text() == "{}"
+    res = _trial("analyse", str(log), "--json", str(report), "--force", cwd=log.parent)
+    assert res.returncode == 0, res.stderr
+    assert report.read_text().startswith("{\n")
+    rrd = log.parent / "a.rrd"
+    rrd.write_bytes(b"x")
+    _one_error_line(_trial("analyse", str(log), "--rrd", str(rrd), cwd=log.parent), 2, "exists")
+    for bad in ("/proc/trial-cannot.rrd", str(log.parent / "no-such-folder" / "a.rrd")):
+        res = _trial("analyse", str(log), "--rrd", bad, cwd=log.parent)
+        _one_error_line(res, 2, "cannot write it")
+        assert res.stdout == ""
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [
+        (["--from", "nan"], "--from nan: not a finite time"),
+        (["--from", "inf"], "--from inf: not a finite time"),
+        (["--from", "1e300"], "nothing to replay"),
+        (["--to", "1e300", "--from", "1"], None),  # to the end
+        (["--speed", "1e-300"], "--speed 1e-300: must be between"),
+        (["--to", "-1"], "--to -1: the replay window ends after 0 s"),
+        (["--to", "1", "--to", "2"], "give one end time"),
+        (["--to", "can", "--to", "viewer"], "one replay target at a time"),
+        (["--interface", "virtual", "--channel", "x"], "are for --to can"),
+    ],
+)
+def test_replay_arguments(log: Path, extra: list[str], says: str | None) -> None:
+    out = log.parent / "replay.rrd"
+    res = _trial("replay", str(log), "--rrd", str(out), "--force", "--speed", "1000", *extra,
+                 cwd=log.parent)  # fmt: skip
+    if says is None:
+        assert res.returncode == 0, res.stderr
+        assert "replayed 1.999 s of log" in res.stdout
+    else:
+        _one_error_line(res, 2, says)
+
+
+def test_a_full_disk_while_recording_is_one_line_and_exit_3(tmp_path: Path) -> None:
+    full = Path("/dev/full")
+    if not full.exists():
+        pytest.skip("no /dev/full on this system")
+    res = _trial("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(full), "--force",
+                 cwd=tmp_path)  # fmt: skip
+    _one_error_line(res, 3, "No space left on device", "trial info")
+
+
+def test_a_bus_recorder_checks_its_output_before_it_listens(tmp_path: Path) -> None:
+    out = tmp_path / "no-such-folder" / "bus.mcap"
+    res = _trial("record", "--source", "can", "--interface", "udp_multicast", "--channel",
+                 "239.255.1.1", "-o", str(out), cwd=tmp_path)  # fmt: skip
+    _one_error_line(res, 2, "not a folder")
+    assert "listening" not in res.stderr
