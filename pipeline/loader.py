@@ -333,6 +333,14 @@ def _plan_duration_s(plan_text: str | None) -> float | None:
     return float(value) if isinstance(value, int | float) else None
 
 
+def _how_it_ended(s: mc.Scan) -> str:
+    """Why a recording without state samples ended, from its ``trial_end`` record (a
+    bus that stayed silent, say), so the one line a user gets says it."""
+    end = s.metadata.get("trial_end", {})
+    why = end.get("error") or end.get("can_end_reason") or end.get("ended_by")
+    return f"; the recording ended: {why}" if why else ""
+
+
 def _to_log(r: _Read) -> TrialLog:
     s = r.scan
     path = s.path
@@ -346,11 +354,13 @@ def _to_log(r: _Read) -> TrialLog:
         found = sorted({c.topic for c in s.channels.values()})
         what = ", ".join(found) if found else "no topics at all"
         unfinished = "" if s.finished else " (unfinished file)"
-        raise LogFormatError(f"{path}: no {TOPIC_STATE} topic{unfinished}; it has {what}")
+        raise LogFormatError(
+            f"{path}: no {TOPIC_STATE} topic{unfinished}; it has {what}{_how_it_ended(s)}"
+        )
     _check_fields(path, TOPIC_STATE, state)
     if len(state) == 0:
         why = f" (every chunk damaged: {s.damaged[0][1]})" if s.damaged else ""
-        raise LogFormatError(f"{path}: {TOPIC_STATE} has no messages{why}")
+        raise LogFormatError(f"{path}: {TOPIC_STATE} has no messages{why}{_how_it_ended(s)}")
     meta, warnings = _metadata(path, s)
     for chunk, reason in s.damaged:
         warnings.append(

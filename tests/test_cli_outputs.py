@@ -118,3 +118,20 @@ def test_a_bus_recorder_checks_its_output_before_it_listens(tmp_path: Path) -> N
                  "239.255.1.1", "-o", str(out), cwd=tmp_path)  # fmt: skip
     _one_error_line(res, 2, "not a folder")
     assert "listening" not in res.stderr
+
+
+def test_a_log_without_samples_says_how_its_recording_ended(tmp_path: Path) -> None:
+    import uuid
+
+    import recorder.can as rcan
+    from trials.errors import BusError
+
+    src = rcan.open_source(
+        interface="virtual", channel=f"silent-{uuid.uuid4().hex[:8]}", announce_timeout_s=0.01,
+        idle_timeout_s=0.3,
+    )  # fmt: skip
+    out = tmp_path / "silent.mcap"
+    with pytest.raises(BusError):
+        record(src, out)
+    res = _trial("info", str(out), cwd=tmp_path)
+    _one_error_line(res, 2, "no /sprayer/state", "the recording ended: BusFault: no traffic")
