@@ -135,3 +135,19 @@ def test_a_log_without_samples_says_how_its_recording_ended(tmp_path: Path) -> N
         record(src, out)
     res = _trial("info", str(out), cwd=tmp_path)
     _one_error_line(res, 2, "no /sprayer/state", "the recording ended: BusFault: no traffic")
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--plan", "paper-fig2"], "add --emulate"),
+        (["--bitrate", "-5"], "--bitrate -5: must be a positive"),
+    ],
+)
+def test_bus_record_arguments_that_would_be_ignored_are_refused(
+    tmp_path: Path, args: list[str], says: str
+) -> None:
+    res = _trial("record", "--source", "can", "--interface", "virtual", "--channel", "x",
+                 "-o", str(tmp_path / "x.mcap"), *args, cwd=tmp_path)  # fmt: skip
+    _one_error_line(res, 2, says)
+    assert not (tmp_path / "x.mcap").exists()

@@ -263,7 +263,10 @@ def record_command(
         Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")
     ] = None,
     emulate: Annotated[
-        bool, typer.Option("--emulate", help="Drive the bus with the simulated plan (can).")
+        bool,
+        typer.Option(
+            "--emulate", help="Drive the bus with the simulated plan (can; default paper-fig2)."
+        ),
     ] = False,
     view: Annotated[bool, typer.Option("--view", help="Show a live Rerun viewer.")] = False,
     connect: Annotated[
@@ -284,8 +287,12 @@ def record_command(
         raise PlanError(f"--plan is required with --source sim; bundled: {_names()}")
     if source is SourceKind.SIM and (interface or channel or dbc or emulate):
         raise PlanError("--interface/--channel/--dbc/--emulate need --source can")
+    if source is SourceKind.CAN and plan is not None and not emulate:
+        raise PlanError("--plan with --source can is the emulated rig's plan: add --emulate")
     if emulate and plan is None:
-        raise PlanError("--emulate needs --plan: the plan the emulated rig runs")
+        plan = DEMO_PLAN  # as `trial emulate` does
+    if source is SourceKind.CAN and not bitrate > 0:
+        raise PlanError(f"--bitrate {bitrate}: must be a positive number of bit/s")
     if speed is not None and not speed > 0:
         raise PlanError(f"--speed: must be > 0, got {speed:g}")
     if speed is not None and source is not SourceKind.SIM:

@@ -102,7 +102,7 @@ _SPEED_RANGE: Final = (1e-3, 1e4)
 
 def _check_request(
     target: str, *, speed: float, from_s: float | None, rrd: Path | None, connect: str | None,
-    interface: str | None, channel: str | None,
+    interface: str | None, channel: str | None, bitrate: int,
 ) -> None:  # fmt: skip
     low, high = _SPEED_RANGE
     if not (math.isfinite(speed) and low <= speed <= high):
@@ -113,6 +113,8 @@ def _check_request(
         raise TrialError("--interface/--channel are for --to can (a bus), not the viewer.")
     if target != "viewer" and (rrd is not None or connect is not None):
         raise TrialError(f"--rrd/--connect are for the viewer, not --to {target}.")
+    if not bitrate > 0:
+        raise TrialError(f"--bitrate {bitrate}: must be a positive number of bit/s.")
 
 
 def _load(path: Path) -> TrialLog:
@@ -195,7 +197,7 @@ def replay(
     end_s, target = _split_to(to or [])
     _check_request(
         target, speed=speed, from_s=from_s, rrd=rrd, connect=connect, interface=interface,
-        channel=channel,
+        channel=channel, bitrate=bitrate,
     )  # fmt: skip
     check_outputs([rrd], inputs=[log_path], force=force)
     log = _load(log_path)
