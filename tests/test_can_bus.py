@@ -19,6 +19,9 @@ from typer.testing import CliRunner
 
 import recorder.can as rcan
 from pipeline.loader import load, load_topic
+from recorder.can._bus import frame_from_message, message_from_frame
+from recorder.can.decoder import RigDecoder
+from recorder.can.emulator import run_emulation
 from recorder.record import record
 from recorder.sim import SimSource
 from trials._cli_can import frames_from_series
@@ -465,3 +468,68 @@ def test_late_announcements_fill_only_unknown_keys_once(plan: Plan) -> None:
         assert src.metadata_update() is None and src.metadata["E"] == second["E"]
     finally:
         src._stop_reader()
+
+
+def test_a_stopped_emulation_counts_only_the_ticks_it_sent(tmp_path: Path) -> None:
+    """Stopped mid-block, the summary's ticks are the ticks whose frames went out, the
+    emulator stops between ticks (never between a part A and its part B) and its stop
+    event carries the next tick."""
+    channel = _channel()
+    codec = rcan.RigCodec()
+    plan = load_plan("paper-fig2", ["duration_s=5.0"])
+    stop = threading.Event()
+    with (
+        can.Bus(interface="virtual", channel=channel) as listener,
+        can.Bus(interface="virtual", channel=channel) as bus,
+    ):
+        timer = threading.Timer(0.4, stop.set)
+        timer.start()
+        summary = run_emulation(SimSource(plan), bus, codec=codec, stop=stop)
+        timer.join()
+        got = []
+        while (msg := listener.recv(0.05)) is not None:
+            got.append(msg)
+    assert summary.stopped_early and summary.stopped_by is None
+    assert 100 < summary.ticks < plan.ticks
+    assert summary.frames_sent == len(got)
+    ids = [m.arbitration_id for m in got]
+    assert ids.count(0x100) == ids.count(0x101) == summary.ticks
+    dec = RigDecoder(codec)
+    for msg in got:
+        dec.feed(frame_from_message(msg, channel))
+    block = dec.take_block(time.time_ns(), final=True, cut=False)
+    assert block.state["tick"].tolist() == list(range(summary.ticks))
+    assert dec.counters.partial_ticks == 0
+    assert [(e.kind, e.detail) for e in block.events if e.kind == "stop"] == [
+        ("stop", "emulation interrupted")
+    ]
+
+
+def test_a_fault_after_a_part_a_still_logs_the_partial_tick(tmp_path: Path) -> None:
+    """Only an end by choice leaves a half tick out: when the bus goes silent after a
+    part A (a fault), the missing part B is the bus's loss and is counted."""
+    from recorder.can.codec import RigEncoder
+
+    channel = _channel()
+    src = rcan.open_source(
+        interface="virtual", channel=channel, announce_timeout_s=0.01, idle_timeout_s=0.3
+    )
+    plan = load_plan("paper-fig2", ["duration_s=0.005"])
+    sim = SimSource(plan)
+    frames = [
+        f
+        for block in sim.blocks()
+        for f in RigEncoder(src.codec, metadata=sim.metadata, sample_rate_hz=1000.0).frames(block)
+        if f.arbitration_id != 0x120 and f.arbitration_id != 0x121  # no stop event
+    ]
+    frames = frames[:-1]  # the last tick's part B never comes
+    with can.Bus(interface="virtual", channel=channel) as bus:
+        for f in frames:
+            bus.send(message_from_frame(f))
+        with pytest.raises(rcan.BusFault, match="no traffic"):
+            record(src, tmp_path / "half.mcap")
+    log = load(tmp_path / "half.mcap")
+    assert log.state["tick"].tolist() == [0, 1, 2, 3, 4]
+    assert np.isnan(log.state["angle_meas_deg"][-1])
+    summary = next(e.detail for e in log.events if e.detail.startswith("summary:"))
+    assert "partial_ticks=1" in summary

@@ -6,14 +6,20 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from trials._cli_common import EXIT_FAULT, BitrateOption, DurationOption, SetOption, handles_errors
+from trials._cli_common import (
+    EXIT_FAULT,
+    BitrateOption,
+    DurationOption,
+    SetOption,
+    check_speed,
+    handles_errors,
+)
 from trials.errors import BusError, TrialError
 from trials.plans import load_plan
 from trials.source import CanFrame
@@ -42,12 +48,17 @@ def emulate_command(
         Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")
     ] = None,
 ) -> None:
-    """Play the simulated rig onto a CAN bus in real time, as the rig's controller would."""
+    """Play the simulated rig onto a CAN bus in real time, as the rig's controller would.
+
+    Ctrl-C, SIGINT or SIGTERM ends it after the last whole tick with the rig's stop event
+    on the bus, so a recorder there ends normally; the summary says which signal.
+    """
     overrides = list(set_ or [])
     if duration is not None:
         overrides.append(f"duration_s={duration!r}")
-    if not (math.isfinite(speed) and speed > 0):
-        raise TrialError(f"--speed {speed}: must be a positive number.")
+    check_speed(speed)
+    if not bitrate > 0:
+        raise TrialError(f"--bitrate {bitrate}: must be a positive number of bit/s")
     the_plan = load_plan(plan, overrides)
     from recorder.can import BusOpenError, emulate
 
@@ -69,7 +80,7 @@ def emulate_command(
     except BusError as exc:  # the bus failed while emulating
         print(f"error: {exc}", file=sys.stderr)
         raise typer.Exit(EXIT_FAULT) from None
-    how = ", stopped early" if summary.stopped_early else ""
+    how = _stopped(summary.stopped_by) if summary.stopped_early else ""
     clipped = (
         f", {summary.clipped_values} values clamped to the DBC range"
         if (summary.clipped_values)
@@ -79,6 +90,11 @@ def emulate_command(
         f"sent {summary.frames_sent} frames, {summary.ticks} ticks in {summary.duration_s:.2f} s "
         f"(at most {summary.max_late_s * 1e3:.1f} ms late{clipped}{how})"
     )
+
+
+def _stopped(signal_name: str | None) -> str:
+    """How a summary line says a run ended early (the way ``trial record`` says it)."""
+    return f", stopped by {signal_name}" if signal_name else ", stopped early"
 
 
 def frames_from_series(
@@ -166,9 +182,10 @@ def _replay_to_can(log: TrialLog, request: ReplayRequest) -> None:
         else ""
     )
     late = f", {summary.late_frames} over 1 ms late" if summary.late_frames else ""
+    how = _stopped(summary.stopped_by) if summary.stopped_by else ""
     typer.echo(
         f"replayed {summary.frames_sent} frames in {summary.duration_s:.2f} s "
-        f"(×{request.speed:g}, at most {summary.max_late_s * 1e3:.2f} ms late{late}{skipped})"
+        f"(×{request.speed:g}, at most {summary.max_late_s * 1e3:.2f} ms late{late}{skipped}{how})"
     )
 
 

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import functools
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, ParamSpec, TypeVar
+from typing import Annotated, Final, ParamSpec, TypeVar
 
 import typer
 
@@ -23,6 +24,7 @@ __all__ = [
     "ForceOption",
     "SetOption",
     "check_outputs",
+    "check_speed",
     "handles_errors",
 ]
 
@@ -44,6 +46,17 @@ DurationOption = Annotated[
 ]
 BitrateOption = Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")]
 ForceOption = Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")]
+
+
+#: The speeds accepted for playing a trial in scaled real time: slower than 1/1000 or
+#: faster than 10,000× is a typo (and due times at 1e-300× overflow the clock).
+SPEED_RANGE: Final = (1e-3, 1e4)
+
+
+def check_speed(speed: float) -> None:
+    low, high = SPEED_RANGE
+    if not (math.isfinite(speed) and low <= speed <= high):
+        raise TrialError(f"--speed {speed:g}: must be between {low:g} and {high:g}.")
 
 
 def _same_file(a: Path, b: Path) -> bool:

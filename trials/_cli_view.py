@@ -11,11 +11,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Final
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from trials._cli_common import check_outputs, handles_errors
+from trials._cli_common import check_outputs, check_speed, handles_errors
 from trials.errors import TrialError
 
 if TYPE_CHECKING:
@@ -95,18 +95,11 @@ def _split_to(values: list[str]) -> tuple[float | None, str]:
     return end_s, target or "viewer"
 
 
-#: The replay speeds accepted: slower than 1/1000 or faster than 10,000× real time is a
-#: typo (and a due time at 1e-300× overflows the clock).
-_SPEED_RANGE: Final = (1e-3, 1e4)
-
-
 def _check_request(
     target: str, *, speed: float, from_s: float | None, rrd: Path | None, connect: str | None,
     interface: str | None, channel: str | None, bitrate: int,
 ) -> None:  # fmt: skip
-    low, high = _SPEED_RANGE
-    if not (math.isfinite(speed) and low <= speed <= high):
-        raise TrialError(f"--speed {speed:g}: must be between {low:g} and {high:g}.")
+    check_speed(speed)
     if from_s is not None and not math.isfinite(from_s):
         raise TrialError(f"--from {from_s}: not a finite time in seconds.")
     if target == "viewer" and (interface is not None or channel is not None):

@@ -483,10 +483,18 @@ class RigDecoder:
             self.rig_stopped = True
 
     # -- blocks --------------------------------------------------------------------------
-    def take_block(self, now_ns: int, *, final: bool = False) -> Block:
-        """Everything decoded since the last call. ``final`` also closes open state."""
+    def take_block(self, now_ns: int, *, final: bool = False, cut: bool = False) -> Block:
+        """Everything decoded since the last call. ``final`` also closes open state.
+
+        ``cut`` (with ``final``): the recording ends by the recorder's or the rig's choice
+        (an interrupt, the rig's stop), not because the bus failed. A last tick still
+        waiting for its part B is then one the end cut in two, not one the bus lost: it is
+        left out of the state and of ``partial_ticks`` (its frame is in ``frames``).
+        Without ``cut`` (a fault) it is logged as a partial tick, as one mid-recording is.
+        """
         if final and self._open is not None:
-            self._finish(self._open, partial=True)
+            if not cut:
+                self._finish(self._open, partial=True)
             self._open = None
         hold = (
             not final

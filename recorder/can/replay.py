@@ -6,6 +6,10 @@ plain ``sleep`` oversleeps by 50–100 µs on Linux and more under load; on Linu
 asks for 1 ns timer slack (with the default 50 µs a 0.4 ms sleep overshot by 72 µs at the
 median here, with 1 ns by 34 µs). Error frames are what a controller *reports*, not
 something one can transmit: they are skipped and counted.
+
+SIGINT and SIGTERM (in the main thread) stop a replay after the frame being sent; the
+summary says which signal and counts what went out. Nothing is added to the log's frames
+(no ``stop`` event of the replayer's own: a replay sends what was recorded, or less).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from typing import Any, Final
 import can
 
 from recorder.can._bus import open_bus
-from recorder.can.emulator import send_frame
+from recorder.can.emulator import StopFlag, StopRequest, send_frame
 from trials.errors import BusError
 from trials.source import CanFrame
 
@@ -39,6 +43,8 @@ class ReplaySummary:
     max_late_s: float
     #: Frames that went out more than ``LATE_S`` after their due time.
     late_frames: int = 0
+    #: ``SIGINT`` or ``SIGTERM`` when a signal stopped it before the last frame, else None.
+    stopped_by: str | None = None
 
 
 #: A frame sent later than this after its due time counts as late (1 ms: issue 5's bound).
@@ -74,16 +80,19 @@ def replay_onto(
     *,
     speed: float = 1.0,
     spin_s: float = 0.0003,
+    stop: StopFlag | None = None,
 ) -> ReplaySummary:
-    """Send ``frames`` (in the order given) onto an open ``bus`` at their recorded times."""
+    """Send ``frames`` (in the order given) onto an open ``bus`` at their recorded times,
+    until the last one, ``stop`` is set, or (in the main thread) SIGINT or SIGTERM comes."""
     if not speed > 0:
         raise BusError(f"speed must be > 0, got {speed!r}")
     sent = skipped = late = 0
+    stopped_by: str | None = None
     max_late_s = 0.0
     t0_wall: float | None = None
     t0_ns = 0
     started = time.monotonic()
-    with _fine_timer_slack():
+    with StopRequest(stop) as request, _fine_timer_slack():
         for frame in frames:
             if frame.is_error_frame:
                 skipped += 1
@@ -91,9 +100,10 @@ def replay_onto(
             if t0_wall is None:
                 t0_wall, t0_ns = time.monotonic(), frame.time_ns
             due = t0_wall + (frame.time_ns - t0_ns) * 1e-9 / speed
-            now = time.monotonic()
-            if due - now > spin_s:
-                time.sleep(due - now - spin_s)
+            request.sleep_until(due - spin_s)
+            if request.is_set():
+                stopped_by = request.signal_name
+                break
             while (now := time.monotonic()) < due:
                 pass
             max_late_s = max(max_late_s, now - due)
@@ -106,6 +116,7 @@ def replay_onto(
         duration_s=time.monotonic() - started,
         max_late_s=max_late_s,
         late_frames=late,
+        stopped_by=stopped_by,
     )
 
 
@@ -117,15 +128,16 @@ def replay_frames(
     bitrate: int = 500_000,
     speed: float = 1.0,
     bus_options: Mapping[str, Any] | None = None,
+    stop: StopFlag | None = None,
 ) -> ReplaySummary:
     """Open the bus, put ``frames`` on it with their original timing, close it.
 
     ``frames`` are :class:`~trials.source.CanFrame` in log order (``/can/frames``);
-    ``bus_options`` go to python-can. Raises :class:`BusError` if the bus cannot be
-    opened or refuses frames.
+    ``bus_options`` go to python-can; ``stop`` (and SIGINT/SIGTERM) end it early. Raises
+    :class:`BusError` if the bus cannot be opened or refuses frames.
     """
     bus = open_bus(interface=interface, channel=channel, bitrate=bitrate, **dict(bus_options or {}))
     try:
-        return replay_onto(bus, frames, speed=speed)
+        return replay_onto(bus, frames, speed=speed, stop=stop)
     finally:
         bus.shutdown()

@@ -15,6 +15,11 @@ How a recording ends:
   ``EXIT_FAULT``);
 - the consumer closing the generator (Ctrl-C in ``record``): the generator stops the
   reader; :meth:`CanSource.final_block` then gives what was still queued plus the summary.
+
+Ending by choice (the rig's stop, an interrupt, the emulation's end) leaves out a last
+tick that has its part A but not yet its part B: the interrupt falls between a tick's two
+frames about every other time, and that is not a frame the bus lost. A fault keeps it as
+a partial tick.
 """
 
 from __future__ import annotations
@@ -197,7 +202,9 @@ class CanSource:
         self.end_reason = reason
         if fault:
             self.fault = reason
-        block = self.decoder.take_block(now_ns, final=True)
+        # Only a fault is the bus's doing: a tick we (or the rig's stop) cut after its
+        # part A is not a partial tick (docs/can.md, "How a recording ends").
+        block = self.decoder.take_block(now_ns, final=True, cut=not fault)
         if fault:
             block.events.append(TrialEvent(now_ns, "fault", reason))
         block.events.append(self._summary_event(now_ns, reason))
