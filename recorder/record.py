@@ -8,12 +8,13 @@ only in the main thread (Python delivers them nowhere else).
 
 A signal that comes while the source is producing a block is raised inside it (as a
 ``BaseException``, so a source can hand out one last block before it stops); one that
-comes while a block is written lets that block finish. Three optional methods of a
+comes while a block is written lets that block finish. Four optional methods of a
 source are used when present: ``final_block()`` (what it still held after an early stop),
-``summary_metadata()`` (strings for the ``trial_end`` metadata record, e.g. bus counters)
-and ``metadata_update()`` (asked after every block: keys of ``trial`` learned since, e.g.
+``summary_metadata()`` (strings for the ``trial_end`` metadata record, e.g. bus counters),
+``metadata_update()`` (asked after every block: keys of ``trial`` learned since, e.g.
 a rig's parameters announced after the recording began; written at once as a
-``trial_update`` record, so a killed recorder keeps them).
+``trial_update`` record, so a killed recorder keeps them) and ``attachments()`` ((name,
+media type, bytes) of files the log should carry, e.g. the DBC a bus is decoded with).
 """
 
 from __future__ import annotations
@@ -224,6 +225,12 @@ def _final_words(source: Source, take: Callable[[Block], None]) -> BaseException
     return None
 
 
+def _source_attachments(source: Source) -> list[tuple[str, str, bytes]]:
+    """The optional ``attachments()`` of a source (e.g. a bus's DBC)."""
+    attachments = getattr(source, "attachments", None)
+    return list(attachments()) if attachments is not None else []
+
+
 def _source_end_metadata(source: Source) -> dict[str, str]:
     """The optional ``summary_metadata()`` of a source (e.g. a bus's error counters)."""
     summary = getattr(source, "summary_metadata", None)
@@ -279,6 +286,8 @@ def record(
                 force=force,
             )
             with writer:
+                for name, media_type, payload in _source_attachments(source):
+                    writer.add_attachment(name, media_type, payload)
                 error = _drive(source, guard, take)
                 if guard.received is not None:
                     ended_by = guard.received

@@ -239,6 +239,12 @@ class LogWriter:
         if time.monotonic() - self._last_flush_wall >= self._flush_interval_s:
             self.flush()
 
+    def add_attachment(self, name: str, media_type: str, payload: bytes) -> None:
+        """Attach a file (e.g. the DBC a bus recording was decoded with)."""
+        if self._closed:
+            raise ValueError(f"{self.path}: add_attachment to a closed LogWriter")
+        self._add_attachment(name, media_type, payload)
+
     def add_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
         """Write one more metadata record (e.g. what is known only at the end)."""
         if self._closed:

@@ -533,3 +533,14 @@ def test_a_fault_after_a_part_a_still_logs_the_partial_tick(tmp_path: Path) -> N
     assert np.isnan(log.state["angle_meas_deg"][-1])
     summary = next(e.detail for e in log.events if e.detail.startswith("summary:"))
     assert "partial_ticks=1" in summary
+
+
+def test_a_bus_log_carries_the_dbc_it_was_decoded_with(recorded: dict[str, Any]) -> None:
+    from mcap.reader import make_reader
+
+    from recorder.can.codec import default_dbc_path
+
+    with Path(recorded["can"]).open("rb") as f:
+        attached = {a.name: (a.media_type, a.data) for a in make_reader(f).iter_attachments()}
+    dbc = default_dbc_path()
+    assert attached[dbc.name] == ("text/x-dbc", dbc.read_bytes())

@@ -45,7 +45,9 @@ def summary_of(path: Path) -> tuple[dict[str, int], dict[str, str], str]:
             for c in summary.channels.values()
         }
         meta = {m.name: m.metadata for m in reader.iter_metadata()}["trial"]
-        (plan,) = [a.data.decode() for a in reader.iter_attachments()]
+        (plan,) = [
+            a.data.decode() for a in reader.iter_attachments() if a.media_type == "application/toml"
+        ]
     return counts, meta, plan
 
 

@@ -51,6 +51,8 @@ class BusFault(BusError):
         self.reason = reason
 
 
+#: The media type of the DBC attached to a bus recording (none is registered).
+DBC_MEDIA_TYPE: Final = "text/x-dbc"
 #: Metadata values that say the rig has not announced the key.
 _NOT_ANNOUNCED: Final = frozenset({"unknown", "nan"})
 
@@ -239,6 +241,11 @@ class CanSource:
         self._unlearned -= learned.keys()
         self.metadata.update(learned)
         return learned or None
+
+    def attachments(self) -> list[tuple[str, str, bytes]]:
+        """The DBC the frames are decoded with: a log that carries it can be decoded again
+        from ``/can/frames`` whatever becomes of the file."""
+        return [(self.codec.path.name, DBC_MEDIA_TYPE, self.codec.path.read_bytes())]
 
     def summary_metadata(self) -> dict[str, str]:
         """The counters as ``can_*`` metadata strings (for a metadata record at the end)."""
