@@ -151,3 +151,8 @@ def test_bus_record_arguments_that_would_be_ignored_are_refused(
                  "-o", str(tmp_path / "x.mcap"), *args, cwd=tmp_path)  # fmt: skip
     _one_error_line(res, 2, says)
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_emulate_without_its_bus_is_one_line(tmp_path: Path) -> None:
+    for args in (["--interface", "udp_multicast"], ["--channel", "can0"], []):
+        _one_error_line(_trial("emulate", *args, cwd=tmp_path), 2, "--interface and --channel")

@@ -35,8 +35,12 @@ __all__ = ["frames_from_series", "register", "replay_log_to_can"]
 
 @handles_errors
 def emulate_command(
-    interface: Annotated[str, typer.Option("--interface", help="python-can interface.")],
-    channel: Annotated[str, typer.Option("--channel", help="CAN channel, e.g. can0.")],
+    interface: Annotated[
+        str | None, typer.Option("--interface", help="python-can interface (required).")
+    ] = None,
+    channel: Annotated[
+        str | None, typer.Option("--channel", help="CAN channel, e.g. can0 (required).")
+    ] = None,
     plan: Annotated[
         str, typer.Option("--plan", "-p", help="Bundled plan name or a TOML file.")
     ] = "paper-fig2",
@@ -53,6 +57,8 @@ def emulate_command(
     Ctrl-C, SIGINT or SIGTERM ends it after the last whole tick with the rig's stop event
     on the bus, so a recorder there ends normally; the summary says which signal.
     """
+    if not interface or not channel:
+        raise TrialError("emulate needs --interface and --channel (e.g. socketcan can0)")
     overrides = list(set_ or [])
     if duration is not None:
         overrides.append(f"duration_s={duration!r}")
