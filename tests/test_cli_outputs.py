@@ -156,3 +156,30 @@ def test_bus_record_arguments_that_would_be_ignored_are_refused(
 def test_emulate_without_its_bus_is_one_line(tmp_path: Path) -> None:
     for args in (["--interface", "udp_multicast"], ["--channel", "can0"], []):
         _one_error_line(_trial("emulate", *args, cwd=tmp_path), 2, "--interface and --channel")
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["record", "--duration", "abc"], "Invalid value for '--duration'"),
+        (["record", "--bogus"], "No such option: --bogus"),
+        (["nosuchcmd"], "No such command 'nosuchcmd'"),
+        (["info"], "Missing argument"),
+        (["record", "--plan", "paper-fig2", "--duration", "1e-9"], "shorter than one sample"),
+        (["record", "--plan", "paper-fig2", "--duration", "1e12"], "at most 86400 s"),
+        (["record", "--plan", "paper-fig2", "--set", "sample_rate_hz=1e9"], "at most 10000 Hz"),
+        (["record", "--plan", "paper-fig2", "--speed", "1e-9"], "must be between"),
+        (["record", "--plan", "paper-fig2", "--set", "name=../../x"], "name '../../x'"),
+        (["record", "--plan", "paper-fig2", "--set", "name="], "name ''"),
+    ],
+)
+def test_usage_and_plan_errors_are_one_line(tmp_path: Path, args: list[str], says: str) -> None:
+    _one_error_line(_trial(*args, cwd=tmp_path), 2, says)
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_a_plan_file_that_is_not_text_is_one_line(tmp_path: Path) -> None:
+    plan = tmp_path / "binary.toml"
+    plan.write_bytes(b"\xff\xfe\x00garbage")
+    res = _trial("record", "--plan", str(plan), "--duration", "1", cwd=tmp_path)
+    _one_error_line(res, 2, "not UTF-8 text")

@@ -22,7 +22,14 @@ from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
-from trials._cli_common import EXIT_FAULT, BitrateOption, DurationOption, SetOption, handles_errors
+from trials._cli_common import (
+    EXIT_FAULT,
+    BitrateOption,
+    DurationOption,
+    SetOption,
+    check_speed,
+    handles_errors,
+)
 from trials.errors import BusError, OutputExistsError, PlanError, SimulationError, TrialError
 from trials.plans import Plan, bundled_plan_names, load_plan
 
@@ -293,8 +300,8 @@ def record_command(
         plan = DEMO_PLAN  # as `trial emulate` does
     if source is SourceKind.CAN and not bitrate > 0:
         raise PlanError(f"--bitrate {bitrate}: must be a positive number of bit/s")
-    if speed is not None and not speed > 0:
-        raise PlanError(f"--speed: must be > 0, got {speed:g}")
+    if speed is not None:
+        check_speed(speed)
     if speed is not None and source is not SourceKind.SIM:
         raise PlanError("--speed paces the simulator: a bus runs at its own pace")
     the_plan = _plan(plan, overrides, duration, seed) if plan is not None else None

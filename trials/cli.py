@@ -6,8 +6,14 @@ This package is the only place that imports both ``recorder`` and ``pipeline``.
 from __future__ import annotations
 
 import importlib
+import sys
 
 import typer
+
+try:  # typer 0.2x carries its own click
+    from typer._click.exceptions import ClickException, NoArgsIsHelpError
+except ImportError:  # pragma: no cover - older typer on the click package
+    from click.exceptions import ClickException, NoArgsIsHelpError  # type: ignore[no-redef,assignment,import-not-found,unused-ignore]
 
 __all__ = ["app", "main"]
 
@@ -33,8 +39,22 @@ for _name in _COMMAND_MODULES:
 
 
 def main() -> None:
-    """Console-script entry point. Ctrl-C before a command has taken over exits 130."""
+    """Console-script entry point. Ctrl-C before a command has taken over exits 130; a
+    usage error (an unknown option, a value of the wrong type) is one line and exit 2,
+    as every other bad input is, not click's usage box."""
     try:
-        app()
+        code = app(standalone_mode=False)
     except KeyboardInterrupt:
         raise SystemExit(130) from None
+    except NoArgsIsHelpError as exc:  # `trial` alone, or a group without a command: help
+        exc.show()
+        raise SystemExit(exc.exit_code) from None
+    except ClickException as exc:
+        ctx = getattr(exc, "ctx", None)
+        command = getattr(ctx, "info_name", None)
+        hint = f" (trial {command} --help)" if command and command != "trial" else ""
+        print(f"error: {exc.format_message()}{hint or ' (trial --help)'}", file=sys.stderr)
+        raise SystemExit(exc.exit_code) from None
+    except typer.Abort:
+        raise SystemExit(130) from None
+    raise SystemExit(code if isinstance(code, int) else 0)

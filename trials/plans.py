@@ -147,6 +147,8 @@ def _read_plan_text(name_or_path: str) -> tuple[str, str]:
             return path.read_text(encoding="utf-8"), str(path)
         except OSError as exc:
             raise PlanError(f"{path}: cannot read plan ({exc.strerror})") from None
+        except UnicodeDecodeError:
+            raise PlanError(f"{path}: not a plan: not UTF-8 text (a TOML file)") from None
     if name_or_path in bundled_plan_names():
         text = (resources.files("trials") / "plans" / f"{name_or_path}.toml").read_text("utf-8")
         return text, name_or_path
@@ -195,6 +197,30 @@ def apply_overrides(doc: Mapping[str, Any], overrides: Sequence[str]) -> dict[st
                 raise PlanError(f"--set {key}: {parts[0]} is not a table")
             table[parts[1]] = _parse_value(value)
     return out
+
+
+#: Limits that catch typos before hours of work: the controller runs at 1 kHz in the
+#: paper (10 kHz leaves room), and a field trial lasts hours, not days (an hour of log
+#: is ~400 MB).
+MAX_SAMPLE_RATE_HZ: Final = 10_000.0
+MAX_DURATION_S: Final = 86_400.0
+#: A plan's name names its output file (``runs/<name>-<stamp>.mcap``): a plain file name.
+_NAME_RE: Final = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def _plan_name(origin: str, doc: Mapping[str, Any]) -> str:
+    """The plan's ``name``, or the file's stem made into a plain name; an explicit name
+    that is not one (``../x``, ``/tmp/x``, ``-x``, empty) is refused."""
+    if "name" not in doc:
+        stem = re.sub(r"[^A-Za-z0-9._-]+", "_", Path(origin).stem).lstrip("._-")
+        return stem or "plan"
+    name = doc["name"]
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+        raise PlanError(
+            f"{origin}: name {name!r}: letters, digits, '.', '_' and '-', starting with a letter "
+            "or digit (it names the output file)"
+        )
+    return name
 
 
 def _number(where: str, value: Any, *, minimum: float | None = None, strict: bool = False) -> float:
@@ -280,7 +306,7 @@ def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
         raise PlanError(
             f"{origin}: unknown key {sorted(unknown)[0]!r}; valid: {', '.join(sorted(_TOP_KEYS))}"
         )
-    name = str(doc.get("name", Path(origin).stem))
+    name = _plan_name(origin, doc)
     duration_s = _number(f"{origin}: duration_s", doc.get("duration_s"), minimum=0.0, strict=True)
     seed_value = doc.get("seed", 0)
     if isinstance(seed_value, bool) or not isinstance(seed_value, int) or seed_value < 0:
@@ -288,6 +314,16 @@ def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
     rate = _number(
         f"{origin}: sample_rate_hz", doc.get("sample_rate_hz", 1000.0), minimum=0.0, strict=True
     )
+    if rate > MAX_SAMPLE_RATE_HZ:
+        raise PlanError(f"{origin}: sample_rate_hz {rate:g}: at most {MAX_SAMPLE_RATE_HZ:g} Hz")
+    if duration_s > MAX_DURATION_S:
+        raise PlanError(
+            f"{origin}: duration_s {duration_s:g}: at most {MAX_DURATION_S:g} s (a day) a recording"
+        )
+    if round(duration_s * rate) < 1:
+        raise PlanError(
+            f"{origin}: duration_s {duration_s:g}: shorter than one sample at {rate:g} Hz"
+        )
 
     plant = _table(doc, "plant", origin)
     model = plant.pop("model", "full")
