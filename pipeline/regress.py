@@ -182,30 +182,45 @@ class RegressionResult:
         return any(self.differences.values()) or bool(self.missing_goldens)
 
 
+def _read_golden(golden: Path, schema: Any) -> Mapping[str, Any]:
+    try:
+        old = json.loads(golden.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise LogFormatError(f"{golden}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LogFormatError(f"{golden}: cannot read it ({exc})") from None
+    if not isinstance(old, dict) or old.get("schema") != schema:
+        found = old.get("schema") if isinstance(old, dict) else type(old).__name__
+        raise LogFormatError(f"{golden}: not a {schema} report (found {found!r})")
+    return old
+
+
 def run_regression(
     folder: Path,
     analyse_log: Callable[[Path], dict[str, Any]],
     *,
     update: bool = False,
 ) -> RegressionResult:
-    """Re-analyse every log of ``folder`` and compare with (or, on ``update``, rewrite)
-    its golden report. ``analyse_log`` maps a log path to its JSON report."""
+    """Re-analyse every log of ``folder`` and compare with its golden report; on
+    ``update``, write the goldens that moved or are new (a golden whose values all hold
+    stays as it is, so its diff is empty), and only once every log and golden of the
+    folder has been read: a bad file leaves every golden untouched. ``analyse_log`` maps
+    a log path to its JSON report."""
     result = RegressionResult()
+    to_write: list[tuple[Path, dict[str, Any]]] = []
     for log, golden in pair_logs(folder):
         report = analyse_log(log)
         if golden.exists():
-            try:
-                old = json.loads(golden.read_text(encoding="utf-8"))
-            except json.JSONDecodeError as exc:
-                msg = f"{golden}: not valid JSON ({exc.msg}, line {exc.lineno})"
-                raise LogFormatError(msg) from None
-            result.differences[log.name] = compare_reports(old, report)
-        elif not update:
-            result.missing_goldens.append(log.name)
-            continue
-        else:
+            diffs = compare_reports(_read_golden(golden, report.get("schema")), report)
+            result.differences[log.name] = diffs
+            if update and diffs:
+                to_write.append((golden, report))
+                result.updated.append(golden.name)
+        elif update:
+            to_write.append((golden, report))
             result.created.append(golden.name)
-        if update:
-            golden.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", "utf-8")
-            result.updated.append(golden.name)
+        else:
+            result.missing_goldens.append(log.name)
+    for golden, report in to_write:
+        golden.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", "utf-8")
     return result

@@ -76,3 +76,36 @@ def test_missing_golden_is_a_regression_and_update_writes_it(tmp_path: Path) -> 
     result = run_regression(tmp_path, lambda _p: GOLDEN, update=True)
     assert json.loads((tmp_path / "a.golden.json").read_text()) == GOLDEN
     assert not run_regression(tmp_path, lambda _p: GOLDEN).regressed
+
+
+def test_update_is_all_or_nothing_and_leaves_unmoved_goldens_alone(tmp_path: Path) -> None:
+    for name in ("a", "b"):
+        (tmp_path / f"{name}.mcap").write_bytes(b"")
+    run_regression(tmp_path, lambda _p: GOLDEN, update=True)
+
+    def files() -> dict[str, tuple[bytes, int]]:
+        return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in tmp_path.glob("*.json")}
+
+    before = files()
+    moved = {**GOLDEN, "pump": {"fundamental_hz": 30.0, "ripple_pp_bar": 0.08}}
+
+    def b_is_broken(path: Path) -> dict[str, object]:
+        if path.name == "b.mcap":
+            raise LogFormatError("b.mcap: broken")
+        return moved
+
+    with pytest.raises(LogFormatError, match="broken"):
+        run_regression(tmp_path, b_is_broken, update=True)
+    assert files() == before  # a's golden was not rewritten either
+    result = run_regression(tmp_path, lambda _p: GOLDEN, update=True)
+    assert result.updated == [] and files() == before  # nothing moved: nothing written
+    result = run_regression(tmp_path, lambda _p: moved, update=True)
+    assert result.updated == ["a.golden.json", "b.golden.json"]
+
+
+@pytest.mark.parametrize("text", ["[1, 2, 3]", "{}", '{"schema": "other/9"}'])
+def test_a_golden_that_is_not_a_report_is_bad_input(tmp_path: Path, text: str) -> None:
+    (tmp_path / "a.mcap").write_bytes(b"")
+    (tmp_path / "a.golden.json").write_text(text)
+    with pytest.raises(LogFormatError, match="not a trial-report/1 report"):
+        run_regression(tmp_path, lambda _p: {**GOLDEN, "schema": "trial-report/1"})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -55,17 +56,22 @@ def regress(
             table.add_row(log_name, d.path, _short(d.golden), _short(d.new), tol)
     if table.row_count:
         console.print(table)
-    for name in result.missing_goldens:
-        console.print(f"[red]error[/red]: {name} has no golden report (run with --update)")
     n_logs = len(result.differences) + len(result.missing_goldens)
     moved = sum(len(d) for d in result.differences.values())
     if update:
         for name in result.created:
             console.print(f"new golden report {name}")
-        console.print(f"rewrote {len(result.updated)} golden reports ({moved} values changed)")
+        kept = len(result.differences) - len(result.updated)
+        console.print(
+            f"rewrote {len(result.updated)} golden reports ({moved} values changed), "
+            f"{kept} unchanged"
+        )
         return
-    console.print(f"{n_logs} logs, {moved} metrics moved beyond tolerance")
+    missing = f", {len(result.missing_goldens)} without a golden" if result.missing_goldens else ""
+    console.print(f"{n_logs} logs, {moved} metrics moved beyond tolerance{missing}")
     if result.missing_goldens:
+        for name in result.missing_goldens:
+            print(f"error: {name} has no golden report (run with --update)", file=sys.stderr)
         raise typer.Exit(EXIT_BAD_INPUT)
     if moved:
         raise typer.Exit(EXIT_CHECKS_FAILED)
