@@ -407,6 +407,7 @@ def _to_log(r: _Read) -> TrialLog:
         unreadable_bytes=s.unreadable_bytes,
         plan_duration_s=_plan_duration_s(plan_text),
         extra_warnings=tuple(warnings),
+        end=s.metadata.get("trial_end"),
     )
     return TrialLog(
         path=str(path),

@@ -8,19 +8,22 @@
 * the sample rate seen — samples per second over the runs without lost ticks — against
   the ``sample_rate_hz`` the metadata declares (a warning past 1 %);
 * an unfinished file: how much of it could not be read, and, when the attached plan
-  states ``duration_s``, how much of the planned trial the log lacks.
+  states ``duration_s``, how much of the planned trial the log lacks;
+* a finished file whose ``trial_end`` says an error ended it, or a signal stopped a
+  planned trial short (and how much of the plan is missing).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Final
 
 import numpy as np
 
 from pipeline.log import DataQuality, Gap, Series
 from trials.contract import TOPIC_STATE
 
-__all__ = ["RATE_TOLERANCE", "assess"]
+__all__ = ["ENDED_ON_ERROR", "RATE_TOLERANCE", "STOPPED_SHORT", "assess"]
 
 #: Relative difference of the seen sample rate from the declared one that is warned about.
 RATE_TOLERANCE = 0.01
@@ -54,6 +57,33 @@ def _nan_counts(state: Series, plant: Series | None) -> dict[str, int]:
     return counts
 
 
+#: How a warning of :func:`_ending` starts (the report's "Log complete" check finds it).
+ENDED_ON_ERROR: Final = "the recording ended on an error"
+STOPPED_SHORT: Final = "the recording was stopped by"
+
+
+def _ending(
+    end: Mapping[str, str], finished: bool, duration_s: float, plan_duration_s: float | None
+) -> list[str]:
+    """What a finished file's ``trial_end`` says that a reader must not miss: an error
+    ended it, or a signal stopped a planned trial short (a bus recording stopped with
+    Ctrl-C, which has no plan, is the normal way to end one and is not flagged)."""
+    if not finished:
+        return []  # the unfinished-file warning says it
+    how = end.get("ended_by")
+    if how == "error":
+        return [f"{ENDED_ON_ERROR}: {end.get('error', 'unknown')}"]
+    if how in ("SIGINT", "SIGTERM") and plan_duration_s is not None:
+        missing = plan_duration_s - duration_s
+        if missing > 0.01 * plan_duration_s:
+            return [
+                f"{STOPPED_SHORT} {how} at {duration_s:.3f} s; the plan runs "
+                f"{plan_duration_s:g} s: {missing:.3f} s ({100 * missing / plan_duration_s:.1f} "
+                "%) not recorded"
+            ]
+    return []
+
+
 def assess(
     state: Series,
     *,
@@ -63,8 +93,10 @@ def assess(
     unreadable_bytes: int = 0,
     plan_duration_s: float | None = None,
     extra_warnings: tuple[str, ...] = (),
+    end: Mapping[str, str] | None = None,
 ) -> DataQuality:
-    """Assess ``state`` (and ``plant``); ``metadata`` gives the declared sample rate."""
+    """Assess ``state`` (and ``plant``); ``metadata`` gives the declared sample rate,
+    ``end`` the ``trial_end`` record (how the recording ended)."""
     t = np.asarray(state.time_ns, dtype=np.int64)
     tick = np.asarray(state["tick"], dtype=np.int64)
     warnings = list(extra_warnings)
@@ -97,6 +129,7 @@ def assess(
                 f"the plan runs {plan_duration_s:g} s; the log stops at {duration_s:.3f} s: "
                 f"{missing:.3f} s ({100 * missing / plan_duration_s:.1f} %) missing"
             )
+    warnings.extend(_ending(end or {}, finished, duration_s, plan_duration_s))
     if gaps:
         lost_ticks = sum(g.missing_ticks for g in gaps)
         warnings.append(f"{len(gaps)} gaps in {TOPIC_STATE}: {lost_ticks} ticks lost")

@@ -183,3 +183,29 @@ def test_a_plan_file_that_is_not_text_is_one_line(tmp_path: Path) -> None:
     plan.write_bytes(b"\xff\xfe\x00garbage")
     res = _trial("record", "--plan", str(plan), "--duration", "1", cwd=tmp_path)
     _one_error_line(res, 2, "not UTF-8 text")
+
+
+def test_a_planned_trial_stopped_by_a_signal_says_how_much_is_missing(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    out = tmp_path / "stopped.mcap"
+    cmd = [sys.executable, "-m", "trials", "record", "--plan", "paper-fig2", "--speed", "10",
+           "-o", str(out)]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 30
+    while not out.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=30)
+    assert proc.returncode == 0
+    res = _trial("analyse", str(out), "--json", "-", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    import json
+
+    doc = json.loads(res.stdout)
+    (warning,) = [w for w in doc["log"]["warnings"] if "stopped by SIGTERM" in w]
+    assert "the plan runs 30 s" in warning and "not recorded" in warning
+    (check,) = [c for c in doc["checks"] if c["name"] == "Log complete"]
+    assert check["status"] == "warn" and "stopped by SIGTERM" in check["detail"]
