@@ -192,6 +192,8 @@ def compare_rows(docs: Sequence[Mapping[str, Any]]) -> list[tuple[str, list[Any]
         return pick
 
     add("duration s", lambda d: d["log"]["duration_s"])
+    add("finished file", lambda d: d["log"].get("finished"))
+    add("log warnings", lambda d: len(d["log"].get("warnings", ())))
     add("controller", lambda d: d.get("metadata", {}).get("controller"))
     add("gaps", lambda d: len(d["log"]["gaps"]))
     for key in order:

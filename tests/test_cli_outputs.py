@@ -209,3 +209,13 @@ def test_a_planned_trial_stopped_by_a_signal_says_how_much_is_missing(tmp_path: 
     assert "the plan runs 30 s" in warning and "not recorded" in warning
     (check,) = [c for c in doc["checks"] if c["name"] == "Log complete"]
     assert check["status"] == "warn" and "stopped by SIGTERM" in check["detail"]
+
+
+def test_compare_shows_a_damaged_log_and_tells_same_names_apart(log: Path) -> None:
+    damaged = log.parent / "cut" / log.name
+    damaged.parent.mkdir(exist_ok=True)
+    damaged.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
+    res = _trial("compare", log.name, f"cut/{log.name}", cwd=log.parent)
+    assert res.returncode == 0, res.stderr
+    assert f"cut/{log.name}" in res.stdout  # the column titles differ
+    assert f"warning: cut/{log.name}: unfinished file" in res.stderr

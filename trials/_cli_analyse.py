@@ -106,11 +106,22 @@ def compare(
         raise TrialError("compare needs at least two logs")
     check_outputs([json_out], inputs=logs, force=force)
     docs = [analyse_file(p)[1].to_dict() for p in logs]
-    names = [p.name for p in logs]
+    names = _labels(logs)
     _console(json_out).print(render_compare(docs, names))
+    for name, doc in zip(names, docs, strict=True):  # what the table cannot show
+        for warning in doc["log"]["warnings"]:
+            print(f"warning: {name}: {warning}", file=sys.stderr)
     if json_out is not None:
         rows = [{"metric": label, "values": values} for label, values in compare_rows(docs)]
         _write_json({"logs": [str(p) for p in logs], "table": rows, "reports": docs}, json_out)
+
+
+def _labels(logs: list[Path]) -> list[str]:
+    """Column titles: the file names, or the paths where two names are the same."""
+    names = [p.name for p in logs]
+    if len(set(names)) == len(names):
+        return names
+    return [str(p) for p in logs]
 
 
 @handles_errors
