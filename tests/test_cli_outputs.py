@@ -116,7 +116,7 @@ def test_a_bus_recorder_checks_its_output_before_it_listens(tmp_path: Path) -> N
     out = tmp_path / "no-such-folder" / "bus.mcap"
     res = _trial("record", "--source", "can", "--interface", "udp_multicast", "--channel",
                  "239.255.1.1", "-o", str(out), cwd=tmp_path)  # fmt: skip
-    _one_error_line(res, 2, "not a folder")
+    _one_error_line(res, 2, "does not exist")
     assert "listening" not in res.stderr
 
 

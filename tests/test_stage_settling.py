@@ -99,6 +99,10 @@ def test_to_dict_is_json_ready_and_complete(fopdt_log) -> None:
         json.dumps(d, allow_nan=False)
     frame = res.to_dataframe()
     assert list(frame["to_bar"]) == LEVELS[1:]
+    keys = [k for k in res.to_dicts()[0] if k != "reasons"]
+    assert list(frame.columns) == keys  # SETTLING_COLUMNS is to_dict's keys, in order
+    empty = settle_all(fopdt_log, type(find_steps(fopdt_log))(()))
+    assert list(empty.to_dataframe().columns) == keys  # no step: the columns are there
 
 
 def test_cross_check_with_python_control_step_info() -> None:

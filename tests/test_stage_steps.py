@@ -34,7 +34,10 @@ def test_staircase_from_nonzero_levels() -> None:
     d = steps.to_dicts()
     assert d[1]["time_s"] == pytest.approx(4.5) and d[1]["size_bar"] == pytest.approx(-1.0)
     json.dumps(d)  # JSON-ready
-    assert list(steps.to_dataframe()["to_bar"]) == [3.0, 2.0, 2.75]
+    frame = steps.to_dataframe()
+    assert list(frame["to_bar"]) == [3.0, 2.0, 2.75]
+    assert list(frame.columns) == list(d[0])  # STEP_COLUMNS is to_dict's keys, in order
+    assert list(type(steps)(()).to_dataframe().columns) == list(d[0])  # no step: still there
     assert steps.checks()[0].status is Status.PASS
 
 

@@ -85,7 +85,8 @@ def check_outputs(
             raise OutputExistsError(f"{path}: exists (give --force to overwrite it).")
         folder = path.parent
         if not folder.is_dir():
-            raise TrialError(f"{path}: cannot write it, {folder} is not a folder.")
+            why = "is not a folder" if folder.exists() else "does not exist"
+            raise TrialError(f"{path}: cannot write it, the folder {folder} {why}.")
         if not os.access(folder, os.W_OK | os.X_OK):
             raise TrialError(f"{path}: cannot write it, {folder} is not writable.")
         if not path.exists():

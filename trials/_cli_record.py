@@ -91,7 +91,8 @@ def _check_output(path: Path, *, force: bool, make_folder: bool = False) -> None
         except OSError as exc:
             raise TrialError(f"{folder}: cannot create the folder ({exc.strerror})") from None
     if not folder.is_dir():
-        raise TrialError(f"{path}: cannot create ({folder} is not a folder)")
+        why = "is not a folder" if folder.exists() else "does not exist"
+        raise TrialError(f"{path}: cannot create (the folder {folder} {why})")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise TrialError(f"{path}: cannot create ({folder} is not writable)")
 

@@ -38,7 +38,7 @@ from __future__ import annotations
 import bisect
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Any, Final, Literal
 
 import numpy as np
 
@@ -175,6 +175,13 @@ class SettlingMetrics:
         return [Check(name, Status.PASS, f"settled in {self.settling_time_s:.3f} s")]
 
 
+#: The columns of the data frame: the keys of ``SettlingMetrics.to_dict`` but ``reasons``.
+SETTLING_COLUMNS: Final = (
+    "number", "time_s", "from_bar", "to_bar", "initial_bar", "final_bar", "settled",
+    *_METRICS, "band_bar", "analysed_s", "ripple_removal", "reason",
+)  # fmt: skip
+
+
 class SettlingResults(tuple[SettlingMetrics, ...]):
     """The metrics of every step, in step order (a tuple, with a few conveniences)."""
 
@@ -201,7 +208,7 @@ class SettlingResults(tuple[SettlingMetrics, ...]):
         import pandas as pd
 
         rows = [{k: v for k, v in m.to_dict().items() if k != "reasons"} for m in self]
-        return pd.DataFrame(rows)
+        return pd.DataFrame(rows, columns=list(SETTLING_COLUMNS))
 
     def checks(self) -> list[Check]:
         return [c for m in self for c in m.checks()]

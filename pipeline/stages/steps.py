@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -86,6 +86,13 @@ class StepWindow:
         }
 
 
+#: The keys of :meth:`StepWindow.to_dict`, in order (the data frame's columns).
+STEP_COLUMNS: Final = (
+    "number", "time_s", "end_s", "duration_s", "from_bar", "to_bar", "size_bar",
+    "ends_at_log_end", "onset_in_gap", "gaps",
+)  # fmt: skip
+
+
 class StepWindows(tuple[StepWindow, ...]):
     """The steps of a log, in time order (a tuple, with a few conveniences)."""
 
@@ -100,9 +107,10 @@ class StepWindows(tuple[StepWindow, ...]):
         return [w.to_dict(origin_ns=self.origin_ns) for w in self]
 
     def to_dataframe(self) -> Any:
+        """One row a step; the columns are there even when there is no step."""
         import pandas as pd
 
-        return pd.DataFrame(self.to_dicts())
+        return pd.DataFrame(self.to_dicts(), columns=list(STEP_COLUMNS))
 
     def checks(self) -> list[Check]:
         if not self:
