@@ -56,7 +56,7 @@ from trials.contract import (
 )
 from trials.errors import LogFormatError
 
-__all__ = ["LogInfo", "TopicInfo", "inspect", "load", "load_topic"]
+__all__ = ["LogInfo", "TopicInfo", "attachments", "inspect", "load", "load_topic", "topics"]
 
 #: Fields a topic must have for the analysis to read it (by name, any order, extras ok).
 REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {
@@ -434,6 +434,24 @@ def load(path: str | Path, *, fast: bool = True) -> TrialLog:
     s = mc.scan(path)
     try:
         return _to_log(_read(s, _LOG_TOPICS, fast=fast))
+    finally:
+        s.close()
+
+
+def attachments(path: str | Path) -> list[tuple[str, str, bytes]]:
+    """Every attachment of a log as (name, media type, bytes); unfinished files too."""
+    s = mc.scan(path)
+    try:
+        return [(name, media, bytes(data)) for name, media, data in s.attachments]
+    finally:
+        s.close()
+
+
+def topics(path: str | Path) -> list[str]:
+    """The topics a log has channels for (unfinished files too)."""
+    s = mc.scan(path)
+    try:
+        return sorted({c.topic for c in s.channels.values()})
     finally:
         s.close()
 

@@ -23,7 +23,7 @@ import numpy as np
 from pipeline.log import DataQuality, Gap, Series
 from trials.contract import TOPIC_STATE
 
-__all__ = ["ENDED_ON_ERROR", "RATE_TOLERANCE", "STOPPED_SHORT", "assess"]
+__all__ = ["ENDED_ON_ERROR", "RATE_TOLERANCE", "REPAIRED", "STOPPED_SHORT", "assess"]
 
 #: Relative difference of the seen sample rate from the declared one that is warned about.
 RATE_TOLERANCE = 0.01
@@ -60,6 +60,7 @@ def _nan_counts(state: Series, plant: Series | None) -> dict[str, int]:
 #: How a warning of :func:`_ending` starts (the report's "Log complete" check finds it).
 ENDED_ON_ERROR: Final = "the recording ended on an error"
 STOPPED_SHORT: Final = "the recording was stopped by"
+REPAIRED: Final = "repaired from an unfinished file"
 
 
 def _ending(
@@ -71,6 +72,15 @@ def _ending(
     if not finished:
         return []  # the unfinished-file warning says it
     how = end.get("ended_by")
+    if how == "repaired" and end.get("source_finished") == "false":
+        out = [f"{REPAIRED} ({end.get('repaired_from', 'unknown')}: its recorder did not close it)"]
+        if plan_duration_s is not None and plan_duration_s > duration_s:
+            missing = plan_duration_s - duration_s
+            out.append(
+                f"the plan runs {plan_duration_s:g} s; the log stops at {duration_s:.3f} s: "
+                f"{missing:.3f} s ({100 * missing / plan_duration_s:.1f} %) missing"
+            )
+        return out
     if how == "error":
         return [f"{ENDED_ON_ERROR}: {end.get('error', 'unknown')}"]
     if how in ("SIGINT", "SIGTERM") and plan_duration_s is not None:

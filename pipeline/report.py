@@ -19,7 +19,7 @@ from typing import Any, Final
 import numpy as np
 
 from pipeline.log import TrialLog
-from pipeline.quality import ENDED_ON_ERROR, RATE_TOLERANCE, STOPPED_SHORT
+from pipeline.quality import ENDED_ON_ERROR, RATE_TOLERANCE, REPAIRED, STOPPED_SHORT
 from pipeline.stages._check import Check, Status
 
 __all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary"]
@@ -84,7 +84,7 @@ def log_summary(log: TrialLog, *, file_size_bytes: int | None = None) -> dict[st
 
 def _quality_checks(log: Mapping[str, Any]) -> list[Check]:
     out = []
-    cut = [w for w in log["warnings"] if w.startswith((ENDED_ON_ERROR, STOPPED_SHORT))]
+    cut = [w for w in log["warnings"] if w.startswith((ENDED_ON_ERROR, STOPPED_SHORT, REPAIRED))]
     if log["finished"] and cut:
         out.append(Check("Log complete", Status.WARN, cut[0]))
     elif log["finished"]:

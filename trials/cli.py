@@ -32,6 +32,7 @@ _COMMAND_MODULES = (
     "trials._cli_view",  # view, replay
     "trials._cli_can",  # emulate (and the CAN options of record/replay)
     "trials._cli_regress",  # regress
+    "trials._cli_repair",  # repair
 )
 
 for _name in _COMMAND_MODULES:

@@ -1,0 +1,128 @@
+"""``trial repair``: rewrite a log whose recorder was killed as a finished file.
+
+A recorder killed outright (SIGKILL, a power cut) leaves a file without its summary.
+This project's loader reads it up to its last complete chunk, but other readers (Rerun's
+MCAP loader, mcap-ros2-support) refuse it. ``repair`` loads what the file holds and
+writes it again, with a summary, through the project's own writer: the same messages
+(contract topics: state, plant, nozzles, events, CAN frames), the metadata (with any
+``trial_update`` applied), the attachments, and a ``trial_end`` record that says it was
+repaired and from what.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated, Any, Final
+
+import typer
+
+from trials._cli_common import ForceOption, check_outputs, handles_errors
+from trials.contract import (
+    PLAN_ATTACHMENT_MEDIA_TYPE,
+    TOPIC_CAN_FRAMES,
+    TOPIC_EVENTS,
+    TOPIC_NOZZLES,
+    TOPIC_PLANT,
+    TOPIC_STATE,
+)
+from trials.errors import TrialError
+from trials.source import Block
+
+__all__ = ["register"]
+
+#: The topics a repair writes again (the log contract's).
+_CARRIED: Final = frozenset(
+    {TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS, TOPIC_CAN_FRAMES}
+)
+#: Log time per block written: the writer closes a chunk at least every second anyway.
+_BLOCK_S = 0.5
+
+
+def _blocks(log: Any, frames: list[Any]) -> Iterator[Block]:
+    """Everything the log holds, in blocks of ``_BLOCK_S`` of log time."""
+    import numpy as np
+
+    from pipeline._viewer_replay import log_blocks
+
+    firsts = [int(log.state.time_ns[0])]
+    lasts = [int(log.state.time_ns[-1])]
+    for series in (log.plant, log.nozzles):
+        if series is not None and len(series):
+            firsts.append(int(series.time_ns[0]))
+            lasts.append(int(series.time_ns[-1]))
+    for times in ([e.time_ns for e in log.events], [f.time_ns for f in frames]):
+        if times:
+            firsts.append(min(times))
+            lasts.append(max(times))
+    start, end = min(firsts), max(lasts) + 1
+    frame_t = np.array([f.time_ns for f in frames], dtype=np.int64)
+    step_ns = round(_BLOCK_S * 1e9)
+    windows = range(start, end, step_ns)
+    blocks = log_blocks(log, start_ns=start, end_ns=end, block_s=_BLOCK_S)
+    for lo, block in zip(windows, blocks, strict=True):  # one block a window
+        if len(frames):
+            a, b = np.searchsorted(frame_t, [lo, min(lo + step_ns, end)])
+            block.frames = frames[int(a) : int(b)]
+        yield block
+
+
+@handles_errors
+def repair(
+    log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The unfinished log (.mcap).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="The repaired log to write.")],
+    force: ForceOption = False,
+) -> None:
+    """Rewrite a log whose recorder was killed as a finished file other tools open.
+
+    The input is only read. What its last, incomplete chunk held is lost already (at most
+    about a second); everything before it is kept.
+    """
+    from pipeline.loader import attachments, load, load_topic, topics
+    from recorder.writer import LogWriter
+    from trials._cli_can import frames_from_series
+
+    check_outputs([output], inputs=[log_path], force=force)
+    log = load(log_path)
+    present = topics(log_path)
+    frames = (
+        list(frames_from_series(load_topic(log_path, TOPIC_CAN_FRAMES)))
+        if TOPIC_CAN_FRAMES in present
+        else []
+    )
+    for topic in sorted(set(present) - _CARRIED):
+        print(f"warning: {topic} is not a contract topic: not carried over", file=sys.stderr)
+    files = attachments(log_path)
+    plan = next(((n, d) for n, m, d in files if m == PLAN_ATTACHMENT_MEDIA_TYPE), None)
+    with LogWriter(
+        output,
+        metadata=log.metadata,
+        plan_text=plan[1].decode("utf-8", "replace") if plan else None,
+        plan_filename=plan[0] if plan else "plan.toml",
+        force=force,
+    ) as writer:
+        for name, media, data in files:
+            if media != PLAN_ATTACHMENT_MEDIA_TYPE:
+                writer.add_attachment(name, media, data)
+        for block in _blocks(log, frames):
+            writer.write(block)
+        writer.add_metadata(
+            "trial_end",
+            {
+                "ended_by": "repaired",
+                "repaired_from": str(log_path),
+                "source_finished": str(log.quality.finished).lower(),
+                "ticks": str(len(log.state)),
+                "messages": str(writer.message_count),
+            },
+        )
+    if writer.message_count == 0:
+        raise TrialError(f"{log_path}: nothing to repair")
+    kept = "" if not log.quality.warnings else f"; {log.quality.warnings[0]}"
+    typer.echo(f"wrote {output}: {len(log.state)} ticks, {writer.message_count} messages{kept}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``repair`` to ``app``."""
+    app.command("repair")(repair)
