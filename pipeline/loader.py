@@ -56,7 +56,16 @@ from trials.contract import (
 )
 from trials.errors import LogFormatError
 
-__all__ = ["LogInfo", "TopicInfo", "attachments", "inspect", "load", "load_topic", "topics"]
+__all__ = [
+    "LogInfo",
+    "TopicInfo",
+    "attachments",
+    "inspect",
+    "load",
+    "load_topic",
+    "metadata_records",
+    "topics",
+]
 
 #: Fields a topic must have for the analysis to read it (by name, any order, extras ok).
 REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {
@@ -443,6 +452,16 @@ def attachments(path: str | Path) -> list[tuple[str, str, bytes]]:
     s = mc.scan(path)
     try:
         return [(name, media, bytes(data)) for name, media, data in s.attachments]
+    finally:
+        s.close()
+
+
+def metadata_records(path: str | Path) -> dict[str, dict[str, str]]:
+    """Every metadata record of a log by name (``trial``, ``trial_update``, ``trial_end``
+    …; records of one name merged in file order)."""
+    s = mc.scan(path)
+    try:
+        return {name: dict(values) for name, values in s.metadata.items()}
     finally:
         s.close()
 

@@ -219,3 +219,21 @@ def test_compare_shows_a_damaged_log_and_tells_same_names_apart(log: Path) -> No
     assert res.returncode == 0, res.stderr
     assert f"cut/{log.name}" in res.stdout  # the column titles differ
     assert f"warning: cut/{log.name}: unfinished file" in res.stderr
+
+
+def test_a_dangling_link_is_an_existing_output(tmp_path: Path) -> None:
+    link = tmp_path / "link.mcap"
+    link.symlink_to(tmp_path / "nowhere.mcap")
+    res = _trial("record", "--plan", "paper-fig2", "--duration", "1", "-o", str(link),
+                 cwd=tmp_path)  # fmt: skip
+    _one_error_line(res, 2, "exists")
+
+
+def test_trial_alone_shows_its_help_and_exits_0(tmp_path: Path) -> None:
+    res = _trial(cwd=tmp_path)
+    assert res.returncode == 0 and "Usage" in res.stdout
+
+
+def test_emulate_checks_its_bus_before_it_says_it_emulates(tmp_path: Path) -> None:
+    res = _trial("emulate", "--interface", "nosuchif", "--channel", "x", cwd=tmp_path)
+    _one_error_line(res, 2, "unknown CAN interface 'nosuchif'")

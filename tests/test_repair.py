@@ -95,3 +95,19 @@ def test_repair_of_what_is_not_a_log_is_one_line(tmp_path: Path, content: bytes)
     res = _repair(bad, tmp_path / "out.mcap")
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_repairing_a_finished_or_repaired_log_keeps_how_it_ended(tmp_path: Path) -> None:
+    from pipeline.loader import metadata_records
+
+    once, twice = tmp_path / "once.mcap", tmp_path / "twice.mcap"
+    assert _repair(SAMPLES / "killed-paper-fig2.mcap", once).returncode == 0
+    assert _repair(once, twice).returncode == 0
+    assert load(twice).quality.warnings == load(once).quality.warnings != ()
+    whole = SAMPLES / "can-paper-fig2.mcap"
+    again = tmp_path / "can.mcap"
+    assert _repair(whole, again).returncode == 0
+    before, after = metadata_records(whole)["trial_end"], metadata_records(again)["trial_end"]
+    assert after["ended_by"] == before["ended_by"] and after["source_finished"] == "true"
+    counters = {k: v for k, v in before.items() if k.startswith("can_")}
+    assert counters and all(after[k] == v for k, v in counters.items())

@@ -68,10 +68,12 @@ def emulate_command(
     the_plan = load_plan(plan, overrides)
     from recorder.can import BusOpenError, emulate
 
-    print(
-        f"emulating {the_plan.name} ({the_plan.duration_s:g} s) on {interface} {channel}",
-        file=sys.stderr,
-    )
+    def opened() -> None:
+        print(
+            f"emulating {the_plan.name} ({the_plan.duration_s:g} s) on {interface} {channel}",
+            file=sys.stderr,
+        )
+
     try:
         summary = emulate(
             the_plan,
@@ -80,6 +82,7 @@ def emulate_command(
             bitrate=bitrate,
             speed=speed,
             dbc=str(dbc) if dbc is not None else None,
+            on_open=opened,
         )
     except BusOpenError:
         raise  # bad input: one line, exit 2

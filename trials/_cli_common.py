@@ -81,7 +81,7 @@ def check_outputs(
                 raise TrialError(f"{path}: is the log being read; give another output path.")
         if path.is_dir():
             raise TrialError(f"{path}: is a directory; give a file name.")
-        if path.exists() and not force:
+        if (path.exists() or path.is_symlink()) and not force:  # a dangling link too
             raise OutputExistsError(f"{path}: exists (give --force to overwrite it).")
         folder = path.parent
         if not folder.is_dir():
@@ -89,7 +89,7 @@ def check_outputs(
             raise TrialError(f"{path}: cannot write it, the folder {folder} {why}.")
         if not os.access(folder, os.W_OK | os.X_OK):
             raise TrialError(f"{path}: cannot write it, {folder} is not writable.")
-        if not path.exists():
+        if not path.exists() and not path.is_symlink():
             _probe(path)
 
 

@@ -82,7 +82,7 @@ def _check_output(path: Path, *, force: bool, make_folder: bool = False) -> None
     ``make_folder``: create the missing folder (the default ``runs/``, a demo's)."""
     if path.is_dir():
         raise TrialError(f"{path}: is a directory; give a file name, e.g. {path / 'run.mcap'}")
-    if path.exists() and not force:
+    if (path.exists() or path.is_symlink()) and not force:  # a dangling link too
         raise OutputExistsError(f"{path}: exists; pass --force to overwrite it")
     folder = path.parent
     if make_folder:

@@ -68,6 +68,26 @@ def _blocks(log: Any, frames: list[Any]) -> Iterator[Block]:
         yield block
 
 
+def _ending(ended: dict[str, str] | None, source: Path, ticks: int, writer: Any) -> dict[str, str]:
+    """The ``trial_end`` of the repaired file. A source that has one (a finished file, an
+    earlier repair) keeps how it ended, its counters and its error; only the message
+    count is the new file's. One without (its recorder was killed) ends ``repaired``."""
+    if ended is not None:
+        return {
+            **ended,
+            "repaired_from": ended.get("repaired_from", str(source)),
+            "source_finished": ended.get("source_finished", "true"),
+            "messages": str(writer.message_count),
+        }
+    return {
+        "ended_by": "repaired",
+        "repaired_from": str(source),
+        "source_finished": "false",
+        "ticks": str(ticks),
+        "messages": str(writer.message_count),
+    }
+
+
 @handles_errors
 def repair(
     log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The unfinished log (.mcap).")],
@@ -79,7 +99,7 @@ def repair(
     The input is only read. What its last, incomplete chunk held is lost already (at most
     about a second); everything before it is kept.
     """
-    from pipeline.loader import attachments, load, load_topic, topics
+    from pipeline.loader import attachments, load, load_topic, metadata_records, topics
     from recorder.writer import LogWriter
     from trials._cli_can import frames_from_series
 
@@ -94,6 +114,7 @@ def repair(
     for topic in sorted(set(present) - _CARRIED):
         print(f"warning: {topic} is not a contract topic: not carried over", file=sys.stderr)
     files = attachments(log_path)
+    ended = metadata_records(log_path).get("trial_end")
     plan = next(((n, d) for n, m, d in files if m == PLAN_ATTACHMENT_MEDIA_TYPE), None)
     with LogWriter(
         output,
@@ -107,16 +128,7 @@ def repair(
                 writer.add_attachment(name, media, data)
         for block in _blocks(log, frames):
             writer.write(block)
-        writer.add_metadata(
-            "trial_end",
-            {
-                "ended_by": "repaired",
-                "repaired_from": str(log_path),
-                "source_finished": str(log.quality.finished).lower(),
-                "ticks": str(len(log.state)),
-                "messages": str(writer.message_count),
-            },
-        )
+        writer.add_metadata("trial_end", _ending(ended, log_path, len(log.state), writer))
     if writer.message_count == 0:
         raise TrialError(f"{log_path}: nothing to repair")
     kept = "" if not log.quality.warnings else f"; {log.quality.warnings[0]}"

@@ -47,9 +47,9 @@ def main() -> None:
         code = app(standalone_mode=False)
     except KeyboardInterrupt:
         raise SystemExit(130) from None
-    except NoArgsIsHelpError as exc:  # `trial` alone, or a group without a command: help
+    except NoArgsIsHelpError as exc:  # `trial` alone: its help, as `trial --help` gives
         exc.show()
-        raise SystemExit(exc.exit_code) from None
+        raise SystemExit(0) from None
     except ClickException as exc:
         ctx = getattr(exc, "ctx", None)
         command = getattr(ctx, "info_name", None)

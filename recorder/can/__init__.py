@@ -171,16 +171,20 @@ def emulate(
     speed: float = 1.0,
     dbc: str | None = None,
     bus_options: Mapping[str, Any] | None = None,
+    on_open: Callable[[], None] | None = None,
 ) -> EmulateSummary:
     """Play ``plan`` (the bundled simulator) onto a bus in real time, as the rig would.
 
     Blocks until the trial ends; Ctrl-C ends it early with a ``stop`` event on the bus.
+    ``on_open`` is called once the DBC, the simulator and the bus are ready.
     Raises :class:`BusError` if the bus cannot be opened or refuses frames.
     """
     codec = RigCodec(dbc)
     source = _sim_source(plan)
     bus = open_bus(interface=interface, channel=channel, bitrate=bitrate, **dict(bus_options or {}))
     try:
+        if on_open is not None:
+            on_open()
         return run_emulation(source, bus, codec=codec, speed=speed)
     finally:
         bus.shutdown()
