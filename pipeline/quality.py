@@ -63,6 +63,17 @@ STOPPED_SHORT: Final = "the recording was stopped by"
 REPAIRED: Final = "repaired from an unfinished file"
 
 
+def _plan_missing(duration_s: float, plan_duration_s: float | None) -> list[str]:
+    """How much of the attached plan a log that stops early lacks (none: no warning)."""
+    if plan_duration_s is None or plan_duration_s <= duration_s:
+        return []
+    missing = plan_duration_s - duration_s
+    return [
+        f"the plan runs {plan_duration_s:g} s; the log stops at {duration_s:.3f} s: "
+        f"{missing:.3f} s ({100 * missing / plan_duration_s:.1f} %) missing"
+    ]
+
+
 def _ending(
     end: Mapping[str, str], finished: bool, duration_s: float, plan_duration_s: float | None
 ) -> list[str]:
@@ -74,13 +85,7 @@ def _ending(
     how = end.get("ended_by")
     if how == "repaired" and end.get("source_finished") == "false":
         out = [f"{REPAIRED} ({end.get('repaired_from', 'unknown')}: its recorder did not close it)"]
-        if plan_duration_s is not None and plan_duration_s > duration_s:
-            missing = plan_duration_s - duration_s
-            out.append(
-                f"the plan runs {plan_duration_s:g} s; the log stops at {duration_s:.3f} s: "
-                f"{missing:.3f} s ({100 * missing / plan_duration_s:.1f} %) missing"
-            )
-        return out
+        return out + _plan_missing(duration_s, plan_duration_s)
     if how == "error":
         return [f"{ENDED_ON_ERROR}: {end.get('error', 'unknown')}"]
     if how in ("SIGINT", "SIGTERM") and plan_duration_s is not None:
@@ -133,12 +138,7 @@ def assess(
             f"unfinished file (no summary: the recorder did not close it): read {len(t)} "
             f"ticks, {duration_s:.3f} s, up to its last complete chunk{lost}"
         )
-        if plan_duration_s is not None and plan_duration_s > duration_s:
-            missing = plan_duration_s - duration_s
-            warnings.append(
-                f"the plan runs {plan_duration_s:g} s; the log stops at {duration_s:.3f} s: "
-                f"{missing:.3f} s ({100 * missing / plan_duration_s:.1f} %) missing"
-            )
+        warnings.extend(_plan_missing(duration_s, plan_duration_s))
     warnings.extend(_ending(end or {}, finished, duration_s, plan_duration_s))
     if gaps:
         lost_ticks = sum(g.missing_ticks for g in gaps)

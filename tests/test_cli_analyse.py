@@ -77,7 +77,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
 
 def test_json_target_that_cannot_be_written(logs: dict[str, Path], tmp_path: Path) -> None:
     code, _, err = invoke("analyse", str(logs["good"]), "--json", str(tmp_path / "no" / "r.json"))
-    assert code == 2 and "cannot write it" in err and "Traceback" not in err
+    assert code == 2 and "cannot create it" in err and "Traceback" not in err
 
 
 def test_compare_puts_logs_side_by_side(logs: dict[str, Path]) -> None:

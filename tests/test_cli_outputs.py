@@ -72,9 +72,12 @@ def test_existing_outputs_need_force_and_bad_folders_are_one_line(log: Path) -> 
     rrd = log.parent / "a.rrd"
     rrd.write_bytes(b"x")
     _one_error_line(_trial("analyse", str(log), "--rrd", str(rrd), cwd=log.parent), 2, "exists")
-    for bad in ("/proc/trial-cannot.rrd", str(log.parent / "no-such-folder" / "a.rrd")):
+    for bad, says in (
+        ("/proc/trial-cannot.rrd", "cannot write it"),
+        (str(log.parent / "no-such-folder" / "a.rrd"), "cannot create it"),
+    ):
         res = _trial("analyse", str(log), "--rrd", bad, cwd=log.parent)
-        _one_error_line(res, 2, "cannot write it")
+        _one_error_line(res, 2, says)
         assert res.stdout == ""
 
 

@@ -17,6 +17,7 @@ from trials._cli_common import (
     BitrateOption,
     DurationOption,
     SetOption,
+    check_bitrate,
     check_speed,
     handles_errors,
 )
@@ -63,8 +64,7 @@ def emulate_command(
     if duration is not None:
         overrides.append(f"duration_s={duration!r}")
     check_speed(speed)
-    if not bitrate > 0:
-        raise TrialError(f"--bitrate {bitrate}: must be a positive number of bit/s")
+    check_bitrate(bitrate)
     the_plan = load_plan(plan, overrides)
     from recorder.can import BusOpenError, emulate
 

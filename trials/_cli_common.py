@@ -23,6 +23,7 @@ __all__ = [
     "DurationOption",
     "ForceOption",
     "SetOption",
+    "check_bitrate",
     "check_outputs",
     "check_speed",
     "handles_errors",
@@ -59,6 +60,11 @@ def check_speed(speed: float) -> None:
         raise TrialError(f"--speed {speed:g}: must be between {low:g} and {high:g}.")
 
 
+def check_bitrate(bitrate: int) -> None:
+    if not bitrate > 0:
+        raise TrialError(f"--bitrate {bitrate}: must be a positive number of bit/s")
+
+
 def _same_file(a: Path, b: Path) -> bool:
     try:
         return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))
@@ -80,15 +86,15 @@ def check_outputs(
             if _same_file(path, log):
                 raise TrialError(f"{path}: is the log being read; give another output path.")
         if path.is_dir():
-            raise TrialError(f"{path}: is a directory; give a file name.")
+            raise TrialError(f"{path}: is a directory; give a file name, e.g. {path / 'out'}")
         if (path.exists() or path.is_symlink()) and not force:  # a dangling link too
-            raise OutputExistsError(f"{path}: exists (give --force to overwrite it).")
+            raise OutputExistsError(f"{path}: exists; pass --force to overwrite it")
         folder = path.parent
         if not folder.is_dir():
             why = "is not a folder" if folder.exists() else "does not exist"
-            raise TrialError(f"{path}: cannot write it, the folder {folder} {why}.")
+            raise TrialError(f"{path}: cannot create it (the folder {folder} {why})")
         if not os.access(folder, os.W_OK | os.X_OK):
-            raise TrialError(f"{path}: cannot write it, {folder} is not writable.")
+            raise TrialError(f"{path}: cannot create it ({folder} is not writable)")
         if not path.exists() and not path.is_symlink():
             _probe(path)
 

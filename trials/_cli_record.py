@@ -11,7 +11,6 @@ import datetime as _dt
 import enum
 import functools
 import json
-import os
 import sys
 import time
 from collections import Counter
@@ -27,10 +26,12 @@ from trials._cli_common import (
     BitrateOption,
     DurationOption,
     SetOption,
+    check_bitrate,
+    check_outputs,
     check_speed,
     handles_errors,
 )
-from trials.errors import BusError, OutputExistsError, PlanError, SimulationError, TrialError
+from trials.errors import BusError, PlanError, SimulationError, TrialError
 from trials.plans import Plan, bundled_plan_names, load_plan
 
 __all__ = ["DemoAnalysis", "analyse_demo", "register"]
@@ -80,21 +81,12 @@ def _check_output(path: Path, *, force: bool, make_folder: bool = False) -> None
     """Checked before the (slow) source starts, so that a recorder never listens on a
     bus, or says so, for a file it cannot write; the writer checks again atomically.
     ``make_folder``: create the missing folder (the default ``runs/``, a demo's)."""
-    if path.is_dir():
-        raise TrialError(f"{path}: is a directory; give a file name, e.g. {path / 'run.mcap'}")
-    if (path.exists() or path.is_symlink()) and not force:  # a dangling link too
-        raise OutputExistsError(f"{path}: exists; pass --force to overwrite it")
-    folder = path.parent
-    if make_folder:
+    if make_folder and not path.parent.is_dir():
         try:
-            folder.mkdir(parents=True, exist_ok=True)
+            path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise TrialError(f"{folder}: cannot create the folder ({exc.strerror})") from None
-    if not folder.is_dir():
-        why = "is not a folder" if folder.exists() else "does not exist"
-        raise TrialError(f"{path}: cannot create (the folder {folder} {why})")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise TrialError(f"{path}: cannot create ({folder} is not writable)")
+            raise TrialError(f"{path.parent}: cannot create the folder ({exc.strerror})") from None
+    check_outputs([path], inputs=[], force=force)
 
 
 def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: int | None) -> Plan:
@@ -299,8 +291,8 @@ def record_command(
         raise PlanError("--plan with --source can is the emulated rig's plan: add --emulate")
     if emulate and plan is None:
         plan = DEMO_PLAN  # as `trial emulate` does
-    if source is SourceKind.CAN and not bitrate > 0:
-        raise PlanError(f"--bitrate {bitrate}: must be a positive number of bit/s")
+    if source is SourceKind.CAN:
+        check_bitrate(bitrate)
     if speed is not None:
         check_speed(speed)
     if speed is not None and source is not SourceKind.SIM:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from trials._cli_common import check_outputs, check_speed, handles_errors
+from trials._cli_common import check_bitrate, check_outputs, check_speed, handles_errors
 from trials.errors import TrialError
 
 if TYPE_CHECKING:
@@ -106,8 +106,7 @@ def _check_request(
         raise TrialError("--interface/--channel are for --to can (a bus), not the viewer.")
     if target != "viewer" and (rrd is not None or connect is not None):
         raise TrialError(f"--rrd/--connect are for the viewer, not --to {target}.")
-    if not bitrate > 0:
-        raise TrialError(f"--bitrate {bitrate}: must be a positive number of bit/s.")
+    check_bitrate(bitrate)
 
 
 def _load(path: Path) -> TrialLog:
