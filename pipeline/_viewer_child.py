@@ -35,6 +35,7 @@ from pipeline._viewer_layout import gather
 from pipeline._viewer_ring import RING_BYTES, RingReader, RingWriter
 from trials.errors import TrialError
 from trials.source import Block
+from trials.wording import count
 
 __all__ = ["ChildSink", "child_supported"]
 
@@ -204,7 +205,8 @@ class ChildSink:
             raise self._failure()
         self._finish()
         if self.dropped_batches:
-            msg = f"live view: {self.dropped_batches} batches dropped (the viewer fell behind)"
+            lost = count(self.dropped_batches, "batch", "batches")
+            msg = f"live view: {lost} dropped (the viewer fell behind)"
             raise TrialError(msg)
 
 

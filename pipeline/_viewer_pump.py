@@ -17,6 +17,7 @@ import numpy as np
 from pipeline import _viewer_data as vd
 from pipeline._viewer_layout import entity_part
 from pipeline.log import Series, TrialLog
+from trials.wording import count
 
 __all__ = [
     "HarmonicMark",
@@ -148,7 +149,7 @@ def quality_lane(log: TrialLog) -> list[vd.StepPhase]:
     lane = [vd.StepPhase(0.0, "data ok")]
     for g in log.quality.gaps:
         start = (g.time_ns - log.start_ns) * 1e-9
-        lane.append(vd.StepPhase(start, f"gap: {g.missing_ticks} ticks lost"))
+        lane.append(vd.StepPhase(start, f"gap: {count(g.missing_ticks, 'tick')} lost"))
         lane.append(vd.StepPhase(start + g.duration_ns * 1e-9, "data ok"))
     return lane
 

@@ -55,6 +55,7 @@ from trials.contract import (
     UPDATE_METADATA_NAME,
 )
 from trials.errors import LogFormatError
+from trials.wording import count
 
 __all__ = [
     "LogInfo",
@@ -356,7 +357,7 @@ def _to_log(r: _Read) -> TrialLog:
     state = _series(r, TOPIC_STATE)
     if state is None and not s.finished and not s.chunks and not s.loose:
         raise LogFormatError(
-            f"{path}: unfinished file with no complete chunk ({s.file_size} bytes): "
+            f"{path}: unfinished file with no complete chunk ({count(s.file_size, 'byte')}): "
             "the recorder stopped before its first flush, there is no data to read"
         )
     if state is None:
@@ -382,7 +383,8 @@ def _to_log(r: _Read) -> TrialLog:
     cols = dict(state.columns)
     bad_stamps = sum(c.stamp_mismatches for c in r.decoded.values() if c.topic == TOPIC_STATE)
     if bad_stamps:
-        warnings.append(f"{bad_stamps} {TOPIC_STATE} messages whose stamp differs from log_time")
+        what = count(bad_stamps, f"{TOPIC_STATE} message")
+        warnings.append(f"{what} whose stamp differs from log_time")
     tick = cols["tick"]
     # uint64 ticks < 2**63 reinterpret exactly as int64: a view, not a 29 MB copy per hour
     cols["tick"] = tick.view(np.int64) if tick.dtype == np.uint64 else tick.astype(np.int64)

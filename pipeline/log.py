@@ -9,11 +9,14 @@ topics that a log lacks (``/sprayer/plant`` on rig logs) are ``None``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+
+from trials.contract import log_duration_s
 
 __all__ = ["DataQuality", "Gap", "LoggedEvent", "Series", "TrialLog"]
 
@@ -58,7 +61,12 @@ class DataQuality:
     gaps: tuple[Gap, ...] = ()
     duplicate_times: int = 0
     backward_times: int = 0
+    #: NaNs per float field (``plant.<name>`` for plant truth), fields without NaNs left
+    #: out, and so are those in ``not_logged``.
     nan_counts: Mapping[str, int] = field(default_factory=dict)
+    #: Fields NaN throughout that the contract lets a source leave out (no observer, no
+    #: motor: ``trials.contract.NOT_ALWAYS_LOGGED``), sorted.
+    not_logged: tuple[str, ...] = ()
     declared_rate_hz: float | None = None
     observed_rate_hz: float | None = None
     finished: bool = True
@@ -90,9 +98,15 @@ class TrialLog:
 
     @property
     def duration_s(self) -> float:
-        if len(self.state) < 2:
+        """First to last state stamp plus one sample period
+        (:func:`trials.contract.log_duration_s`; the declared rate, else the one seen)."""
+        if len(self.state) == 0:
             return 0.0
-        return float(self.state.time_ns[-1] - self.state.time_ns[0]) * 1e-9
+        q = self.quality
+        declared = q.declared_rate_hz
+        rate_hz = declared if declared and math.isfinite(declared) else q.observed_rate_hz
+        t = self.state.time_ns
+        return log_duration_s(int(t[0]), int(t[-1]), rate_hz)
 
     def nozzle_changes_ns(self) -> np.ndarray:
         """Times (int64 ns) at which the open sections changed; not the initial state."""

@@ -4,7 +4,11 @@
   k − 1 lost samples (a time jump alone is not a gap: the clock may be jittery);
 * duplicate times (the same ``time_ns`` twice) and backward times (``time_ns``
   decreasing), counted; the data stay in recording order;
-* NaNs per field (state fields by name, plant fields as ``plant.<name>``);
+* NaNs per field (state fields by name, plant fields as ``plant.<name>``); a field the
+  contract allows a source to leave out (``NOT_ALWAYS_LOGGED``: no observer, no motor) and
+  that is NaN throughout is listed as not logged instead, and is no warning;
+* the duration, :func:`trials.contract.log_duration_s` (first to last stamp plus one
+  sample period, what ``trial record`` printed for the same log);
 * the sample rate seen — samples per second over the runs without lost ticks — against
   the ``sample_rate_hz`` the metadata declares (a warning past 1 %);
 * an unfinished file: how much of it could not be read, and, when the attached plan
@@ -21,7 +25,8 @@ from typing import Final
 import numpy as np
 
 from pipeline.log import DataQuality, Gap, Series
-from trials.contract import TOPIC_STATE
+from trials.contract import NOT_ALWAYS_LOGGED, TOPIC_PLANT, TOPIC_STATE, log_duration_s
+from trials.wording import count
 
 __all__ = ["ENDED_ON_ERROR", "RATE_TOLERANCE", "REPAIRED", "STOPPED_SHORT", "assess"]
 
@@ -44,17 +49,22 @@ def _observed_rate_hz(dt: np.ndarray, dtick: np.ndarray) -> float | None:
     return float(np.count_nonzero(steady)) / (total_ns * 1e-9)
 
 
-def _nan_counts(state: Series, plant: Series | None) -> dict[str, int]:
+def _nan_counts(state: Series, plant: Series | None) -> tuple[dict[str, int], tuple[str, ...]]:
+    """NaNs per float field, and the fields the source did not log (NaN throughout and
+    allowed to be by the contract), which are left out of the counts."""
     counts: dict[str, int] = {}
-    for prefix, series in (("", state), ("plant.", plant)):
+    not_logged: list[str] = []
+    for prefix, topic, series in (("", TOPIC_STATE, state), ("plant.", TOPIC_PLANT, plant)):
         if series is None:
             continue
         for name, col in series.columns.items():
             if col.dtype.kind == "f":
                 n = int(np.count_nonzero(np.isnan(col)))
-                if n:
+                if n and n == len(col) and name in NOT_ALWAYS_LOGGED.get(topic, ()):
+                    not_logged.append(prefix + name)
+                elif n:
                     counts[prefix + name] = n
-    return counts
+    return counts, tuple(sorted(not_logged))
 
 
 #: How a warning of :func:`_ending` starts (the report's "Log complete" check finds it).
@@ -121,34 +131,41 @@ def assess(
     duplicates = int(np.count_nonzero(dt == 0))
     backward = int(np.count_nonzero(dt < 0))
     backward_ticks = int(np.count_nonzero(dtick <= 0))
-    nans = _nan_counts(state, plant)
+    nans, not_logged = _nan_counts(state, plant)
     declared: float | None = None
     try:
         declared = float((metadata or {})["sample_rate_hz"])
     except (KeyError, ValueError):
         declared = None
     observed = _observed_rate_hz(dt, dtick)
-    duration_s = float(t[-1] - t[0]) * 1e-9 if len(t) > 1 else 0.0
+    rate_hz = declared if declared and np.isfinite(declared) else observed
+    duration_s = log_duration_s(int(t[0]), int(t[-1]), rate_hz) if len(t) else 0.0
 
     if not finished:
         lost = (
-            f"; {unreadable_bytes} bytes at the end could not be read" if unreadable_bytes else ""
+            f"; {count(unreadable_bytes, 'byte')} at the end could not be read"
+            if unreadable_bytes
+            else ""
         )
         warnings.append(
-            f"unfinished file (no summary: the recorder did not close it): read {len(t)} "
-            f"ticks, {duration_s:.3f} s, up to its last complete chunk{lost}"
+            "unfinished file (no summary: the recorder did not close it): read "
+            f"{count(len(t), 'tick')}, {duration_s:.3f} s, up to its last complete chunk{lost}"
         )
         warnings.extend(_plan_missing(duration_s, plan_duration_s))
     warnings.extend(_ending(end or {}, finished, duration_s, plan_duration_s))
     if gaps:
         lost_ticks = sum(g.missing_ticks for g in gaps)
-        warnings.append(f"{len(gaps)} gaps in {TOPIC_STATE}: {lost_ticks} ticks lost")
+        warnings.append(
+            f"{count(len(gaps), 'gap')} in {TOPIC_STATE}: {count(lost_ticks, 'tick')} lost"
+        )
     if duplicates:
-        warnings.append(f"{duplicates} duplicate times in {TOPIC_STATE}")
+        warnings.append(f"{count(duplicates, 'duplicate time')} in {TOPIC_STATE}")
     if backward:
-        warnings.append(f"{backward} backward times in {TOPIC_STATE} (kept in recording order)")
+        warnings.append(
+            f"{count(backward, 'backward time')} in {TOPIC_STATE} (kept in recording order)"
+        )
     if backward_ticks:
-        warnings.append(f"{backward_ticks} repeated or backward ticks in {TOPIC_STATE}")
+        warnings.append(f"{count(backward_ticks, 'repeated or backward tick')} in {TOPIC_STATE}")
     if nans:
         listed = ", ".join(f"{k} {v}" for k, v in sorted(nans.items()))
         warnings.append(f"NaN values: {listed}")
@@ -161,6 +178,7 @@ def assess(
         duplicate_times=duplicates,
         backward_times=backward,
         nan_counts=nans,
+        not_logged=not_logged,
         declared_rate_hz=declared,
         observed_rate_hz=observed,
         finished=finished,

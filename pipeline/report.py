@@ -21,6 +21,7 @@ import numpy as np
 from pipeline.log import TrialLog
 from pipeline.quality import ENDED_ON_ERROR, RATE_TOLERANCE, REPAIRED, STOPPED_SHORT
 from pipeline.stages._check import Check, Status
+from trials.wording import count
 
 __all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary"]
 
@@ -76,6 +77,7 @@ def log_summary(log: TrialLog, *, file_size_bytes: int | None = None) -> dict[st
         "duplicate_times": q.duplicate_times,
         "backward_times": q.backward_times,
         "nan_counts": dict(q.nan_counts),
+        "columns_not_logged": list(q.not_logged),
         "declared_rate_hz": q.declared_rate_hz,
         "observed_rate_hz": q.observed_rate_hz,
         "warnings": list(q.warnings),
@@ -92,31 +94,23 @@ def _quality_checks(log: Mapping[str, Any]) -> list[Check]:
     else:
         out.append(Check("Log complete", Status.WARN, "unfinished file: see warnings"))
     if log["gaps"]:
-        out.append(
-            Check(
-                "No lost samples",
-                Status.WARN,
-                f"{len(log['gaps'])} gaps, {log['lost_ticks']} ticks lost",
-            )
-        )
+        detail = f"{count(len(log['gaps']), 'gap')}, {count(log['lost_ticks'], 'tick')} lost"
+        out.append(Check("No lost samples", Status.WARN, detail))
     else:
-        out.append(Check("No lost samples", Status.PASS, f"{log['ticks']} ticks, no gaps"))
-    odd = log["duplicate_times"] + log["backward_times"]
-    if odd:
-        detail = f"{log['duplicate_times']} duplicate, {log['backward_times']} backward times"
+        out.append(Check("No lost samples", Status.PASS, f"{count(log['ticks'], 'tick')}, no gaps"))
+    odd = {"duplicate": log["duplicate_times"], "backward": log["backward_times"]}
+    if any(odd.values()):
+        detail = ", ".join(count(n, f"{kind} time") for kind, n in odd.items() if n)
         out.append(Check("Times increase", Status.WARN, detail))
     if log["nan_counts"]:
-        # a column NaN throughout is one this controller or plant does not have (the PID
-        # has no observer, the reduced plant no motor current): not a data problem
-        ticks = log["ticks"]
-        whole = sorted(k for k, v in log["nan_counts"].items() if ticks and v >= ticks)
-        partial = {k: v for k, v in log["nan_counts"].items() if k not in whole}
-        if partial:
-            listed = ", ".join(f"{k}: {v}" for k, v in sorted(partial.items()))
-            out.append(Check("No NaN values", Status.WARN, listed))
-        if whole:
-            detail = f"NaN throughout (not logged by this controller or plant): {', '.join(whole)}"
-            out.append(Check("Columns not logged", Status.PASS, detail))
+        listed = ", ".join(f"{k}: {v}" for k, v in sorted(log["nan_counts"].items()))
+        out.append(Check("No NaN values", Status.WARN, listed))
+    # a column NaN throughout that this controller or plant does not have (the PID has no
+    # observer, the reduced plant no motor current): not a data problem (pipeline.quality)
+    not_logged = log.get("columns_not_logged") or []
+    if not_logged:
+        detail = f"NaN throughout (not logged by this controller or plant): {', '.join(not_logged)}"
+        out.append(Check("Columns not logged", Status.PASS, detail))
     seen, declared = log["observed_rate_hz"], log["declared_rate_hz"]
     if seen is not None and declared:
         ok = abs(seen / declared - 1.0) <= RATE_TOLERANCE

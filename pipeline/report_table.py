@@ -13,6 +13,8 @@ from rich.console import Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
+from trials.wording import amount, count
+
 __all__ = ["MARKS", "compare_rows", "render_compare", "render_info", "render_report"]
 
 #: Status → (mark, style) in the check table.
@@ -29,8 +31,8 @@ def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
         return "—"
     if isinstance(value, bool):
         return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.{digits}f}{unit}"
+    if isinstance(value, float):  # a non-zero value that rounds to zero reads "below …"
+        return amount(value, unit.strip(), digits)
     return f"{value}{unit}"
 
 
@@ -125,8 +127,8 @@ def _header(doc: Mapping[str, Any]) -> Text:
     head = Text()
     head.append(f"{log['path']}\n", style="bold")
     head.append(
-        f"{_fmt(log['duration_s'], ' s')}, {log['ticks']} ticks, {len(log['gaps'])} gaps "
-        f"({log['lost_ticks']} ticks lost), "
+        f"{_fmt(log['duration_s'], ' s')}, {count(log['ticks'], 'tick')}, "
+        f"{count(len(log['gaps']), 'gap')} ({count(log['lost_ticks'], 'tick')} lost), "
         f"{'finished' if log['finished'] else 'UNFINISHED'}; "
         f"{meta.get('controller', '?')} on {meta.get('plant', '?')} plant "
         f"(plan {meta.get('plan', '?')}, source {meta.get('source', '?')})"
@@ -168,10 +170,16 @@ def compare_rows(docs: Sequence[Mapping[str, Any]]) -> list[tuple[str, list[Any]
     k-th 2 → 3 bar step of the others (a log without it shows None), so logs whose
     schedules differ (Fig. 4's PID run starts at 3 bar) still compare like with like.
     """
-    rows: list[tuple[str, list[Any]]] = []
+    return [(label, values) for label, values, _digits in _compare_rows(docs)]
 
-    def add(label: str, pick: Callable[[Mapping[str, Any]], Any]) -> None:
-        rows.append((label, [pick(d) for d in docs]))
+
+def _compare_rows(docs: Sequence[Mapping[str, Any]]) -> list[tuple[str, list[Any], int]]:
+    """:func:`compare_rows` with the decimals each row is shown with (those of the report's
+    own tables: rpm whole, times to the ms, bar to 0.1 mbar)."""
+    rows: list[tuple[str, list[Any], int]] = []
+
+    def add(label: str, pick: Callable[[Mapping[str, Any]], Any], digits: int = 3) -> None:
+        rows.append((label, [pick(d) for d in docs], digits))
 
     per_doc = {id(d): dict(zip(_step_keys(d), d["steps"], strict=True)) for d in docs}
     order: list[tuple[float, float, int]] = []
@@ -199,19 +207,19 @@ def compare_rows(docs: Sequence[Mapping[str, Any]]) -> list[tuple[str, list[Any]
     for key in order:
         lo, hi, nth = key
         head = f"step {lo:g}→{hi:g} bar" + (f" #{nth}" if nth > 1 else "")
-        for name, label in (
-            ("time_s", "at s"),
-            ("reaction_time_s", "reaction s"),
-            ("rise_time_s", "rise s"),
-            ("settling_time_s", "settling s"),
-            ("settled", "settled"),
-            ("overshoot_pct", "overshoot %"),
-            ("steady_state_error_bar", "ss error bar"),
-            ("iae_bar_s", "IAE bar·s"),
+        for name, label, digits in (
+            ("time_s", "at s", 3),
+            ("reaction_time_s", "reaction s", 3),
+            ("rise_time_s", "rise s", 3),
+            ("settling_time_s", "settling s", 3),
+            ("settled", "settled", 0),
+            ("overshoot_pct", "overshoot %", 1),
+            ("steady_state_error_bar", "ss error bar", 4),
+            ("iae_bar_s", "IAE bar·s", 4),
         ):
-            add(f"{head} {label}", step_value(key, name))
-    for label, section, field, unit, _digits in _METRICS:
-        add(f"{label}{(' ' + unit.strip()) if unit else ''}", section_value(section, field))
+            add(f"{head} {label}", step_value(key, name), digits)
+    for label, section, field, unit, digits in _METRICS:
+        add(f"{label}{(' ' + unit.strip()) if unit else ''}", section_value(section, field), digits)
     add("failed checks", lambda d: sum(c["status"] == "fail" for c in d["checks"]))
     return rows
 
@@ -222,8 +230,8 @@ def render_compare(docs: Sequence[Mapping[str, Any]], names: Sequence[str]) -> T
     t.add_column("metric")
     for name in names:
         t.add_column(name, justify="right", overflow="fold")
-    for label, values in compare_rows(docs):
-        t.add_row(label, *(_fmt(v, digits=4) for v in values))
+    for label, values, digits in _compare_rows(docs):
+        t.add_row(label, *(_fmt(v, digits=digits) for v in values))
     return t
 
 
@@ -232,15 +240,15 @@ def render_info(info: Mapping[str, Any]) -> RenderableType:
     log = info["log"]
     parts: list[RenderableType] = [
         Text(
-            f"{log['path']}: {info['file_size_bytes']} bytes, "
+            f"{log['path']}: {count(info['file_size_bytes'], 'byte')}, "
             f"{'finished' if log['finished'] else 'UNFINISHED (recorder did not close it)'}",
             style="bold",
         ),
         Text(
-            f"duration {log['duration_s']:.3f} s, {log['ticks']} ticks, "
+            f"duration {log['duration_s']:.3f} s, {count(log['ticks'], 'tick')}, "
             f"rate {_fmt(log['observed_rate_hz'], ' Hz', 2)} seen / "
             f"{_fmt(log['declared_rate_hz'], ' Hz', 2)} declared, "
-            f"{len(log['gaps'])} gaps ({log['lost_ticks']} ticks lost)"
+            f"{count(len(log['gaps']), 'gap')} ({count(log['lost_ticks'], 'tick')} lost)"
         ),
     ]
     parts += [Text(f"warning: {w}", style="yellow") for w in log["warnings"]]

@@ -61,6 +61,7 @@ from pipeline._viewer_markdown import report_markdown
 from pipeline.log import LoggedEvent, TrialLog
 from trials.errors import TrialError
 from trials.source import Block
+from trials.wording import count
 
 __all__ = [
     "APP_ID",
@@ -476,7 +477,11 @@ def _send_run(
     w.text_log(
         "events",
         [
-            (g.time_ns, "WARN", f"gap: {g.missing_ticks} ticks lost ({g.duration_ns * 1e-9:.3f} s)")
+            (
+                g.time_ns,
+                "WARN",
+                f"gap: {count(g.missing_ticks, 'tick')} lost ({g.duration_ns * 1e-9:.3f} s)",
+            )
             for g in log.quality.gaps
         ],
     )

@@ -35,8 +35,9 @@ from typing import Any
 import numpy as np
 
 from recorder.writer import LogWriter
-from trials.contract import UPDATE_METADATA_NAME
+from trials.contract import UPDATE_METADATA_NAME, log_duration_s
 from trials.source import Block, BlockSink, Source
+from trials.wording import count
 
 __all__ = ["END_METADATA_NAME", "EndedBy", "RecordSummary", "record"]
 
@@ -60,8 +61,9 @@ class EndedBy(enum.StrEnum):
 
 @dataclass(frozen=True)
 class RecordSummary:
-    """What a recording wrote. ``duration_s`` spans the first to the last state sample
-    plus one sample period; ``lost_ticks`` counts the gaps in the ``tick`` counter."""
+    """What a recording wrote. ``duration_s`` is :func:`trials.contract.log_duration_s`
+    (what ``trial info`` says of the same log); ``lost_ticks`` counts the gaps in the
+    ``tick`` counter."""
 
     path: Path
     ticks: int
@@ -76,10 +78,11 @@ class RecordSummary:
     def line(self) -> str:
         """The one-line summary ``trial record`` prints."""
         how = "" if self.ended_by is EndedBy.COMPLETE else f", stopped by {self.ended_by}"
-        lost = f", {self.lost_ticks} lost ticks" if self.lost_ticks else ""
+        lost = f", {count(self.lost_ticks, 'lost tick')}" if self.lost_ticks else ""
         return (
-            f"recorded {self.ticks} ticks ({self.duration_s:.3f} s{lost}{how}), "
-            f"{self.messages} messages, {_human_bytes(self.size_bytes)} in {self.wall_s:.1f} s "
+            f"recorded {count(self.ticks, 'tick')} ({self.duration_s:.3f} s{lost}{how}), "
+            f"{count(self.messages, 'message')}, {_human_bytes(self.size_bytes)} in "
+            f"{self.wall_s:.1f} s "
             f"-> {self.path}"
         )
 
@@ -128,8 +131,7 @@ class _Tally:
     def duration_s(self, sample_rate_hz: float | None) -> float:
         if self.first_ns is None:
             return 0.0
-        period_s = 1.0 / sample_rate_hz if sample_rate_hz else 0.0
-        return (self.last_ns - self.first_ns) / 1e9 + period_s
+        return log_duration_s(self.first_ns, self.last_ns, sample_rate_hz)
 
 
 class _SignalGuard:

@@ -87,7 +87,7 @@ def test_compare_puts_logs_side_by_side(logs: dict[str, Path]) -> None:
     assert doc["logs"] == [str(logs["good"]), str(logs["stuck"])]
     rows = {r["metric"]: r["values"] for r in doc["table"]}
     assert rows["step 2→3 bar settled"] == [True, False]
-    assert rows["duration s"] == [pytest.approx(4.999)] * 2
+    assert rows["duration s"] == [pytest.approx(5.0)] * 2  # 5000 ticks at 1 kHz
     assert "good.mcap" in err and "stuck.mcap" in err
     code, _, err = invoke("compare", str(logs["good"]))
     assert code == 2 and "at least two logs" in err

@@ -117,7 +117,9 @@ def test_unfinished_file_loads_with_a_warning(tmp_path: Path) -> None:
     L.columns_equal(st[:3500], dict(log.state.columns), STATE_FIELDS)
     text = " ".join(log.quality.warnings)
     assert "unfinished file" in text and "3500 ticks" in text
-    assert "the plan runs 10 s" in text and "6.501 s (65.0 %) missing" in text
+    # 3500 ticks at 1 kHz hold 3.5 s of the plan's 10 s (a tick stands for its period)
+    assert "3500 ticks, 3.500 s" in text
+    assert "the plan runs 10 s" in text and "6.500 s (65.0 %) missing" in text
 
 
 def test_file_cut_inside_a_chunk_loads_what_precedes(tmp_path: Path, contract_log: Path) -> None:

@@ -65,7 +65,9 @@ def test_log_section_reports_the_truth(analysed: tuple[Path, Report, dict[str, A
     log = doc["log"]
     assert log["path"] == str(path) and log["file_size_bytes"] == path.stat().st_size
     assert log["ticks"] == 12000 - 40
-    assert log["duration_s"] == pytest.approx(11.999)
+    # first to last stamp (11.999 s) plus one period: 12,000 ticks at 1 kHz last 12 s,
+    # lost ones included, as the plan and trial record say
+    assert log["duration_s"] == pytest.approx(12.0)
     assert log["gaps"] == [
         {"time_s": pytest.approx(5.999), "duration_s": pytest.approx(0.041), "missing_ticks": 40}
     ]

@@ -24,6 +24,7 @@ from trials._cli_common import (
 from trials.errors import BusError, TrialError
 from trials.plans import load_plan
 from trials.source import CanFrame
+from trials.wording import count
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -91,12 +92,13 @@ def emulate_command(
         raise typer.Exit(EXIT_FAULT) from None
     how = _stopped(summary.stopped_by) if summary.stopped_early else ""
     clipped = (
-        f", {summary.clipped_values} values clamped to the DBC range"
+        f", {count(summary.clipped_values, 'value')} clamped to the DBC range"
         if (summary.clipped_values)
         else ""
     )
     typer.echo(
-        f"sent {summary.frames_sent} frames, {summary.ticks} ticks in {summary.duration_s:.2f} s "
+        f"sent {count(summary.frames_sent, 'frame')}, {count(summary.ticks, 'tick')} in "
+        f"{summary.duration_s:.2f} s "
         f"(at most {summary.max_late_s * 1e3:.1f} ms late{clipped}{how})"
     )
 
@@ -186,14 +188,14 @@ def _replay_to_can(log: TrialLog, request: ReplayRequest) -> None:
         print(f"error: {exc}", file=sys.stderr)
         raise typer.Exit(EXIT_FAULT) from None
     skipped = (
-        f", {summary.error_frames_skipped} error frames skipped"
+        f", {count(summary.error_frames_skipped, 'error frame')} skipped"
         if summary.error_frames_skipped
         else ""
     )
     late = f", {summary.late_frames} over 1 ms late" if summary.late_frames else ""
     how = _stopped(summary.stopped_by) if summary.stopped_by else ""
     typer.echo(
-        f"replayed {summary.frames_sent} frames in {summary.duration_s:.2f} s "
+        f"replayed {count(summary.frames_sent, 'frame')} in {summary.duration_s:.2f} s "
         f"(×{request.speed:g}, at most {summary.max_late_s * 1e3:.2f} ms late{late}{skipped}{how})"
     )
 

@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from trials._cli_common import EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, handles_errors
+from trials.wording import count
 
 __all__ = ["register"]
 
@@ -63,12 +64,13 @@ def regress(
             console.print(f"new golden report {name}")
         kept = len(result.differences) - len(result.updated)
         console.print(
-            f"rewrote {len(result.updated)} golden reports ({moved} values changed), "
-            f"{kept} unchanged"
+            f"rewrote {count(len(result.updated), 'golden report')} "
+            f"({count(moved, 'value')} changed), {kept} unchanged"
         )
         return
     missing = f", {len(result.missing_goldens)} without a golden" if result.missing_goldens else ""
-    console.print(f"{n_logs} logs, {moved} metrics moved beyond tolerance{missing}")
+    moved_text = f"{count(moved, 'metric')} moved beyond tolerance"
+    console.print(f"{count(n_logs, 'log')}, {moved_text}{missing}")
     if result.missing_goldens:
         for name in result.missing_goldens:
             print(f"error: {name} has no golden report (run with --update)", file=sys.stderr)

@@ -29,6 +29,7 @@ from trials.contract import (
 )
 from trials.errors import TrialError
 from trials.source import Block
+from trials.wording import count
 
 __all__ = ["register"]
 
@@ -132,7 +133,8 @@ def repair(
     if writer.message_count == 0:
         raise TrialError(f"{log_path}: nothing to repair")
     kept = "" if not log.quality.warnings else f"; {log.quality.warnings[0]}"
-    typer.echo(f"wrote {output}: {len(log.state)} ticks, {writer.message_count} messages{kept}")
+    ticks, messages = count(len(log.state), "tick"), count(writer.message_count, "message")
+    typer.echo(f"wrote {output}: {ticks}, {messages}{kept}")
 
 
 def register(app: typer.Typer) -> None:

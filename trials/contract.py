@@ -13,6 +13,7 @@ that new fields never break old readers.
 
 from __future__ import annotations
 
+import math
 from typing import Final
 
 import numpy as np
@@ -24,6 +25,7 @@ __all__ = [
     "METADATA_KEYS",
     "METADATA_NAME",
     "MSGDEF",
+    "NOT_ALWAYS_LOGGED",
     "NOZZLE_DTYPE",
     "PLANT_DTYPE",
     "PLANT_FIELDS",
@@ -38,6 +40,7 @@ __all__ = [
     "TOPIC_PLANT",
     "TOPIC_STATE",
     "UPDATE_METADATA_NAME",
+    "log_duration_s",
 ]
 
 #: Bumped when a change would make an older reader misread a log. Adding a field or a
@@ -126,6 +129,15 @@ PLANT_FIELDS: Final = (
     "nozzle_flow_lpm",
 )
 
+#: Fields a source may leave NaN throughout because it lacks the part they describe: no
+#: observer (PID, open loop) has no ``angle_est_deg`` or ``sliding_deg``, the reduced plant
+#: no motor current. Such a column is "not logged", not a data problem; any other column
+#: NaN throughout is one.
+NOT_ALWAYS_LOGGED: Final = {
+    TOPIC_STATE: ("angle_est_deg", "sliding_deg"),
+    TOPIC_PLANT: ("motor_current_a",),
+}
+
 STATE_DTYPE: Final = np.dtype(
     [("time_ns", "<i8"), ("tick", "<u8")] + [(f, "<f8") for f in STATE_FIELDS[1:]]
 )
@@ -174,3 +186,14 @@ METADATA_KEYS: Final = (
     "started_at",
 )
 PLAN_ATTACHMENT_MEDIA_TYPE: Final = "application/toml"
+
+
+def log_duration_s(first_ns: int, last_ns: int, sample_rate_hz: float | None) -> float:
+    """How long a log lasts, the one definition ``trial record``, ``trial info`` and the
+    report share: from its first to its last ``/sprayer/state`` stamp plus one sample
+    period (each sample stands for the period it starts), so N ticks at a rate r without
+    gaps last N/r s, as the plan's ``duration_s`` does. Without a usable rate (missing,
+    not finite, ≤ 0) the period is taken as 0."""
+    rate_ok = sample_rate_hz is not None and math.isfinite(sample_rate_hz) and sample_rate_hz > 0
+    period_s = 1.0 / sample_rate_hz if rate_ok and sample_rate_hz is not None else 0.0
+    return (last_ns - first_ns) * 1e-9 + period_s

@@ -33,6 +33,8 @@ from enum import StrEnum
 import numpy as np
 from scipy import signal
 
+from trials.wording import count
+
 __all__ = [
     "RemovalKind",
     "RippleRemoval",
@@ -94,7 +96,7 @@ class RippleRemoval:
             lo, hi = min(self.track_hz), max(self.track_hz)
             return (
                 f"zero-phase one-period comb following the pump fundamental from {lo:.2f} to"
-                f" {hi:.2f} Hz and harmonics (tracked in {len(self.track_hz)} blocks)"
+                f" {hi:.2f} Hz and harmonics (tracked in {count(len(self.track_hz), 'block')})"
             )
         lines = ", ".join(f"{f:.3f} Hz" for f in self.fundamentals_hz)
         origin = "given" if self.kind is RemovalKind.GIVEN else "estimated from the signal"

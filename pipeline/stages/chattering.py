@@ -29,6 +29,7 @@ from pipeline.stages._spectral import (
     welch_segments,
 )
 from pipeline.stages.harmonics import PumpHarmonics
+from trials.wording import amount
 
 __all__ = ["Chattering", "ChatteringParams", "chattering"]
 
@@ -297,27 +298,29 @@ def _verdict(
         return None, "u is constant: nothing to judge"
     if not switches:
         return False, (
-            f"u does not switch ({switching_hz:.1f} Hz, {100 * hf_ratio:.1f} % of its power "
+            f"u does not switch ({amount(switching_hz, 'Hz', 1)}, "
+            f"{amount(100 * hf_ratio, '%', 1)} of its power "
             f"above {params.cutoff_hz:g} Hz): no chattering"
         )
-    head = f"u switches at {switching_hz:.0f} Hz ({100 * hf_ratio:.0f} % HF power)"
+    head = f"u switches at {switching_hz:.0f} Hz ({amount(100 * hf_ratio, '%', 0)} HF power)"
     slope = _bar_per_deg(log) if valve_osc is not None else None
     if valve_osc is not None and slope is not None:
         bound = valve_osc * slope
         if bound < params.visible_min_bar:
             return False, (
-                f"{head}, but the valve moves only {1000 * valve_osc:.2f} mdeg p-p "
-                f"(≤ {bound:.4f} bar): not visible in pressure"
+                f"{head}, but the valve moves only {amount(1000 * valve_osc, 'mdeg', 2)} p-p "
+                f"(at most {amount(bound, 'bar', 4)} of pressure): not visible in pressure"
             )
     if coherent_bar is None or hf_coh is None:
         return None, f"{head}; the pressure's coherence with u could not be estimated"
     if coherent_bar >= params.visible_min_bar and hf_coh >= params.min_coherence:
         return True, (
-            f"{head} and the pressure carries {coherent_bar:.4f} bar p-p coherent with it "
+            f"{head} and the pressure carries {amount(coherent_bar, 'bar', 4)} p-p coherent "
+            "with it "
             f"(γ² {hf_coh:.2f}): visible in pressure"
         )
     return False, (
-        f"{head}; the pressure's part coherent with u is {coherent_bar:.4f} bar p-p "
+        f"{head}; the pressure's part coherent with u is {amount(coherent_bar, 'bar', 4)} p-p "
         f"(γ² {hf_coh:.2f}): not visible in pressure"
     )
 

@@ -48,6 +48,7 @@ import numpy as np
 from scipy import signal
 
 from pipeline.log import TrialLog
+from trials.wording import count
 
 from ._check import Check, Status
 from ._filters import (
@@ -214,10 +215,17 @@ class DelayResult:
                 Check(
                     label,
                     status,
-                    f"{detail}; plant truth {d.truth_s * 1e3:.1f} ms ({off * 1e3:+.1f})",
+                    f"{detail}; plant truth {d.truth_s * 1e3:.1f} ms ({_offset_ms(off)})",
                 )
             )
         return out
+
+
+def _offset_ms(off_s: float) -> str:
+    """The estimate minus the truth as the check says it: "+1.2 ms", "off by below 0.1 ms"."""
+    if abs(off_s) * 1e3 < 0.05:
+        return "off by below 0.1 ms"
+    return f"{off_s * 1e3:+.1f} ms"
 
 
 def _none(reason: str, *, segments: int = 0, motion_s: float = 0.0) -> DirectionDelay:
@@ -320,7 +328,8 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
     notes = {}
     if dropped:
         notes["nozzles"] = (
-            f"{dropped} motion segments within max_lag_s of a nozzle-section change left out "
+            f"{count(dropped, 'motion segment')} within max_lag_s of a nozzle-section change "
+            "left out "
             "(eq 20's angle-pressure map changes with the open sections)"
         )
     if _no_transport_delay(log):
@@ -518,7 +527,8 @@ def _correlate(
         return _none("no valve motion in this direction")
     if used == 0:
         return _none(
-            f"{len(chosen)} motion segments, none with {params.min_segment_s} s of motion that"
+            f"{count(len(chosen), 'motion segment')}, none with {params.min_segment_s} s of "
+            "motion that"
             " has the whole lag range inside the data",
             segments=0,
         )

@@ -36,6 +36,15 @@ class DesignParams:
     delta_max_v: float | None = None
     #: Solve LMI (31) numerically (only when cvxpy is importable; it is not a dependency).
     lmi: bool = True
+    #: How far past h_max a measured delay must lie to exceed it, s. Half the last digit
+    #: the check prints (h = 0.200 s), so that the verdict and the printed figure agree: a
+    #: delay estimated at 0.2000008 s against h_max = 0.2 s does not "exceed" it.
+    h_max_tolerance_s: float = 0.0005
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.h_max_tolerance_s) and self.h_max_tolerance_s >= 0):
+            msg = f"DesignParams: h_max_tolerance_s must be ≥ 0, not {self.h_max_tolerance_s!r}"
+            raise ValueError(msg)
 
 
 @dataclass(frozen=True)
@@ -71,6 +80,13 @@ class DesignCheck:
     def _passes(self, bound: float | None) -> bool | None:
         return None if bound is None or self.E is None else bound > self.E
 
+    @property
+    def exceeds_h_max(self) -> bool | None:
+        """The measured delay lies beyond h_max by more than ``h_max_tolerance_s``."""
+        if self.measured_delay_s is None or self.h_max_s is None:
+            return None
+        return self.measured_delay_s > self.h_max_s + self.params.h_max_tolerance_s
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "controller": self.controller,
@@ -95,11 +111,7 @@ class DesignCheck:
             "passes_theorem4": self._passes(self.bound_theorem4),
             "max_delay_theorem2_s": self.max_delay_theorem2_s,
             "measured_delay_s": self.measured_delay_s,
-            "measured_exceeds_h_max": (
-                None
-                if self.measured_delay_s is None or self.h_max_s is None
-                else self.measured_delay_s > self.h_max_s
-            ),
+            "measured_exceeds_h_max": self.exceeds_h_max,
             "bound_theorem1_measured": self.bound_theorem1_measured,
             "bound_theorem2_measured": self.bound_theorem2_measured,
             "bound_theorem4_measured": self.bound_theorem4_measured,
@@ -155,7 +167,7 @@ class DesignCheck:
             ok = e < self.bound_theorem2_measured
             detail = f"h = {h:.3f} s: E = {e:g} {'<' if ok else '≥'} "
             detail += f"{self.bound_theorem2_measured:.3f}"
-            if self.h_max_s is not None and h > self.h_max_s:
+            if self.exceeds_h_max:
                 detail += f"; h exceeds the design's h_max = {self.h_max_s:g} s"
             if not ok:
                 detail += ": the log's delay voids the design"

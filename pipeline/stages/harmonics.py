@@ -31,6 +31,7 @@ from pipeline.stages._spectral import (
     sos_filter_segments,
     welch_segments,
 )
+from trials.wording import amount
 
 __all__ = ["Harmonic", "HarmonicsParams", "PumpHarmonics", "TrackPoint", "pump_harmonics"]
 
@@ -142,7 +143,7 @@ class PumpHarmonics:
             return [Check("Pump ripple", Status.SKIP, self.reason or "no ripple found")]
         head = (
             f"{self.fundamental_hz:.2f} Hz (shaft {self.shaft_rpm:.0f} rpm), "
-            f"{self.ripple_pp_bar:.3f} bar p-p, THD {100 * (self.thd or 0.0):.0f} %"
+            f"{self.ripple_pp_bar:.3f} bar p-p, THD {amount(100 * (self.thd or 0.0), '%', 0)}"
         )
         out = [Check("Pump ripple", Status.PASS, head)]
         if self.speed_steady is False and self.fundamental_range_hz is not None:

@@ -30,6 +30,7 @@ from pipeline.stages._spectral import (
     sos_filter_segments,
 )
 from pipeline.stages.harmonics import PumpHarmonics
+from trials.wording import amount, count
 
 __all__ = ["CycleWindow", "LimitCycle", "LimitCycleParams", "StepLike", "limit_cycle"]
 
@@ -214,7 +215,7 @@ def limit_cycle(
         top = max(sustained, key=lambda r: r.amplitude_pp_bar or 0.0)
         why = (
             f"sustained {top.frequency_hz:.2f} Hz, {top.amplitude_pp_bar:.3f} bar p-p in "
-            f"{len(sustained)} of {len(results)} step windows"
+            f"{len(sustained)} of {count(len(results), 'step window')}"
         )
         if predicted is not None and top.frequency_hz is not None:
             why += f" (Theorem 2 predicts {predicted:.2f} Hz for h = {h:.3f} s)"
@@ -228,7 +229,7 @@ def limit_cycle(
         predicted,
         source,
         h,
-        f"no sustained oscillation in {len(judged)} step windows",
+        f"no sustained oscillation in {count(len(judged), 'step window')}",
         params,
         detected=False,
     )
@@ -327,7 +328,10 @@ def _window(
     pp = harmonic_waveform_pp(fit)
     decay = _decay_rate(t, y, f_fit)
     if pp < params.min_amplitude_pp_bar:
-        why = f"{f_fit:.2f} Hz at {pp:.4f} bar p-p, below {params.min_amplitude_pp_bar:g} bar"
+        why = (
+            f"{f_fit:.2f} Hz at {amount(pp, 'bar', 4)} p-p, "
+            f"below {params.min_amplitude_pp_bar:g} bar"
+        )
     elif decay is not None and decay < -math.log(2) / params.min_half_life_s:
         why = f"{f_fit:.2f} Hz decaying (half-life {math.log(2) / -decay:.1f} s)"
     else:

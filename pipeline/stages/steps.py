@@ -16,6 +16,7 @@ from typing import Any, Final
 import numpy as np
 
 from pipeline.log import Gap, TrialLog
+from trials.wording import count
 
 from ._check import Check, Status
 
@@ -117,8 +118,9 @@ class StepWindows(tuple[StepWindow, ...]):
             return [Check("steps", Status.SKIP, "no set-point change in the log")]
         bad = [w.number for w in self if w.onset_in_gap]
         if bad:
-            return [Check("steps", Status.WARN, f"set point changed inside a gap: steps {bad}")]
-        return [Check("steps", Status.PASS, f"{len(self)} set-point steps")]
+            which = f"{'step' if len(bad) == 1 else 'steps'} {', '.join(map(str, bad))}"
+            return [Check("steps", Status.WARN, f"set point changed inside a gap: {which}")]
+        return [Check("steps", Status.PASS, count(len(self), "set-point step"))]
 
 
 def find_steps(log: TrialLog, *, params: StepParams = StepParams()) -> StepWindows:
