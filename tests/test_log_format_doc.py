@@ -14,6 +14,7 @@ from trials.contract import (
     EVENT_KINDS,
     METADATA_KEYS,
     MSGDEF,
+    NOT_ALWAYS_LOGGED,
     NOZZLE_DTYPE,
     PLAN_ATTACHMENT_MEDIA_TYPE,
     PLANT_DTYPE,
@@ -101,3 +102,15 @@ def test_byte_offsets_are_the_writer_s(message: str, dtype: object) -> None:
         if fields[name][1] >= MSG_HEAD_BYTES + 4
     }
     assert documented == actual
+
+
+def test_the_fields_not_always_logged_are_named() -> None:
+    line = re.search(
+        r"Not always logged \(`trials.contract.NOT_ALWAYS_LOGGED`\): (.*?)\. ", DOC, re.S
+    )
+    assert line is not None
+    named = {
+        topic: tuple(re.findall(r"`(\w+)`", part))
+        for topic, part in re.findall(r"`(/sprayer/\w+)` ([^;]*)", line.group(1))
+    }
+    assert named == NOT_ALWAYS_LOGGED
