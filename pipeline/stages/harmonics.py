@@ -469,7 +469,8 @@ def _origin(
                 explained = float(km * a_u / (2 * np.pi * f0) / a_ang)
     coh_txt = "n/a" if coh is None else f"{coh:.2f}"
     if explained is not None:
-        bound = f"the voltage's {f0:.1f} Hz line can move the valve {100 * explained:.0f} %"
+        share = amount(100 * explained, "%", 0)
+        bound = f"the voltage's {f0:.1f} Hz line can move the valve {share}"
         if explained < params.explained_ratio_pump:
             return (
                 coh,
