@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import re
 import socket
-import sys
 import time
 import urllib.parse
 import uuid
@@ -58,12 +57,14 @@ from pipeline._viewer_layout import (
     run_labels,
 )
 from pipeline._viewer_markdown import report_markdown
+from pipeline._viewer_spawn import DEFAULT_VIEWER_PORT, check_startable, start_viewer
 from pipeline.log import LoggedEvent, TrialLog
 from trials.errors import TrialError
 from trials.source import Block
 
 __all__ = [
     "APP_ID",
+    "DEFAULT_VIEWER_PORT",
     "LOG_TIME",
     "TIME_VIEWS",
     "TOPIC_ENTITIES",
@@ -233,8 +234,17 @@ def _check_reachable(url: str, *, timeout_s: float = 3.0) -> None:
         raise TrialError(f"{url}: no Rerun viewer answers there ({exc.strerror or exc}).") from None
 
 
-def check_outputs(*, rrd: str | Path | None, spawn: bool, connect: str | None) -> None:
-    """Raise :class:`TrialError` for outputs that cannot work, before anything starts."""
+def check_outputs(
+    *,
+    rrd: str | Path | None,
+    spawn: bool,
+    connect: str | None,
+    viewer_port: int = DEFAULT_VIEWER_PORT,
+) -> None:
+    """Raise :class:`TrialError` for outputs that cannot work, before anything starts:
+    a folder that is missing, a URL where no viewer answers, a viewer to spawn where
+    none can start (no display, no ``rerun`` binary, ``viewer_port`` held by another
+    program)."""
     if rrd is not None:
         parent = Path(rrd).expanduser().resolve().parent
         if not parent.is_dir():
@@ -243,28 +253,29 @@ def check_outputs(*, rrd: str | Path | None, spawn: bool, connect: str | None) -
         if not re.match(r"^rerun(\+https?)?://", connect):
             raise TrialError(f"{connect}: not a Rerun viewer URL (rerun+http://HOST:PORT/proxy).")
         _check_reachable(connect)
+    if spawn:
+        check_startable(viewer_port)
     if rrd is None and connect is None and not spawn:
         raise TrialError("nothing to show the recording on: give an .rrd path, spawn or a URL.")
 
 
 def _open_stream(
-    *, name: str, rrd: str | Path | None, spawn: bool, connect: str | None, blueprint: Any
+    *,
+    name: str,
+    rrd: str | Path | None,
+    spawn: bool,
+    connect: str | None,
+    viewer_port: int,
+    blueprint: Any,
 ) -> rr.RecordingStream:
-    check_outputs(rrd=rrd, spawn=spawn, connect=connect)
+    check_outputs(rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
     sinks: list[Any] = []
     if rrd is not None:
         sinks.append(rr.FileSink(str(rrd)))
-    if connect is not None:
-        sinks.append(rr.GrpcSink(connect))
-    if spawn:
-        try:
-            # The viewer process only (its sink is added below); the venv's own binary
-            # when PATH lacks the venv (``/venv/bin/trial`` run directly).
-            exe = Path(sys.executable).with_name("rerun")
-            rr.spawn(connect=False, executable_path=str(exe) if exe.is_file() else None)
-        except Exception as exc:  # the viewer binary is missing or failed to start
-            raise TrialError(f"could not start the Rerun viewer: {exc}") from None
-        sinks.append(rr.GrpcSink())
+    urls = [connect] if connect is not None else []
+    if spawn:  # the viewer is started here, not by rr.spawn (see pipeline._viewer_spawn)
+        urls.append(start_viewer(viewer_port))
+    sinks += [rr.GrpcSink(url) for url in dict.fromkeys(urls)]  # one sink a viewer
     rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
     try:
         rec.set_sinks(*sinks, default_blueprint=blueprint)
@@ -423,14 +434,16 @@ def show_analysis(
     rrd: str | Path | None = None,
     spawn: bool = False,
     connect: str | None = None,
+    viewer_port: int = DEFAULT_VIEWER_PORT,
 ) -> None:
     """Send a log with its analysis report to an .rrd file and/or a viewer.
 
     ``report`` is the analysis report as a JSON dict (issue 3's keys); missing keys and
-    ``None`` values are tolerated. Raises :class:`TrialError` when no output is given or
-    one cannot be opened.
+    ``None`` values are tolerated. ``spawn`` shows it in the viewer on ``viewer_port``
+    (started when none answers there). Raises :class:`TrialError` when no output is
+    given or one cannot be opened.
     """
-    show_runs([(log, report)], rrd=rrd, spawn=spawn, connect=connect)
+    show_runs([(log, report)], rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
 def show_runs(
@@ -440,6 +453,7 @@ def show_runs(
     rrd: str | Path | None = None,
     spawn: bool = False,
     connect: str | None = None,
+    viewer_port: int = DEFAULT_VIEWER_PORT,
 ) -> None:
     """One recording holding every run; several runs go side by side under ``runs/<label>/``.
 
@@ -453,7 +467,10 @@ def show_runs(
     plant = [log.plant is not None and len(log.plant) > 0 for log, _ in runs]
     blueprint = blueprint_for(prefixes, plant=plant, analysis=True)
     name = " vs ".join(labels)
-    rec = _open_stream(name=name, rrd=rrd, spawn=spawn, connect=connect, blueprint=blueprint)
+    rec = _open_stream(
+        name=name, rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port,
+        blueprint=blueprint,
+    )  # fmt: skip
     try:
         for (log, report), prefix, label in zip(runs, prefixes, labels, strict=True):
             _send_run(rec, log, report or {}, prefix=prefix, label=label)
@@ -584,7 +601,10 @@ class LiveSink:
     the last send (50–100 ms keeps the view fluid at a fraction of the cost of a call
     per sample). By default the rerun side runs in a child process
     (:mod:`pipeline._viewer_child`, POSIX only), so that the recorder keeps its CPU;
-    ``in_process`` keeps it here. ``origin_ns`` is the zero of ``trial_time`` (default:
+    ``in_process`` keeps it here. ``spawn`` shows the blocks in the viewer on
+    ``viewer_port``, started here (before any block, so that a viewer that cannot start
+    is an error before the recording begins) when none answers there; the child then
+    finds it running. ``origin_ns`` is the zero of ``trial_time`` (default:
     the first state sample seen); ``clock`` is the wall clock (for tests). Raises
     :class:`TrialError` for outputs that cannot work; a viewer that fails later raises
     from ``on_block``/``close``.
@@ -597,6 +617,7 @@ class LiveSink:
         spawn: bool = False,
         connect: str | None = None,
         rrd: str | Path | None = None,
+        viewer_port: int = DEFAULT_VIEWER_PORT,
         batch_s: float = 0.075,
         origin_ns: int | None = None,
         name: str | None = None,
@@ -609,12 +630,17 @@ class LiveSink:
         self._closed = False
         self._child: ChildSink | None = None
         if not in_process and child_supported():
-            check_outputs(rrd=rrd, spawn=spawn, connect=connect)
+            check_outputs(rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
+            if spawn:
+                url = start_viewer(viewer_port)
+                if connect is None:  # the child connects: asking a viewer again is slow
+                    spawn, connect = False, url
             kwargs = {
                 "metadata": {str(k): str(v) for k, v in metadata.items()},
                 "spawn": spawn,
                 "connect": connect,
                 "rrd": None if rrd is None else str(rrd),
+                "viewer_port": viewer_port,
                 "origin_ns": origin_ns,
                 "name": name,
             }
@@ -626,6 +652,7 @@ class LiveSink:
             rrd=rrd,
             spawn=spawn,
             connect=connect,
+            viewer_port=viewer_port,
             blueprint=blueprint_for([""], plant=[plant], analysis=False),
         )
         if metadata:

@@ -13,7 +13,14 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from trials._cli_common import EXIT_CHECKS_FAILED, ForceOption, check_outputs, handles_errors
+from trials._cli_common import (
+    EXIT_CHECKS_FAILED,
+    VIEWER_PORT,
+    ForceOption,
+    ViewerPortOption,
+    check_outputs,
+    handles_errors,
+)
 from trials.errors import TrialError
 
 __all__ = ["register"]
@@ -50,6 +57,7 @@ def analyse(
         str | None, typer.Option("--connect", metavar="URL", help="Send to a running viewer.")
     ] = None,
     force: ForceOption = False,
+    viewer_port: ViewerPortOption = VIEWER_PORT,
 ) -> None:
     """Analyse a trial log: its metrics and checks, optionally as JSON and in Rerun.
 
@@ -62,34 +70,36 @@ def analyse(
 
     check_outputs([json_out, rrd], inputs=[log], force=force)
     if rrd is not None or view or connect is not None:
-        _check_viewer(rrd=rrd, spawn=view, connect=connect)
+        _check_viewer(rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
     loaded, report = analyse_file(log)
     doc = report.to_dict()
     _console(json_out).print(render_report(doc))
     if json_out is not None:
         _write_json(doc, json_out)
     if rrd is not None or view or connect is not None:
-        _show(loaded, doc, rrd=rrd, spawn=view, connect=connect)
+        _show(loaded, doc, rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
     if strict and report.failed:
         raise typer.Exit(EXIT_CHECKS_FAILED)
 
 
-def _check_viewer(*, rrd: Path | None, spawn: bool, connect: str | None) -> None:
+def _check_viewer(*, rrd: Path | None, spawn: bool, connect: str | None, viewer_port: int) -> None:
     """The viewer's outputs, checked before the analysis runs (a bad URL, an unreachable
-    viewer)."""
+    viewer, no viewer that can start)."""
     try:
         from pipeline.viewer import check_outputs as check_viewer_outputs
     except ImportError as exc:
         raise TrialError(f"the Rerun viewer is not available in this build ({exc})") from None
-    check_viewer_outputs(rrd=rrd, spawn=spawn, connect=connect)
+    check_viewer_outputs(rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
-def _show(log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | None) -> None:
+def _show(
+    log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | None, viewer_port: int
+) -> None:
     try:
         from pipeline.viewer import show_analysis
     except ImportError as exc:
         raise TrialError(f"the Rerun viewer is not available in this build ({exc})") from None
-    show_analysis(log, doc, rrd=rrd, spawn=spawn, connect=connect)
+    show_analysis(log, doc, rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
 @handles_errors

@@ -19,10 +19,12 @@ __all__ = [
     "EXIT_CHECKS_FAILED",
     "EXIT_FAULT",
     "EXIT_OK",
+    "VIEWER_PORT",
     "BitrateOption",
     "DurationOption",
     "ForceOption",
     "SetOption",
+    "ViewerPortOption",
     "check_bitrate",
     "check_outputs",
     "check_speed",
@@ -47,6 +49,18 @@ DurationOption = Annotated[
 ]
 BitrateOption = Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")]
 ForceOption = Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")]
+#: Rerun's own default port (as pipeline._viewer_spawn's): a plain ``rerun`` is found there.
+VIEWER_PORT: Final = 9876
+ViewerPortOption = Annotated[
+    int,
+    typer.Option(
+        "--viewer-port",
+        min=1,
+        max=65535,
+        help="Port of the Rerun viewer to show in: one answering there is used, else one is "
+        "started there.",
+    ),
+]
 
 
 #: The speeds accepted for playing a trial in scaled real time: slower than 1/1000 or

@@ -23,9 +23,11 @@ import typer
 
 from trials._cli_common import (
     EXIT_FAULT,
+    VIEWER_PORT,
     BitrateOption,
     DurationOption,
     SetOption,
+    ViewerPortOption,
     check_bitrate,
     check_outputs,
     check_speed,
@@ -218,18 +220,22 @@ def _open_source(
     )
 
 
-def _live_sinks(src: Any, *, view: bool, connect: str | None) -> list[Any]:
+def _live_sinks(src: Any, *, view: bool, connect: str | None, viewer_port: int) -> list[Any]:
     if not (view or connect):
         return []
     import pipeline.viewer as viewer  # lazily: rerun is a large import
 
     try:
-        return [viewer.LiveSink(metadata=src.metadata, spawn=view, connect=connect)]
+        sink = viewer.LiveSink(
+            metadata=src.metadata, spawn=view, connect=connect, viewer_port=viewer_port
+        )
     except Exception as exc:  # a viewer that cannot start: say so before recording
         close = getattr(src, "close", None)
         if callable(close):
             close()
-        raise TrialError(f"cannot start the live viewer ({type(exc).__name__}: {exc})") from None
+        why = str(exc) if isinstance(exc, TrialError) else f"{type(exc).__name__}: {exc}"
+        raise TrialError(f"cannot start the live viewer: {why}") from None
+    return [sink]
 
 
 @handles_errors
@@ -272,6 +278,7 @@ def record_command(
     connect: Annotated[
         str | None, typer.Option("--connect", help="Stream live to a Rerun viewer at this URL.")
     ] = None,
+    viewer_port: ViewerPortOption = VIEWER_PORT,
     speed: Annotated[
         float | None,
         typer.Option(
@@ -310,7 +317,7 @@ def record_command(
         from recorder.pace import PacedSource
 
         src = PacedSource(src, speed=speed)
-    sinks = _live_sinks(src, view=view, connect=connect)
+    sinks = _live_sinks(src, view=view, connect=connect, viewer_port=viewer_port)
     summary = _record_to(
         src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty()
     )

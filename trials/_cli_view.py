@@ -15,7 +15,14 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from trials._cli_common import check_bitrate, check_outputs, check_speed, handles_errors
+from trials._cli_common import (
+    VIEWER_PORT,
+    ViewerPortOption,
+    check_bitrate,
+    check_outputs,
+    check_speed,
+    handles_errors,
+)
 from trials.errors import TrialError
 
 if TYPE_CHECKING:
@@ -33,6 +40,8 @@ class ReplayRequest:
     speed: float
     rrd: Path | None = None
     connect: str | None = None
+    #: The viewer to show in (started when none answers there) without --rrd/--connect.
+    viewer_port: int = VIEWER_PORT
     #: For bus targets (``--to can``): the python-can interface, channel and bit rate.
     interface: str | None = None
     channel: str | None = None
@@ -48,6 +57,7 @@ def _replay_to_viewer(log: TrialLog, request: ReplayRequest) -> None:
         spawn=request.rrd is None and request.connect is None,
         connect=request.connect,
         rrd=request.rrd,
+        viewer_port=request.viewer_port,
         origin_ns=log.start_ns,
         name=f"replay of {Path(log.path).name}",
     )
@@ -115,6 +125,15 @@ def _load(path: Path) -> TrialLog:
     return load(path)
 
 
+def _check_viewer(*, rrd: Path | None, connect: str | None, viewer_port: int) -> None:
+    """Before a log is loaded: where no viewer can start (no display, no ``rerun``), say
+    so at once."""
+    from pipeline.viewer import check_outputs as check_viewer_outputs
+
+    spawn = rrd is None and connect is None
+    check_viewer_outputs(rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
+
+
 @handles_errors
 def view(
     logs: Annotated[
@@ -125,10 +144,12 @@ def view(
         str | None, typer.Option(help="Stream to a running viewer (rerun+http://HOST:PORT/proxy).")
     ] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing --rrd file.")] = False,
+    viewer_port: ViewerPortOption = VIEWER_PORT,
 ) -> None:
     """Open logs with their analyses in the Rerun viewer.
 
-    Without --rrd or --connect a viewer is spawned. Several logs share one recording,
+    Without --rrd or --connect they go to the viewer on --viewer-port, started when
+    none answers there; the command returns once it holds them. Several logs share one recording,
     one column each under runs/<file name>/, lined up on trial_time (seconds from each
     log's start), so an SMC run and a PID run of the same plan compare step for step.
     """
@@ -136,6 +157,7 @@ def view(
     from pipeline.viewer import run_labels, show_runs
 
     check_outputs([rrd], inputs=logs, force=force)
+    _check_viewer(rrd=rrd, connect=connect, viewer_port=viewer_port)
     runs = []
     for path in logs:
         log = _load(path)
@@ -146,6 +168,7 @@ def view(
         rrd=rrd,
         spawn=rrd is None and connect is None,
         connect=connect,
+        viewer_port=viewer_port,
     )
     if rrd is not None:
         typer.echo(f"wrote {rrd}")
@@ -175,10 +198,12 @@ def replay(
     ] = None,
     channel: Annotated[str | None, typer.Option(help="--to can: CAN channel, e.g. can0.")] = None,
     bitrate: Annotated[int, typer.Option(help="--to can: bit rate in bit/s.")] = 500_000,
+    viewer_port: ViewerPortOption = VIEWER_PORT,
 ) -> None:
     """Play a log into a viewer in scaled real time, as the trial looked live.
 
-    Without --rrd or --connect a viewer is spawned. Data go out in batches on a
+    Without --rrd or --connect it plays into the viewer on --viewer-port, started when
+    none answers there. Data go out in batches on a
     wall-clock schedule: a block of the log is sent when it is due at --speed.
 
     --to takes an end time or a target: viewer (the default) or can (the log's CAN
@@ -192,11 +217,13 @@ def replay(
         channel=channel, bitrate=bitrate,
     )  # fmt: skip
     check_outputs([rrd], inputs=[log_path], force=force)
+    if target == "viewer":
+        _check_viewer(rrd=rrd, connect=connect, viewer_port=viewer_port)
     log = _load(log_path)
     start_ns, end_ns = replay_window(log, from_s=from_s, to_s=end_s)
     request = ReplayRequest(
-        start_ns, end_ns, speed, rrd=rrd, connect=connect, interface=interface,
-        channel=channel, bitrate=bitrate,
+        start_ns, end_ns, speed, rrd=rrd, connect=connect, viewer_port=viewer_port,
+        interface=interface, channel=channel, bitrate=bitrate,
     )  # fmt: skip
     REPLAY_TARGETS[target](log, request)
 
