@@ -14,6 +14,7 @@ tests start is killed by its process group.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import shutil
@@ -67,10 +68,8 @@ def _viewer_groups(port: int) -> set[int]:
 def _kill_viewers(port: int) -> None:
     for group in _viewer_groups(port):
         if group != os.getpgid(0):  # never our own
-            try:
+            with contextlib.suppress(ProcessLookupError):  # gone meanwhile
                 os.killpg(group, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
     _wait_for(lambda: not _viewer_groups(port), "the viewers to exit", timeout_s=60.0)
 
 
