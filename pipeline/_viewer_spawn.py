@@ -192,7 +192,10 @@ def start_viewer(port: int = DEFAULT_VIEWER_PORT, *, timeout_s: float = _START_T
                 _ANSWERED.add(port)
                 return viewer_url(port)
             if time.monotonic() > deadline:
-                os.killpg(proc.pid, signal.SIGKILL)  # its own session: the shim and viewer
+                if hasattr(os, "killpg"):  # its own session: the `rerun` shim and the viewer
+                    os.killpg(proc.pid, signal.SIGKILL)
+                else:
+                    proc.kill()
                 proc.wait()
                 why = f"it did not answer within {timeout_s:g} s"
                 raise TrialError(f"the Rerun viewer did not start: {why}.")

@@ -1,6 +1,7 @@
 """Rerun viewer sessions for analyses, live recordings and replays (issue 4).
 
-This is the only module that imports ``rerun``. It logs through an explicit
+This is the only module that imports ``rerun`` (but :mod:`pipeline._viewer_spawn`, which
+starts the viewer window and asks it whether it runs). It logs through an explicit
 ``rr.RecordingStream`` (never the global one), sends whole series column-wise (the topics
 as one arrow record batch each, ``send_record_batch``; everything else ``send_columns``),
 and ships the default blueprint declared below with every recording.
