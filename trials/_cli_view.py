@@ -149,9 +149,10 @@ def view(
     """Open logs with their analyses in the Rerun viewer.
 
     Without --rrd or --connect they go to the viewer on --viewer-port, started when
-    none answers there; the command returns once it holds them. Several logs share one recording,
-    one column each under runs/<file name>/, lined up on trial_time (seconds from each
-    log's start), so an SMC run and a PID run of the same plan compare step for step.
+    none answers there; the command returns once it holds them. Several logs share one
+    recording, one column each under runs/<file name>/, lined up on trial_time (seconds
+    from each log's start), so an SMC run and a PID run of the same plan compare step
+    for step.
     """
     from pipeline.analyse import analyse
     from pipeline.viewer import run_labels, show_runs
