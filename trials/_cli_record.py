@@ -253,7 +253,10 @@ def record_command(
         SourceKind, typer.Option("--source", help="sim: the simulator; can: a CAN bus.")
     ] = SourceKind.SIM,
     interface: Annotated[
-        str | None, typer.Option("--interface", help="python-can interface (can source).")
+        str | None,
+        typer.Option(
+            "--interface", help="python-can interface (can source; with --emulate: virtual)."
+        ),
     ] = None,
     channel: Annotated[
         str | None, typer.Option("--channel", help="CAN channel, e.g. can0.")
@@ -270,7 +273,8 @@ def record_command(
     ] = False,
     view: Annotated[bool, typer.Option("--view", help="Show a live Rerun viewer.")] = False,
     connect: Annotated[
-        str | None, typer.Option("--connect", help="Stream live to a Rerun viewer at this URL.")
+        str | None,
+        typer.Option("--connect", metavar="URL", help="Stream live to a Rerun viewer at this URL."),
     ] = None,
     speed: Annotated[
         float | None,
@@ -291,6 +295,8 @@ def record_command(
         raise PlanError("--plan with --source can is the emulated rig's plan: add --emulate")
     if emulate and plan is None:
         plan = DEMO_PLAN  # as `trial emulate` does
+    if emulate and interface is None:
+        interface = "virtual"  # the emulated rig on a private in-process bus
     if source is SourceKind.CAN:
         check_bitrate(bitrate)
     if speed is not None:

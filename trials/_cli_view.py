@@ -122,9 +122,14 @@ def view(
     ],
     rrd: Annotated[Path | None, typer.Option(help="Save the recording to this .rrd file.")] = None,
     connect: Annotated[
-        str | None, typer.Option(help="Stream to a running viewer (rerun+http://HOST:PORT/proxy).")
+        str | None,
+        typer.Option(
+            metavar="URL", help="Stream to a running viewer (rerun+http://HOST:PORT/proxy)."
+        ),
     ] = None,
-    force: Annotated[bool, typer.Option(help="Overwrite an existing --rrd file.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite an existing --rrd file.")
+    ] = False,
 ) -> None:
     """Open logs with their analyses in the Rerun viewer.
 
@@ -167,9 +172,14 @@ def replay(
     ] = None,
     rrd: Annotated[Path | None, typer.Option(help="Save the replay to this .rrd file.")] = None,
     connect: Annotated[
-        str | None, typer.Option(help="Stream to a running viewer (rerun+http://HOST:PORT/proxy).")
+        str | None,
+        typer.Option(
+            metavar="URL", help="Stream to a running viewer (rerun+http://HOST:PORT/proxy)."
+        ),
     ] = None,
-    force: Annotated[bool, typer.Option(help="Overwrite an existing --rrd file.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite an existing --rrd file.")
+    ] = False,
     interface: Annotated[
         str | None, typer.Option(help="--to can: python-can interface, e.g. socketcan.")
     ] = None,

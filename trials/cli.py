@@ -7,8 +7,13 @@ from __future__ import annotations
 
 import importlib
 import sys
+from importlib import metadata
+from typing import Annotated
 
 import typer
+from typer.core import TyperCommand
+
+from trials._cli_help import TrialCommand, TrialGroup
 
 try:  # typer 0.2x carries its own click
     from typer._click.exceptions import ClickException, NoArgsIsHelpError
@@ -22,7 +27,7 @@ app = typer.Typer(
     help="Record, analyse, view and replay field trials of a sprayer's pressure control.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    add_completion=False,
+    cls=TrialGroup,
 )
 
 #: Modules that each define ``register(app)``; order is the order in ``--help``.
@@ -37,6 +42,35 @@ _COMMAND_MODULES = (
 
 for _name in _COMMAND_MODULES:
     importlib.import_module(_name).register(app)
+for _info in app.registered_commands:  # one help style for all (trials._cli_help)
+    if _info.cls in (None, TyperCommand):  # typer's default, not a command's own class
+        _info.cls = TrialCommand
+
+
+def _version() -> str:
+    """The installed distribution's version; a tree run without installing has none."""
+    try:
+        return metadata.version("trial")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        print(f"trial {_version()}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _trial(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_show_version, is_eager=True, help="Show the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Record, analyse, view and replay field trials of a sprayer's pressure control."""
 
 
 def main() -> None:
@@ -44,7 +78,7 @@ def main() -> None:
     usage error (an unknown option, a value of the wrong type) is one line and exit 2,
     as every other bad input is, not click's usage box."""
     try:
-        code = app(standalone_mode=False)
+        code = app(prog_name="trial", standalone_mode=False)  # `python -m trials` too
     except KeyboardInterrupt:
         raise SystemExit(130) from None
     except NoArgsIsHelpError as exc:  # `trial` alone: its help, as `trial --help` gives
