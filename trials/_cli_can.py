@@ -21,8 +21,8 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
+from trials._cli_plans import resolve_plan
 from trials.errors import BusError, TrialError
-from trials.plans import load_plan
 from trials.source import CanFrame
 
 if TYPE_CHECKING:
@@ -43,7 +43,10 @@ def emulate_command(
         str | None, typer.Option("--channel", help="CAN channel, e.g. can0 (required).")
     ] = None,
     plan: Annotated[
-        str, typer.Option("--plan", "-p", help="Bundled plan name or a TOML file.")
+        str,
+        typer.Option(
+            "--plan", "-p", metavar="PLAN", help="Bundled plan name, a TOML file, or a log."
+        ),
     ] = "paper-fig2",
     set_: SetOption = None,
     duration: DurationOption = None,
@@ -65,7 +68,7 @@ def emulate_command(
         overrides.append(f"duration_s={duration!r}")
     check_speed(speed)
     check_bitrate(bitrate)
-    the_plan = load_plan(plan, overrides)
+    the_plan = resolve_plan(plan, overrides)
     from recorder.can import BusOpenError, emulate
 
     def opened() -> None:

@@ -31,6 +31,7 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
+from trials._cli_plans import describe_plan, resolve_plan
 from trials.errors import BusError, PlanError, SimulationError, TrialError
 from trials.plans import Plan, bundled_plan_names, load_plan
 
@@ -99,7 +100,7 @@ def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: i
         if seed < 0:
             raise PlanError(f"--seed: must be a non-negative integer, got {seed}")
         extra.append(f"seed={seed}")
-    return load_plan(name, extra)
+    return resolve_plan(name, extra)
 
 
 def _sim_source(plan: Plan) -> Any:
@@ -237,7 +238,12 @@ def _live_sinks(src: Any, *, view: bool, connect: str | None) -> list[Any]:
 def record_command(
     plan: Annotated[
         str | None,
-        typer.Option("--plan", "-p", help="Bundled plan name (see `trial plans`) or a TOML file."),
+        typer.Option(
+            "--plan",
+            "-p",
+            metavar="PLAN",
+            help="Bundled plan name (see `trial plans`), a TOML file, or a log (its plan again).",
+        ),
     ] = None,
     set_: SetOption = None,
     duration: DurationOption = None,
@@ -328,8 +334,25 @@ def _names() -> str:
 
 
 @handles_errors
-def plans_command() -> None:
-    """List the bundled trial plans with their descriptions."""
+def plans_command(
+    name: Annotated[
+        str | None,
+        typer.Argument(
+            metavar="PLAN", help="A plan name, TOML file or log: print its TOML and keys."
+        ),
+    ] = None,
+    set_: SetOption = None,
+) -> None:
+    """List the bundled trial plans, or print one plan: its TOML and the keys --set takes.
+
+    The output of `trial plans NAME` is itself a plan file (the keys are TOML comments):
+    `trial plans paper-fig2 --set controller.E=30 > mine.toml` starts a new plan.
+    """
+    if name is not None:
+        print(describe_plan(resolve_plan(name, set_ or [])))
+        return
+    if set_:
+        raise PlanError("--set changes a plan: give its name, e.g. trial plans paper-fig2 --set …")
     names = bundled_plan_names()
     if not names:
         raise TrialError("no bundled plans found in this installation")

@@ -54,6 +54,8 @@ __all__ = [
     "bundled_plan_names",
     "load_plan",
     "parse_plan",
+    "plan_from_text",
+    "set_keys",
 ]
 
 #: The relief (check) valve of the paper's rig opens at 7 bar: no set point may exceed it.
@@ -162,11 +164,36 @@ def load_plan(name_or_path: str, overrides: Sequence[str] = ()) -> Plan:
     Raises :class:`PlanError` naming the file (and line, for malformed TOML) or the key.
     """
     text, origin = _read_plan_text(name_or_path)
+    return plan_from_text(text, origin=origin, overrides=overrides)
+
+
+def plan_from_text(text: str, *, origin: str, overrides: Sequence[str] = ()) -> Plan:
+    """A plan from its TOML text (a file's, or the one a log carries), with overrides.
+
+    Raises :class:`PlanError` naming ``origin`` (and the line, for malformed TOML).
+    """
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise PlanError(f"{origin}: malformed TOML: {exc}") from None
     return parse_plan(apply_overrides(doc, overrides), origin=origin)
+
+
+def set_keys(plan: Plan) -> list[tuple[str, str, bool]]:
+    """Every key ``--set`` takes for ``plan``, as (dotted key, value as TOML, is a
+    default): the plan's own keys in document order, then the controller's defaults it
+    does not set."""
+    out: list[tuple[str, str, bool]] = []
+    for key, value in plan.raw.items():
+        if isinstance(value, dict):
+            out.extend((f"{key}.{k}", _toml_value(v), False) for k, v in value.items())
+        else:
+            out.append((key, _toml_value(value), False))
+    given = plan.raw.get("controller", {})
+    for key, value in plan.controller.items():
+        if key not in given:
+            out.append((f"controller.{key}", _toml_value(value), True))
+    return out
 
 
 def _parse_value(text: str) -> Any:
