@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from trials._cli_common import EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, handles_errors
+from trials.errors import TrialError
 
 __all__ = ["register"]
 
@@ -29,11 +30,29 @@ def _short(value: Any) -> str:
     return str(value)
 
 
+def _sample_logs() -> Path:
+    """The ``sample_logs/`` of the clone this package runs from. They are not package
+    data: 28 MB of MCAP that check the analysis against its goldens, which is a
+    developer's and CI's job, not something an installation needs."""
+    folder = Path(__file__).resolve().parent.parent / "sample_logs"
+    if not folder.is_dir():
+        raise TrialError(
+            "no sample logs in this installation (they ship with the source repository, not "
+            "the package): give their folder, e.g. trial regress path/to/trial/sample_logs"
+        )
+    return folder
+
+
 @handles_errors
 def regress(
-    folder: Annotated[Path, typer.Argument(help="Folder of NAME.mcap + NAME.golden.json.")] = Path(
-        "sample_logs"
-    ),
+    folder: Annotated[
+        Path | None,
+        typer.Argument(
+            help="Folder of NAME.mcap + NAME.golden.json "
+            "(default: the sample_logs/ of the clone this runs from).",
+            show_default=False,
+        ),
+    ] = None,
     update: Annotated[
         bool, typer.Option("--update", help="Rewrite the goldens on purpose; show the diff.")
     ] = False,
@@ -46,6 +65,7 @@ def regress(
     from pipeline.regress import run_regression
 
     console = Console()
+    folder = folder if folder is not None else _sample_logs()
     result = run_regression(folder, _analyse_to_dict, update=update)
     table = Table(title=f"{'updated' if update else 'regression'}: {folder}")
     for col in ("log", "metric", "golden", "now", "tolerance"):
@@ -68,7 +88,9 @@ def regress(
         )
         return
     missing = f", {len(result.missing_goldens)} without a golden" if result.missing_goldens else ""
-    console.print(f"{n_logs} logs, {moved} metrics moved beyond tolerance{missing}")
+    console.print(  # one line, however long the path: scripts read it
+        f"{folder}: {n_logs} logs, {moved} metrics moved beyond tolerance{missing}", soft_wrap=True
+    )
     if result.missing_goldens:
         for name in result.missing_goldens:
             print(f"error: {name} has no golden report (run with --update)", file=sys.stderr)
