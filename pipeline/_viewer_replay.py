@@ -103,6 +103,8 @@ class ReplayStats:
     wall_s: float
     log_s: float
     max_late_s: float
+    #: ``SIGINT`` when Ctrl-C ended it early (what was sent stays sent), else None.
+    stopped_by: str | None = None
 
 
 def play(
@@ -113,12 +115,19 @@ def play(
     start_ns: int,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    progress: Callable[[int], None] | None = None,
 ) -> ReplayStats:
-    """Hand each block to ``sink`` when its last sample is due; close the sink at the end."""
+    """Hand each block to ``sink`` when its last sample is due; close the sink at the end.
+
+    ``progress`` is called after each block with the ticks sent so far. Ctrl-C ends the
+    replay as the log's end would: the sink is closed with what it had, and the stats
+    say ``stopped_by="SIGINT"``.
+    """
     if not speed > 0:
         raise TrialError(f"replay speed must be > 0 (got {speed}).")
     wall0 = clock()
-    count, late, last_ns = 0, 0.0, start_ns
+    count, late, last_ns, ticks = 0, 0.0, start_ns, 0
+    stopped_by: str | None = None
     try:
         for block in blocks:
             times = [a["time_ns"][-1] for a in (block.state, block.plant) if a.shape[0]]
@@ -131,6 +140,11 @@ def play(
                 late = max(late, now - due)
             sink.on_block(block)
             count += 1
+            ticks += block.state.shape[0]
+            if progress is not None:
+                progress(ticks)
+    except KeyboardInterrupt:
+        stopped_by = "SIGINT"
     finally:
         sink.close()
-    return ReplayStats(count, clock() - wall0, (last_ns - start_ns) * 1e-9, late)
+    return ReplayStats(count, clock() - wall0, (last_ns - start_ns) * 1e-9, late, stopped_by)

@@ -14,6 +14,7 @@ import typer
 from rich.console import Console
 
 from trials._cli_common import EXIT_CHECKS_FAILED, ForceOption, check_outputs, handles_errors
+from trials._cli_feedback import interruptible, sent_to_viewers, status, wrote
 from trials.errors import TrialError
 
 __all__ = ["register"]
@@ -30,6 +31,7 @@ def _write_json(doc: Any, target: str) -> None:
         Path(target).write_text(text, encoding="utf-8")
     except OSError as exc:
         raise TrialError(f"{target}: cannot write the JSON report ({exc.strerror})") from None
+    wrote(target)
 
 
 def _console(json_target: str | None) -> Console:
@@ -38,6 +40,7 @@ def _console(json_target: str | None) -> Console:
 
 
 @handles_errors
+@interruptible
 def analyse(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap).")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
@@ -63,13 +66,18 @@ def analyse(
     check_outputs([json_out, rrd], inputs=[log], force=force)
     if rrd is not None or view or connect is not None:
         _check_viewer(rrd=rrd, spawn=view, connect=connect)
-    loaded, report = analyse_file(log)
+    with status(f"analysing {log}"):
+        loaded, report = analyse_file(log)
     doc = report.to_dict()
     _console(json_out).print(render_report(doc))
     if json_out is not None:
         _write_json(doc, json_out)
     if rrd is not None or view or connect is not None:
-        _show(loaded, doc, rrd=rrd, spawn=view, connect=connect)
+        with status("sending to Rerun"):
+            _show(loaded, doc, rrd=rrd, spawn=view, connect=connect)
+        if rrd is not None:
+            wrote(rrd, err=json_out == "-")
+        sent_to_viewers(spawn=view, connect=connect, err=json_out == "-")
     if strict and report.failed:
         raise typer.Exit(EXIT_CHECKS_FAILED)
 
@@ -93,6 +101,7 @@ def _show(log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | N
 
 
 @handles_errors
+@interruptible
 def compare(
     logs: Annotated[list[Path], typer.Argument(help="Two or more trial logs (.mcap).")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
@@ -105,7 +114,11 @@ def compare(
     if len(logs) < 2:
         raise TrialError("compare needs at least two logs")
     check_outputs([json_out], inputs=logs, force=force)
-    docs = [analyse_file(p)[1].to_dict() for p in logs]
+    with status("analysing") as say:
+        docs = []
+        for n, path in enumerate(logs, 1):
+            say(f"analysing {path} ({n}/{len(logs)})")
+            docs.append(analyse_file(path)[1].to_dict())
     names = _labels(logs)
     _console(json_out).print(render_compare(docs, names))
     for name, doc in zip(names, docs, strict=True):  # what the table cannot show
@@ -125,6 +138,7 @@ def _labels(logs: list[Path]) -> list[str]:
 
 
 @handles_errors
+@interruptible
 def info(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap); may be unfinished.")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,

@@ -21,12 +21,13 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
+from trials._cli_feedback import ProgressBar, interruptible
 from trials._cli_plans import resolve_plan
 from trials.errors import BusError, TrialError
 from trials.source import CanFrame
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from collections.abc import Callable, Iterator
 
     from pipeline.log import Series, TrialLog
     from trials._cli_view import ReplayRequest
@@ -35,6 +36,7 @@ __all__ = ["frames_from_series", "register", "replay_log_to_can"]
 
 
 @handles_errors
+@interruptible
 def emulate_command(
     interface: Annotated[
         str | None, typer.Option("--interface", help="python-can interface (required).")
@@ -78,15 +80,17 @@ def emulate_command(
         )
 
     try:
-        summary = emulate(
-            the_plan,
-            interface=interface,
-            channel=channel,
-            bitrate=bitrate,
-            speed=speed,
-            dbc=str(dbc) if dbc is not None else None,
-            on_open=opened,
-        )
+        with ProgressBar(f"emulating {the_plan.name}") as progress:
+            summary = emulate(
+                the_plan,
+                interface=interface,
+                channel=channel,
+                bitrate=bitrate,
+                speed=speed,
+                dbc=str(dbc) if dbc is not None else None,
+                on_open=opened,
+                progress=progress,
+            )
     except BusOpenError:
         raise  # bad input: one line, exit 2
     except BusError as exc:  # the bus failed while emulating
@@ -143,22 +147,34 @@ def replay_log_to_can(
     speed: float = 1.0,
     start_ns: int | None = None,
     end_ns: int | None = None,
+    progress: Callable[[int, int | None], None] | None = None,
 ) -> Any:
     """Put the log's ``/can/frames`` back on a bus with their original timing.
 
-    Returns :class:`recorder.can.ReplaySummary`. Raises ``LogFormatError`` when the log
-    has no frames (a simulator log), :class:`BusError` when the bus fails.
+    ``progress`` is called with (frames sent, frames in the window). Returns
+    :class:`recorder.can.ReplaySummary`. Raises ``LogFormatError`` when the log has no
+    frames (a simulator log), :class:`BusError` when the bus fails.
     """
+    import numpy as np
+
     from pipeline.loader import load_topic
     from recorder.can import replay_frames
 
     series = load_topic(log_path, "/can/frames")
+    t = series.time_ns
+    sent = ~np.asarray(series.columns["is_error_frame"], dtype=bool)  # errors are skipped
+    if start_ns is not None:
+        sent &= t >= start_ns
+    if end_ns is not None:
+        sent &= t < end_ns
+    total = int(sent.sum())
     return replay_frames(
         frames_from_series(series, start_ns=start_ns, end_ns=end_ns),
         interface=interface,
         channel=channel,
         bitrate=bitrate,
         speed=speed,
+        progress=(lambda sent: progress(sent, total)) if progress is not None else None,
     )
 
 
@@ -174,15 +190,17 @@ def _replay_to_can(log: TrialLog, request: ReplayRequest) -> None:
     whole_start = len(times) and request.start_ns <= int(times[0])
     whole_end = len(times) and request.end_ns > int(times[-1])
     try:
-        summary = replay_log_to_can(
-            log.path,
-            interface=interface,
-            channel=channel,
-            bitrate=bitrate,
-            speed=request.speed,
-            start_ns=None if whole_start else request.start_ns,
-            end_ns=None if whole_end else request.end_ns,
-        )
+        with ProgressBar(f"replaying {Path(log.path).name}", unit="frames") as progress:
+            summary = replay_log_to_can(
+                log.path,
+                interface=interface,
+                channel=channel,
+                bitrate=bitrate,
+                speed=request.speed,
+                start_ns=None if whole_start else request.start_ns,
+                end_ns=None if whole_end else request.end_ns,
+                progress=progress,
+            )
     except BusError as exc:
         if type(exc).__name__ == "BusOpenError":
             raise

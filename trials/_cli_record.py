@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import enum
-import functools
 import json
 import sys
-import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import Annotated, Any
 
 import typer
 
@@ -31,6 +29,7 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
+from trials._cli_feedback import ProgressBar, interruptible, note_written, sent_to_viewers, wrote
 from trials._cli_plans import describe_plan, resolve_plan
 from trials.errors import BusError, PlanError, SimulationError, TrialError
 from trials.plans import Plan, bundled_plan_names, load_plan
@@ -38,29 +37,6 @@ from trials.plans import Plan, bundled_plan_names, load_plan
 __all__ = ["DemoAnalysis", "analyse_demo", "register"]
 
 DEMO_PLAN = "paper-fig2"
-
-
-P = ParamSpec("P")
-R = TypeVar("R")
-#: Exit code of a command stopped by Ctrl-C outside a recording (128 + SIGINT).
-EXIT_INTERRUPTED = 130
-
-
-def _interruptible(func: Callable[P, R]) -> Callable[P, R]:
-    """Ctrl-C outside :func:`recorder.record.record` (start-up, analysis): one line.
-
-    Inside a recording SIGINT is the normal way to stop, and the recorder handles it.
-    """
-
-    @functools.wraps(func)
-    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        try:
-            return func(*args, **kwargs)
-        except KeyboardInterrupt:
-            print("interrupted", file=sys.stderr)
-            raise typer.Exit(EXIT_INTERRUPTED) from None
-
-    return wrapper
 
 
 class SourceKind(enum.StrEnum):
@@ -109,45 +85,6 @@ def _sim_source(plan: Plan) -> Any:
     return sim.SimSource(plan)
 
 
-class _ProgressBar:
-    """A rich progress bar on stderr, redrawn at most 10 times a second."""
-
-    def __init__(self, label: str) -> None:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        self._progress = Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("ticks"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            transient=True,
-        )
-        self._task = self._progress.add_task(label, total=None)
-        self._last = 0.0
-
-    def __enter__(self) -> Callable[[int, int | None], None]:
-        self._progress.start()
-        return self.update
-
-    def __exit__(self, *_exc: object) -> None:
-        self._progress.stop()
-
-    def update(self, ticks: int, expected: int | None) -> None:
-        now = time.monotonic()
-        if now - self._last >= 0.1 or (expected is not None and ticks >= expected):
-            self._last = now
-            self._progress.update(self._task, completed=ticks, total=expected)
-
-
 def _record_to(
     source: Any,
     output: Path,
@@ -165,7 +102,7 @@ def _record_to(
     label = f"recording {output.name}"
     try:
         if show_progress:
-            with _ProgressBar(label) as progress:
+            with ProgressBar(label) as progress:
                 summary = record(source, output, progress=progress, **kwargs)
         else:
             summary = record(source, output, **kwargs)
@@ -181,6 +118,7 @@ def _record_to(
             file=sys.stderr,
         )
         raise typer.Exit(EXIT_FAULT) from None
+    note_written(output)  # its summary line names it
     for problem in summary.sink_errors:
         print(f"warning: live view dropped ({problem}); the recording went on", file=sys.stderr)
     return summary
@@ -234,7 +172,7 @@ def _live_sinks(src: Any, *, view: bool, connect: str | None) -> list[Any]:
 
 
 @handles_errors
-@_interruptible
+@interruptible
 def record_command(
     plan: Annotated[
         str | None,
@@ -327,6 +265,8 @@ def record_command(
         src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty()
     )
     print(summary.line())
+    if sinks and not summary.sink_errors:
+        sent_to_viewers(spawn=view, connect=connect)
 
 
 def _names() -> str:
@@ -334,6 +274,7 @@ def _names() -> str:
 
 
 @handles_errors
+@interruptible
 def plans_command(
     name: Annotated[
         str | None,
@@ -396,7 +337,7 @@ def analyse_demo(log_path: Path, out_dir: Path) -> DemoAnalysis:
 
 
 @handles_errors
-@_interruptible
+@interruptible
 def demo_command(
     output_dir: Annotated[
         Path, typer.Option("--output-dir", "-o", help="Where the demo's files go.")
@@ -414,7 +355,7 @@ def demo_command(
     print(summary.line())
     analysis = analyse_demo(log_path, output_dir)
     for path in analysis.files:
-        print(f"wrote {path}")
+        wrote(path)
     print(f"{analysis.line()} (trial analyse {log_path} shows the table)")
 
 

@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from trials._cli_common import EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, handles_errors
+from trials._cli_feedback import interruptible, status
 from trials.errors import TrialError
 
 __all__ = ["register"]
@@ -44,6 +45,7 @@ def _sample_logs() -> Path:
 
 
 @handles_errors
+@interruptible
 def regress(
     folder: Annotated[
         Path | None,
@@ -66,7 +68,13 @@ def regress(
 
     console = Console()
     folder = folder if folder is not None else _sample_logs()
-    result = run_regression(folder, _analyse_to_dict, update=update)
+    with status(f"analysing {folder}") as say:
+
+        def analyse_one(path: Path) -> dict[str, Any]:
+            say(f"analysing {path.name}")
+            return _analyse_to_dict(path)
+
+        result = run_regression(folder, analyse_one, update=update)
     table = Table(title=f"{'updated' if update else 'regression'}: {folder}")
     for col in ("log", "metric", "golden", "now", "tolerance"):
         table.add_column(col)

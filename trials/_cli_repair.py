@@ -19,6 +19,7 @@ from typing import Annotated, Any, Final
 import typer
 
 from trials._cli_common import ForceOption, check_outputs, handles_errors
+from trials._cli_feedback import interruptible
 from trials.contract import (
     PLAN_ATTACHMENT_MEDIA_TYPE,
     TOPIC_CAN_FRAMES,
@@ -89,6 +90,7 @@ def _ending(ended: dict[str, str] | None, source: Path, ticks: int, writer: Any)
 
 
 @handles_errors
+@interruptible
 def repair(
     log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The unfinished log (.mcap).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="The repaired log to write.")],

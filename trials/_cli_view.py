@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from trials._cli_common import check_bitrate, check_outputs, check_speed, handles_errors
+from trials._cli_feedback import ProgressBar, interruptible, sent_to_viewers, status, wrote
 from trials.errors import TrialError
 
 if TYPE_CHECKING:
@@ -43,24 +44,33 @@ def _replay_to_viewer(log: TrialLog, request: ReplayRequest) -> None:
     from pipeline._viewer_replay import log_blocks, play
     from pipeline.viewer import LiveSink
 
+    spawn = request.rrd is None and request.connect is None
     sink = LiveSink(
         metadata=log.metadata,
-        spawn=request.rrd is None and request.connect is None,
+        spawn=spawn,
         connect=request.connect,
         rrd=request.rrd,
         origin_ns=log.start_ns,
         name=f"replay of {Path(log.path).name}",
     )
-    stats = play(
-        log_blocks(log, start_ns=request.start_ns, end_ns=request.end_ns),
-        sink,
-        speed=request.speed,
-        start_ns=request.start_ns,
-    )
+    times = log.state.time_ns
+    total = int(((times >= request.start_ns) & (times < request.end_ns)).sum())
+    with ProgressBar(f"replaying {Path(log.path).name}") as update:
+        stats = play(
+            log_blocks(log, start_ns=request.start_ns, end_ns=request.end_ns),
+            sink,
+            speed=request.speed,
+            start_ns=request.start_ns,
+            progress=lambda ticks: update(ticks, total),
+        )
+    how = f", stopped by {stats.stopped_by}" if stats.stopped_by else ""
     typer.echo(
         f"replayed {stats.log_s:.3f} s of log in {stats.wall_s:.3f} s "
-        f"(×{request.speed:g}, at most {stats.max_late_s * 1e3:.0f} ms late)"
+        f"(×{request.speed:g}, at most {stats.max_late_s * 1e3:.0f} ms late{how})"
     )
+    if request.rrd is not None:
+        wrote(request.rrd)
+    sent_to_viewers(spawn=spawn, connect=request.connect)
 
 
 #: Replay targets by name: ``trial replay LOG --to NAME``.
@@ -116,6 +126,7 @@ def _load(path: Path) -> TrialLog:
 
 
 @handles_errors
+@interruptible
 def view(
     logs: Annotated[
         list[Path], typer.Argument(help="Trial logs (.mcap); several go side by side.")
@@ -142,21 +153,23 @@ def view(
 
     check_outputs([rrd], inputs=logs, force=force)
     runs = []
-    for path in logs:
-        log = _load(path)
-        runs.append((log, analyse(log).to_dict()))
-    show_runs(
-        runs,
-        labels=run_labels([str(p) for p in logs]),
-        rrd=rrd,
-        spawn=rrd is None and connect is None,
-        connect=connect,
-    )
+    spawn = rrd is None and connect is None
+    with status("analysing") as say:
+        for n, path in enumerate(logs, 1):
+            say(f"analysing {path} ({n}/{len(logs)})")
+            log = _load(path)
+            runs.append((log, analyse(log).to_dict()))
+        say("sending to Rerun")
+        show_runs(
+            runs, labels=run_labels([str(p) for p in logs]), rrd=rrd, spawn=spawn, connect=connect
+        )
     if rrd is not None:
-        typer.echo(f"wrote {rrd}")
+        wrote(rrd)
+    sent_to_viewers(spawn=spawn, connect=connect)
 
 
 @handles_errors
+@interruptible
 def replay(
     log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The trial log (.mcap).")],
     speed: Annotated[float, typer.Option(help="Replay speed: 2.0 plays twice as fast.")] = 1.0,

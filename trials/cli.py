@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 from typer.core import TyperCommand
 
+from trials._cli_feedback import EXIT_INTERRUPTED, interrupted_line
 from trials._cli_help import TrialCommand, TrialGroup
 
 try:  # typer 0.2x carries its own click
@@ -79,8 +80,9 @@ def main() -> None:
     as every other bad input is, not click's usage box."""
     try:
         code = app(prog_name="trial", standalone_mode=False)  # `python -m trials` too
-    except KeyboardInterrupt:
-        raise SystemExit(130) from None
+    except KeyboardInterrupt:  # before a command took over (see trials._cli_feedback)
+        print(interrupted_line(), file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED) from None
     except NoArgsIsHelpError as exc:  # `trial` alone: its help, as `trial --help` gives
         exc.show()
         raise SystemExit(0) from None
@@ -91,5 +93,6 @@ def main() -> None:
         print(f"error: {exc.format_message()}{hint or ' (trial --help)'}", file=sys.stderr)
         raise SystemExit(exc.exit_code) from None
     except typer.Abort:
-        raise SystemExit(130) from None
+        print(interrupted_line(), file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED) from None
     raise SystemExit(code if isinstance(code, int) else 0)

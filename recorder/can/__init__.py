@@ -172,11 +172,13 @@ def emulate(
     dbc: str | None = None,
     bus_options: Mapping[str, Any] | None = None,
     on_open: Callable[[], None] | None = None,
+    progress: Callable[[int, int | None], None] | None = None,
 ) -> EmulateSummary:
     """Play ``plan`` (the bundled simulator) onto a bus in real time, as the rig would.
 
     Blocks until the trial ends; Ctrl-C ends it early with a ``stop`` event on the bus.
-    ``on_open`` is called once the DBC, the simulator and the bus are ready.
+    ``on_open`` is called once the DBC, the simulator and the bus are ready;
+    ``progress`` after each block with (ticks sent, ticks the plan has).
     Raises :class:`BusError` if the bus cannot be opened or refuses frames.
     """
     codec = RigCodec(dbc)
@@ -185,6 +187,6 @@ def emulate(
     try:
         if on_open is not None:
             on_open()
-        return run_emulation(source, bus, codec=codec, speed=speed)
+        return run_emulation(source, bus, codec=codec, speed=speed, progress=progress)
     finally:
         bus.shutdown()

@@ -15,7 +15,7 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import FrameType
 from typing import Any, Final, Protocol
@@ -218,9 +218,11 @@ def run_emulation(
     speed: float = 1.0,
     stop: StopFlag | None = None,
     sample_rate_hz: float = 1000.0,
+    progress: Callable[[int, int | None], None] | None = None,
 ) -> EmulateSummary:
     """Play ``source`` onto ``bus`` until it ends, ``stop`` is set, or (in the main
     thread) SIGINT or SIGTERM comes; an early end still puts a ``stop`` event on the bus.
+    ``progress`` is called after each block with (ticks sent, ticks expected or None).
 
     Raises :class:`BusError` if the bus refuses frames.
     """
@@ -239,6 +241,8 @@ def run_emulation(
                 if not tx.send_block(block, encoder.frames(block)):
                     stopped = True
                     break
+                if progress is not None:
+                    progress(tx.ticks, getattr(source, "expected_ticks", None))
         except KeyboardInterrupt:  # SIGINT outside the main thread's handler (a caller's)
             stopped = True
             request.signal_name = request.signal_name or "SIGINT"

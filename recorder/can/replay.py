@@ -18,7 +18,7 @@ import contextlib
 import ctypes
 import sys
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any, Final
 
@@ -81,9 +81,11 @@ def replay_onto(
     speed: float = 1.0,
     spin_s: float = 0.0003,
     stop: StopFlag | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> ReplaySummary:
     """Send ``frames`` (in the order given) onto an open ``bus`` at their recorded times,
-    until the last one, ``stop`` is set, or (in the main thread) SIGINT or SIGTERM comes."""
+    until the last one, ``stop`` is set, or (in the main thread) SIGINT or SIGTERM comes.
+    ``progress`` is called after each frame sent with the count so far."""
     if not speed > 0:
         raise BusError(f"speed must be > 0, got {speed!r}")
     sent = skipped = late = 0
@@ -110,6 +112,8 @@ def replay_onto(
             late += now - due > LATE_S
             send_frame(bus, frame)
             sent += 1
+            if progress is not None:
+                progress(sent)
     return ReplaySummary(
         frames_sent=sent,
         error_frames_skipped=skipped,
@@ -129,6 +133,7 @@ def replay_frames(
     speed: float = 1.0,
     bus_options: Mapping[str, Any] | None = None,
     stop: StopFlag | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> ReplaySummary:
     """Open the bus, put ``frames`` on it with their original timing, close it.
 
@@ -138,6 +143,6 @@ def replay_frames(
     """
     bus = open_bus(interface=interface, channel=channel, bitrate=bitrate, **dict(bus_options or {}))
     try:
-        return replay_onto(bus, frames, speed=speed, stop=stop)
+        return replay_onto(bus, frames, speed=speed, stop=stop, progress=progress)
     finally:
         bus.shutdown()
