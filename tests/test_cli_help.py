@@ -95,20 +95,30 @@ def test_version_from_the_console_script() -> None:
     assert proc.stdout == f"trial {metadata.version('trial')}\n"
 
 
-def test_shell_completion_completes_command_names() -> None:
-    """bash asks the program itself (click's protocol): the env var names the shell and
-    COMP_WORDS / COMP_CWORD the line being completed."""
+def _complete(line: str) -> set[str]:
+    """What bash completion offers for the last word of ``line``: bash asks the program
+    itself (click's protocol), the env var naming the shell, COMP_WORDS / COMP_CWORD the
+    line being completed."""
+    words = line.split(" ")
     env = {
         **os.environ,
         "_TRIAL_COMPLETE": "complete_bash",
-        "COMP_WORDS": "trial re",
-        "COMP_CWORD": "1",
+        "COMP_WORDS": line,
+        "COMP_CWORD": str(len(words) - 1),
     }
     proc = subprocess.run(
         [sys.executable, "-m", "trials"], env=env, capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 0, proc.stderr
-    assert set(proc.stdout.split()) == {"record", "replay", "regress", "repair"}
+    return set(proc.stdout.split())
+
+
+def test_shell_completion_completes_commands_options_and_plans() -> None:
+    assert _complete("trial re") == {"record", "replay", "regress", "repair"}
+    assert _complete("trial record --sou") == {"--source"}
+    assert _complete("trial record --source ") == {"sim", "can"}
+    assert _complete("trial record --plan paper-fig") == {"paper-fig2", "paper-fig3", "paper-fig4"}
+    assert _complete("trial plans theo") == {"theorem2", "theorem2-above"}
 
 
 def test_completion_options_are_offered() -> None:

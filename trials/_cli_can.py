@@ -22,7 +22,7 @@ from trials._cli_common import (
     handles_errors,
 )
 from trials._cli_feedback import ProgressBar, interruptible
-from trials._cli_plans import resolve_plan
+from trials._cli_plans import complete_plan, resolve_plan
 from trials.errors import BusError, TrialError
 from trials.source import CanFrame
 
@@ -47,7 +47,11 @@ def emulate_command(
     plan: Annotated[
         str,
         typer.Option(
-            "--plan", "-p", metavar="PLAN", help="Bundled plan name, a TOML file, or a log."
+            "--plan",
+            "-p",
+            metavar="PLAN",
+            autocompletion=complete_plan,
+            help="Bundled plan name, a TOML file, or a log.",
         ),
     ] = "paper-fig2",
     set_: SetOption = None,

@@ -12,9 +12,9 @@ from typing import Final
 
 from trials.contract import PLAN_ATTACHMENT_MEDIA_TYPE
 from trials.errors import PlanError
-from trials.plans import Plan, load_plan, plan_from_text, set_keys
+from trials.plans import Plan, bundled_plan_names, load_plan, plan_from_text, set_keys
 
-__all__ = ["describe_plan", "resolve_plan"]
+__all__ = ["complete_plan", "describe_plan", "resolve_plan"]
 
 #: The first bytes of every MCAP file (the spec's magic).
 _MCAP_MAGIC: Final = b"\x89MCAP"
@@ -65,3 +65,8 @@ def describe_plan(plan: Plan) -> str:
     for key, value, default in set_keys(plan):
         lines.append(f"#   {key}={value}" + ("  (default)" if default else ""))
     return "\n".join(lines)
+
+
+def complete_plan(incomplete: str) -> list[str]:
+    """Shell completion of ``--plan``: the bundled names (the shell completes files)."""
+    return [name for name in bundled_plan_names() if name.startswith(incomplete)]

@@ -30,7 +30,7 @@ from trials._cli_common import (
     handles_errors,
 )
 from trials._cli_feedback import ProgressBar, interruptible, note_written, sent_to_viewers, wrote
-from trials._cli_plans import describe_plan, resolve_plan
+from trials._cli_plans import complete_plan, describe_plan, resolve_plan
 from trials.errors import BusError, PlanError, SimulationError, TrialError
 from trials.plans import Plan, bundled_plan_names, load_plan
 
@@ -180,6 +180,7 @@ def record_command(
             "--plan",
             "-p",
             metavar="PLAN",
+            autocompletion=complete_plan,
             help="Bundled plan name (see `trial plans`), a TOML file, or a log (its plan again).",
         ),
     ] = None,
@@ -279,14 +280,16 @@ def plans_command(
     name: Annotated[
         str | None,
         typer.Argument(
-            metavar="PLAN", help="A plan name, TOML file or log: print its TOML and keys."
+            metavar="PLAN",
+            autocompletion=complete_plan,
+            help="A plan name, TOML file or log: print its TOML and keys.",
         ),
     ] = None,
     set_: SetOption = None,
 ) -> None:
     """List the bundled trial plans, or print one plan: its TOML and the keys --set takes.
 
-    The output of `trial plans NAME` is itself a plan file (the keys are TOML comments):
+    The output of `trial plans PLAN` is itself a plan file (the keys are TOML comments):
     `trial plans paper-fig2 --set controller.E=30 > mine.toml` starts a new plan.
     """
     if name is not None:
