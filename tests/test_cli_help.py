@@ -124,3 +124,12 @@ def test_shell_completion_completes_commands_options_and_plans() -> None:
 def test_completion_options_are_offered() -> None:
     text = _help()
     assert "--install-completion" in text and "--show-completion" in text
+
+
+def test_a_usage_error_points_at_the_command_s_help() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "trials", "analyse", "--json"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr == "error: Option '--json' requires an argument. (trial analyse --help)\n"

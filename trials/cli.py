@@ -74,6 +74,10 @@ def _trial(
     """Record, analyse, view and replay field trials of a sprayer's pressure control."""
 
 
+def _command_names() -> set[str]:
+    return {info.name for info in app.registered_commands if info.name}
+
+
 def main() -> None:
     """Console-script entry point. Ctrl-C before a command has taken over exits 130; a
     usage error (an unknown option, a value of the wrong type) is one line and exit 2,
@@ -89,6 +93,8 @@ def main() -> None:
     except ClickException as exc:
         ctx = getattr(exc, "ctx", None)
         command = getattr(ctx, "info_name", None)
+        if command in (None, "trial"):  # some parser errors carry the group's context
+            command = next((a for a in sys.argv[1:] if a in _command_names()), command)
         hint = f" (trial {command} --help)" if command and command != "trial" else ""
         print(f"error: {exc.format_message()}{hint or ' (trial --help)'}", file=sys.stderr)
         raise SystemExit(exc.exit_code) from None
