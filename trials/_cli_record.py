@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import enum
-import functools
 import json
 import sys
-import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import Annotated, Any
 
 import typer
 
@@ -33,35 +31,14 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
+from trials._cli_feedback import ProgressBar, interruptible, note_written, sent_to_viewers, wrote
+from trials._cli_plans import complete_plan, describe_plan, resolve_plan
 from trials.errors import BusError, PlanError, SimulationError, TrialError
 from trials.plans import Plan, bundled_plan_names, load_plan
 
 __all__ = ["DemoAnalysis", "analyse_demo", "register"]
 
 DEMO_PLAN = "paper-fig2"
-
-
-P = ParamSpec("P")
-R = TypeVar("R")
-#: Exit code of a command stopped by Ctrl-C outside a recording (128 + SIGINT).
-EXIT_INTERRUPTED = 130
-
-
-def _interruptible(func: Callable[P, R]) -> Callable[P, R]:
-    """Ctrl-C outside :func:`recorder.record.record` (start-up, analysis): one line.
-
-    Inside a recording SIGINT is the normal way to stop, and the recorder handles it.
-    """
-
-    @functools.wraps(func)
-    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        try:
-            return func(*args, **kwargs)
-        except KeyboardInterrupt:
-            print("interrupted", file=sys.stderr)
-            raise typer.Exit(EXIT_INTERRUPTED) from None
-
-    return wrapper
 
 
 class SourceKind(enum.StrEnum):
@@ -101,52 +78,13 @@ def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: i
         if seed < 0:
             raise PlanError(f"--seed: must be a non-negative integer, got {seed}")
         extra.append(f"seed={seed}")
-    return load_plan(name, extra)
+    return resolve_plan(name, extra)
 
 
 def _sim_source(plan: Plan) -> Any:
     import recorder.sim as sim  # lazily: numba loads only when a trial runs
 
     return sim.SimSource(plan)
-
-
-class _ProgressBar:
-    """A rich progress bar on stderr, redrawn at most 10 times a second."""
-
-    def __init__(self, label: str) -> None:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        self._progress = Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("ticks"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            transient=True,
-        )
-        self._task = self._progress.add_task(label, total=None)
-        self._last = 0.0
-
-    def __enter__(self) -> Callable[[int, int | None], None]:
-        self._progress.start()
-        return self.update
-
-    def __exit__(self, *_exc: object) -> None:
-        self._progress.stop()
-
-    def update(self, ticks: int, expected: int | None) -> None:
-        now = time.monotonic()
-        if now - self._last >= 0.1 or (expected is not None and ticks >= expected):
-            self._last = now
-            self._progress.update(self._task, completed=ticks, total=expected)
 
 
 def _record_to(
@@ -166,7 +104,7 @@ def _record_to(
     label = f"recording {output.name}"
     try:
         if show_progress:
-            with _ProgressBar(label) as progress:
+            with ProgressBar(label) as progress:
                 summary = record(source, output, progress=progress, **kwargs)
         else:
             summary = record(source, output, **kwargs)
@@ -182,6 +120,7 @@ def _record_to(
             file=sys.stderr,
         )
         raise typer.Exit(EXIT_FAULT) from None
+    note_written(output)  # its summary line names it
     for problem in summary.sink_errors:
         print(f"warning: live view dropped ({problem}); the recording went on", file=sys.stderr)
     return summary
@@ -239,11 +178,17 @@ def _live_sinks(src: Any, *, view: bool, connect: str | None, viewer_port: int) 
 
 
 @handles_errors
-@_interruptible
+@interruptible
 def record_command(
     plan: Annotated[
         str | None,
-        typer.Option("--plan", "-p", help="Bundled plan name (see `trial plans`) or a TOML file."),
+        typer.Option(
+            "--plan",
+            "-p",
+            metavar="PLAN",
+            autocompletion=complete_plan,
+            help="Bundled plan name (see `trial plans`), a TOML file, or a log (its plan again).",
+        ),
     ] = None,
     set_: SetOption = None,
     duration: DurationOption = None,
@@ -259,7 +204,10 @@ def record_command(
         SourceKind, typer.Option("--source", help="sim: the simulator; can: a CAN bus.")
     ] = SourceKind.SIM,
     interface: Annotated[
-        str | None, typer.Option("--interface", help="python-can interface (can source).")
+        str | None,
+        typer.Option(
+            "--interface", help="python-can interface (can source; with --emulate: virtual)."
+        ),
     ] = None,
     channel: Annotated[
         str | None, typer.Option("--channel", help="CAN channel, e.g. can0.")
@@ -276,7 +224,8 @@ def record_command(
     ] = False,
     view: Annotated[bool, typer.Option("--view", help="Show a live Rerun viewer.")] = False,
     connect: Annotated[
-        str | None, typer.Option("--connect", help="Stream live to a Rerun viewer at this URL.")
+        str | None,
+        typer.Option("--connect", metavar="URL", help="Stream live to a Rerun viewer at this URL."),
     ] = None,
     viewer_port: ViewerPortOption = VIEWER_PORT,
     speed: Annotated[
@@ -298,6 +247,8 @@ def record_command(
         raise PlanError("--plan with --source can is the emulated rig's plan: add --emulate")
     if emulate and plan is None:
         plan = DEMO_PLAN  # as `trial emulate` does
+    if emulate and interface is None:
+        interface = "virtual"  # the emulated rig on a private in-process bus
     if source is SourceKind.CAN:
         check_bitrate(bitrate)
     if speed is not None:
@@ -322,6 +273,8 @@ def record_command(
         src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty()
     )
     print(summary.line())
+    if sinks and not summary.sink_errors:
+        sent_to_viewers(spawn=view, connect=connect)
 
 
 def _names() -> str:
@@ -329,8 +282,28 @@ def _names() -> str:
 
 
 @handles_errors
-def plans_command() -> None:
-    """List the bundled trial plans with their descriptions."""
+@interruptible
+def plans_command(
+    name: Annotated[
+        str | None,
+        typer.Argument(
+            metavar="PLAN",
+            autocompletion=complete_plan,
+            help="A plan name, TOML file or log: print its TOML and keys.",
+        ),
+    ] = None,
+    set_: SetOption = None,
+) -> None:
+    """List the bundled trial plans, or print one plan: its TOML and the keys --set takes.
+
+    The output of `trial plans PLAN` is itself a plan file (the keys are TOML comments):
+    `trial plans paper-fig2 --set controller.E=30 > mine.toml` starts a new plan.
+    """
+    if name is not None:
+        print(describe_plan(resolve_plan(name, set_ or [])))
+        return
+    if set_:
+        raise PlanError("--set changes a plan: give its name, e.g. trial plans paper-fig2 --set …")
     names = bundled_plan_names()
     if not names:
         raise TrialError("no bundled plans found in this installation")
@@ -374,7 +347,7 @@ def analyse_demo(log_path: Path, out_dir: Path) -> DemoAnalysis:
 
 
 @handles_errors
-@_interruptible
+@interruptible
 def demo_command(
     output_dir: Annotated[
         Path, typer.Option("--output-dir", "-o", help="Where the demo's files go.")
@@ -392,7 +365,7 @@ def demo_command(
     print(summary.line())
     analysis = analyse_demo(log_path, output_dir)
     for path in analysis.files:
-        print(f"wrote {path}")
+        wrote(path)
     print(f"{analysis.line()} (trial analyse {log_path} shows the table)")
 
 
