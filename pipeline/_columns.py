@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import _mcapscan as mc
+from pipeline._printable import plain
 from pipeline._ros2msg import PRIMITIVES, MessageDef, compile_decoder, fixed_dtype, parse_schema
 from trials.errors import LogFormatError
 
@@ -103,13 +104,14 @@ class Channel:
     """Decodes the messages of one channel into :class:`Columns`."""
 
     def __init__(self, s: mc.Scan, ch: mc.ChannelRecord, *, fast: bool, capacity: int) -> None:
-        where = f"{s.path}: topic {ch.topic}"
+        where = f"{s.path}: topic {plain(ch.topic)}"
         schema = s.schemas.get(ch.schema_id)
         if schema is None:
             raise LogFormatError(f"{where} has no schema (schema id {ch.schema_id})")
         if schema.encoding != "ros2msg" or ch.message_encoding != "cdr":
             raise LogFormatError(
-                f"{where} is {schema.encoding or 'schemaless'}/{ch.message_encoding}; "
+                f"{where} is {plain(schema.encoding or 'schemaless')}/"
+                f"{plain(ch.message_encoding)}; "
                 "this reader reads ros2msg/cdr"
             )
         text = schema.data.decode("utf-8", errors="replace")
@@ -190,7 +192,7 @@ class Channel:
             try:
                 d = self.decoder(buf, off + _MSG_HEAD, off + 9 + length)
             except LogFormatError as exc:
-                raise mc.DamagedChunk(f"{self.topic} message at {t} ns: {exc}") from None
+                raise mc.DamagedChunk(f"{plain(self.topic)} message at {t} ns: {exc}") from None
             times.append(t)
             if self.has_stamp and d["stamp.sec"] * 1_000_000_000 + d["stamp.nanosec"] != t:
                 self.stamp_mismatches += 1

@@ -10,6 +10,7 @@ Format: https://mcap.dev/spec (records are ``opcode u8, length u64, body``).
 
 from __future__ import annotations
 
+import contextlib
 import mmap
 import struct
 import threading
@@ -17,12 +18,20 @@ import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 import numpy as np
-from mcap.opcode import Opcode
-from mcap.writer import MCAP0_MAGIC
 
+from pipeline import _mcaprecords as r
+from pipeline._mcaprecords import (
+    MAGIC,
+    ChannelRecord,
+    SchemaRecord,
+    parse_channel_record,
+    parse_schema_record,
+)
+from pipeline._mcapsummary import ChunkIndex, Summary, read_summary
+from pipeline._printable import printable
 from trials.errors import LogFormatError
 
 __all__ = [
@@ -36,40 +45,22 @@ __all__ = [
     "Scan",
     "SchemaRecord",
     "decompress",
+    "parse_channel_record",
+    "parse_schema_record",
     "scan",
+    "walk_records",
 ]
 
-MAGIC: Final = MCAP0_MAGIC
-# Plain ints: compared in the record loop and against numpy arrays.
-_OP_HEADER, _OP_FOOTER = int(Opcode.HEADER), int(Opcode.FOOTER)
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = int(Opcode.SCHEMA), int(Opcode.CHANNEL), int(Opcode.MESSAGE)
-_OP_CHUNK, _OP_MESSAGE_INDEX = int(Opcode.CHUNK), int(Opcode.MESSAGE_INDEX)
-_OP_ATTACHMENT, _OP_STATISTICS = int(Opcode.ATTACHMENT), int(Opcode.STATISTICS)
-_OP_METADATA, _OP_DATA_END = int(Opcode.METADATA), int(Opcode.DATA_END)
-OP_MESSAGE, OP_SCHEMA, OP_CHANNEL = _OP_MESSAGE, _OP_SCHEMA, _OP_CHANNEL
-_FOOTER_BYTES: Final = 9 + 20
-_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
-_REC = struct.Struct("<BQ")
+OP_MESSAGE, OP_SCHEMA, OP_CHANNEL = r.OP_MESSAGE, r.OP_SCHEMA, r.OP_CHANNEL
+_REC = r.REC
+_R = TypeVar("_R", r.SchemaRecord, r.ChannelRecord)
+#: No writer makes a record this long (mcap's own reader refuses them); a longer length
+#: is damage, not a record a killed recorder was writing.
+_MAX_RECORD_BYTES: Final = 1 << 32
 
 
 class DamagedChunk(LogFormatError):
     """One chunk cannot be read (corrupt data); the loader skips it with a warning."""
-
-
-@dataclass(frozen=True)
-class SchemaRecord:
-    id: int
-    name: str
-    encoding: str
-    data: bytes
-
-
-@dataclass(frozen=True)
-class ChannelRecord:
-    id: int
-    schema_id: int
-    topic: str
-    message_encoding: str
 
 
 @dataclass
@@ -90,6 +81,8 @@ class ChunkRef:
     end_time_ns: int
     #: CRC-32 of the uncompressed records; 0 when the writer did not compute one.
     uncompressed_crc: int = 0
+    #: Found through the summary's chunk index: its own record header is damaged.
+    via_index: bool = False
     indexed: dict[int, np.ndarray] = field(default_factory=dict)
 
 
@@ -116,44 +109,16 @@ class Scan:
     damaged: list[tuple[ChunkRef, str]] = field(default_factory=list)
     #: Records whose fields could not be read: (file offset, opcode, reason).
     damaged_records: list[tuple[int, int, str]] = field(default_factory=list)
+    #: Damage read past through the summary, or why the summary was not used (sentences).
+    notes: list[str] = field(default_factory=list)
+    #: Why a file without a usable summary stops being readable before its end, when
+    #: that is damage rather than a recording cut short ("" otherwise).
+    stop: str = ""
+    #: Why a summary the file has could not be used ("" when used or there is none).
+    summary_problem: str = ""
 
     def close(self) -> None:
         self.mm.close()
-
-
-def _string(buf: mmap.mmap | bytes, pos: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    return bytes(buf[pos : pos + n]).decode("utf-8", errors="replace"), pos + n
-
-
-def _string_map(buf: mmap.mmap | bytes, pos: int) -> tuple[dict[str, str], int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    end = pos + 4 + n
-    pos += 4
-    out: dict[str, str] = {}
-    while pos < end:
-        key, pos = _string(buf, pos)
-        value, pos = _string(buf, pos)
-        out[key] = value
-    return out, end
-
-
-def parse_schema_record(buf: mmap.mmap | bytes, pos: int) -> SchemaRecord:
-    """The Schema record body at ``pos``."""
-    (sid,) = _U16.unpack_from(buf, pos)
-    name, pos = _string(buf, pos + 2)
-    encoding, pos = _string(buf, pos)
-    (n,) = _U32.unpack_from(buf, pos)
-    return SchemaRecord(sid, name, encoding, bytes(buf[pos + 4 : pos + 4 + n]))
-
-
-def parse_channel_record(buf: mmap.mmap | bytes, pos: int) -> ChannelRecord:
-    """The Channel record body at ``pos``."""
-    cid, schema_id = struct.unpack_from("<HH", buf, pos)
-    topic, pos = _string(buf, pos + 4)
-    encoding, pos = _string(buf, pos)
-    return ChannelRecord(cid, schema_id, topic, encoding)
 
 
 def _open(path: Path) -> tuple[mmap.mmap, int]:
@@ -172,65 +137,102 @@ def _open(path: Path) -> tuple[mmap.mmap, int]:
     return mm, size
 
 
+def _check_start(path: Path, mm: mmap.mmap, size: int) -> int:
+    """The offset after the Header record; raises when the file does not start as MCAP."""
+    n = min(size, 8)
+    if mm[:n] != MAGIC[:n]:
+        raise LogFormatError(f"{path}: not an MCAP file (no MCAP magic at the start)")
+    if size < 8:
+        raise LogFormatError(f"{path}: truncated header ({size} bytes), not a whole MCAP log")
+    if size < 17 or mm[8] != r.OP_HEADER or 17 + r.U64.unpack_from(mm, 9)[0] > size:
+        raise LogFormatError(f"{path}: truncated header, the file stops before any data")
+    return 17 + int(r.U64.unpack_from(mm, 9)[0])
+
+
 def scan(path: str | Path) -> Scan:
-    """Scan ``path``; raise :class:`LogFormatError` when it is not a readable MCAP file."""
+    """Scan ``path``; raise :class:`LogFormatError` when it is not a readable MCAP file.
+
+    A finished file whose summary is whole is also read through the summary's chunk
+    index where its records are damaged (:mod:`pipeline._mcapsummary`); the damage read
+    past is described in ``Scan.notes``.
+    """
     path = Path(path)
     mm, size = _open(path)
-    if mm[: min(size, 8)] != MAGIC[: min(size, 8)] or size < 8:
+    try:
+        pos = _check_start(path, mm, size)
+    except LogFormatError:
         mm.close()
-        if size < 8:
-            raise LogFormatError(f"{path}: truncated header ({size} bytes), not a whole MCAP log")
-        raise LogFormatError(f"{path}: not an MCAP file (no MCAP magic at the start)")
+        raise
     out = Scan(path, size, mm)
-    pos = 8
-    if pos + 9 > size or mm[pos] != _OP_HEADER or pos + 9 + _U64.unpack_from(mm, 9)[0] > size:
-        mm.close()
-        raise LogFormatError(f"{path}: truncated header, the file stops before any data")
+    summary, out.summary_problem = read_summary(mm, size)
+    if out.summary_problem:
+        out.notes.append(f"summary not used: {out.summary_problem}; read front to back")
+    if summary is None:
+        pos = _walk(out, mm, pos, size)
+        if out.summary_problem:
+            out.statistics = None  # the counts of a summary that is damaged
+        out.unreadable_bytes = size - pos
+        if not out.finished:
+            out.stop = _why_stopped(mm, pos, size)
+        return out
+    pos = _walk(out, mm, pos, summary.start)
+    known = summary.record_offsets()
+    while pos < summary.start:  # a damaged record broke the walk: resume where the index says
+        inside = [c for c in summary.chunks if c.offset <= pos < c.offset + c.length]
+        if inside:  # the rest of this chunk's record is taken from its index entry
+            nxt = inside[0].offset + inside[0].length
+        else:
+            nxt = next((o for o in known if o > pos), summary.start)
+            op = mm[pos]
+            out.notes.append(
+                f"bytes {pos}-{nxt} hold no readable record (damaged, opcode 0x{op:02x}): "
+                "read on where the summary's index lists the next one"
+            )
+        pos = _walk(out, mm, nxt, summary.start)
+    _apply_summary(out, summary)
+    return out
+
+
+def _walk(out: Scan, mm: mmap.mmap, pos: int, stop: int) -> int:
+    """Read the records from ``pos`` up to ``stop`` into ``out``; where it stopped."""
+    size = out.file_size
     last_chunk: ChunkRef | None = None
     in_summary = False
-    while pos + 9 <= size:
+    while pos + 9 <= stop:
         op, length = _REC.unpack_from(mm, pos)
         body = pos + 9
-        if body + length > size or op == 0:
-            break  # a record cut off by a kill, or zero-filled space: stop here
+        if body + length > stop or op == 0:
+            break  # a record cut off by a kill, zero-filled space, or a damaged header
         try:
-            if op == _OP_CHUNK:
+            if op == r.OP_CHUNK:
                 start_t, end_t, usize, crc = struct.unpack_from("<QQQI", mm, body)
-                comp, p = _string(mm, body + 28)
-                (csize,) = _U64.unpack_from(mm, p)
+                comp, p = r.string(mm, body + 28)
+                (csize,) = r.U64.unpack_from(mm, p)
                 last_chunk = ChunkRef(pos, p + 8, csize, usize, comp, start_t, end_t, crc)
                 out.chunks.append(last_chunk)
-            elif op == _OP_MESSAGE_INDEX:
-                (cid,) = _U16.unpack_from(mm, body)
-                (nbytes,) = _U32.unpack_from(mm, body + 2)
-                if last_chunk is not None and nbytes:
-                    pairs = np.frombuffer(mm, dtype="<u8", count=nbytes // 8, offset=body + 6)
-                    last_chunk.indexed[cid] = np.sort(pairs[1::2].astype(np.int64))
-                    del pairs  # a view into the mmap would keep it from closing
-            elif op == _OP_SCHEMA:
-                rec = parse_schema_record(mm, body)
+            elif op == r.OP_MESSAGE_INDEX:
+                if last_chunk is not None:
+                    _message_index(mm, body, last_chunk)
+            elif op == r.OP_SCHEMA:
+                rec = r.parse_schema_record(mm, body)
                 out.schemas.setdefault(rec.id, rec)
-            elif op == _OP_CHANNEL:
-                ch = parse_channel_record(mm, body)
+            elif op == r.OP_CHANNEL:
+                ch = r.parse_channel_record(mm, body)
                 out.channels.setdefault(ch.id, ch)
-            elif op == _OP_MESSAGE and not in_summary:
-                (cid,) = _U16.unpack_from(mm, body)
+            elif op == r.OP_MESSAGE and not in_summary:
+                (cid,) = r.U16.unpack_from(mm, body)
                 out.loose.setdefault(cid, []).append(pos)
                 last_chunk = None
-            elif op == _OP_METADATA:
-                name, p = _string(mm, body)
-                values, _ = _string_map(mm, p)
+            elif op == r.OP_METADATA:
+                name, values = r.parse_metadata(mm, body)
                 out.metadata.setdefault(name, {}).update(values)  # a later record wins
-            elif op == _OP_ATTACHMENT:
-                name, p = _string(mm, body + 16)
-                media, p = _string(mm, p)
-                (n,) = _U64.unpack_from(mm, p)
-                out.attachments.append((name, media, bytes(mm[p + 8 : p + 8 + n])))
-            elif op == _OP_STATISTICS:
-                out.statistics = _statistics(mm, body)
-            elif op == _OP_DATA_END:
+            elif op == r.OP_ATTACHMENT:
+                out.attachments.append(r.parse_attachment(mm, body))
+            elif op == r.OP_STATISTICS:
+                out.statistics = r.parse_statistics(mm, body)
+            elif op == r.OP_DATA_END:
                 in_summary = True
-            elif op == _OP_FOOTER:
+            elif op == r.OP_FOOTER:
                 pos = body + length
                 out.finished = in_summary and mm[pos : pos + 8] == MAGIC
                 if out.finished:
@@ -240,27 +242,131 @@ def scan(path: str | Path) -> Scan:
             # a record whose framing holds but whose fields do not (corrupt bytes): skip
             # it, say so, and read on from the next record
             out.damaged_records.append((pos, op, f"{type(exc).__name__}: {exc}"))
-            if op == _OP_CHUNK and out.chunks and out.chunks[-1].file_offset == pos:
+            if op == r.OP_CHUNK and out.chunks and out.chunks[-1].file_offset == pos:
                 out.chunks.pop()
             last_chunk = None
             pos = body + length
             continue
-        if op not in (_OP_CHUNK, _OP_MESSAGE_INDEX):
+        if op not in (r.OP_CHUNK, r.OP_MESSAGE_INDEX):
             last_chunk = None
         pos = body + length
-    out.unreadable_bytes = size - pos
-    return out
+    return min(pos, size)
 
 
-def _statistics(mm: mmap.mmap, body: int) -> dict[int, int]:
-    # message_count u64, schema u16, channel u32, attachment u32, metadata u32, chunk u32,
-    # start u64, end u64, then the channel → count map.
-    (nbytes,) = _U32.unpack_from(mm, body + 42)
-    counts = {}
-    for p in range(body + 46, body + 46 + nbytes, 10):
-        cid, n = struct.unpack_from("<HQ", mm, p)
-        counts[cid] = n
-    return counts
+def _message_index(mm: mmap.mmap, body: int, chunk: ChunkRef) -> None:
+    """Add the Message Index record body at ``body`` to ``chunk.indexed``."""
+    (cid,) = r.U16.unpack_from(mm, body)
+    (nbytes,) = r.U32.unpack_from(mm, body + 2)
+    if nbytes:
+        pairs = np.frombuffer(mm, dtype="<u8", count=nbytes // 8, offset=body + 6)
+        chunk.indexed[cid] = np.sort(pairs[1::2].astype(np.int64))
+        del pairs  # a view into the mmap would keep it from closing
+
+
+def _why_stopped(mm: mmap.mmap, pos: int, size: int) -> str:
+    """Why a file without a summary stops being readable at ``pos``: ``""`` for what a
+    killed recorder leaves (a record cut off, zero-filled space), else the damage."""
+    if pos + 9 > size:
+        return ""
+    op, length = _REC.unpack_from(mm, pos)
+    if op == 0:
+        rest = np.frombuffer(mm, dtype=np.uint8, offset=pos)
+        zeros = not rest.any()
+        del rest  # a view into the mmap would keep it from closing
+        return "" if zeros else f"a damaged record (opcode 0x00) at byte {pos}"
+    if length > _MAX_RECORD_BYTES:  # what no writer makes: a damaged length, not a cut
+        return f"a damaged record (opcode 0x{op:02x}, length {length}) at byte {pos}"
+    return ""
+
+
+def _apply_summary(out: Scan, summary: Summary) -> None:
+    """Take from a whole summary what the walk could not read, or read wrong."""
+    out.finished = True
+    out.statistics = summary.statistics
+    _prefer(out, out.schemas, summary.schemas, verified=summary.verified, kind="schema")
+    _prefer(out, out.channels, summary.channels, verified=summary.verified, kind="channel")
+    if summary.chunks:
+        out.chunks = _chunks(out, summary)
+    if summary.metadata_offsets:
+        out.metadata = {}
+        for at in sorted(summary.metadata_offsets):
+            got = _listed(out, at, r.OP_METADATA, r.parse_metadata, "metadata")
+            if got is not None:
+                out.metadata.setdefault(got[0], {}).update(got[1])
+    if summary.attachment_offsets:
+        out.attachments = []
+        for at in sorted(summary.attachment_offsets):
+            att = _listed(out, at, r.OP_ATTACHMENT, r.parse_attachment, "attachment")
+            if att is not None:
+                out.attachments.append(att)
+
+
+def _prefer(
+    out: Scan, table: dict[int, _R], listed: dict[int, _R], *, verified: bool, kind: str
+) -> None:
+    """The summary's schemas or channels over the data section's: where they differ,
+    one copy is damaged, and a summary whose CRC matched is not."""
+    for key, rec in listed.items():
+        if key in table and table[key] != rec and verified:
+            out.notes.append(
+                f"{kind} {key} in the data section differs from the summary's copy "
+                "(damaged): the summary's is used"
+            )
+        if verified or key not in table:
+            table[key] = rec
+
+
+def _listed(out: Scan, at: int, op: int, parse: Any, kind: str) -> Any:
+    """The record the summary lists at ``at``, parsed; ``None`` (with a note) if damaged."""
+    try:
+        if out.mm[at] != op:
+            raise ValueError(f"opcode 0x{out.mm[at]:02x}")
+        return parse(out.mm, at + 9)
+    except (struct.error, ValueError, IndexError, OverflowError):
+        out.notes.append(f"the {kind} record at byte {at} is damaged: skipped")
+        return None
+
+
+def _chunks(out: Scan, summary: Summary) -> list[ChunkRef]:
+    """The chunks the summary's index lists, in file order, as the walk found them or
+    (where the walk could not read them) as the index describes them."""
+    found = {c.file_offset: c for c in out.chunks}
+    chunks: list[ChunkRef] = []
+    for ci in sorted(summary.chunks, key=lambda c: c.offset):
+        c = found.pop(ci.offset, None)
+        if c is None:
+            c = _chunk_from_index(out.mm, ci)
+        # the index's times are covered by the summary's CRC, the chunk header's are not
+        c.start_time_ns, c.end_time_ns = ci.start_time_ns, ci.end_time_ns
+        if not c.indexed:
+            for cid, at in ci.message_index_offsets.items():
+                mm = out.mm
+                if mm[at] == r.OP_MESSAGE_INDEX and r.U16.unpack_from(mm, at + 9)[0] == cid:
+                    # a damaged message index: the chunk is walked instead
+                    with contextlib.suppress(struct.error, ValueError):
+                        _message_index(mm, at + 9, c)
+        chunks.append(c)
+    for offset in found:  # what a damaged length made the walk read as a chunk
+        out.notes.append(f"bytes at {offset} misread as a chunk the index does not list: ignored")
+    return chunks
+
+
+def _chunk_from_index(mm: mmap.mmap, ci: ChunkIndex) -> ChunkRef:
+    body = ci.offset + 9
+    # start u64, end u64, uncompressed size u64, crc u32, compression string, size u64
+    data = body + 28 + 4 + len(ci.compression.encode()) + 8
+    (crc,) = r.U32.unpack_from(mm, body + 24)
+    return ChunkRef(
+        ci.offset,
+        data,
+        min(ci.compressed_size, max(0, len(mm) - data)),
+        ci.uncompressed_size,
+        ci.compression,
+        ci.start_time_ns,
+        ci.end_time_ns,
+        crc,
+        via_index=True,
+    )
 
 
 _local = threading.local()
@@ -308,7 +414,8 @@ def _decompress(s: Scan, chunk: ChunkRef) -> bytes:
         raise DamagedChunk(f"does not decompress ({exc})") from None
     finally:
         raw.release()
-    msg = f"{s.path}: chunk at byte {chunk.file_offset} uses compression {chunk.compression!r}"
+    what = printable(chunk.compression)
+    msg = f"{s.path}: chunk at byte {chunk.file_offset} uses compression {what}"
     raise LogFormatError(msg + ", which this reader does not know")
 
 

@@ -22,6 +22,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from pipeline._printable import printable
 from trials.errors import LogFormatError
 
 __all__ = [
@@ -96,14 +97,15 @@ def _parse_fields(text: str, where: str) -> tuple[Field, ...]:
             continue
         parts = line.split(None, 1)
         if len(parts) < 2:
-            raise LogFormatError(f"{where}: cannot read schema line {raw.strip()!r}")
+            raise LogFormatError(f"{where}: cannot read schema line {printable(raw.strip())}")
         type_text, rest = parts
         if _CONST_RE.match(rest):
             continue  # a constant, not on the wire
         name = rest.split(None, 1)[0]  # anything after the name is a default value
         m = _TYPE_RE.match(type_text)
         if m is None:
-            raise LogFormatError(f"{where}: cannot read the type {type_text!r} of {name!r}")
+            what = f"the type {printable(type_text)} of {printable(name)}"
+            raise LogFormatError(f"{where}: cannot read {what}")
         arr = m.group("arr")
         array_len: int | None = None
         sequence = False
@@ -125,7 +127,8 @@ def parse_schema(name: str, text: str, *, where: str = "schema") -> MessageDef:
         body = sec.strip("\n")
         first, _, rest = body.partition("\n")
         if not first.startswith("MSG:"):
-            raise LogFormatError(f"{where}: schema section without 'MSG:' line ({first!r})")
+            msg = f"{where}: schema section without 'MSG:' line ({printable(first)})"
+            raise LogFormatError(msg)
         types[_norm(first[4:].strip())] = _parse_fields(rest, where)
     pkg = _norm(name).split("/")[0] if "/" in name else ""
     resolved = {k: tuple(_resolve(f, pkg, types, where) for f in v) for k, v in types.items()}
@@ -141,7 +144,8 @@ def _resolve(f: Field, pkg: str, types: Mapping[str, object], where: str) -> Fie
         return f if full == f.type_name else Field(f.name, full, f.array_len, f.sequence)
     candidates = [k for k in types if k == f"{pkg}/{full}" or k.endswith("/" + full)]
     if not candidates:
-        raise LogFormatError(f"{where}: field {f.name!r} has type {f.type_name!r}, not defined")
+        what = f"field {printable(f.name)} has type {printable(f.type_name)}"
+        raise LogFormatError(f"{where}: {what}, not defined")
     return Field(f.name, candidates[0], f.array_len, f.sequence)
 
 
@@ -265,7 +269,7 @@ def _execute(
         if kind == _SCALAR:
             pos += -(pos - origin) % size
             if pos + size > end:
-                raise LogFormatError(f"CDR message ends inside field {name!r}")
+                raise LogFormatError(f"CDR message ends inside field {printable(name)}")
             out[name] = arg[bo].unpack_from(buf, pos)[0]
             pos += size
         elif kind in (_ARRAY, _SEQUENCE):
@@ -278,7 +282,7 @@ def _execute(
                 code, as_bytes = arg, False
             pos += -(pos - origin) % size if count else 0
             if pos + count * size > end:
-                raise LogFormatError(f"CDR message ends inside array {name!r}")
+                raise LogFormatError(f"CDR message ends inside array {printable(name)}")
             raw = buf[pos : pos + count * size]
             pos += count * size
             if as_bytes:
@@ -299,7 +303,7 @@ def _execute(
                 pos += 4
                 width = 4 if arg else 1
                 if pos + n * width > end:
-                    raise LogFormatError(f"CDR message ends inside string {name!r}")
+                    raise LogFormatError(f"CDR message ends inside string {printable(name)}")
                 raw = bytes(buf[pos : pos + n * width])
                 pos += n * width
                 if arg:

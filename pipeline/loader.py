@@ -39,6 +39,7 @@ import numpy as np
 
 from pipeline import _mcapscan as mc
 from pipeline._columns import Channel, lengths
+from pipeline._printable import plain, printable
 from pipeline._ros2msg import parse_schema
 from pipeline.log import LoggedEvent, Series, TrialLog
 from pipeline.quality import assess
@@ -318,7 +319,8 @@ def _metadata(path: Path, s: mc.Scan) -> tuple[dict[str, str], list[str]]:
     try:
         version = int(raw)
     except ValueError:
-        raise LogFormatError(f"{path}: schema_version {raw!r} is not a number") from None
+        msg = f"{path}: schema_version {printable(raw)} is not a number"
+        raise LogFormatError(msg) from None
     if version > SCHEMA_VERSION:
         msg = f"{path}: log schema {version} is newer than this reader ({SCHEMA_VERSION})"
         raise LogFormatError(msg)
@@ -347,7 +349,65 @@ def _how_it_ended(s: mc.Scan) -> str:
     bus that stayed silent, say), so the one line a user gets says it."""
     end = s.metadata.get("trial_end", {})
     why = end.get("error") or end.get("can_end_reason") or end.get("ended_by")
-    return f"; the recording ended: {why}" if why else ""
+    return f"; the recording ended: {plain(why, limit=200)}" if why else ""
+
+
+def _topic_list(s: mc.Scan) -> str:
+    found = sorted({plain(c.topic) for c in s.channels.values()})
+    return ", ".join(found) if found else "no topics at all"
+
+
+def _unreadable(s: mc.Scan) -> LogFormatError:
+    """The error for a file of which no chunk could be read, saying why."""
+    if not s.stop:
+        return LogFormatError(
+            f"{s.path}: unfinished file with no complete chunk ({s.file_size} bytes): "
+            "the recorder stopped before its first flush, there is no data to read"
+        )
+    why = (
+        f"the summary cannot help ({s.summary_problem})"
+        if s.summary_problem
+        else "there is no summary to read past it"
+    )
+    return LogFormatError(f"{s.path}: no data can be read: {s.stop}, before any chunk, and {why}")
+
+
+def _damage_warnings(r: _Read, state: Series) -> list[str]:
+    """One warning for each damaged part of the file read past or lost, and how many
+    messages of each topic that cost (where the summary counts them)."""
+    s = r.scan
+    out = list(s.notes)
+    lost = {c.file_offset for c, _ in s.damaged}
+    for c in s.chunks:
+        if c.via_index and c.file_offset not in lost:
+            out.append(
+                f"the chunk at byte {c.file_offset} has a damaged record header: "
+                "read through the summary's chunk index"
+            )
+    # times from the start of the recording: the first chunk's, even when it is the lost one
+    origin = min([int(state.time_ns[0]), *(c.start_time_ns for c in s.chunks)])
+    for chunk, reason in s.damaged:
+        out.append(
+            f"damaged chunk at byte {chunk.file_offset} (log time "
+            f"{(chunk.start_time_ns - origin) * 1e-9:.3f}–"
+            f"{(chunk.end_time_ns - origin) * 1e-9:.3f} s) skipped: {reason}"
+            f"{'; its record header is damaged too' if chunk.via_index else ''}"
+        )
+    for offset, op, reason in s.damaged_records:
+        out.append(f"damaged record (opcode 0x{op:02x}) at byte {offset} skipped: {reason}")
+    short = [
+        f"{plain(ch.topic)} {n - r.counts.get(cid, 0)} of {n}"
+        for cid, n in sorted((s.statistics or {}).items())
+        if (ch := s.channels.get(cid)) is not None and r.counts.get(cid, 0) < n
+    ]
+    if short and (s.damaged or s.damaged_records or s.notes):
+        out.append(f"messages lost to the damage (of the summary's counts): {', '.join(short)}")
+    if s.stop:
+        out.append(
+            f"the file stops being readable at {s.stop}: "
+            f"the {s.unreadable_bytes} bytes from there on are lost"
+        )
+    return out
 
 
 def _to_log(r: _Read) -> TrialLog:
@@ -355,30 +415,18 @@ def _to_log(r: _Read) -> TrialLog:
     path = s.path
     state = _series(r, TOPIC_STATE)
     if state is None and not s.finished and not s.chunks and not s.loose:
-        raise LogFormatError(
-            f"{path}: unfinished file with no complete chunk ({s.file_size} bytes): "
-            "the recorder stopped before its first flush, there is no data to read"
-        )
+        raise _unreadable(s)
     if state is None:
-        found = sorted({c.topic for c in s.channels.values()})
-        what = ", ".join(found) if found else "no topics at all"
         unfinished = "" if s.finished else " (unfinished file)"
         raise LogFormatError(
-            f"{path}: no {TOPIC_STATE} topic{unfinished}; it has {what}{_how_it_ended(s)}"
+            f"{path}: no {TOPIC_STATE} topic{unfinished}; it has {_topic_list(s)}{_how_it_ended(s)}"
         )
     _check_fields(path, TOPIC_STATE, state)
     if len(state) == 0:
         why = f" (every chunk damaged: {s.damaged[0][1]})" if s.damaged else ""
         raise LogFormatError(f"{path}: {TOPIC_STATE} has no messages{why}{_how_it_ended(s)}")
     meta, warnings = _metadata(path, s)
-    for chunk, reason in s.damaged:
-        warnings.append(
-            f"damaged chunk at byte {chunk.file_offset} (log time "
-            f"{(chunk.start_time_ns - state.time_ns[0]) * 1e-9:.3f}–"
-            f"{(chunk.end_time_ns - state.time_ns[0]) * 1e-9:.3f} s) skipped: {reason}"
-        )
-    for offset, op, reason in s.damaged_records:
-        warnings.append(f"damaged record (opcode 0x{op:02x}) at byte {offset} skipped: {reason}")
+    warnings += _damage_warnings(r, state)
     cols = dict(state.columns)
     bad_stamps = sum(c.stamp_mismatches for c in r.decoded.values() if c.topic == TOPIC_STATE)
     if bad_stamps:
@@ -486,8 +534,8 @@ def load_topic(path: str | Path, topic: str, *, fast: bool = True) -> Series:
         r = _read(s, {topic}, fast=fast)
         series = _series(r, topic)
         if series is None:
-            found = ", ".join(sorted({c.topic for c in s.channels.values()})) or "none"
-            raise LogFormatError(f"{s.path}: no topic {topic} (topics: {found})")
+            msg = f"{s.path}: no topic {plain(topic)} (topics: {_topic_list(s)})"
+            raise LogFormatError(msg)
         return series
     finally:
         s.close()
