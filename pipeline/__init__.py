@@ -35,9 +35,9 @@ __all__ = [
 _WHERE = {
     "AnalysisParams": "pipeline.analyse",
     "analyse_file": "pipeline.analyse",
-    "LogInfo": "pipeline.loader",
-    "TopicInfo": "pipeline.loader",
-    "inspect": "pipeline.loader",
+    "LogInfo": "pipeline.loginfo",
+    "TopicInfo": "pipeline.loginfo",
+    "inspect": "pipeline.loginfo",
     "load": "pipeline.loader",
     "load_topic": "pipeline.loader",
     "DataQuality": "pipeline.log",

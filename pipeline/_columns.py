@@ -20,7 +20,7 @@ from pipeline._printable import plain
 from pipeline._ros2msg import PRIMITIVES, MessageDef, compile_decoder, fixed_dtype, parse_schema
 from trials.errors import LogFormatError
 
-__all__ = ["STAMP", "Channel", "lengths", "windows"]
+__all__ = ["STAMP", "Channel", "lengths", "log_times", "windows"]
 
 #: Columns at least this large (bytes, all fields of a channel) go in one mapping.
 _ARENA_MIN_BYTES = 1 << 22
@@ -225,3 +225,13 @@ def lengths(buf: Any, n: int, offs: np.ndarray) -> np.ndarray:
     raw = windows(buf, n, 8)[offs + 1]
     lengths: np.ndarray = raw.view("<u8").reshape(-1).astype(np.int64)
     return lengths
+
+
+def log_times(buf: Any, n: int, offs: np.ndarray) -> np.ndarray:
+    """The ``log_time`` (int64 ns) of the Message records at ``offs``."""
+    if len(offs) == 0:
+        return np.zeros(0, dtype=np.int64)
+    if int(offs.max()) + 23 > n:
+        raise mc.DamagedChunk("a message index points past the end of its chunk")
+    times: np.ndarray = windows(buf, n, 8)[offs + 15].view("<i8").reshape(-1)
+    return times

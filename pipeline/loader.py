@@ -33,14 +33,13 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
 from pipeline import _mcapscan as mc
-from pipeline._columns import Channel, lengths
+from pipeline._columns import Channel, lengths, log_times
 from pipeline._printable import plain, printable
-from pipeline._ros2msg import parse_schema
 from pipeline.log import LoggedEvent, Series, TrialLog
 from pipeline.quality import assess
 from trials.contract import (
@@ -58,10 +57,8 @@ from trials.contract import (
 from trials.errors import LogFormatError
 
 __all__ = [
-    "LogInfo",
-    "TopicInfo",
+    "LOSS_WARNINGS",
     "attachments",
-    "inspect",
     "load",
     "load_topic",
     "metadata_records",
@@ -77,44 +74,11 @@ REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {
 }
 
 
-@dataclass(frozen=True)
-class TopicInfo:
-    """One topic of a log as ``trial info`` shows it."""
-
-    topic: str
-    schema_name: str
-    message_count: int
-    fields: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class LogInfo:
-    """What :func:`inspect` found: every topic with its count, and the loaded log."""
-
-    log: TrialLog
-    topics: tuple[TopicInfo, ...]
-    file_size_bytes: int
-    attachments: tuple[str, ...]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: ``log`` (as in a report), topics, metadata, attachments."""
-        from pipeline.report import log_summary
-
-        return {
-            "log": log_summary(self.log, file_size_bytes=self.file_size_bytes),
-            "file_size_bytes": self.file_size_bytes,
-            "topics": [
-                {
-                    "topic": t.topic,
-                    "schema": t.schema_name,
-                    "messages": t.message_count,
-                    "fields": list(t.fields),
-                }
-                for t in self.topics
-            ],
-            "metadata": dict(self.log.metadata),
-            "attachments": list(self.attachments),
-        }
+#: How the warnings about data lost to damage start (``trial repair`` carries them over).
+LOST_CHUNK: Final = "damaged chunk at byte"
+LOST_MESSAGES: Final = "messages lost to the damage"
+LOST_TAIL: Final = "the file stops being readable at"
+LOSS_WARNINGS: Final = (LOST_CHUNK, LOST_MESSAGES, LOST_TAIL)
 
 
 @dataclass
@@ -124,6 +88,8 @@ class _Read:
     scan: mc.Scan
     decoded: dict[int, Channel]
     counts: dict[int, int]
+    #: channel id → (first, last) log_time in ns of its messages, when asked for
+    spans: dict[int, tuple[int, int]]
 
 
 def _unindexed(
@@ -198,25 +164,30 @@ def _decompressed(s: mc.Scan, *, ahead: int = 4) -> Iterator[tuple[mc.ChunkRef, 
             yield c, buf, damage
 
 
-def _read(s: mc.Scan, topics: set[str], *, fast: bool) -> _Read:
+def read(s: mc.Scan, topics: set[str], *, fast: bool, spans: bool = False) -> _Read:
     capacity: dict[int, int] = {}
     for c in s.chunks:
         for cid, offs in c.indexed.items():
             capacity[cid] = capacity.get(cid, 0) + len(offs)
     decoded: dict[int, Channel] = {}
     counts: dict[int, int] = {}
+    first_last: dict[int, tuple[int, int]] = {}
 
     def feed(buf: Any, u8: np.ndarray, per_channel: Mapping[int, np.ndarray]) -> int:
         covered = 0
         for cid, offs in per_channel.items():
-            counts[cid] = counts.get(cid, 0) + len(offs)
             ch = s.channels.get(cid)
             if ch is None or ch.topic not in topics:
                 covered += int(lengths(buf, len(u8), offs).sum()) + 9 * len(offs)
-                continue
-            if cid not in decoded:
-                decoded[cid] = Channel(s, ch, fast=fast, capacity=capacity.get(cid, 0))
-            covered += decoded[cid].add(buf, u8, offs, cid)
+            else:
+                if cid not in decoded:
+                    decoded[cid] = Channel(s, ch, fast=fast, capacity=capacity.get(cid, 0))
+                covered += decoded[cid].add(buf, u8, offs, cid)
+            counts[cid] = counts.get(cid, 0) + len(offs)  # once read: a damaged one is not
+            if spans and len(offs):
+                t = log_times(buf, len(u8), offs)
+                lo, hi = first_last.get(cid, (int(t.min()), int(t.max())))
+                first_last[cid] = (min(lo, int(t.min())), max(hi, int(t.max())))
         return covered
 
     for chunk, buf, damage in _decompressed(s):
@@ -232,7 +203,7 @@ def _read(s: mc.Scan, topics: set[str], *, fast: bool) -> _Read:
         mm_u8 = np.frombuffer(s.mm, dtype=np.uint8)
         feed(s.mm, mm_u8, {k: np.asarray(v, dtype=np.int64) for k, v in s.loose.items()})
         del mm_u8
-    return _Read(s, decoded, counts)
+    return _Read(s, decoded, counts, first_last)
 
 
 def _index_fits(buf: bytes, u8: np.ndarray, indexed: Mapping[int, np.ndarray]) -> bool:
@@ -388,7 +359,7 @@ def _damage_warnings(r: _Read, state: Series) -> list[str]:
     origin = min([int(state.time_ns[0]), *(c.start_time_ns for c in s.chunks)])
     for chunk, reason in s.damaged:
         out.append(
-            f"damaged chunk at byte {chunk.file_offset} (log time "
+            f"{LOST_CHUNK} {chunk.file_offset} (log time "
             f"{(chunk.start_time_ns - origin) * 1e-9:.3f}–"
             f"{(chunk.end_time_ns - origin) * 1e-9:.3f} s) skipped: {reason}"
             f"{'; its record header is damaged too' if chunk.via_index else ''}"
@@ -401,16 +372,13 @@ def _damage_warnings(r: _Read, state: Series) -> list[str]:
         if (ch := s.channels.get(cid)) is not None and r.counts.get(cid, 0) < n
     ]
     if short and (s.damaged or s.damaged_records or s.notes):
-        out.append(f"messages lost to the damage (of the summary's counts): {', '.join(short)}")
+        out.append(f"{LOST_MESSAGES} (of the summary's counts): {', '.join(short)}")
     if s.stop:
-        out.append(
-            f"the file stops being readable at {s.stop}: "
-            f"the {s.unreadable_bytes} bytes from there on are lost"
-        )
+        out.append(f"{LOST_TAIL} {s.stop}: the {s.unreadable_bytes} bytes from there on are lost")
     return out
 
 
-def _to_log(r: _Read) -> TrialLog:
+def to_log(r: _Read) -> TrialLog:
     s = r.scan
     path = s.path
     state = _series(r, TOPIC_STATE)
@@ -478,7 +446,8 @@ def _to_log(r: _Read) -> TrialLog:
     )
 
 
-_LOG_TOPICS = {TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS}
+#: The topics :func:`load` decodes (the others are counted, not decoded).
+LOG_TOPICS = {TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS}
 
 
 def load(path: str | Path, *, fast: bool = True) -> TrialLog:
@@ -490,7 +459,7 @@ def load(path: str | Path, *, fast: bool = True) -> TrialLog:
     """
     s = mc.scan(path)
     try:
-        return _to_log(_read(s, _LOG_TOPICS, fast=fast))
+        return to_log(read(s, LOG_TOPICS, fast=fast))
     finally:
         s.close()
 
@@ -531,44 +500,11 @@ def load_topic(path: str | Path, topic: str, *, fast: bool = True) -> Series:
     """
     s = mc.scan(path)
     try:
-        r = _read(s, {topic}, fast=fast)
+        r = read(s, {topic}, fast=fast)
         series = _series(r, topic)
         if series is None:
             msg = f"{s.path}: no topic {plain(topic)} (topics: {_topic_list(s)})"
             raise LogFormatError(msg)
         return series
-    finally:
-        s.close()
-
-
-def inspect(path: str | Path) -> LogInfo:
-    """Every topic with its message count, plus the loaded log (for ``trial info``)."""
-    s = mc.scan(path)
-    try:
-        r = _read(s, _LOG_TOPICS, fast=True)
-        log = _to_log(r)
-        by_topic: dict[str, tuple[str, int, tuple[str, ...]]] = {}
-        for cid, ch in sorted(s.channels.items()):
-            schema = s.schemas.get(ch.schema_id)
-            name = schema.name if schema else ""
-            dec = r.decoded.get(cid)
-            fields: tuple[str, ...] = ()
-            if dec is not None:
-                fields = tuple(k for k in dec.dtypes if k != "time_ns")
-            elif schema is not None and schema.encoding == "ros2msg":
-                try:
-                    msg = parse_schema(name, schema.data.decode("utf-8", "replace"))
-                    fields = tuple(f.name for f in msg.fields if f.name != "stamp")
-                except LogFormatError:
-                    fields = ()
-            _, n0, _ = by_topic.get(ch.topic, ("", 0, ()))
-            by_topic[ch.topic] = (name, n0 + r.counts.get(cid, 0), fields)
-        topics = tuple(TopicInfo(t, n, c, f) for t, (n, c, f) in sorted(by_topic.items()))
-        return LogInfo(
-            log=log,
-            topics=topics,
-            file_size_bytes=s.file_size,
-            attachments=tuple(name for name, _m, _d in s.attachments),
-        )
     finally:
         s.close()

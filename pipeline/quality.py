@@ -61,6 +61,7 @@ def _nan_counts(state: Series, plant: Series | None) -> dict[str, int]:
 ENDED_ON_ERROR: Final = "the recording ended on an error"
 STOPPED_SHORT: Final = "the recording was stopped by"
 REPAIRED: Final = "repaired from an unfinished file"
+REPAIRED_DAMAGED: Final = "repaired from a damaged file"
 
 
 def _plan_missing(duration_s: float, plan_duration_s: float | None) -> list[str]:
@@ -77,11 +78,22 @@ def _plan_missing(duration_s: float, plan_duration_s: float | None) -> list[str]
 def _ending(
     end: Mapping[str, str], finished: bool, duration_s: float, plan_duration_s: float | None
 ) -> list[str]:
-    """What a finished file's ``trial_end`` says that a reader must not miss: an error
-    ended it, or a signal stopped a planned trial short (a bus recording stopped with
-    Ctrl-C, which has no plan, is the normal way to end one and is not flagged)."""
+    """What a finished file's ``trial_end`` says that a reader must not miss: what a
+    repair lost to damage (``source_damage``), then how it ended."""
     if not finished:
         return []  # the unfinished-file warning says it
+    # what the repair could not read is not in the repaired file: only this says it
+    damage = end.get("source_damage")
+    lost = [f"{REPAIRED_DAMAGED} ({end.get('repaired_from', 'unknown')}): {damage}"]
+    return (lost if damage else []) + _how_it_ended(end, duration_s, plan_duration_s)
+
+
+def _how_it_ended(
+    end: Mapping[str, str], duration_s: float, plan_duration_s: float | None
+) -> list[str]:
+    """A repair of an unfinished file, an error that ended it, or a signal that stopped a
+    planned trial short (a bus recording stopped with Ctrl-C, which has no plan, is the
+    normal way to end one and is not flagged)."""
     how = end.get("ended_by")
     if how == "repaired" and end.get("source_finished") == "false":
         out = [f"{REPAIRED} ({end.get('repaired_from', 'unknown')}: its recorder did not close it)"]

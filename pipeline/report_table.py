@@ -228,8 +228,15 @@ def render_compare(docs: Sequence[Mapping[str, Any]], names: Sequence[str]) -> T
 
 
 def render_info(info: Mapping[str, Any]) -> RenderableType:
-    """``trial info``: topics with counts, duration, gaps, data quality, metadata."""
+    """``trial info``: topics with counts, duration, gaps, data quality, metadata; for a
+    file that is not a trial log, what it holds (topics, schemas, counts, time range).
+
+    Values from the file go into cells as :class:`Text`, never as markup: a topic or a
+    metadata value such as ``[/x]`` is shown as it is, not parsed as a style tag.
+    """
     log = info["log"]
+    if log is None:
+        return _render_foreign(info)
     parts: list[RenderableType] = [
         Text(
             f"{log['path']}: {info['file_size_bytes']} bytes, "
@@ -248,7 +255,8 @@ def render_info(info: Mapping[str, Any]) -> RenderableType:
     for col in ("topic", "schema", "messages", "fields"):
         topics.add_column(col, justify="right" if col == "messages" else "left", overflow="fold")
     for tp in info["topics"]:
-        topics.add_row(tp["topic"], tp["schema"], str(tp["messages"]), ", ".join(tp["fields"]))
+        fields = ", ".join(tp["fields"])
+        topics.add_row(_cell(tp["topic"]), _cell(tp["schema"]), str(tp["messages"]), _cell(fields))
     parts.append(topics)
     if log["gaps"]:
         gaps = Table(title="Gaps (first 20)", title_justify="left")
@@ -261,8 +269,57 @@ def render_info(info: Mapping[str, Any]) -> RenderableType:
     meta.add_column("key")
     meta.add_column("value", overflow="fold")
     for k, v in info["metadata"].items():
-        meta.add_row(k, v)
+        meta.add_row(_cell(k), _cell(v))
     parts.append(meta)
+    if info["attachments"]:
+        parts.append(Text(f"attachments: {', '.join(info['attachments'])}"))
+    return Group(*parts)
+
+
+def _cell(value: str) -> Text:
+    """A value from the file as plain text: no markup, control characters shown as �."""
+    return Text("".join(c if c.isprintable() else "\ufffd" for c in value))
+
+
+def _render_foreign(info: Mapping[str, Any]) -> RenderableType:
+    """``trial info`` on an MCAP file that is not a trial log: what it holds."""
+    start, end = info["start_time_ns"], info["end_time_ns"]
+    span = (
+        f"messages from {start} to {end} ns log time ({(end - start) * 1e-9:.3f} s)"
+        if start is not None and end is not None
+        else "no messages"
+    )
+    parts: list[RenderableType] = [
+        Text(
+            f"{info['path']}: {info['file_size_bytes']} bytes, "
+            f"{'finished' if info['finished'] else 'UNFINISHED'} MCAP file, "
+            f"not a trial log ({info['not_trial_log']})",
+            style="bold",
+        ),
+        Text(span),
+    ]
+    topics = Table(title="Topics", title_justify="left")
+    for col in ("topic", "schema", "encoding", "messages", "first s", "last s"):
+        right = col in ("messages", "first s", "last s")
+        topics.add_column(col, justify="right" if right else "left", overflow="fold")
+    for tp in info["topics"]:
+        first, last = tp["start_time_ns"], tp["end_time_ns"]
+        topics.add_row(
+            _cell(tp["topic"]),
+            _cell(tp["schema"]),
+            _cell(f"{tp['schema_encoding'] or 'none'}/{tp['message_encoding']}"),
+            str(tp["messages"]),
+            "—" if first is None else f"{(first - start) * 1e-9:.3f}",
+            "—" if last is None else f"{(last - start) * 1e-9:.3f}",
+        )
+    parts.append(topics)
+    for name, values in info["metadata_records"].items():
+        meta = Table(title=_cell(f"Metadata '{name}'"), title_justify="left", show_header=False)
+        meta.add_column("key")
+        meta.add_column("value", overflow="fold")
+        for k, v in values.items():
+            meta.add_row(_cell(k), _cell(v))
+        parts.append(meta)
     if info["attachments"]:
         parts.append(Text(f"attachments: {', '.join(info['attachments'])}"))
     return Group(*parts)

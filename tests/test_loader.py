@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.writer import CompressionType, IndexType
 
-from pipeline.loader import inspect, load, load_topic
+from pipeline.loader import load, load_topic
+from pipeline.loginfo import inspect
 from tests import _loader_logs as L
 from trials.contract import PLANT_FIELDS, STATE_FIELDS, TOPIC_CAN_FRAMES
 from trials.errors import LogFormatError

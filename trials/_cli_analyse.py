@@ -131,7 +131,7 @@ def info(
     force: ForceOption = False,
 ) -> None:
     """Topics, message counts, duration, gaps, data quality and metadata of a log."""
-    from pipeline.loader import inspect
+    from pipeline.loginfo import inspect
     from pipeline.report import jsonable
     from pipeline.report_table import render_info
 

@@ -68,21 +68,26 @@ def _blocks(log: Any, frames: list[Any]) -> Iterator[Block]:
         yield block
 
 
-def _ending(ended: dict[str, str] | None, source: Path, ticks: int, writer: Any) -> dict[str, str]:
+def _ending(
+    ended: dict[str, str] | None, source: Path, ticks: int, writer: Any, *, finished: bool
+) -> dict[str, str]:
     """The ``trial_end`` of the repaired file. A source that has one (a finished file, an
     earlier repair) keeps how it ended, its counters and its error; only the message
-    count is the new file's. One without (its recorder was killed) ends ``repaired``."""
+    count is the new file's. One without (its recorder was killed, or a writer that
+    records no ending) ends ``repaired``. ``source_finished`` is whether the source was
+    a finished file (a damaged finished file is repaired too)."""
+    was_finished = "true" if finished else "false"
     if ended is not None:
         return {
             **ended,
             "repaired_from": ended.get("repaired_from", str(source)),
-            "source_finished": ended.get("source_finished", "true"),
+            "source_finished": ended.get("source_finished", was_finished),
             "messages": str(writer.message_count),
         }
     return {
         "ended_by": "repaired",
         "repaired_from": str(source),
-        "source_finished": "false",
+        "source_finished": was_finished,
         "ticks": str(ticks),
         "messages": str(writer.message_count),
     }
@@ -99,7 +104,14 @@ def repair(
     The input is only read. What its last, incomplete chunk held is lost already (at most
     about a second); everything before it is kept.
     """
-    from pipeline.loader import attachments, load, load_topic, metadata_records, topics
+    from pipeline.loader import (
+        LOSS_WARNINGS,
+        attachments,
+        load,
+        load_topic,
+        metadata_records,
+        topics,
+    )
     from recorder.writer import LogWriter
     from trials._cli_can import frames_from_series
 
@@ -128,7 +140,11 @@ def repair(
                 writer.add_attachment(name, media, data)
         for block in _blocks(log, frames):
             writer.write(block)
-        writer.add_metadata("trial_end", _ending(ended, log_path, len(log.state), writer))
+        end = _ending(ended, log_path, len(log.state), writer, finished=log.quality.finished)
+        lost = [w for w in log.quality.warnings if w.startswith(LOSS_WARNINGS)]
+        if lost:  # the repaired file has no damage to show: say what the source lost
+            end["source_damage"] = "; ".join(lost)
+        writer.add_metadata("trial_end", end)
     if writer.message_count == 0:
         raise TrialError(f"{log_path}: nothing to repair")
     kept = "" if not log.quality.warnings else f"; {log.quality.warnings[0]}"
