@@ -292,10 +292,10 @@ def _render_foreign(info: Mapping[str, Any]) -> RenderableType:
     parts: list[RenderableType] = [
         Text(
             f"{info['path']}: {info['file_size_bytes']} bytes, "
-            f"{'finished' if info['finished'] else 'UNFINISHED'} MCAP file, "
-            f"not a trial log ({info['not_trial_log']})",
+            f"{'finished' if info['finished'] else 'UNFINISHED'} MCAP file",
             style="bold",
         ),
+        Text(f"not a trial log: {info['not_trial_log']}", style="bold"),
         Text(span),
     ]
     topics = Table(title="Topics", title_justify="left")

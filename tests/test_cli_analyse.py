@@ -111,3 +111,60 @@ def test_analyse_writes_an_rrd(logs: dict[str, Path], tmp_path: Path) -> None:
     code, _, err = invoke("analyse", str(logs["good"]), "--rrd", str(rrd))
     assert code == 0, err
     assert rrd.stat().st_size > 1000
+
+
+def _foreign(path: Path) -> Path:
+    """An MCAP file another tool wrote: JSON and ros2msg schemas on other topics."""
+    from mcap.writer import Writer
+
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="another-tool")
+        pose = w.register_schema(name="Pose", encoding="jsonschema", data=b'{"type":"object"}')
+        text = w.register_schema(name="std_msgs/msg/String", encoding="ros2msg", data=b"string s")
+        c_pose = w.register_channel(topic="/robot/pose", message_encoding="json", schema_id=pose)
+        c_text = w.register_channel(topic="/chatter", message_encoding="cdr", schema_id=text)
+        t0 = 1_700_000_000_000_000_000
+        for i in range(100):
+            t = t0 + i * 10_000_000
+            w.add_message(c_pose, log_time=t, publish_time=t, data=b'{"x": %d}' % i)
+            if i % 10 == 0:
+                cdr = b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00"
+                w.add_message(c_text, log_time=t + 5, publish_time=t + 5, data=cdr)
+        w.add_metadata("robot", {"name": "[/x] bot"})  # rich markup that must not be parsed
+        w.finish()
+    return path
+
+
+def test_info_on_a_foreign_mcap_lists_what_it_holds(tmp_path: Path) -> None:
+    path = _foreign(tmp_path / "other.mcap")
+    code, out, err = invoke("info", str(path))
+    assert code == 0, err
+    assert "not a trial log: no /sprayer/state topic and no 'trial' metadata record" in out
+    assert "/robot/pose" in out and "jsonschema/json" in out and "ros2msg/cdr" in out
+    assert "[/x] bot" in out and "(0.990 s)" in out
+    code, out, err = invoke("info", str(path), "--json", "-")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["trial_log"] is False and doc["log"] is None and doc["finished"] is True
+    topics = {t["topic"]: t for t in doc["topics"]}
+    assert topics["/robot/pose"]["messages"] == 100 and topics["/chatter"]["messages"] == 10
+    assert topics["/robot/pose"]["schema"] == "Pose" and topics["/chatter"]["fields"] == ["s"]
+    assert (topics["/chatter"]["start_time_ns"], topics["/chatter"]["end_time_ns"]) == (
+        1_700_000_000_000_000_005,
+        1_700_000_000_900_000_005,
+    )
+    assert doc["start_time_ns"] == 1_700_000_000_000_000_000
+    assert doc["metadata_records"] == {"robot": {"name": "[/x] bot"}}
+    code, out, err = invoke("analyse", str(path))
+    assert code == 2 and out == ""
+    assert err == f"error: {path}: no /sprayer/state topic; it has /chatter, /robot/pose\n"
+
+
+def test_info_shows_metadata_that_looks_like_markup(tmp_path: Path) -> None:
+    path = L.write(
+        tmp_path / "marked.mcap", L.Truth(duration_s=1.0), metadata=L.meta(note="[/x] [bold]")
+    )
+    code, out, err = invoke("info", str(path))
+    assert code == 0, err
+    assert "[/x] [bold]" in out
