@@ -261,8 +261,4 @@ def test_small_inputs(tmp_path: Path, content: bytes, problem: str) -> None:
     path.write_bytes(content)
     with pytest.raises(TrialError) as exc:
         load(path)
-    assert (
-        str(exc.value) == f"{path}: {problem}"
-        if problem.startswith("not")
-        else problem in str(exc.value)
-    )
+    assert str(exc.value).startswith(f"{path}: {problem}")
