@@ -262,3 +262,46 @@ def test_small_inputs(tmp_path: Path, content: bytes, problem: str) -> None:
     with pytest.raises(TrialError) as exc:
         load(path)
     assert str(exc.value).startswith(f"{path}: {problem}")
+
+
+def test_an_unfinished_file_that_stops_on_damage_says_so(good_log: bytes, tmp_path: Path) -> None:
+    chunks = _chunk_indexes(good_log, tmp_path)
+    third = chunks[2].chunk_start_offset
+    cut = bytearray(good_log[: chunks[4].chunk_start_offset + 100])  # killed: no summary
+    path = tmp_path / "killed.mcap"
+    path.write_bytes(bytes(cut))
+    killed = load(path).quality.warnings
+    assert not any("stops being readable" in w for w in killed)  # a cut is no damage
+    cut[third : third + 16] = bytes(16)
+    path.write_bytes(bytes(cut))
+    log = load(path)
+    assert not log.quality.finished
+    assert any(
+        w.startswith(
+            f"the file stops being readable at a damaged record (opcode 0x00) at byte {third}"
+        )
+        for w in log.quality.warnings
+    )
+    cut[chunks[0].chunk_start_offset : chunks[0].chunk_start_offset + 16] = bytes(16)
+    path.write_bytes(bytes(cut))
+    with pytest.raises(TrialError, match="no data can be read: a damaged record"):
+        load(path)
+
+
+def test_info_and_analyse_read_a_log_whose_first_chunk_header_is_zeroed(
+    good_log: bytes, tmp_path: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    from trials.cli import app
+
+    first = _chunk_indexes(good_log, tmp_path)[0].chunk_start_offset
+    data = bytearray(good_log)
+    data[first : first + 16] = bytes(16)
+    path = tmp_path / "zeroed.mcap"
+    path.write_bytes(bytes(data))
+    for command in ("info", "analyse"):
+        result = CliRunner().invoke(app, [command, str(path)])
+        assert result.exit_code == 0, result.stderr
+        assert command == "analyse" or "6000 ticks" in result.stdout
+        assert "read through the summary's chunk index" in " ".join(result.stdout.split())
