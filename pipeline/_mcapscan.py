@@ -1,10 +1,16 @@
 """A record-level scan of an MCAP file: what is where, without decoding messages.
 
 One forward pass over the top-level records (chunk contents are skipped by length)
-finds the schemas and channels of the summary, every chunk with the message index
-records that follow it, metadata, attachments, and where a damaged or unfinished file
-stops being readable. The same pass serves finished and unfinished files: the data
-section is the same, an unfinished one just lacks the ``DataEnd``/summary/footer tail.
+finds the schemas and channels, every chunk with the message index records that follow
+it, metadata, attachments, and where a damaged or unfinished file stops being readable.
+The same pass serves finished and unfinished files: the data section is the same, an
+unfinished one just lacks the ``DataEnd``/summary/footer tail, so the pass cannot rely
+on the summary. A finished file's summary (:mod:`pipeline._mcapsummary`) is the fallback
+where the pass breaks: where a damaged record stops it, it resumes at the next record
+the summary's index lists, and the chunk list, schemas, channels, metadata and
+attachments are then taken from what the index lists (a damaged length may have made
+the pass skip records or misread bytes as one). Damage read past is described, one
+sentence each, in ``Scan.notes``.
 Format: https://mcap.dev/spec (records are ``opcode u8, length u64, body``).
 """
 

@@ -17,7 +17,8 @@ _ASCII: Final = frozenset(range(0x20, 0x7F))
 
 def printable(value: str | bytes, *, limit: int = 60) -> str:
     """``value`` quoted when it is printable ASCII (cut to ``limit`` characters with
-    ``…``), else as ``bytes 89 4d 43 …`` (the first 8 bytes, hex)."""
+    ``...``), else as ``bytes 89 4d 43 ... (N bytes)``: the first 8 bytes in hex (of its
+    UTF-8 for a ``str``, where a byte the file had that was not UTF-8 is ``ef bf bd``)."""
     raw = value.encode("utf-8", errors="replace") if isinstance(value, str) else value
     if all(b in _ASCII for b in raw):
         text = raw.decode("ascii")

@@ -305,3 +305,18 @@ def test_info_and_analyse_read_a_log_whose_first_chunk_header_is_zeroed(
         assert result.exit_code == 0, result.stderr
         assert command == "analyse" or "6000 ticks" in result.stdout
         assert "read through the summary's chunk index" in " ".join(result.stdout.split())
+
+
+def test_a_damaged_schema_shows_hex_not_its_bytes(good_log: bytes, tmp_path: Path) -> None:
+    chunks = _chunk_indexes(good_log, tmp_path)
+    data = bytearray(good_log[: chunks[3].chunk_start_offset])  # no summary to fall back on
+    at = data.index(b"float64 pressure_bar")
+    data[at + 2 : at + 12] = b"\xff\x1b[2J\xff\xff\xff\xff\xff"  # with a terminal escape
+    path = tmp_path / "schema.mcap"
+    path.write_bytes(bytes(data))
+    with pytest.raises(TrialError) as exc:
+        load(path)
+    message = str(exc.value)
+    _assert_shows_no_binary(message)
+    # the schema text was decoded as UTF-8: a byte that is not UTF-8 is U+FFFD (ef bf bd)
+    assert "cannot read schema line bytes 66 6c ef bf bd 1b 5b 32 ... (32 bytes)" in message
