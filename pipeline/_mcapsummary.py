@@ -24,6 +24,9 @@ from pipeline import _mcaprecords as r
 __all__ = ["ChunkIndex", "Summary", "read_summary"]
 
 _FOOTER_BYTES = 9 + 20  # opcode, length, summary_start u64, summary_offset_start u64, crc u32
+#: A Chunk record up to its data, less the compression name: opcode u8, length u64, start
+#: and end time u64, uncompressed size u64, CRC u32, name length u32, data length u64.
+_CHUNK_HEAD = 9 + 8 + 8 + 8 + 4 + 4 + 8
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,9 @@ def read_summary(mm: r.Buffer, size: int) -> tuple[Summary | None, str]:
     listed = out.record_offsets() + [c.offset + c.length - 1 for c in out.chunks]
     if any(not 8 < o < start for o in [*listed, *out.metadata_offsets, *out.attachment_offsets]):
         return None, "the summary's index points outside the data section"
+    head = _CHUNK_HEAD
+    if any(head + len(c.compression.encode()) + c.compressed_size > c.length for c in out.chunks):
+        return None, "the summary's chunk index gives chunks more bytes than they hold"
     return out, ""
 
 

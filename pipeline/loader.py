@@ -167,6 +167,9 @@ def _decompressed(s: mc.Scan, *, ahead: int = 4) -> Iterator[tuple[mc.ChunkRef, 
 
 
 def read(s: mc.Scan, topics: set[str], *, fast: bool, spans: bool = False) -> _Read:
+    """Decode the channels of ``topics`` from every chunk of ``s`` and count the messages of
+    all channels; ``spans`` also finds each channel's first and last ``log_time``. A
+    damaged chunk is added to ``s.damaged`` and skipped."""
     capacity: dict[int, int] = {}
     for c in s.chunks:
         for cid, offs in c.indexed.items():
@@ -381,6 +384,8 @@ def _damage_warnings(r: _Read, state: Series) -> list[str]:
 
 
 def to_log(r: _Read) -> TrialLog:
+    """The :class:`TrialLog` of what :func:`read` decoded, with its data quality; raises
+    :class:`LogFormatError` for what :func:`load` refuses."""
     s = r.scan
     path = s.path
     state = _series(r, TOPIC_STATE)
