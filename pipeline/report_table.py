@@ -104,7 +104,7 @@ def _metrics_table(doc: Mapping[str, Any]) -> Table:
             continue
         value = sec.get(key)
         note = "" if value is not None else str(sec.get("reason") or "")
-        t.add_row(label, _fmt(value, unit, digits), note)
+        t.add_row(label, _fmt(value, unit, digits), Text(note))  # Text: no markup from the log
     return t
 
 
@@ -115,7 +115,7 @@ def _checks_table(checks: Sequence[Mapping[str, Any]]) -> Table:
     t.add_column("detail", overflow="fold")
     for c in checks:
         mark, style = MARKS.get(c["status"], (c["status"], ""))
-        t.add_row(Text(mark, style=style), c["name"], c["detail"])
+        t.add_row(Text(mark, style=style), Text(c["name"]), Text(c["detail"]))
     return t
 
 
@@ -220,10 +220,10 @@ def render_compare(docs: Sequence[Mapping[str, Any]], names: Sequence[str]) -> T
     """The metrics of several logs side by side, one column a log."""
     t = Table(title="Comparison", title_justify="left")
     t.add_column("metric")
-    for name in names:
-        t.add_column(name, justify="right", overflow="fold")
+    for name in names:  # Text, here and below: a name or value is never read as markup
+        t.add_column(Text(name), justify="right", overflow="fold")
     for label, values in compare_rows(docs):
-        t.add_row(label, *(_fmt(v, digits=4) for v in values))
+        t.add_row(label, *(Text(_fmt(v, digits=4)) for v in values))
     return t
 
 

@@ -161,10 +161,12 @@ def test_info_on_a_foreign_mcap_lists_what_it_holds(tmp_path: Path) -> None:
     assert err == f"error: {path}: no /sprayer/state topic; it has /chatter, /robot/pose\n"
 
 
-def test_info_shows_metadata_that_looks_like_markup(tmp_path: Path) -> None:
-    path = L.write(
-        tmp_path / "marked.mcap", L.Truth(duration_s=1.0), metadata=L.meta(note="[/x] [bold]")
-    )
-    code, out, err = invoke("info", str(path))
-    assert code == 0, err
-    assert "[/x] [bold]" in out
+def test_metadata_and_names_that_look_like_markup_are_shown_as_they_are(tmp_path: Path) -> None:
+    # rich parses '[...]' in a plain str cell as a style tag: '[/x]' raised MarkupError
+    meta = L.meta(note="[/x] [bold]", controller="[/x]")
+    path = L.write(tmp_path / "[b]marked.mcap", L.Truth(duration_s=1.0), metadata=meta)
+    for args in (["info"], ["analyse"], ["compare", str(path)]):
+        code, out, err = invoke(args[0], str(path), *args[1:])
+        assert code == 0, err
+        assert "[/x]" in out and "Traceback" not in out + err
+    assert "[b]marked.mcap" in invoke("compare", str(path), str(path))[1]
