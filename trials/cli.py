@@ -33,6 +33,7 @@ _COMMAND_MODULES = (
     "trials._cli_can",  # emulate (and the CAN options of record/replay)
     "trials._cli_regress",  # regress
     "trials._cli_repair",  # repair
+    "trials._cli_export",  # export
 )
 
 for _name in _COMMAND_MODULES:

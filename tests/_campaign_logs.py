@@ -1,0 +1,23 @@
+"""Short simulated trial logs for the export and campaign tests: the project's own
+simulator recorded through ``recorder.record``, as ``trial record`` does."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from recorder.record import record
+from recorder.sim import SimSource
+from trials.plans import load_plan
+
+
+def simulate(
+    path: Path, *, plan: str = "paper-fig2", duration_s: float = 4.0, **sets: object
+) -> Path:
+    """Record ``plan`` cut to ``duration_s`` (one step at 2 s) with ``--set`` overrides
+    given as keywords with ``__`` for dots (``controller__E=5``)."""
+    overrides = [f"duration_s={duration_s}", "setpoint.schedule=[[0.0, 2.0], [2.0, 3.0]]"]
+    overrides += [f"{k.replace('__', '.')}={v}" for k, v in sets.items()]
+    p = load_plan(plan, overrides)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    record(SimSource(p), path, plan_text=p.to_toml())
+    return path
