@@ -34,6 +34,7 @@ _COMMAND_MODULES = (
     "trials._cli_regress",  # regress
     "trials._cli_repair",  # repair
     "trials._cli_export",  # export
+    "trials._cli_campaign",  # batch, query, campaign
 )
 
 for _name in _COMMAND_MODULES:

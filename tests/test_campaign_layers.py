@@ -1,0 +1,34 @@
+"""Where the campaign code sits: above ``pipeline`` (which never imports it, nor
+``recorder``), and only ``trials/campaign/_rows.py`` reads a report."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _imports(path: Path) -> set[str]:
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            found.add(node.module)
+    return found
+
+
+def test_pipeline_imports_neither_campaign_nor_recorder() -> None:
+    for path in sorted((ROOT / "pipeline").rglob("*.py")):
+        bad = {m for m in _imports(path) if m.startswith(("trials.campaign", "recorder"))}
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def test_only_rows_reads_a_report() -> None:
+    readers = []
+    for path in sorted((ROOT / "trials" / "campaign").rglob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        if "to_dict(" in text or ".results" in text:
+            readers.append(path.name)
+    assert readers == ["_rows.py"]

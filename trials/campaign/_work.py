@@ -1,0 +1,66 @@
+"""One task of a batch: analyse one log into its rows. Runs in a worker process (local
+pool or dask worker), so it takes and returns only small picklable values: a path in,
+a few hundred rows out, never the log's arrays."""
+
+from __future__ import annotations
+
+import os
+import time
+from datetime import UTC, datetime
+from typing import Any
+
+from trials.campaign._rows import FileKey, LogRows, error_rows, rows_of
+
+__all__ = ["analyse_log", "params_hash", "warm"]
+
+
+def warm() -> None:
+    """Import the pipeline once per worker (a couple of seconds), before its first log,
+    and keep BLAS to one thread: the pool already uses every core."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    import pipeline.analyse
+    import pipeline.loader  # noqa: F401
+
+
+def params_hash() -> str:
+    """What makes two analyses of one file the same: the stage parameters and the
+    software version (a new version may compute a metric differently)."""
+    import dataclasses
+    import hashlib
+    import json
+
+    import trials
+    from pipeline.analyse import AnalysisParams
+    from pipeline.report import jsonable
+
+    params = jsonable(dataclasses.asdict(AnalysisParams()))
+    text = json.dumps({"params": params, "version": trials.__version__}, sort_keys=True)
+    return hashlib.blake2b(text.encode(), digest_size=8).hexdigest()
+
+
+def analyse_log(key: FileKey, provenance: dict[str, Any]) -> LogRows:
+    """The rows of the log at ``key.path``. A log that does not load or analyse becomes
+    one run row with ``status = error`` and the one-line reason: the batch goes on. This
+    is the one place outside the CLI that catches every error, on purpose: here an error
+    is data about the log, not a failure of the command."""
+    from pipeline.analyse import analyse_file
+
+    t0 = time.perf_counter()
+    stamp = {**provenance, "analysed_at": datetime.now(UTC).isoformat(timespec="seconds")}
+    try:
+        # one stage thread: the pool's processes already use every core
+        _log, report = analyse_file(key.path, workers=1)
+    except FileNotFoundError:
+        return error_rows(key, f"{key.path}: vanished before it was analysed", provenance=stamp)
+    except OSError as exc:
+        return error_rows(
+            key, f"{key.path}: cannot read it ({exc.strerror or exc})", provenance=stamp
+        )
+    except Exception as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if not message.startswith(key.path):
+            message = f"{key.path}: {type(exc).__name__}: {message}"
+        return error_rows(key, message, provenance=stamp)
+    stamp["analysis_s"] = time.perf_counter() - t0
+    return rows_of(report, key, provenance=stamp)

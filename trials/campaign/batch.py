@@ -1,0 +1,215 @@
+"""``trial batch``: analyse every log under some paths into a campaign store, once.
+
+Flow: find the logs (``.mcap`` files under the folders, any file named itself), key each
+by its content hash (blake2b, streamed), skip those the store holds with the same hash
+and analysis parameters (unless ``force``), hand the rest to an engine (local process
+pool, or a dask cluster), write results to fragments as they come, and compact once at
+the end. An interrupt (Ctrl-C, SIGTERM) or a dead worker still writes and compacts what
+was done; the next batch analyses only the rest.
+
+Hashing is skipped for a log whose path, size and modification time (ns) equal the
+store's: an edit that keeps both is not noticed without ``--force``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import signal
+import time
+from collections.abc import Callable, Generator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import trials
+from trials.campaign._rows import FileKey, LogRows
+from trials.campaign._work import params_hash
+from trials.campaign.store import Store
+from trials.errors import TrialError
+
+__all__ = ["BatchSummary", "Engine", "find_logs", "hash_file", "run_batch"]
+
+#: Results buffered before they are written as a fragment (and after at most this long).
+FLUSH_EVERY = 32
+FLUSH_AFTER_S = 10.0
+
+
+class Engine(Protocol):
+    def describe(self) -> str: ...
+
+    def run(
+        self, keys: Sequence[FileKey], provenance: dict[str, Any]
+    ) -> Generator[LogRows, None, None]:
+        """The rows of every log of ``keys``, in any order, each as it is done; closing
+        the generator stops the work not yet started."""
+        ...
+
+
+@dataclass(frozen=True)
+class BatchSummary:
+    found: int
+    analysed: int
+    unchanged: int
+    errors: int
+    logs_with_failed_checks: int
+    store_runs: int
+    elapsed_s: float
+    interrupted: bool = False
+
+    def line(self, store: Path) -> str:
+        stop = " (interrupted: run it again to resume)" if self.interrupted else ""
+        return (
+            f"batch: {self.found} logs, {self.analysed} analysed, {self.unchanged} unchanged, "
+            f"{self.errors} errors, {self.logs_with_failed_checks} with a failed check; "
+            f"{store}: {self.store_runs} runs; {self.elapsed_s:.1f} s{stop}"
+        )
+
+
+def find_logs(paths: Sequence[Path], *, skip: Path | None = None) -> list[Path]:
+    """Every ``.mcap`` under the folders of ``paths`` (recursively) and every file named,
+    each once, in path order. Raises :class:`TrialError` for a path that does not exist
+    or when nothing is found."""
+    found: dict[Path, None] = {}
+    for path in paths:
+        if path.is_dir():
+            for p in sorted(path.rglob("*.mcap")):
+                inside = skip is not None and p.resolve().is_relative_to(skip.resolve())
+                if p.is_file() and not inside:
+                    found[p.resolve()] = None
+        elif path.exists():
+            found[path.resolve()] = None
+        else:
+            raise TrialError(f"{path}: no such file or folder")
+    if not found:
+        raise TrialError(f"no .mcap logs under {', '.join(str(p) for p in paths)}")
+    return sorted(found)
+
+
+def hash_file(path: Path, *, block_bytes: int = 1 << 20) -> str:
+    """blake2b (16-byte digest, hex) of the file's content, read in blocks."""
+    digest = hashlib.blake2b(digest_size=16)
+    with path.open("rb") as fh:
+        while chunk := fh.read(block_bytes):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _keys(logs: Sequence[Path], known: dict[str, tuple[str, int, int]]) -> list[FileKey]:
+    keys = []
+    for path in logs:
+        try:
+            st = path.stat()
+            old = known.get(str(path))
+            if old is not None and (old[1], old[2]) == (st.st_size, st.st_mtime_ns):
+                digest = old[0]
+            else:
+                digest = hash_file(path)
+        except OSError as exc:  # vanished or unreadable: an error row, not a stop
+            keys.append(FileKey(str(path), f"unreadable: {exc.strerror or exc}", 0, 0))
+            continue
+        keys.append(FileKey(str(path), digest, st.st_size, st.st_mtime_ns))
+    return keys
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _raise_interrupt(_signum: int, _frame: Any) -> None:
+    raise _Interrupted
+
+
+def _on_sigterm(handler: Any) -> Any:
+    """Install ``handler`` for SIGTERM (the main thread only can); return the old one."""
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread (an embedding application): leave it
+        return None
+
+
+def run_batch(
+    paths: Sequence[Path],
+    store: Store,
+    engine: Engine,
+    *,
+    force: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    flush_every: int = FLUSH_EVERY,
+) -> BatchSummary:
+    """Analyse the logs under ``paths`` into ``store`` (see the module docstring).
+
+    Raises :class:`TrialError` for bad paths; :class:`~trials.campaign.store.StoreError`
+    for a store this version does not read; an engine's fault after keeping what is done.
+    """
+    t0 = time.perf_counter()
+    logs = find_logs(paths, skip=store.root)
+    store.compact()  # an interrupted batch's fragments first: they count as done
+    runs = (
+        store.read("runs")
+        .select(
+            [
+                "path",
+                "content_hash",
+                "size_bytes",
+                "mtime_ns",
+                "params_hash",
+                "status",
+                "checks_failed",
+            ]
+        )
+        .to_pylist()
+    )
+    by_path = {r["path"]: r for r in runs}
+    known = {p: (r["content_hash"], r["size_bytes"], r["mtime_ns"]) for p, r in by_path.items()}
+    keys = _keys(logs, known)
+    current = params_hash()
+    todo = [
+        k
+        for k in keys
+        if force
+        or k.path not in by_path
+        or by_path[k.path]["content_hash"] != k.content_hash
+        or by_path[k.path]["params_hash"] != current
+    ]
+    provenance = {"software_version": trials.__version__, "params_hash": current}
+    buffer: list[LogRows] = []
+    results: dict[str, LogRows] = {}
+    interrupted = False
+    last_flush = time.monotonic()
+    previous = _on_sigterm(_raise_interrupt)
+    done = engine.run(todo, provenance)
+    try:
+        if progress is not None:
+            progress(0, len(todo))
+        for rows in done:
+            buffer.append(rows)
+            results[rows.run["path"]] = rows
+            if len(buffer) >= flush_every or time.monotonic() - last_flush > FLUSH_AFTER_S:
+                store.write_fragment(buffer)
+                buffer.clear()
+                last_flush = time.monotonic()
+            if progress is not None:
+                progress(len(results), len(todo))
+    except (KeyboardInterrupt, _Interrupted):
+        interrupted = True
+    finally:
+        done.close()  # stops the pool: what is not started is cancelled
+        if previous is not None:
+            _on_sigterm(previous)
+        store.write_fragment(buffer)  # whatever happened, what is done is kept
+        store.compact()
+    final = {
+        r["path"]: r
+        for r in store.read("runs").select(["path", "status", "checks_failed"]).to_pylist()
+    }
+    named = [final[k.path] for k in keys if k.path in final]
+    return BatchSummary(
+        found=len(logs),
+        analysed=len(results),
+        unchanged=len(keys) - len(todo),
+        errors=sum(1 for r in named if r["status"] == "error"),
+        logs_with_failed_checks=sum(1 for r in named if (r["checks_failed"] or 0) > 0),
+        store_runs=len(final),
+        elapsed_s=time.perf_counter() - t0,
+        interrupted=interrupted,
+    )

@@ -1,0 +1,243 @@
+"""The campaign store: a folder of plain Parquet tables and a manifest.
+
+Layout::
+
+    STORE/store.json         {"format": "trial-campaign-store", "schema_version": 1, ...}
+    STORE/runs.parquet       one row per log      (columns: trials.campaign._schema)
+    STORE/steps.parquet      one row per set-point step of every log
+    STORE/checks.parquet     one row per check of every log
+    STORE/fragments/         results not yet compacted (a batch in progress, or one
+                             that was interrupted); empty after a clean batch
+
+Durability. A table is only ever replaced whole: written under a temporary name in the
+store, fsynced, renamed over the old one (rename is atomic on POSIX), then the folder is
+fsynced. So a reader sees the last good table or the new one, never half of one, and a
+full disk or a kill while writing leaves the old tables. Results reach the store in
+fragments first (``fragments/NNNNNN.TABLE.parquet``, each written the same way, the
+``runs`` part last: a fragment without it does not count). :meth:`Store.compact` merges
+the tables and every complete fragment (a log's newest rows win), replaces the three
+tables, then deletes the fragments it merged. A crash between the table renames leaves
+rows of a log in one table that another does not list yet; the next compaction settles
+it, because rows are chosen per log (``path``) from one source, the newest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Final
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from trials.campaign._rows import LogRows
+from trials.campaign._schema import STORE_FORMAT, STORE_SCHEMA_VERSION, TABLES, schema_of
+from trials.errors import TrialError
+
+__all__ = ["MANIFEST", "Store", "StoreError", "StoreWriteError"]
+
+MANIFEST: Final = "store.json"
+_FRAGMENTS: Final = "fragments"
+_FRAGMENT_NAME: Final = re.compile(r"^(\d{6})\.(runs|steps|checks)\.parquet$")
+#: A source's rank while compacting: the tables are older than any fragment.
+_SOURCE: Final = "__source"
+
+
+class StoreError(TrialError, ValueError):
+    """A folder that is not a campaign store, or one this version does not read."""
+
+
+class StoreWriteError(TrialError, OSError):
+    """The store could not be written (a full disk, no permission); it is unchanged."""
+
+
+def _fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_atomic(table: pa.Table, target: Path) -> None:
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    try:
+        pq.write_table(table, tmp, compression="zstd")
+        with tmp.open("rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        msg = f"{target}: cannot write it ({exc.strerror or exc}); the store is unchanged"
+        raise StoreWriteError(msg) from None
+
+
+def _table(name: str, rows: Sequence[dict[str, Any]]) -> pa.Table:
+    schema = schema_of(name)
+    return pa.Table.from_pylist(list(rows), schema=schema)
+
+
+@dataclass(frozen=True)
+class Store:
+    """An open store at ``root`` (see the module docstring)."""
+
+    root: Path
+
+    # -- opening ------------------------------------------------------------------------
+
+    @classmethod
+    def open(cls, root: str | os.PathLike[str], *, create: bool = False) -> Store:
+        """Open the store at ``root``; with ``create``, make one in a missing or empty
+        folder. Raises :class:`StoreError` for a folder that is not a store (files but no
+        manifest, another format) or one of a newer schema."""
+        path = Path(root)
+        manifest = path / MANIFEST
+        if path.exists() and not path.is_dir():
+            raise StoreError(f"{path}: is a file, not a campaign store folder")
+        if manifest.is_file():
+            cls._check_manifest(manifest)
+            return cls(path)
+        if path.is_dir() and any(path.iterdir()):
+            raise StoreError(
+                f"{path}: not a campaign store (no {MANIFEST}) and not empty; "
+                "give a new or empty folder"
+            )
+        if not create:
+            raise StoreError(f"{path}: no campaign store here (run 'trial batch' first)")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StoreWriteError(f"{path}: cannot create it ({exc.strerror or exc})") from None
+        store = cls(path)
+        store._write_manifest()
+        return store
+
+    @staticmethod
+    def _check_manifest(manifest: Path) -> None:
+        try:
+            doc = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"{manifest}: unreadable store manifest ({exc})") from None
+        if not isinstance(doc, dict) or doc.get("format") != STORE_FORMAT:
+            raise StoreError(f"{manifest}: not a campaign store manifest")
+        version = doc.get("schema_version")
+        if not isinstance(version, int) or version > STORE_SCHEMA_VERSION:
+            msg = f"{manifest}: store schema {version} is newer than this version reads"
+            raise StoreError(f"{msg} ({STORE_SCHEMA_VERSION})")
+
+    def _write_manifest(self, **extra: Any) -> None:
+        doc = {
+            "format": STORE_FORMAT,
+            "schema_version": STORE_SCHEMA_VERSION,
+            "tables": {name: f"{name}.parquet" for name in TABLES},
+            "updated_at": datetime.now(UTC).isoformat(timespec="seconds"),
+            **extra,
+        }
+        target = self.root / MANIFEST
+        tmp = self.root / f".{MANIFEST}.{os.getpid()}.tmp"
+        try:
+            tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+            with tmp.open("rb") as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+            _fsync_dir(self.root)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise StoreWriteError(f"{target}: cannot write it ({exc.strerror or exc})") from None
+
+    # -- reading ------------------------------------------------------------------------
+
+    def table_path(self, name: str) -> Path:
+        return self.root / f"{name}.parquet"
+
+    def read(self, name: str) -> pa.Table:
+        """Table ``name`` as compacted (empty, with its columns, before the first batch)."""
+        path = self.table_path(name)
+        if not path.exists():
+            return schema_of(name).empty_table()
+        if not path.is_file():
+            raise StoreError(f"{path}: not a table file; the store is damaged")
+        try:
+            return pq.read_table(path)
+        except (OSError, pa.ArrowInvalid) as exc:
+            raise StoreError(f"{path}: unreadable table ({exc})") from None
+
+    # -- writing ------------------------------------------------------------------------
+
+    def _fragment_dir(self) -> Path:
+        return self.root / _FRAGMENTS
+
+    def _fragments(self) -> list[int]:
+        """Numbers of the complete fragments (their ``runs`` part exists), in order."""
+        folder = self._fragment_dir()
+        if not folder.is_dir():
+            return []
+        found = (_FRAGMENT_NAME.match(p.name) for p in folder.iterdir())
+        return sorted({int(m[1]) for m in found if m is not None and m[2] == "runs"})
+
+    def pending(self) -> int:
+        """How many fragments wait for compaction (a batch was interrupted)."""
+        return len(self._fragments())
+
+    def write_fragment(self, results: Iterable[LogRows]) -> None:
+        """Add ``results`` as one fragment (durable on return; not yet in the tables)."""
+        done = list(results)
+        if not done:
+            return
+        folder = self._fragment_dir()
+        try:
+            folder.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise StoreWriteError(f"{folder}: cannot create it ({exc.strerror or exc})") from None
+        taken = [int(m[1]) for p in folder.iterdir() if (m := _FRAGMENT_NAME.match(p.name))]
+        number = max(taken, default=0) + 1
+        parts = {
+            "steps": [row for r in done for row in r.steps],
+            "checks": [row for r in done for row in r.checks],
+            "runs": [r.run for r in done],
+        }
+        for name, rows in parts.items():  # runs last: it marks the fragment complete
+            _write_atomic(_table(name, rows), folder / f"{number:06d}.{name}.parquet")
+        _fsync_dir(folder)
+
+    def compact(self) -> int:
+        """Merge every complete fragment into the tables; return how many were merged."""
+        numbers = self._fragments()
+        if not numbers:
+            return 0
+        folder = self._fragment_dir()
+        sources: dict[str, list[pa.Table]] = {name: [] for name in TABLES}
+        for rank, number in enumerate([0, *numbers]):
+            for name in TABLES:
+                if number == 0:
+                    table = self.read(name)
+                else:
+                    table = pq.read_table(folder / f"{number:06d}.{name}.parquet")
+                table = table.select([n for n, _k in TABLES[name]]).cast(schema_of(name))
+                rank_col = pa.array([rank] * table.num_rows, type=pa.int64())
+                sources[name].append(table.append_column(_SOURCE, rank_col))
+        runs = pa.concat_tables(sources["runs"]).to_pandas()
+        winners = runs.sort_values(_SOURCE, kind="stable").drop_duplicates("path", keep="last")
+        chosen = set(zip(winners["path"], winners[_SOURCE], strict=True))
+        merged: dict[str, pa.Table] = {}
+        for name in TABLES:
+            whole = pa.concat_tables(sources[name])
+            paths, ranks = whole.column("path").to_pylist(), whole.column(_SOURCE).to_pylist()
+            keys = zip(paths, ranks, strict=True)
+            mask = pa.array([k in chosen for k in keys], type=pa.bool_())
+            kept = whole.filter(mask).drop_columns([_SOURCE])
+            sort = [("path", "ascending")] + ([("number", "ascending")] if name != "runs" else [])
+            merged[name] = kept.sort_by(sort)
+        for name in TABLES:  # steps, checks, then runs (the table readers start from)
+            _write_atomic(merged[name], self.table_path(name))
+        _fsync_dir(self.root)
+        self._write_manifest(runs=merged["runs"].num_rows)
+        for number in numbers:
+            for name in TABLES:
+                (folder / f"{number:06d}.{name}.parquet").unlink(missing_ok=True)
+        return len(numbers)
