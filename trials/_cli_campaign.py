@@ -3,13 +3,15 @@
 
 from __future__ import annotations
 
+import csv
 import functools
+import json
 import os
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, ParamSpec, TypeVar
+from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
@@ -121,6 +123,69 @@ def batch(
         raise typer.Exit(EXIT_CHECKS_FAILED)
 
 
+def _console() -> Any:
+    from rich.console import Console
+
+    return Console(soft_wrap=False, width=160)
+
+
+@_store_errors
+def query(
+    store_dir: StoreArgument,
+    sql: Annotated[str, typer.Argument(metavar="SQL", help="DuckDB SQL on runs, steps, checks.")],
+    csv_out: Annotated[bool, typer.Option("--csv", help="Print CSV instead of a table.")] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON records.")] = False,
+) -> None:
+    """Run SQL (DuckDB) on a campaign store: its tables are the views runs, steps, checks.
+
+    Example: trial query STORE "SELECT plan, median(settling_time_s) FROM runs GROUP BY
+    plan". A bad query is one line and exit 2.
+    """
+    from trials.campaign import Store
+    from trials.campaign.query import run_query
+    from trials.campaign.render import query_table
+
+    if csv_out and json_out:
+        raise TrialError("give --csv or --json, not both")
+    result = run_query(Store.open(store_dir), sql)
+    if json_out:
+        sys.stdout.write(json.dumps(result.records(), indent=2, allow_nan=False) + "\n")
+    elif csv_out:
+        writer = csv.writer(sys.stdout, lineterminator="\n")
+        writer.writerow(result.columns)
+        for record in result.records():
+            writer.writerow(["" if v is None else v for v in record.values()])
+    else:
+        _console().print(query_table(result))
+
+
+@_store_errors
+def campaign(
+    store_dir: StoreArgument,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Summarise a campaign store: runs by plan, controller, pump speed and sections.
+
+    For each group: the median and 90th percentile of settling time, overshoot, loop
+    delay and pump ripple, the checks passed/warned/failed, and the outliers (robust
+    z-score over 3.5 on median/MAD) with their log and metric.
+    """
+    from trials.campaign import Store
+    from trials.campaign.render import campaign_table, outlier_table
+    from trials.campaign.summary import summarise
+
+    summary = summarise(Store.open(store_dir))
+    if json_out:
+        sys.stdout.write(json.dumps(summary.to_dict(), indent=2, allow_nan=False) + "\n")
+        return
+    console = _console()
+    console.print(campaign_table(summary))
+    outliers = outlier_table(summary)
+    console.print(outliers if outliers is not None else "no outliers")
+
+
 def register(app: typer.Typer) -> None:
     """Add ``batch``, ``query`` and ``campaign`` to ``app``."""
     app.command("batch")(batch)
+    app.command("query")(query)
+    app.command("campaign")(campaign)
