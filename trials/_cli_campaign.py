@@ -96,6 +96,10 @@ def batch(
     strict: Annotated[
         bool, typer.Option("--strict", help="Exit 1 when a log failed or a check failed.")
     ] = False,
+    dask: Annotated[
+        str | None,
+        typer.Option("--dask", metavar="ADDRESS", help="A dask scheduler (tcp://host:8786)."),
+    ] = None,
     flush_every: Annotated[int, typer.Option("--flush-every", hidden=True)] = 32,
 ) -> None:
     """Analyse every .mcap under PATHS into a campaign store of Parquet tables, once.
@@ -105,17 +109,27 @@ def batch(
     when the batch ran, 1 with --strict when a log or a check failed, 2 bad input, 3 the
     store could not be written or a worker died (what was done is kept).
     """
-    from trials.campaign import LocalEngine, Store, run_batch
+    from trials.campaign import DaskEngine, Engine, LocalEngine, Store, run_batch
 
-    engine = LocalEngine(workers if workers is not None else (os.cpu_count() or 1))
+    if dask is not None and workers is not None:
+        raise TrialError("give --workers or --dask, not both (dask workers are the cluster's)")
     store = Store.open(store_dir, create=True)
-    if sys.stderr.isatty():
-        with _Bar(f"batch ({engine.describe()})") as bar:
-            summary = run_batch(
-                paths, store, engine, force=force, progress=bar, flush_every=flush_every
-            )
+    engine: Engine
+    if dask is not None:
+        engine = DaskEngine(dask)
+        engine.connect()  # before any work: an address that does not answer is bad input
     else:
-        summary = run_batch(paths, store, engine, force=force, flush_every=flush_every)
+        engine = LocalEngine(workers if workers is not None else (os.cpu_count() or 1))
+    try:
+        if sys.stderr.isatty():
+            with _Bar(f"batch ({engine.describe()})") as bar:
+                summary = run_batch(
+                    paths, store, engine, force=force, progress=bar, flush_every=flush_every
+                )
+        else:
+            summary = run_batch(paths, store, engine, force=force, flush_every=flush_every)
+    finally:
+        engine.close()
     print(summary.line(store_dir), file=sys.stderr)
     if summary.interrupted:
         raise typer.Exit(130)

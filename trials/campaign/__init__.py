@@ -7,12 +7,14 @@ imports it. Only :mod:`trials.campaign._rows` reads a report.
 
 from __future__ import annotations
 
+from trials.campaign._dask import DaskEngine
 from trials.campaign._local import EngineFault, LocalEngine
 from trials.campaign.batch import BatchSummary, Engine, find_logs, hash_file, run_batch
 from trials.campaign.store import Store, StoreError, StoreWriteError
 
 __all__ = [
     "BatchSummary",
+    "DaskEngine",
     "Engine",
     "EngineFault",
     "LocalEngine",

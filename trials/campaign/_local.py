@@ -36,6 +36,9 @@ class LocalEngine:
             raise TrialError(f"--workers {workers}: must be at least 1")
         self.workers = workers
 
+    def close(self) -> None:
+        """Nothing to release: the pool lives only while :meth:`run` runs."""
+
     def describe(self) -> str:
         return f"{self.workers} local worker{'s' if self.workers != 1 else ''}"
 

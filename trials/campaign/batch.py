@@ -37,6 +37,10 @@ FLUSH_AFTER_S = 10.0
 class Engine(Protocol):
     def describe(self) -> str: ...
 
+    def close(self) -> None:
+        """Release the engine (a cluster connection); :meth:`run` also does at its end."""
+        ...
+
     def run(
         self, keys: Sequence[FileKey], provenance: dict[str, Any]
     ) -> Generator[LogRows, None, None]:
