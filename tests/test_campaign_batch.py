@@ -28,6 +28,8 @@ from trials.cli import app
 runner = CliRunner()
 #: Columns that say when and how long, not what: they differ between two analyses.
 _WHEN = ("analysed_at", "analysis_s")
+#: Logs in the interrupted batches: enough that the batch is still running when signalled.
+_COPIES = 12
 
 
 @pytest.fixture(scope="module")
@@ -184,6 +186,7 @@ def test_bad_input_is_one_line_and_exit_2(folder: Path, tmp_path: Path) -> None:
         assert code == 2, (args, err)
         assert words in err and len(err.strip().splitlines()) == 1, err
     assert sorted(p.name for p in not_store.iterdir()) == ["cat.jpg"]  # nothing written
+    assert not (tmp_path / "s").exists()  # bad options are found before a store is made
 
 
 def test_a_store_that_cannot_be_written_is_exit_3_and_keeps_the_old_tables(
@@ -245,7 +248,7 @@ def test_leftover_fragments_are_compacted_and_not_analysed_again(
 def test_ctrl_c_keeps_what_is_done_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     logs.mkdir()
-    for i in range(24):  # copies are distinct logs to the store (their path is the key)
+    for i in range(_COPIES):  # copies are distinct logs to the store (their path is the key)
         shutil.copy(folder / "e7.mcap", logs / f"run{i:02d}.mcap")
     store = tmp_path / "store"
     cmd = [
@@ -271,8 +274,60 @@ def test_ctrl_c_keeps_what_is_done_and_the_next_run_resumes(folder: Path, tmp_pa
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     done = pq.read_table(store / "runs.parquet").num_rows
-    assert 1 <= done < 24
+    assert 1 <= done < _COPIES
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
     assert code == 0, err
-    assert f"{24 - done} analysed, {done} unchanged" in err
-    assert pq.read_table(store / "runs.parquet").num_rows == 24
+    assert f"{_COPIES - done} analysed, {done} unchanged" in err
+    assert pq.read_table(store / "runs.parquet").num_rows == _COPIES
+
+
+def _pool_workers(parent: int) -> list[int]:
+    """The pids of the worker processes a ``trial batch`` started (spawned children
+    running multiprocessing's spawn main, not its resource tracker)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if int(fields[1]) == parent and b"spawn_main" in cmdline:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for i in range(_COPIES):
+        shutil.copy(folder / "e7.mcap", logs / f"run{i:02d}.mcap")
+    store = tmp_path / "store"
+    cmd = [
+        sys.executable,
+        "-m",
+        "trials",
+        "batch",
+        str(logs),
+        "--store",
+        str(store),
+        "--workers",
+        "2",
+        "--flush-every",
+        "1",
+    ]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
+    deadline = time.monotonic() + 180
+    while not list((store / "fragments").glob("*.runs.parquet")) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no fragment written"
+        time.sleep(0.02)
+    workers = _pool_workers(proc.pid)
+    assert workers, "no pool worker found"
+    os.kill(workers[0], signal.SIGKILL)  # as the kernel's OOM killer would
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 3, err
+    assert "worker process died" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    done = pq.read_table(store / "runs.parquet").num_rows
+    assert 1 <= done < _COPIES
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
+    assert code == 0 and f"{_COPIES - done} analysed, {done} unchanged" in err

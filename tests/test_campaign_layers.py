@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,6 +30,16 @@ def test_only_rows_reads_a_report() -> None:
     readers = []
     for path in sorted((ROOT / "trials" / "campaign").rglob("*.py")):
         text = path.read_text(encoding="utf-8")
-        if "to_dict(" in text or ".results" in text:
+        if re.search(r"\breport\.(to_dict|results|checks|steps_dicts|log|metadata)\b", text):
             readers.append(path.name)
     assert readers == ["_rows.py"]
+
+
+def test_docs_name_every_column() -> None:
+    from trials.campaign._schema import TABLES
+
+    doc = (ROOT / "docs" / "campaigns.md").read_text(encoding="utf-8")
+    for table, columns in TABLES.items():
+        assert f"### `{table}`" in doc
+        for name, _kind in columns:
+            assert f"`{name}`" in doc, f"docs/campaigns.md does not describe {table}.{name}"

@@ -109,17 +109,19 @@ def batch(
     when the batch ran, 1 with --strict when a log or a check failed, 2 bad input, 3 the
     store could not be written or a worker died (what was done is kept).
     """
-    from trials.campaign import DaskEngine, Engine, LocalEngine, Store, run_batch
+    from trials.campaign import DaskEngine, Engine, LocalEngine, Store, find_logs, run_batch
 
     if dask is not None and workers is not None:
         raise TrialError("give --workers or --dask, not both (dask workers are the cluster's)")
-    store = Store.open(store_dir, create=True)
     engine: Engine
     if dask is not None:
         engine = DaskEngine(dask)
-        engine.connect()  # before any work: an address that does not answer is bad input
     else:
         engine = LocalEngine(workers if workers is not None else (os.cpu_count() or 1))
+    find_logs(paths, skip=store_dir)  # a bad path is found before a store is made
+    store = Store.open(store_dir, create=True)
+    if isinstance(engine, DaskEngine):
+        engine.connect()  # before any work: an address that does not answer is bad input
     try:
         if sys.stderr.isatty():
             with _Bar(f"batch ({engine.describe()})") as bar:
