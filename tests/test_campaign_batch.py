@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 from pipeline.analyse import analyse_file
 from tests import _campaign_logs as C
 from trials.campaign import Store
-from trials.campaign._rows import FileKey
+from trials.campaign._rows import FileKey, LogRows
 from trials.campaign._work import analyse_log
 from trials.cli import app
 
@@ -331,3 +331,25 @@ def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_pa
     assert 1 <= done < _COPIES
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
     assert code == 0 and f"{_COPIES - done} analysed, {done} unchanged" in err
+
+
+def test_a_log_analysed_with_other_parameters_is_analysed_again(
+    folder: Path, tmp_path: Path
+) -> None:
+    store_dir = tmp_path / "store"
+    args = ["--store", str(store_dir), "--workers", "1"]
+    assert invoke("batch", str(folder / "e7.mcap"), *args)[0] == 0
+    store = Store.open(store_dir)
+    (run,) = store.read("runs").to_pylist()
+    # as an older version (other stage defaults) would have left it
+    store.write_fragment([LogRows({**run, "params_hash": "0" * 16}, [], [])])
+    store.compact()
+    code, _out, err = invoke("batch", str(folder / "e7.mcap"), *args)
+    assert code == 0 and "1 analysed, 0 unchanged" in err
+    (again,) = store.read("runs").to_pylist()
+    assert again["params_hash"] == run["params_hash"]
+    # the manifest's cache of the parameters' hash follows the code, not the store's rows
+    code, _out, err = invoke("batch", str(folder / "e7.mcap"), *args)
+    assert code == 0 and "0 analysed, 1 unchanged" in err
+    manifest = json.loads((store_dir / "store.json").read_text())
+    assert manifest["params_cache"]["params_hash"] == run["params_hash"]

@@ -7,11 +7,12 @@ from __future__ import annotations
 import os
 import time
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 from trials.campaign._rows import FileKey, LogRows, error_rows, rows_of
 
-__all__ = ["analyse_log", "params_hash", "warm"]
+__all__ = ["analyse_log", "code_fingerprint", "params_hash", "warm"]
 
 
 def warm() -> None:
@@ -37,6 +38,25 @@ def params_hash() -> str:
     params = jsonable(dataclasses.asdict(AnalysisParams()))
     text = json.dumps({"params": params, "version": trials.__version__}, sort_keys=True)
     return hashlib.blake2b(text.encode(), digest_size=8).hexdigest()
+
+
+def code_fingerprint() -> str:
+    """A fingerprint of the analysis code as installed: the name, size and modification
+    time of every module of ``pipeline`` and the software version. Computing
+    :func:`params_hash` imports every stage (scipy: seconds); a batch with nothing new
+    to analyse looks this up in the store's manifest instead (microseconds)."""
+    import hashlib
+    from importlib.util import find_spec
+
+    import trials
+
+    spec = find_spec("pipeline")
+    digest = hashlib.blake2b(trials.__version__.encode(), digest_size=8)
+    for folder in spec.submodule_search_locations or [] if spec else []:
+        for path in sorted(Path(folder).rglob("*.py")):
+            st = path.stat()
+            digest.update(f"{path.relative_to(folder)}:{st.st_size}:{st.st_mtime_ns};".encode())
+    return digest.hexdigest()
 
 
 def analyse_log(key: FileKey, provenance: dict[str, Any]) -> LogRows:

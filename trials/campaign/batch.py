@@ -23,7 +23,7 @@ from typing import Any, Protocol
 
 import trials
 from trials.campaign._rows import FileKey, LogRows
-from trials.campaign._work import params_hash
+from trials.campaign._work import code_fingerprint, params_hash
 from trials.campaign.store import Store
 from trials.errors import TrialError
 
@@ -166,7 +166,9 @@ def run_batch(
     by_path = {r["path"]: r for r in runs}
     known = {p: (r["content_hash"], r["size_bytes"], r["mtime_ns"]) for p, r in by_path.items()}
     keys = _keys(logs, known)
-    current = params_hash()
+    fingerprint = code_fingerprint()
+    current = store.known_params_hash(fingerprint) or params_hash()
+    store.remember_params_hash(fingerprint, current)
     todo = [
         k
         for k in keys

@@ -130,8 +130,16 @@ class Store:
             msg = f"{manifest}: store schema {version} is newer than this version reads"
             raise StoreError(f"{msg} ({STORE_SCHEMA_VERSION})")
 
+    def _manifest(self) -> dict[str, Any]:
+        try:
+            doc = json.loads((self.root / MANIFEST).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return {}
+        return doc if isinstance(doc, dict) else {}
+
     def _write_manifest(self, **extra: Any) -> None:
         doc = {
+            **self._manifest(),  # keeps what earlier writes recorded (the params cache)
             "format": STORE_FORMAT,
             "schema_version": STORE_SCHEMA_VERSION,
             "tables": {name: f"{name}.parquet" for name in TABLES},
@@ -149,6 +157,22 @@ class Store:
         except OSError as exc:
             tmp.unlink(missing_ok=True)
             raise StoreWriteError(f"{target}: cannot write it ({exc.strerror or exc})") from None
+
+    # -- the analysis parameters' hash, by the analysis code's fingerprint --------------
+
+    def known_params_hash(self, fingerprint: str) -> str | None:
+        """The parameters' hash an earlier batch computed for code of ``fingerprint``."""
+        cache = self._manifest().get("params_cache")
+        value = cache.get("params_hash") if isinstance(cache, dict) else None
+        if isinstance(cache, dict) and cache.get("fingerprint") == fingerprint:
+            return value if isinstance(value, str) else None
+        return None
+
+    def remember_params_hash(self, fingerprint: str, params_hash: str) -> None:
+        if self.known_params_hash(fingerprint) != params_hash:
+            self._write_manifest(
+                params_cache={"fingerprint": fingerprint, "params_hash": params_hash}
+            )
 
     # -- reading ------------------------------------------------------------------------
 
