@@ -15,7 +15,8 @@ share their times; nozzle changes and events are sparse). Two messages of one to
 the same time stay two rows (the k-th is joined with the other topics' k-th at that
 time), so nothing is multiplied or dropped. Rows are in time order. Values are the
 loader's arrays, unconverted: a float stays float64, ``tick`` int64, ``open_mask``
-uint32; ``uint8[]`` fields (CAN frame data) are bytes, hex in CSV.
+uint32; ``uint8[]`` fields (CAN frame data) are bytes, in CSV hex with a space between
+bytes.
 
 A Parquet file keeps the log's metadata in its schema metadata: ``trial`` (the metadata
 record as JSON, ``trial_update`` applied), ``trial.source`` (the log's path),
@@ -167,12 +168,13 @@ def log_table(path: str | os.PathLike[str], *, topics: Sequence[str] | None = No
 
 
 def _csv_ready(table: pa.Table) -> pa.Table:
-    """Binary columns as hex text: CSV has no bytes."""
+    """Binary columns as hex text, a space between bytes (``01 a0 ff``, as candump
+    prints them): CSV has no bytes, and bare hex digits read back as numbers."""
     cols: dict[str, Any] = {}
     for name in table.column_names:
         col = table.column(name)
         if pa.types.is_binary(col.type):
-            col = pa.array([None if v is None else v.hex() for v in col.to_pylist()])
+            col = pa.array([None if v is None else v.hex(" ") for v in col.to_pylist()])
         cols[name] = col
     return pa.table(cols)
 

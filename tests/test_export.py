@@ -143,3 +143,20 @@ def test_two_messages_at_one_time_stay_two_rows(tmp_path: Path) -> None:
     assert _ranks(t).tolist() == [0, 0, 1, 0, 2]
     path = L.write(tmp_path / "ok.mcap", L.Truth(duration_s=1.0))
     assert log_table(path).table.num_rows == len(load(path).state)
+
+
+def test_can_frames_export_with_their_bytes(tmp_path: Path) -> None:
+    from pipeline.loader import load_topic
+
+    path = L.write(tmp_path / "can.mcap", L.Truth(duration_s=1.0), frames=True)
+    frames = load_topic(path, "/can/frames")
+    table = log_table(path, topics=["/sprayer/state", "/can/frames"]).table
+    data = [v for v in table.column("frames.data").to_pylist() if v is not None]
+    assert data == list(frames["data"]) and data
+    out = tmp_path / "can.csv"
+    code, _out, err = invoke(
+        "export", str(path), "--format", "csv", "-o", str(out), "--topics", "/can/frames"
+    )
+    assert code == 0, err
+    text = pacsv.read_csv(out).column("frames.data").to_pylist()  # text, not numbers
+    assert text == [bytes(d).hex(" ") for d in frames["data"]]
