@@ -353,3 +353,15 @@ def test_a_log_analysed_with_other_parameters_is_analysed_again(
     assert code == 0 and "0 analysed, 1 unchanged" in err
     manifest = json.loads((store_dir / "store.json").read_text())
     assert manifest["params_cache"]["params_hash"] == run["params_hash"]
+
+
+def test_a_second_batch_on_a_store_in_use_is_refused(folder: Path, tmp_path: Path) -> None:
+    store = Store.open(tmp_path / "store", create=True)
+    with store.writing():  # as a batch still running would hold it
+        code, _out, err = invoke("batch", str(folder / "e7.mcap"), "--store", str(store.root))
+    assert code == 2 and "another trial batch" in err and len(err.strip().splitlines()) == 1
+    assert not (store.root / "runs.parquet").exists()
+    code, _out, err = invoke(
+        "batch", str(folder / "e7.mcap"), "--store", str(store.root), "--workers", "1"
+    )
+    assert code == 0, err  # released

@@ -85,6 +85,15 @@ class _Bar:
             self._progress.update(self._task, completed=done, total=total, rate=rate)
 
 
+def _run(paths: list[Path], store: Any, engine: Any, *, force: bool, flush_every: int) -> Any:
+    from trials.campaign import run_batch
+
+    if not sys.stderr.isatty():
+        return run_batch(paths, store, engine, force=force, flush_every=flush_every)
+    with _Bar(f"batch ({engine.describe()})") as bar:
+        return run_batch(paths, store, engine, force=force, progress=bar, flush_every=flush_every)
+
+
 @_store_errors
 def batch(
     paths: Annotated[list[Path], typer.Argument(help="Logs (.mcap) and folders of logs.")],
@@ -109,7 +118,7 @@ def batch(
     when the batch ran, 1 with --strict when a log or a check failed, 2 bad input, 3 the
     store could not be written or a worker died (what was done is kept).
     """
-    from trials.campaign import DaskEngine, Engine, LocalEngine, Store, find_logs, run_batch
+    from trials.campaign import DaskEngine, Engine, LocalEngine, Store, find_logs
 
     if dask is not None and workers is not None:
         raise TrialError("give --workers or --dask, not both (dask workers are the cluster's)")
@@ -120,18 +129,13 @@ def batch(
         engine = LocalEngine(workers if workers is not None else (os.cpu_count() or 1))
     find_logs(paths, skip=store_dir)  # a bad path is found before a store is made
     store = Store.open(store_dir, create=True)
-    if isinstance(engine, DaskEngine):
-        engine.connect()  # before any work: an address that does not answer is bad input
-    try:
-        if sys.stderr.isatty():
-            with _Bar(f"batch ({engine.describe()})") as bar:
-                summary = run_batch(
-                    paths, store, engine, force=force, progress=bar, flush_every=flush_every
-                )
-        else:
-            summary = run_batch(paths, store, engine, force=force, flush_every=flush_every)
-    finally:
-        engine.close()
+    with store.writing():
+        try:
+            if isinstance(engine, DaskEngine):
+                engine.connect()  # before any work: a scheduler that does not answer
+            summary = _run(paths, store, engine, force=force, flush_every=flush_every)
+        finally:
+            engine.close()
     print(summary.line(store_dir), file=sys.stderr)
     if summary.interrupted:
         raise typer.Exit(130)

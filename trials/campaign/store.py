@@ -8,6 +8,8 @@ Layout::
     STORE/checks.parquet     one row per check of every log
     STORE/fragments/         results not yet compacted (a batch in progress, or one
                              that was interrupted); empty after a clean batch
+    STORE/.lock              flock-ed by the one batch writing the store (readers
+                             need no lock)
 
 Durability. A table is only ever replaced whole: written under a temporary name in the
 store, fsynced, renamed over the old one (rename is atomic on POSIX), then the folder is
@@ -23,10 +25,11 @@ it, because rows are chosen per log (``path``) from one source, the newest.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -43,6 +46,7 @@ __all__ = ["MANIFEST", "Store", "StoreError", "StoreWriteError"]
 
 MANIFEST: Final = "store.json"
 _FRAGMENTS: Final = "fragments"
+_LOCK: Final = ".lock"
 _FRAGMENT_NAME: Final = re.compile(r"^(\d{6})\.(runs|steps|checks)\.parquet$")
 #: A source's rank while compacting: the tables are older than any fragment.
 _SOURCE: Final = "__source"
@@ -157,6 +161,30 @@ class Store:
         except OSError as exc:
             tmp.unlink(missing_ok=True)
             raise StoreWriteError(f"{target}: cannot write it ({exc.strerror or exc})") from None
+
+    # -- one writer at a time ---------------------------------------------------------
+
+    @contextlib.contextmanager
+    def writing(self) -> Iterator[None]:
+        """Hold the store's write lock (``STORE/.lock``, flock) for a batch: two batches
+        on one store would number their fragments alike. Readers need no lock."""
+        import fcntl
+
+        try:
+            fh = (self.root / _LOCK).open("a+")
+        except OSError as exc:
+            raise StoreWriteError(f"{self.root}: cannot lock it ({exc.strerror or exc})") from None
+        with fh:
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise StoreError(
+                    f"{self.root}: another trial batch is writing this store; wait for it"
+                ) from None
+            try:
+                yield
+            finally:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
     # -- the analysis parameters' hash, by the analysis code's fingerprint --------------
 
