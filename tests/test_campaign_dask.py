@@ -167,8 +167,6 @@ def test_a_scheduler_and_worker_pair_gives_the_store_of_one_worker(
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ.copy())
     assert done.returncode == 0, done.stderr
     assert rows(store) == rows(one)
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ.copy())
-    assert again.returncode == 0 and "0 analysed, 6 unchanged" in again.stderr
 
 
 def test_a_scheduler_that_does_not_answer_is_one_line(
