@@ -273,9 +273,13 @@ class Store:
                 table = table.select([n for n, _k in TABLES[name]]).cast(schema_of(name))
                 rank_col = pa.array([rank] * table.num_rows, type=pa.int64())
                 sources[name].append(table.append_column(_SOURCE, rank_col))
-        runs = pa.concat_tables(sources["runs"]).to_pandas()
-        winners = runs.sort_values(_SOURCE, kind="stable").drop_duplicates("path", keep="last")
-        chosen = set(zip(winners["path"], winners[_SOURCE], strict=True))
+        runs = pa.concat_tables(sources["runs"])
+        newest: dict[str, int] = {}  # a log's rows come from its newest source only
+        for path, rank in zip(
+            runs.column("path").to_pylist(), runs.column(_SOURCE).to_pylist(), strict=True
+        ):
+            newest[path] = max(rank, newest.get(path, -1))
+        chosen = set(newest.items())
         merged: dict[str, pa.Table] = {}
         for name in TABLES:
             whole = pa.concat_tables(sources[name])
