@@ -39,6 +39,8 @@ _COMMAND_MODULES = (
     "trials._cli_can",  # emulate (and the CAN options of record/replay)
     "trials._cli_regress",  # regress
     "trials._cli_repair",  # repair
+    "trials._cli_export",  # export
+    "trials._cli_campaign",  # batch, query, campaign
 )
 
 for _name in _COMMAND_MODULES:
