@@ -8,9 +8,14 @@ only in the main thread (Python delivers them nowhere else).
 
 A signal that comes while the source is producing a block is raised inside it (as a
 ``BaseException``, so a source can hand out one last block before it stops); one that
-comes while a block is written lets that block finish. Four optional methods of a
-source are used when present: ``final_block()`` (what it still held after an early stop),
-``summary_metadata()`` (strings for the ``trial_end`` metadata record, e.g. bus counters),
+comes while a block is written lets that block finish. A source that yields often and
+keeps state that an exception raised at an arbitrary point would leave half-changed (a
+bus decoder between a frame taken off its queue and the row it completes) sets
+``stops_between_blocks = True``: the signal then only asks it to stop, and the recording
+ends at its next yield (the generator is closed there, then ``final_block()`` asked).
+Four optional methods of a source are used when present: ``final_block()`` (what it
+still held after an early stop), ``summary_metadata()`` (strings for the ``trial_end``
+metadata record, e.g. bus counters),
 ``metadata_update()`` (asked after every block: keys of ``trial`` learned since, e.g.
 a rig's parameters announced after the recording began; written at once as a
 ``trial_update`` record, so a killed recorder keeps them) and ``attachments()`` ((name,
@@ -135,17 +140,18 @@ class _Tally:
 class _SignalGuard:
     """Turns SIGINT/SIGTERM into a stop request while active (main thread only)."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, interrupt_source: bool = True) -> None:
         self.received: EndedBy | None = None
         self.in_source = False
+        self.interrupt_source = interrupt_source
         self._previous: dict[int, Any] = {}
 
     def _handle(self, signum: int, _frame: FrameType | None) -> None:
         if self.received is None:
             self.received = EndedBy.SIGINT if signum == signal.SIGINT else EndedBy.SIGTERM
         # Inside the writer or a sink, let the current step finish; a source waiting on a
-        # bus is interrupted at once.
-        if self.in_source:
+        # bus is interrupted at once, unless it asked to stop only between its blocks.
+        if self.in_source and self.interrupt_source:
             raise _Stop
 
     def __enter__(self) -> _SignalGuard:
@@ -276,7 +282,8 @@ def record(
             progress(tally.ticks, source.expected_ticks)
 
     try:
-        with _SignalGuard() as guard:
+        between = bool(getattr(source, "stops_between_blocks", False))
+        with _SignalGuard(interrupt_source=not between) as guard:
             # Created under the guard: a Ctrl-C from here on always leaves a finished file.
             writer = LogWriter(
                 path,

@@ -19,8 +19,9 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import CodeType, FrameType
 
 import can
 import numpy as np
@@ -28,8 +29,9 @@ import pytest
 
 import recorder.can as rcan
 from pipeline.loader import load, load_topic
+from recorder.can._bus import message_from_frame
 from recorder.can.codec import RigCodec, RigEncoder
-from recorder.can.decoder import RigDecoder
+from recorder.can.decoder import RigDecoder, SampleClock
 from recorder.record import record
 from recorder.sim import SimSource
 from tests._processes import finish
@@ -286,3 +288,67 @@ def test_a_tick_cut_at_the_end_is_not_partial_one_in_the_middle_is(cut: bool) ->
     assert dec.counters.partial_ticks == (1 if cut else 2)
     assert partial[0] == "partial tick: tick 2 lacks part A or B"
     assert dec.counters.ticks == len(ticks)
+
+
+def _interrupt_at(code: CodeType, *, nth: int, only: str | None = None) -> Callable[..., None]:
+    """A profile hook that raises a real SIGINT in this process at the ``nth`` call of
+    ``code`` (with local ``name == only``, when given), inside that call, then removes
+    itself: the interleaving of a Ctrl-C that comes while the recorder decodes."""
+    calls = 0
+
+    def hook(frame: FrameType, event: str, _arg: object) -> None:
+        nonlocal calls
+        if event != "call" or frame.f_code is not code:
+            return
+        if only is not None and frame.f_locals.get("name") != only:
+            return
+        calls += 1
+        if calls == nth:
+            sys.setprofile(None)
+            signal.raise_signal(signal.SIGINT)
+
+    return hook
+
+
+_INSIDE = {
+    # between taking a part B off the reader's queue and feeding it to the decoder
+    "feeding part B": (RigDecoder.feed.__code__, 100, None),
+    # while a part B is decoded (its frame already kept, the row not yet complete)
+    "decoding part B": (RigCodec.decode.__code__, 50, "ControllerStateB"),
+    # while a block is taken (frames and events already moved out of the decoder)
+    "taking a block": (SampleClock.stamp.__code__, 1, None),
+}
+
+
+@pytest.mark.parametrize("where", list(_INSIDE))
+def test_ctrl_c_inside_the_decoder_loses_no_frame_and_leaves_no_half_tick(
+    tmp_path: Path, where: str
+) -> None:
+    """A Ctrl-C that comes while frames are decoded, with more frames queued behind: the
+    recording ends with every tick whole and every frame kept. (It used to be raised in
+    the decoder's middle, which then went on with the queue: a NaN half tick, and frames
+    or a whole block lost.)"""
+    channel = f"race-{random.randrange(1 << 30):x}"
+    src = rcan.open_source(interface="virtual", channel=channel, announce_timeout_s=0.01)
+    frames = [f for f in _rig_frames(200) if f.arbitration_id not in (0x120, 0x121)]  # no stop
+    with can.Bus(interface="virtual", channel=channel) as bus:
+        for f in frames:
+            bus.send(message_from_frame(f))
+    deadline = time.monotonic() + 30
+    while len(src._reader.queue) < len(frames) and time.monotonic() < deadline:
+        time.sleep(0.01)  # every frame queued before the first block is decoded
+    assert len(src._reader.queue) == len(frames)
+    code, nth, only = _INSIDE[where]
+    sys.setprofile(_interrupt_at(code, nth=nth, only=only))
+    try:
+        summary = record(src, tmp_path / "race.mcap")
+    finally:
+        sys.setprofile(None)
+    assert summary.ended_by == "SIGINT"
+    log = load(tmp_path / "race.mcap")
+    assert log.state["tick"].tolist() == list(range(200))
+    for field in STATE_FIELDS[1:]:
+        assert not np.isnan(log.state[field]).any(), field
+    assert len(load_topic(tmp_path / "race.mcap", "/can/frames")) == len(frames)
+    summary_event = next(e.detail for e in log.events if e.detail.startswith("summary:"))
+    assert "partial_ticks=0" in summary_event and "end='interrupted'" in summary_event

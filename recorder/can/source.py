@@ -16,6 +16,12 @@ How a recording ends:
 - the consumer closing the generator (Ctrl-C in ``record``): the generator stops the
   reader; :meth:`CanSource.final_block` then gives what was still queued plus the summary.
 
+A signal is never raised inside the generator (``stops_between_blocks``): ``record``
+closes it at its next yield, at most a block interval later. Raised at an arbitrary
+point, it fell between a part B taken off the queue and the row it completes now and
+then, and the rest of the queue, decoded after it, logged that tick as a NaN half tick
+(or lost the frames of the block being taken).
+
 Ending by choice (the rig's stop, an interrupt, the emulation's end) leaves out a last
 tick that has its part A but not yet its part B: the interrupt falls between a tick's two
 frames about every other time, and that is not a frame the bus lost. A fault keeps it as
@@ -85,6 +91,9 @@ class _Reader(threading.Thread):
 
 class CanSource:
     """Records the rig protocol from an open bus. Use :func:`recorder.can.open_source`."""
+
+    #: ``record`` stops it at a yield, never by an exception inside a block (above).
+    stops_between_blocks: Final = True
 
     def __init__(
         self,
@@ -180,18 +189,6 @@ class CanSource:
                     yield self._last_block(now, reason=fault, fault=True)
                     raise BusFault(fault)
                 yield self.decoder.take_block(now)
-        except GeneratorExit:
-            raise
-        except Exception:
-            raise
-        except BaseException:
-            # Ctrl-C (KeyboardInterrupt, or a recorder's own stop exception raised from
-            # its signal handler): hand out what was still queued and the summary as one
-            # last block first, then stop; resumed again, the interrupt propagates.
-            self._stop_reader()
-            self._drain()
-            yield self._last_block(time.time_ns(), reason="interrupted", fault=False)
-            raise
         finally:
             self._stop_reader()
 
