@@ -126,12 +126,20 @@ def test_a_bus_recorder_checks_its_output_before_it_listens(tmp_path: Path) -> N
 def test_a_log_without_samples_says_how_its_recording_ended(tmp_path: Path) -> None:
     import uuid
 
+    import can
+
     import recorder.can as rcan
     from trials.errors import BusError
 
+    channel = f"silent-{uuid.uuid4().hex[:8]}"
+
+    def one_frame() -> None:  # the recorder waits for a first frame; then the bus goes quiet
+        with can.Bus(interface="virtual", channel=channel) as bus:
+            bus.send(can.Message(arbitration_id=0x7FF, is_extended_id=False))
+
     src = rcan.open_source(
-        interface="virtual", channel=f"silent-{uuid.uuid4().hex[:8]}", announce_timeout_s=0.01,
-        idle_timeout_s=0.3,
+        interface="virtual", channel=channel, announce_timeout_s=0.01, idle_timeout_s=0.3,
+        on_listening=one_frame,
     )  # fmt: skip
     out = tmp_path / "silent.mcap"
     with pytest.raises(BusError):

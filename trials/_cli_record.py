@@ -194,6 +194,7 @@ def _open_source(
     bitrate: int,
     dbc: Path | None,
     emulate: bool,
+    wait_s: float | None = None,
 ) -> Any:
     if kind is SourceKind.SIM:
         assert plan is not None  # checked by the caller
@@ -208,14 +209,19 @@ def _open_source(
         if not emulate:  # an operator (or a script) may now start the rig
             print(f"listening on {interface} {channel}", file=sys.stderr, flush=True)
 
-    return can.open_source(
-        interface=interface,
-        channel=channel or "",  # virtual + emulate: a private channel of its own
-        bitrate=bitrate,
-        dbc=str(dbc) if dbc is not None else None,
-        emulate_plan=plan if emulate else None,
-        on_listening=listening,
-    )
+    try:
+        return can.open_source(
+            interface=interface,
+            channel=channel or "",  # virtual + emulate: a private channel of its own
+            bitrate=bitrate,
+            dbc=str(dbc) if dbc is not None else None,
+            emulate_plan=plan if emulate else None,
+            wait_s=wait_s,
+            on_listening=listening,
+        )
+    except can.BusFault as exc:  # no frame came (--wait) or the adapter failed first: no log
+        print(f"error: {exc}", file=sys.stderr)
+        raise typer.Exit(EXIT_FAULT) from None
 
 
 def _live_sinks(src: Any, *, view: bool, connect: str | None) -> list[Any]:
@@ -280,6 +286,14 @@ def record_command(
             "default: as fast as it runs.",
         ),
     ] = None,
+    wait: Annotated[
+        float | None,
+        typer.Option(
+            "--wait",
+            help="Give up (exit 3, no log) if no frame came on the bus within this many "
+            "seconds (can; default: wait until stopped).",
+        ),
+    ] = None,
 ) -> None:
     """Record a trial to an MCAP log: the simulator running a plan, or a CAN bus."""
     overrides = set_ or []
@@ -297,6 +311,10 @@ def record_command(
         check_speed(speed)
     if speed is not None and source is not SourceKind.SIM:
         raise PlanError("--speed paces the simulator: a bus runs at its own pace")
+    if wait is not None and source is not SourceKind.CAN:
+        raise PlanError("--wait is how long a bus recorder waits for its first frame: --source can")
+    if wait is not None and not wait > 0:
+        raise PlanError(f"--wait: must be > 0 s, got {wait:g}")
     the_plan = _plan(plan, overrides, duration, seed) if plan is not None else None
     if the_plan is None and (overrides or duration is not None or seed is not None):
         raise PlanError("--set/--duration/--seed change a plan: give --plan too")
@@ -304,7 +322,7 @@ def record_command(
     _check_output(out, force=force, make_folder=output is None)
     src = _open_source(
         source, the_plan, interface=interface, channel=channel, bitrate=bitrate, dbc=dbc,
-        emulate=emulate,
+        emulate=emulate, wait_s=wait,
     )  # fmt: skip
     if speed is not None:
         from recorder.pace import PacedSource

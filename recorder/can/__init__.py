@@ -52,6 +52,21 @@ def _sim_source(plan: Plan) -> Source:
     return source
 
 
+def _wait_first_frame(reader: _Reader, wait_s: float | None) -> None:
+    """Until the bus gives its first frame (the idle timeout counts from it): as long as
+    it takes, or ``wait_s``. Raises :class:`BusFault` (nothing was recorded) when the
+    wait runs out or the adapter fails first."""
+    end = None if wait_s is None else time.monotonic() + wait_s
+    while not reader.queue:
+        if reader.error is not None:
+            err = reader.error
+            msg = f"CAN adapter failed before any frame came ({type(err).__name__}: {err})"
+            raise BusFault(f"{msg}: nothing was recorded")
+        if end is not None and time.monotonic() >= end:
+            raise BusFault(f"no frame came on the bus within {wait_s:g} s: nothing was recorded")
+        time.sleep(0.01)
+
+
 def _wait_announcement(reader: _Reader, decoder: RigDecoder, timeout_s: float) -> None:
     """Feed frames until the rig has sent its heartbeat and every parameter."""
     end = time.monotonic() + timeout_s
@@ -104,24 +119,32 @@ def open_source(
     emulate_plan: Plan | None = None,
     idle_timeout_s: float = 5.0,
     announce_timeout_s: float = 1.5,
+    wait_s: float | None = None,
     speed: float = 1.0,
     bus_options: Mapping[str, Any] | None = None,
     on_listening: Callable[[], None] | None = None,
 ) -> CanSource:
     """Open a bus and return a :class:`CanSource` recording the rig protocol from it.
 
-    Waits up to ``announce_timeout_s`` for the rig's heartbeat and parameters (they fill
-    the metadata; missing ones read ``nan``/``unknown``). With ``emulate_plan`` the
+    Waits for the first frame on the bus, as long as it takes (an operator starts the
+    rig after the recorder; Ctrl-C ends the wait) or up to ``wait_s``, then up to
+    ``announce_timeout_s`` for the rig's heartbeat and parameters (they fill the
+    metadata; missing ones read ``nan``/``unknown``). No log exists before the first
+    frame, so a recorder stopped or given up before it leaves none; ``idle_timeout_s``
+    counts from the last frame, once one came. With ``emulate_plan`` the
     simulator plays that plan onto the same bus in this process (``interface="virtual"``
     and an empty ``channel`` give a private virtual channel). ``bus_options`` go to
     python-can (e.g. ``{"sleep_after_open": 0}`` for slcan). ``on_listening`` is called
     once the bus is open and its frames are being read (before the wait for the
     heartbeat), so a caller can tell the rig's operator to start. Raises :class:`BusError`
-    (cannot open), :class:`DbcError` (bad DBC), ``PlanError``/``SimulationError``.
+    (cannot open), :class:`BusFault` (no frame within ``wait_s``, or the adapter failed
+    before one), :class:`DbcError` (bad DBC), ``PlanError``/``SimulationError``.
     """
     codec = RigCodec(dbc)
     if idle_timeout_s <= 0:
         raise BusError(f"idle timeout must be > 0 s, got {idle_timeout_s:g}")
+    if wait_s is not None and not wait_s > 0:
+        raise BusError(f"--wait: must be > 0 s, got {wait_s:g}")
     if emulate_plan is not None and interface == "virtual" and not channel:
         channel = f"trial-emulate-{uuid.uuid4().hex[:8]}"
     options = dict(bus_options or {})
@@ -138,6 +161,7 @@ def open_source(
             emu_bus = open_bus(interface=interface, channel=channel, bitrate=bitrate, **options)
             emulator = EmulatorThread(sim, emu_bus, codec=codec, speed=speed)
             emulator.start()
+        _wait_first_frame(reader, wait_s)
         _wait_announcement(reader, decoder, announce_timeout_s)
     except BaseException:
         reader.stop.set()

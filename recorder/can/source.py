@@ -9,7 +9,8 @@ long on the main thread; docs/can.md).
 How a recording ends:
 
 - the rig's ``stop`` event, or the end of an in-process emulation: normally;
-- bus-off, the adapter failing or vanishing, no frame for ``idle_timeout_s``: the last
+- bus-off, the adapter failing or vanishing, no frame for ``idle_timeout_s`` (counted
+  from the last frame; never before the first, which ``open_source`` waits for): the last
   block carries a ``fault`` event with the reason and the ``bus`` summary, then
   :class:`BusFault` is raised (the recorder finishes the file and exits with
   ``EXIT_FAULT``);
@@ -73,7 +74,9 @@ class _Reader(threading.Thread):
         self.queue: collections.deque[Any] = collections.deque()
         self.stop = threading.Event()
         self.error: BaseException | None = None
-        self.last_rx = time.monotonic()
+        #: Monotonic time of the last frame; None until the first (the idle timeout
+        #: counts from it: before it the rig may simply not have been started yet).
+        self.last_rx: float | None = None
 
     def run(self) -> None:
         recv, put, convert = self.bus.recv, self.queue.append, frame_from_message
@@ -143,7 +146,7 @@ class CanSource:
     def _settle(self, quiet_s: float = 0.2, limit_s: float = 3.0) -> None:
         """Drain until the bus has been quiet for ``quiet_s`` (or ``limit_s`` passed)."""
         end = time.monotonic() + limit_s
-        while time.monotonic() < end and time.monotonic() - self._reader.last_rx < quiet_s:
+        while time.monotonic() < end and time.monotonic() - (self._reader.last_rx or 0) < quiet_s:
             time.sleep(quiet_s / 4)
         self._drain()
 
@@ -155,7 +158,7 @@ class CanSource:
             return "CAN reader stopped"
         if self.decoder.bus_off:
             return "bus-off (the controller left the bus after too many errors)"
-        idle = time.monotonic() - r.last_rx
+        idle = 0.0 if r.last_rx is None else time.monotonic() - r.last_rx
         if idle > self.idle_timeout_s:
             return (
                 f"no traffic on the bus for {idle:.1f} s (idle timeout {self.idle_timeout_s:g} s)"
