@@ -34,6 +34,7 @@ from recorder.can.codec import RigCodec, RigEncoder
 from recorder.can.decoder import RigDecoder, SampleClock
 from recorder.record import record
 from recorder.sim import SimSource
+from tests._can_waits import wait_for_ticks
 from tests._processes import finish
 from trials._cli_can import frames_from_series
 from trials.contract import STATE_FIELDS
@@ -85,9 +86,15 @@ class _Watcher(threading.Thread):
                 self.last_rx = time.monotonic()
                 self.first.set()
 
-    def wait_for_traffic(self, timeout_s: float = 20.0) -> None:
+    def wait_for_frames(self, frames: int, timeout_s: float = 60.0) -> None:
+        """Until at least ``frames`` frames came (polled; a generous overall timeout)."""
         if not self.first.wait(timeout_s):
             pytest.fail("nothing came on the bus")
+        deadline = time.monotonic() + timeout_s
+        while len(self.seen) < frames:
+            if time.monotonic() > deadline:
+                pytest.fail(f"only {len(self.seen)} of {frames} frames came")
+            time.sleep(0.02)
 
     def quiet(self, quiet_s: float = 0.5) -> list[can.Message]:
         """What came, once nothing has for ``quiet_s``."""
@@ -135,10 +142,9 @@ def listening_recorder(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], 
 def _signal_once_sending(
     proc: subprocess.Popen[str], watcher: _Watcher, signum: int
 ) -> tuple[str, str, list[can.Message]]:
-    """``signum`` to ``proc`` 0.7 s after its first frame; its output and the frames seen."""
+    """``signum`` to ``proc`` once 800 of its frames came; its output and the frames seen."""
     try:
-        watcher.wait_for_traffic()
-        time.sleep(0.7)
+        watcher.wait_for_frames(800)
         proc.send_signal(signum)
         stdout, stderr = finish(proc, 10)
         return stdout, stderr, watcher.quiet()
@@ -231,10 +237,7 @@ def test_a_signal_to_record_leaves_no_partial_last_tick(tmp_path: Path, signum: 
         text=True,
     )
     try:
-        deadline = time.monotonic() + 20
-        while not out.exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(1.0)
+        wait_for_ticks(out, 400)  # a chunk of the recording is on disk
         proc.send_signal(signum)
         _, stderr = finish(proc, 10)
     finally:
@@ -329,15 +332,23 @@ def test_ctrl_c_inside_the_decoder_loses_no_frame_and_leaves_no_half_tick(
     the decoder's middle, which then went on with the queue: a NaN half tick, and frames
     or a whole block lost.)"""
     channel = f"race-{random.randrange(1 << 30):x}"
-    src = rcan.open_source(interface="virtual", channel=channel, announce_timeout_s=0.01)
     frames = [f for f in _rig_frames(200) if f.arbitration_id not in (0x120, 0x121)]  # no stop
-    with can.Bus(interface="virtual", channel=channel) as bus:
-        for f in frames:
-            bus.send(message_from_frame(f))
+    junk = can.Message(arbitration_id=0x7FF, is_extended_id=False)  # starts the recording
+
+    def send(*messages: can.Message) -> None:
+        with can.Bus(interface="virtual", channel=channel) as bus:
+            for m in messages:
+                bus.send(m)
+
+    src = rcan.open_source(
+        interface="virtual", channel=channel, announce_timeout_s=0.01,
+        on_listening=lambda: send(junk),
+    )  # fmt: skip
+    send(*(message_from_frame(f) for f in frames))
     deadline = time.monotonic() + 30
     while len(src._reader.queue) < len(frames) and time.monotonic() < deadline:
         time.sleep(0.01)  # every frame queued before the first block is decoded
-    assert len(src._reader.queue) == len(frames)
+    assert len(src._reader.queue) >= len(frames)  # (the first frame may be in it too)
     code, nth, only = _INSIDE[where]
     sys.setprofile(_interrupt_at(code, nth=nth, only=only))
     try:
@@ -349,7 +360,7 @@ def test_ctrl_c_inside_the_decoder_loses_no_frame_and_leaves_no_half_tick(
     assert log.state["tick"].tolist() == list(range(200))
     for field in STATE_FIELDS[1:]:
         assert not np.isnan(log.state[field]).any(), field
-    assert len(load_topic(tmp_path / "race.mcap", "/can/frames")) == len(frames)
+    assert len(load_topic(tmp_path / "race.mcap", "/can/frames")) == len(frames) + 1
     summary_event = next(e.detail for e in log.events if e.detail.startswith("summary:"))
     assert "partial_ticks=0" in summary_event and "end='interrupted'" in summary_event
 

@@ -8,7 +8,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +15,7 @@ import numpy as np
 import pytest
 
 from pipeline.loader import load, load_topic
+from tests._can_waits import wait_for_ticks
 from tests._processes import finish
 
 pytestmark = pytest.mark.slow
@@ -83,10 +83,7 @@ def test_an_unplugged_adapter_ends_the_recording_with_a_finished_log(tmp_path: P
     device, tty = _device("--plan", "paper-fig2", "--duration", "30")
     rec = _recorder(tty, out)
     try:
-        deadline = time.monotonic() + 30
-        while not out.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(1.5)
+        wait_for_ticks(out, 600)  # a chunk of the recording is on disk
     finally:
         device.send_signal(signal.SIGKILL)  # the adapter vanishes: its pty closes
         device.communicate()

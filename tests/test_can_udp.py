@@ -1,9 +1,9 @@
 """Across processes on a bus that stamps frames in the kernel: python-can's
 ``udp_multicast`` interface (UDP multicast on this host, ``SO_TIMESTAMPNS`` receive
 stamps, as SocketCAN stamps CAN frames). The emulator and the recorder, then the replayer
-and the recorder, are separate ``trial`` processes, so the replay's timing is the
-replayer's own, not an interpreter shared with the recorder (``test_can_bus``) nor a
-host-stamped adapter read by a busy process (``test_can_slcan``)."""
+and the recorder, are separate ``trial`` processes. The tests assert what arrives (every
+tick, the same frames in the same order); how close to its recorded time each frame
+arrives is measured by ``bench/bench_can.py`` on this bus (``bench/README.md``)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,6 @@ import threading
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 from pipeline.loader import load, load_topic
@@ -92,7 +91,7 @@ def _record_while(
     return sent, (held.get("out", ""), held.get("err", ""))
 
 
-def test_emulate_record_replay_record_across_processes_keeps_frames_and_timing(
+def test_emulate_record_replay_record_across_processes_keeps_every_frame_in_order(
     tmp_path: Path,
 ) -> None:
     env, group = _bus_env(), _group()
@@ -112,20 +111,8 @@ def test_emulate_record_replay_record_across_processes_keeps_frames_and_timing(
         return (f.arbitration_id, f.is_extended_id, f.is_remote_frame, f.dlc, f.data)
 
     assert [key(f) for f in played] == [key(f) for f in original]  # same frames, same order
-    # Timing up to the constant latency between the two recordings (reference: the
-    # least-late frame). The bus stamps on arrival in the kernel, so what is left is
-    # the replayer's own lateness, which it counts ("N over 1 ms late").
-    err = np.array([f.time_ns for f in played]) - np.array([f.time_ns for f in original])
-    err_ms = (err - err.min()) / 1e6
-    over = int(np.sum(err_ms > 1.0))
-    assert "replayed" in replay_out, replay_out
-    reported = replay_out.split(" over 1 ms late")[0].rsplit(", ", 1)[-1]
-    late = int(reported) if reported.isdigit() else 0
-    assert over <= late + len(err_ms) // 1000, (
-        f"{over} of {len(err_ms)} frames over 1 ms (the replayer was late with {late}); "
-        f"p99 {np.percentile(err_ms, 99):.3f} ms, max {err_ms.max():.3f} ms"
-    )
-    assert float(np.median(err_ms)) < 0.25
+    assert f"replayed {len(original)} frames" in replay_out, replay_out
+    assert load(again).state["tick"].tolist() == list(range(3000))
 
 
 def test_a_bad_multicast_group_is_one_line_and_exit_2(tmp_path: Path) -> None:
