@@ -6,7 +6,8 @@
   decreasing), counted; the data stay in recording order;
 * NaNs per field (state fields by name, plant fields as ``plant.<name>``);
 * the sample rate seen — samples per second over the runs without lost ticks — against
-  the ``sample_rate_hz`` the metadata declares (a warning past 1 %);
+  the ``sample_rate_hz`` the metadata declares (a warning past 1 %; past 10 % the log's
+  time base is wrong, every time off by that factor, and the report fails the check);
 * an unfinished file: how much of it could not be read, and, when the attached plan
   states ``duration_s``, how much of the planned trial the log lacks;
 * a finished file whose ``trial_end`` says an error ended it, or a signal stopped a
@@ -23,10 +24,21 @@ import numpy as np
 from pipeline.log import DataQuality, Gap, Series
 from trials.contract import TOPIC_STATE
 
-__all__ = ["ENDED_ON_ERROR", "RATE_TOLERANCE", "REPAIRED", "STOPPED_SHORT", "assess"]
+__all__ = [
+    "ENDED_ON_ERROR",
+    "RATE_MISMATCH",
+    "RATE_TOLERANCE",
+    "REPAIRED",
+    "STOPPED_SHORT",
+    "assess",
+]
 
 #: Relative difference of the seen sample rate from the declared one that is warned about.
 RATE_TOLERANCE = 0.01
+#: A difference this large is no jitter nor drift: the times do not follow the declared
+#: rate (e.g. a bus stream played at ×2 stamped by arrival) and every time derived from
+#: them is off by that factor: the report fails its ``Sample rate`` check.
+RATE_MISMATCH = 0.1
 
 
 def _gaps(time_ns: np.ndarray, dt: np.ndarray, dtick: np.ndarray) -> tuple[Gap, ...]:
@@ -153,8 +165,10 @@ def assess(
         listed = ", ".join(f"{k} {v}" for k, v in sorted(nans.items()))
         warnings.append(f"NaN values: {listed}")
     if declared and observed and abs(observed / declared - 1.0) > RATE_TOLERANCE:
+        off = abs(observed / declared - 1.0) > RATE_MISMATCH
+        why = f": the times are off by ×{declared / observed:.3g}" if off else ""
         warnings.append(
-            f"sample rate seen {observed:.2f} Hz differs from the declared {declared:g} Hz"
+            f"sample rate seen {observed:.2f} Hz differs from the declared {declared:g} Hz{why}"
         )
     return DataQuality(
         gaps=gaps,

@@ -19,7 +19,13 @@ from typing import Any, Final
 import numpy as np
 
 from pipeline.log import TrialLog
-from pipeline.quality import ENDED_ON_ERROR, RATE_TOLERANCE, REPAIRED, STOPPED_SHORT
+from pipeline.quality import (
+    ENDED_ON_ERROR,
+    RATE_MISMATCH,
+    RATE_TOLERANCE,
+    REPAIRED,
+    STOPPED_SHORT,
+)
 from pipeline.stages._check import Check, Status
 
 __all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary"]
@@ -119,14 +125,13 @@ def _quality_checks(log: Mapping[str, Any]) -> list[Check]:
             out.append(Check("Columns not logged", Status.PASS, detail))
     seen, declared = log["observed_rate_hz"], log["declared_rate_hz"]
     if seen is not None and declared:
-        ok = abs(seen / declared - 1.0) <= RATE_TOLERANCE
-        out.append(
-            Check(
-                "Sample rate",
-                Status.PASS if ok else Status.WARN,
-                f"{seen:.2f} Hz seen, {declared:g} Hz declared",
-            )
-        )
+        off = abs(seen / declared - 1.0)
+        detail = f"{seen:.2f} Hz seen, {declared:g} Hz declared"
+        if off > RATE_MISMATCH:  # not jitter: every time in the analysis is off too
+            status, detail = Status.FAIL, f"{detail}: every time is off by ×{declared / seen:.3g}"
+        else:
+            status = Status.PASS if off <= RATE_TOLERANCE else Status.WARN
+        out.append(Check("Sample rate", status, detail))
     return out
 
 

@@ -337,9 +337,11 @@ def test_cli_emulate_is_recorded_from_the_bus(tmp_path: Path) -> None:
     log = load(tmp_path / "emu.mcap")
     assert log.state["tick"].tolist() == list(range(600))
     assert log.metadata["controller"] == "smc"  # announced after open returned: trial_update
-    # at --speed 2 the 600 ticks took 0.3 s of bus time
-    span_s = (int(log.state.time_ns[-1]) - int(log.state.time_ns[0])) / 1e9
-    assert 0.25 < span_s < 0.45
+    # at --speed 2 the 600 ticks came in 0.3 s; the log keeps the rig's time, and says so
+    assert np.diff(log.state.time_ns.astype(np.int64)).tolist() == [1_000_000] * 599
+    notes = [e.detail for e in log.events if e.detail.startswith("time base: ")]
+    assert len(notes) == 1 and "arrive 2× as fast as the rig's declared 1000 Hz" in notes[0]
+    assert 1.8 < float(result["source"].summary_metadata()["can_arrival_speed"]) < 2.2
 
 
 @pytest.mark.slow
@@ -412,10 +414,16 @@ def test_cli_replay_to_can_puts_the_frames_back_on_the_bus(
     assert "summary" in result, result
     n = len(load_topic(recorded["can"], "/can/frames"))
     assert f"replayed {n} frames" in res.output
-    assert (
-        load(tmp_path / "r.mcap").state["tick"].tolist()
-        == load(recorded["can"]).state["tick"].tolist()
+    again, original = load(tmp_path / "r.mcap"), load(recorded["can"])
+    assert again.state["tick"].tolist() == original.state["tick"].tolist()
+    # replayed at ×4, recorded in the rig's time: the same 1 ms steps, and a note why
+    assert np.diff(again.state.time_ns.astype(np.int64)).tolist() == [1_000_000] * (
+        len(again.state) - 1
     )
+    assert any(e.detail.startswith("time base: the ticks arrive 4") for e in again.events)
+    assert not any(e.detail.startswith("time base: ") for e in original.events)
+    # the analysis sees the rig's rate and times
+    assert again.quality.observed_rate_hz == pytest.approx(1000.0, rel=1e-6)
     res = CliRunner().invoke(
         app,
         ["replay", str(recorded["sim"]), "--to", "can", "--interface", "virtual", "--channel", "x"],

@@ -296,7 +296,7 @@ def test_sample_clock_removes_transport_jitter_and_follows_drift() -> None:
     jitter up to 3 ms, with bursts: stamps step by exactly one period almost everywhere,
     never come after the arrival, and stay within 0.25 ms of instant + least latency (the
     drift is caught up once a second: at most twice 80 µs behind)."""
-    from recorder.can.decoder import SampleClock
+    from recorder.can._timebase import SampleClock
 
     rng = np.random.default_rng(11)
     n, period = 20_000, 1_000_000
@@ -316,3 +316,43 @@ def test_sample_clock_removes_transport_jitter_and_follows_drift() -> None:
     assert np.all(stamps_a <= arrivals)
     err = stamps_a - (true_ns + 200_000)
     assert np.abs(err[1000:]).max() < 250_000, np.abs(err[1000:]).max()
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0, 2.0, 3.0])
+def test_ticks_at_another_pace_are_stamped_in_the_rigs_time(speed: float) -> None:
+    """A rig stream played at another speed (a replay, ``emulate --speed``): the ticks
+    arrive ``speed`` times as fast, with jitter. The state is stamped in the rig's time
+    (exactly one period a tick), the nozzle change and the events at their ticks' rows,
+    and a ``bus`` event says the pace was off; at the rig's own pace nothing changes."""
+    plan = load_plan("paper-fig2", ["duration_s=1.2", "nozzles.schedule=[[0.0, 127], [0.6, 63]]"])
+    src = SimSource(plan)
+    codec = RigCodec()
+    enc = RigEncoder(codec, metadata=src.metadata, sample_rate_hz=1000.0)
+    frames = [f for block in src.blocks() for f in enc.frames(block)]
+    rng = np.random.default_rng(5)
+    jitter = rng.exponential(200_000, len(frames)).astype(np.int64)
+    arrivals = np.maximum.accumulate(T0 + np.array([f.time_ns for f in frames]) / speed + jitter)
+    frames = [f._replace(time_ns=int(t)) for f, t in zip(frames, arrivals, strict=True)]
+    dec = RigDecoder(codec)
+    blocks = []
+    for k in range(0, len(frames), 40):  # a block every 40 frames, as the source takes them
+        for f in frames[k : k + 40]:
+            dec.feed(f)
+        blocks.append(dec.take_block(frames[min(k + 39, len(frames) - 1)].time_ns))
+    blocks.append(dec.take_block(frames[-1].time_ns, final=True))
+    time_ns = np.concatenate([b.state["time_ns"] for b in blocks]).astype(np.int64)
+    ticks = np.concatenate([b.state["tick"] for b in blocks]).astype(np.int64)
+    nozzles = np.concatenate([b.nozzles for b in blocks])
+    events = [e for b in blocks for e in b.events]
+    assert ticks.tolist() == list(range(1200))
+    notes = [e.detail for e in events if e.detail.startswith("time base: ")]
+    if speed == 1.0:
+        assert notes == [] and dec.arrival_speed == pytest.approx(1.0, rel=0.05)
+        return
+    assert np.diff(time_ns).tolist() == [1_000_000] * 1199
+    assert dec.arrival_speed == pytest.approx(speed, rel=0.05)
+    assert len(notes) == 1 and f"arrive {speed:g}× as fast" in notes[0], notes
+    assert nozzles["open_mask"].tolist() == [127, 63]
+    assert int(nozzles["time_ns"][1]) == int(time_ns[600])  # the change at 0.6 s
+    stop = next(e for e in events if e.kind == "stop")
+    assert stop.time_ns == int(time_ns[-1])

@@ -30,8 +30,9 @@ import pytest
 import recorder.can as rcan
 from pipeline.loader import load, load_topic
 from recorder.can._bus import message_from_frame
+from recorder.can._timebase import SampleClock
 from recorder.can.codec import RigCodec, RigEncoder
-from recorder.can.decoder import RigDecoder, SampleClock
+from recorder.can.decoder import RigDecoder
 from recorder.record import record
 from recorder.sim import SimSource
 from tests._can_waits import wait_for_ticks

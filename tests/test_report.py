@@ -160,3 +160,22 @@ def test_compare_matches_steps_by_set_points() -> None:
     assert rows["step 2→3 bar settling s"] == [1.0, None]
     assert rows["step 3→2 bar settling s"] == [2.0, 9.0]
     assert rows["step 2→3 bar #2 settling s"] == [3.0, None]
+
+
+@pytest.mark.parametrize(
+    ("declared_hz", "status"),
+    [("1000", "pass"), ("1005", "pass"), ("980", "warn"), ("500", "fail")],
+)
+def test_a_sample_rate_far_from_the_declared_one_fails_the_check(
+    tmp_path: Path, declared_hz: str, status: str
+) -> None:
+    """Times that do not follow the declared rate (a 1 kHz log declaring 500 Hz: as a
+    bus stream at ×2 stamped by arrival looked) put every derived time off by that
+    factor: a failed check, not a warning; jitter-sized differences stay a warning."""
+    truth = L.Truth(duration_s=3.0, schedule=((0.0, 2.0), (1.0, 3.0)))
+    path = L.write(tmp_path / "rate.mcap", truth, metadata={"sample_rate_hz": declared_hz})
+    _log, report = analyse_file(path, raise_errors=True)
+    rate = [c for c in report.to_dict()["checks"] if c["name"] == "Sample rate"]
+    assert len(rate) == 1 and rate[0]["status"] == status, rate
+    if status == "fail":
+        assert "every time is off by ×0.5" in rate[0]["detail"]  # each time, half its length

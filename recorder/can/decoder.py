@@ -22,6 +22,7 @@ from typing import Final
 
 import numpy as np
 
+from recorder.can._timebase import PACE_TOLERANCE, SampleClock, arrival_speed
 from recorder.can.codec import (
     CONFIG_PARAMS,
     CONTROLLER_KINDS,
@@ -104,60 +105,6 @@ class _Pending:
     last_emit_ns: dict[str, int] = field(default_factory=dict)
 
 
-class SampleClock:
-    """Sample instants from arrival times: ``t = tick·P + offset``.
-
-    The rig samples on its own clock at a fixed period P; frames reach the host after a
-    varying latency (bus arbitration, adapter USB frames, host scheduling), sometimes in
-    bursts. Stamping rows with arrival times would turn that jitter into irregular steps
-    (and, to an analysis, into gaps). The offset is the least ``arrival − tick·P`` seen
-    (the least transport latency): it drops at once when a frame comes in faster, and
-    rises to the least value of the last second when that is higher (the rig's and the
-    host's clocks drift apart by up to ~100 ppm); a jump of more than a second (rig
-    restart, rate change) resets it. Steps are exactly P except where the offset moves,
-    and never less than half a period per tick.
-    """
-
-    def __init__(self, *, window_ticks: int = 1000) -> None:
-        self.window_ticks = window_ticks
-        self.offset_ns: int | None = None
-        self._tick: int | None = None
-        self._time_ns: int | None = None
-        self._win_min: int | None = None
-        self._win_start = 0
-
-    def stamp(self, ticks: list[int], arrivals_ns: list[int], period_ns: int) -> list[int]:
-        n = len(ticks)
-        env = [0] * n
-        off, prev = self.offset_ns, self._tick
-        win_min, win_start = self._win_min, self._win_start
-        for i in range(n):
-            tick = ticks[i]
-            lat = arrivals_ns[i] - tick * period_ns
-            if off is None or prev is None or tick <= prev or abs(lat - off) > 1_000_000_000:
-                off, win_min, win_start = lat, lat, tick
-            else:
-                off = min(off, lat)
-                win_min = lat if win_min is None else min(win_min, lat)
-                if tick - win_start >= self.window_ticks:
-                    off = max(off, win_min)  # the latency floor rose: clock drift
-                    win_min, win_start = None, tick
-            env[i] = off
-            prev = tick
-        for i in range(n - 2, -1, -1):  # a drop later in the block bounds the rows before
-            if ticks[i + 1] > ticks[i]:
-                env[i] = min(env[i], env[i + 1])
-        times = [t * period_ns + e for t, e in zip(ticks, env, strict=True)]
-        last, last_tick = self._time_ns, self._tick
-        for i in range(n):
-            if last is not None and last_tick is not None and ticks[i] > last_tick:
-                times[i] = max(times[i], last + (ticks[i] - last_tick) * period_ns // 2)
-            last, last_tick = times[i], ticks[i]
-        self.offset_ns, self._tick, self._time_ns = off, prev, last
-        self._win_min, self._win_start = win_min, win_start
-        return times
-
-
 class RigDecoder:
     """Stateful decoder of one recording. Feed frames in arrival order, take blocks."""
 
@@ -167,12 +114,18 @@ class RigDecoder:
         *,
         default_rate_hz: float = 1000.0,
         hold_s: float = 1.5,
+        pace_hold_s: float = 2.0,
         note_interval_s: float = 1.0,
     ) -> None:
         self.codec = codec
         self.counters = BusCounters()
         self.rate_hz = default_rate_hz
         self.hold_ns = int(hold_s * 1e9)
+        self.pace_hold_ns = int(pace_hold_s * 1e9)
+        #: How many times as fast as the declared rate the ticks arrive (``_timebase``);
+        #: None until measured on the first rows.
+        self.arrival_speed: float | None = None
+        self._pace_since_ns: int | None = None
         self.note_ns = int(note_interval_s * 1e9)
         self.controller: str | None = None
         self.params: dict[str, float] = {}
@@ -194,9 +147,11 @@ class RigDecoder:
         self._synced = False
         self._first_row_ns: int | None = None
         self._nozzles: list[tuple[int, int, int]] = []
+        self._nozzle_ticks: list[int | None] = []  # the tick each change came with
         self._last_nozzles: tuple[int, int] | None = None
         self._events: list[TrialEvent] = []
-        self._event_ticks: list[tuple[int, int]] = []  # (index in _events, rig tick)
+        # (index in _events, the event's tick, the tick it arrived with)
+        self._event_ticks: list[tuple[int, int, int | None]] = []
         self.clock = SampleClock()
         self._frames: list[CanFrame] = []
         self._text: dict[str, object] | None = None
@@ -404,7 +359,16 @@ class RigDecoder:
             self.note(t, "tick jump", f"heartbeat says {abs_tick}, expected {predicted}")
             self._last_tick, self._last_time_ns = abs_tick - 1, t
 
+    def _tick_now(self) -> int | None:
+        """The tick a frame arriving now belongs to: the open one, else the next (the
+        rig sends a tick's other frames just before its part A)."""
+        if self._last_tick is None:
+            return None
+        return self._last_tick if self._open is not None else self._last_tick + 1
+
     def _shift_ticks(self, shift: int) -> None:
+        self._nozzle_ticks = [t if t is None else t + shift for t in self._nozzle_ticks]
+        self._event_ticks = [(i, k, t if t is None else t + shift) for i, k, t in self._event_ticks]
         for row in self._rows:
             row[0] += shift
         if self._open is not None:
@@ -424,6 +388,7 @@ class RigDecoder:
         if state != self._last_nozzles:
             self._last_nozzles = state
             self._nozzles.append((t, *state))
+            self._nozzle_ticks.append(self._tick_now())
 
     def _on_event_header(self, t: int, raw: Mapping[str, int]) -> None:
         if self._text is not None:
@@ -434,6 +399,7 @@ class RigDecoder:
             "time_ns": t,
             "length": length,
             "tick": int(raw["EventTick"]),
+            "near": self._tick_now(),
             "chunks": {},
         }
         if length == 0:
@@ -475,9 +441,9 @@ class RigDecoder:
             self.counters.malformed_frames += 1
             self.note(time_ns, "malformed event", "text is not kind LF detail")
         self.counters.events += 1
-        tick = txt["tick"]
-        assert isinstance(tick, int)
-        self._event_ticks.append((len(self._events), tick))
+        tick, near = txt["tick"], txt["near"]
+        assert isinstance(tick, int) and (near is None or isinstance(near, int))
+        self._event_ticks.append((len(self._events), tick, near))
         self._events.append(TrialEvent(time_ns, kind or "other", detail))
         if kind == "stop":
             self.rig_stopped = True
@@ -509,13 +475,20 @@ class RigDecoder:
                 "no heartbeat",
                 "no RigStatus frame: ticks unwrapped from the first 16-bit counter",
             )
-        self._flush_notes(now_ns, force=final)
-        block = Block(frames=self._frames, events=self._events)
-        event_ticks = self._event_ticks
-        self._frames, self._events, self._event_ticks = [], [], []
         period_ns = round(1e9 / self.rate_hz)
+        waiting = self._rows or self._event_ticks or self._nozzles  # stamped in rig time
+        if not hold and waiting and self.arrival_speed is None:
+            hold = not self._check_pace(now_ns, period_ns, final=final)
+        block = Block(frames=self._frames)
+        self._frames = []
+        if hold:  # rows, and what is stamped like them, wait for the time base
+            return block
+        self._flush_notes(now_ns, force=final)
+        block.events = self._events
+        event_ticks, nozzle_ticks = self._event_ticks, self._nozzle_ticks
+        self._events, self._event_ticks, self._nozzle_ticks = [], [], []
         stamped: dict[int, int] = {}
-        if not hold and self._rows:
+        if self._rows:
             rows = self._rows
             ticks = [int(r[0]) for r in rows]
             times = self.clock.stamp(ticks, [int(r[1]) for r in rows], period_ns)
@@ -529,15 +502,52 @@ class RigDecoder:
             self._prev_taken = int(rows[-1][0])
             self._rows = []
             block.state = state
-        if self._nozzles:
-            block.nozzles = np.array(self._nozzles, dtype=NOZZLE_DTYPE)
-            self._nozzles = []
-        # A rig event carries its tick: stamp it like that tick's state row, unless the
-        # tick is not in the same numbering (more than a second from its arrival).
+        # A rig event carries its tick, a nozzle change comes with one: stamped like that
+        # tick's state row (in the rig's time), unless the event's tick is not in the
+        # numbering of the ticks around it (more than a second of ticks off).
         offset = self.clock.offset_ns
-        for index, tick in event_ticks:
-            ev = block.events[index]
-            t = stamped.get(tick, tick * period_ns + offset if offset is not None else None)
-            if t is not None and abs(t - ev.time_ns) < 1_000_000_000:
-                block.events[index] = ev._replace(time_ns=t)
+
+        def rig_time(tick: int | None) -> int | None:
+            if tick is None:
+                return None
+            return stamped.get(tick, tick * period_ns + offset if offset is not None else None)
+
+        if self._nozzles:
+            nozzles = np.array(self._nozzles, dtype=NOZZLE_DTYPE)
+            for i, tick in enumerate(nozzle_ticks):
+                if (t := rig_time(tick)) is not None:
+                    nozzles["time_ns"][i] = t
+            block.nozzles = nozzles
+            self._nozzles = []
+        first_tick = min(stamped, default=self.clock._tick)
+        for index, tick, arrived_near in event_ticks:
+            # came before any tick was known (before the heartbeat): the first row's tick
+            near = arrived_near if arrived_near is not None else first_tick
+            t = rig_time(tick)
+            if t is not None and near is not None and abs(tick - near) < self.rate_hz:
+                block.events[index] = block.events[index]._replace(time_ns=t)
         return block
+
+    def _check_pace(self, now_ns: int, period_ns: int, *, final: bool) -> bool:
+        """Measure the pace of the held rows (``_timebase``); whether it is known now."""
+        if self._pace_since_ns is None:
+            self._pace_since_ns = now_ns
+        waited = now_ns - self._pace_since_ns >= self.pace_hold_ns
+        ticks, arrivals = [int(r[0]) for r in self._rows], [int(r[1]) for r in self._rows]
+        speed = arrival_speed(ticks, arrivals, period_ns, final=final or waited)
+        if speed is None:
+            return False
+        self.arrival_speed = speed
+        if abs(speed - 1.0) > PACE_TOLERANCE:
+            self.clock.rig_time = True
+            self._events.append(
+                TrialEvent(
+                    arrivals[0] if arrivals else now_ns,
+                    "bus",
+                    f"time base: the ticks arrive {speed:.2g}× as fast as the rig's declared "
+                    f"{self.rate_hz:g} Hz (a replay or an emulation at another speed?): "
+                    f"/sprayer/state is stamped in the rig's time, tick × {period_ns} ns from "
+                    "its first row; /can/frames keep the arrival times",
+                )
+            )
+        return True

@@ -250,6 +250,8 @@ class CanSource:
     def summary_metadata(self) -> dict[str, str]:
         """The counters as ``can_*`` metadata strings (for a metadata record at the end)."""
         out = {f"can_{k}": str(v) for k, v in self.counters.items()}
+        if (speed := self.decoder.arrival_speed) is not None:  # 1.000: at the rig's pace
+            out["can_arrival_speed"] = f"{speed:.3f}"
         if self.end_reason is not None:
             out["can_end_reason"] = self.end_reason
         return out
