@@ -151,8 +151,11 @@ def bench_replay(seconds: float, tmp: Path) -> dict[str, Any]:
         stderr=subprocess.PIPE,
         text=True,
     )
-    while not again.exists():
-        time.sleep(0.05)
+    assert rec.stderr is not None
+    line = rec.stderr.readline()  # the recorder waits for the first frame: no file before
+    if not line.startswith("listening on"):
+        rec.kill()
+        raise SystemExit(f"recorder failed: {line}{rec.stderr.read()[-3000:]}")
     code = (
         "import sys, recorder.can as r; from pipeline.loader import load_topic; "
         "from trials._cli_can import frames_from_series as f; "
