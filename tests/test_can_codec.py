@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -318,28 +319,57 @@ def test_sample_clock_removes_transport_jitter_and_follows_drift() -> None:
     assert np.abs(err[1000:]).max() < 250_000, np.abs(err[1000:]).max()
 
 
-@pytest.mark.parametrize("speed", [0.5, 1.0, 2.0, 3.0])
-def test_ticks_at_another_pace_are_stamped_in_the_rigs_time(speed: float) -> None:
-    """A rig stream played at another speed (a replay, ``emulate --speed``): the ticks
-    arrive ``speed`` times as fast, with jitter. The state is stamped in the rig's time
-    (exactly one period a tick), the nozzle change and the events at their ticks' rows,
-    and a ``bus`` event says the pace was off; at the rig's own pace nothing changes."""
-    plan = load_plan("paper-fig2", ["duration_s=1.2", "nozzles.schedule=[[0.0, 127], [0.6, 63]]"])
+def _paced(duration_s: float, arrival_ns: Callable[[np.ndarray], np.ndarray]) -> list[CanFrame]:
+    """The rig's frames of paper-fig2 (a nozzle change at 0.6 s) arriving at
+    ``arrival_ns(rig time)`` plus exponential jitter, in arrival order."""
+    plan = load_plan(
+        "paper-fig2", [f"duration_s={duration_s}", "nozzles.schedule=[[0.0, 127], [0.6, 63]]"]
+    )
     src = SimSource(plan)
-    codec = RigCodec()
-    enc = RigEncoder(codec, metadata=src.metadata, sample_rate_hz=1000.0)
+    enc = RigEncoder(RigCodec(), metadata=src.metadata, sample_rate_hz=1000.0)
     frames = [f for block in src.blocks() for f in enc.frames(block)]
     rng = np.random.default_rng(5)
     jitter = rng.exponential(200_000, len(frames)).astype(np.int64)
-    arrivals = np.maximum.accumulate(T0 + np.array([f.time_ns for f in frames]) / speed + jitter)
-    frames = [f._replace(time_ns=int(t)) for f, t in zip(frames, arrivals, strict=True)]
-    dec = RigDecoder(codec)
+    rig_ns = np.array([f.time_ns for f in frames], dtype=np.int64)
+    arrivals = np.maximum.accumulate(T0 + arrival_ns(rig_ns) + jitter)
+    return [f._replace(time_ns=int(t)) for f, t in zip(frames, arrivals, strict=True)]
+
+
+def _decode_in_blocks(frames: list[CanFrame]) -> tuple[RigDecoder, list[Block]]:
+    dec = RigDecoder(RigCodec())
     blocks = []
     for k in range(0, len(frames), 40):  # a block every 40 frames, as the source takes them
         for f in frames[k : k + 40]:
             dec.feed(f)
         blocks.append(dec.take_block(frames[min(k + 39, len(frames) - 1)].time_ns))
     blocks.append(dec.take_block(frames[-1].time_ns, final=True))
+    return dec, blocks
+
+
+def test_a_stream_that_speeds_up_later_is_kept_in_the_rigs_time_from_there() -> None:
+    """At the rig's pace for 1 s (a replayer starved at its start), then 3× as fast:
+    found off in a later window, the rest is stamped one period a tick, with one note."""
+    frames = _paced(5.0, lambda t: np.where(t < 1e9, t, 1e9 + (t - 1e9) / 3).astype(np.int64))
+    dec, blocks = _decode_in_blocks(frames)
+    time_ns = np.concatenate([b.state["time_ns"] for b in blocks]).astype(np.int64)
+    assert len(time_ns) == 5000
+    notes = [e for b in blocks for e in b.events if e.detail.startswith("time base: ")]
+    assert len(notes) == 1, notes  # (its pace: that of the window it was found in)
+    assert np.all(np.diff(time_ns) > 0)
+    at = int(np.flatnonzero(time_ns == notes[0].time_ns)[0])  # the note sits on a state row
+    assert at <= 1000 + 2 * 2000
+    assert np.diff(time_ns[at:]).tolist() == [1_000_000] * (len(time_ns) - at - 1)
+    assert dec.arrival_speed is not None and 1.1 < dec.arrival_speed <= 3.1
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0, 2.0, 3.0])
+def test_ticks_at_another_pace_are_stamped_in_the_rigs_time(speed: float) -> None:
+    """A rig stream played at another speed (a replay, ``emulate --speed``): the ticks
+    arrive ``speed`` times as fast, with jitter. The state is stamped in the rig's time
+    (exactly one period a tick), the nozzle change and the events at their ticks' rows,
+    and a ``bus`` event says the pace was off; at the rig's own pace nothing changes."""
+    frames = _paced(1.2, lambda t: (t / speed).astype(np.int64))
+    dec, blocks = _decode_in_blocks(frames)
     time_ns = np.concatenate([b.state["time_ns"] for b in blocks]).astype(np.int64)
     ticks = np.concatenate([b.state["tick"] for b in blocks]).astype(np.int64)
     nozzles = np.concatenate([b.nozzles for b in blocks])

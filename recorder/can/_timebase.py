@@ -10,7 +10,11 @@ with every time halved. So the pace is measured first, on the first
 :data:`PACE_WINDOW_TICKS` ticks, and when it is off by more than
 :data:`PACE_TOLERANCE` the clock keeps the rig's time (``SampleClock.rig_time``): each
 row ``tick · P`` after the first one, whatever the arrivals; the log says so in a
-``bus`` event and in ``can_arrival_speed``.
+``bus`` event and in ``can_arrival_speed``. The pace is then watched on, a
+:data:`WATCH_WINDOW_TICKS` window at a time (wider edges: a false alarm would need every
+frame of 0.2 s to come 0.2 s late), so a stream whose first ticks came at the rig's pace
+(a replayer or emulator starved of CPU at its start) is switched to the rig's time from
+the window where it is found off.
 """
 
 from __future__ import annotations
@@ -18,7 +22,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Final
 
-__all__ = ["PACE_TOLERANCE", "PACE_WINDOW_TICKS", "SampleClock", "arrival_speed"]
+__all__ = [
+    "PACE_TOLERANCE",
+    "PACE_WINDOW_TICKS",
+    "WATCH_EDGE_TICKS",
+    "WATCH_WINDOW_TICKS",
+    "SampleClock",
+    "arrival_speed",
+]
 
 #: Ticks of the rig's time over which the pace of the arrivals is measured.
 PACE_WINDOW_TICKS: Final = 500
@@ -28,15 +39,24 @@ _EDGE_TICKS: Final = 100
 #: jitter or clock drift: drift is ≤ 100 ppm, and a 20 ms latency burst over the
 #: 0.5 s window moves the estimate by 4 %; ×2, ×3, ×0.5 are 50 % or more.
 PACE_TOLERANCE: Final = 0.1
+#: The windows and edges (ticks) over which the pace is watched after the first window.
+WATCH_WINDOW_TICKS: Final = 2000
+WATCH_EDGE_TICKS: Final = 200
 
 
 def arrival_speed(
-    ticks: Sequence[int], arrivals_ns: Sequence[int], period_ns: int, *, final: bool = False
+    ticks: Sequence[int],
+    arrivals_ns: Sequence[int],
+    period_ns: int,
+    *,
+    final: bool = False,
+    window_ticks: int = PACE_WINDOW_TICKS,
+    edge_ticks: int = _EDGE_TICKS,
 ) -> float | None:
     """How many times as fast as one tick per ``period_ns`` the ticks arrive (1.0 at the
     rig's own pace, 3.0 for a replay at ×3), from the least latency ``arrival − tick·P``
-    in the first and in the last :data:`_EDGE_TICKS` ticks of the rows given (in tick
-    order). ``None`` while they span fewer than :data:`PACE_WINDOW_TICKS` ticks, unless
+    in the first and in the last ``edge_ticks`` ticks of the rows given (in tick
+    order). ``None`` while they span fewer than ``window_ticks`` ticks, unless
     ``final`` (the recording ends, or it has waited long enough): then whatever they
     span, 1.0 when that is too short to tell.
     """
@@ -44,21 +64,19 @@ def arrival_speed(
         return 1.0 if final else None
     first, last = ticks[0], ticks[-1]
     span = last - first
-    if span < PACE_WINDOW_TICKS and not final:
+    if span < window_ticks and not final:
         return None
-    if span < 2 * _EDGE_TICKS:
+    if span < 2 * edge_ticks:
         return 1.0
     head = min(
-        a - k * period_ns
-        for k, a in zip(ticks, arrivals_ns, strict=True)
-        if k < first + _EDGE_TICKS
+        a - k * period_ns for k, a in zip(ticks, arrivals_ns, strict=True) if k < first + edge_ticks
     )
     tail = min(
-        a - k * period_ns for k, a in zip(ticks, arrivals_ns, strict=True) if k > last - _EDGE_TICKS
+        a - k * period_ns for k, a in zip(ticks, arrivals_ns, strict=True) if k > last - edge_ticks
     )
     # latency = k·P·(1/s − 1) + c at speed s; the least of each end sits at an end of it
     # (the later one when the latency falls), so the two are span − edge ticks apart
-    slope = (tail - head) / ((span - _EDGE_TICKS) * period_ns)
+    slope = (tail - head) / ((span - edge_ticks) * period_ns)
     return 1.0 / (1.0 + slope) if slope > -1.0 else float("inf")
 
 
@@ -93,6 +111,10 @@ class SampleClock:
         self, ticks: list[int], arrivals_ns: list[int], period_ns: int
     ) -> list[int]:
         off, prev = self.offset_ns, self._tick
+        if self._time_ns is not None and prev is not None:
+            # on from the last stamp, which the half-period floor may have held above the
+            # offset while the clock still followed the arrivals
+            off = self._time_ns - prev * period_ns
         times = []
         for tick, arrival in zip(ticks, arrivals_ns, strict=True):
             if off is None or prev is None or tick <= prev:

@@ -22,7 +22,13 @@ from typing import Final
 
 import numpy as np
 
-from recorder.can._timebase import PACE_TOLERANCE, SampleClock, arrival_speed
+from recorder.can._timebase import (
+    PACE_TOLERANCE,
+    WATCH_EDGE_TICKS,
+    WATCH_WINDOW_TICKS,
+    SampleClock,
+    arrival_speed,
+)
 from recorder.can.codec import (
     CONFIG_PARAMS,
     CONTROLLER_KINDS,
@@ -126,6 +132,7 @@ class RigDecoder:
         #: None until measured on the first rows.
         self.arrival_speed: float | None = None
         self._pace_since_ns: int | None = None
+        self._watch: tuple[list[int], list[int]] = ([], [])  # ticks, arrivals
         self.note_ns = int(note_interval_s * 1e9)
         self.controller: str | None = None
         self.params: dict[str, float] = {}
@@ -490,8 +497,13 @@ class RigDecoder:
         stamped: dict[int, int] = {}
         if self._rows:
             rows = self._rows
-            ticks = [int(r[0]) for r in rows]
-            times = self.clock.stamp(ticks, [int(r[1]) for r in rows], period_ns)
+            ticks, arrivals = [int(r[0]) for r in rows], [int(r[1]) for r in rows]
+            off_speed = (
+                None if self.clock.rig_time else self._watch_pace(ticks, arrivals, period_ns)
+            )
+            times = self.clock.stamp(ticks, arrivals, period_ns)
+            if off_speed is not None:
+                block.events.append(self._time_base_note(off_speed, times[0], period_ns))
             stamped = dict(zip(ticks, times, strict=True))
             state = np.zeros(len(rows), dtype=STATE_DTYPE)
             state["tick"] = np.array(ticks, dtype=np.int64).astype(np.uint64)
@@ -539,15 +551,44 @@ class RigDecoder:
             return False
         self.arrival_speed = speed
         if abs(speed - 1.0) > PACE_TOLERANCE:
-            self.clock.rig_time = True
+            self.clock.rig_time = True  # the first row is stamped at its arrival, so is this
             self._events.append(
-                TrialEvent(
-                    arrivals[0] if arrivals else now_ns,
-                    "bus",
-                    f"time base: the ticks arrive {speed:.2g}× as fast as the rig's declared "
-                    f"{self.rate_hz:g} Hz (a replay or an emulation at another speed?): "
-                    f"/sprayer/state is stamped in the rig's time, tick × {period_ns} ns from "
-                    "its first row; /can/frames keep the arrival times",
-                )
+                self._time_base_note(speed, arrivals[0] if arrivals else now_ns, period_ns)
             )
         return True
+
+    def _watch_pace(self, ticks: list[int], arrivals: list[int], period_ns: int) -> float | None:
+        """The pace of the rows since the last window (``_timebase``): off, the clock
+        keeps the rig's time from these rows on, and the speed is returned."""
+        w_ticks, w_arrivals = self._watch
+        if w_ticks and ticks and ticks[0] <= w_ticks[-1]:  # the rig restarted: start anew
+            w_ticks.clear()
+            w_arrivals.clear()
+        w_ticks += ticks
+        w_arrivals += arrivals
+        if not w_ticks or w_ticks[-1] - w_ticks[0] < WATCH_WINDOW_TICKS:
+            return None
+        speed = arrival_speed(
+            w_ticks,
+            w_arrivals,
+            period_ns,
+            window_ticks=WATCH_WINDOW_TICKS,
+            edge_ticks=WATCH_EDGE_TICKS,
+        )
+        w_ticks.clear()
+        w_arrivals.clear()
+        if speed is None or abs(speed - 1.0) <= PACE_TOLERANCE:
+            return None
+        self.arrival_speed = speed
+        self.clock.rig_time = True
+        return speed
+
+    def _time_base_note(self, speed: float, at_ns: int, period_ns: int) -> TrialEvent:
+        return TrialEvent(
+            at_ns,
+            "bus",
+            f"time base: the ticks arrive {speed:.2g}× as fast as the rig's declared "
+            f"{self.rate_hz:g} Hz (a replay or an emulation at another speed?): "
+            f"/sprayer/state is stamped in the rig's time from here on, tick × {period_ns} "
+            "ns; /can/frames keep the arrival times",
+        )
