@@ -107,6 +107,11 @@ class SampleClock:
         self._win_start = 0
         self.rig_time = False
 
+    @property
+    def last_tick(self) -> int | None:
+        """The tick of the last row stamped (None before the first)."""
+        return self._tick
+
     def _stamp_rig_time(
         self, ticks: list[int], arrivals_ns: list[int], period_ns: int
     ) -> list[int]:

@@ -531,7 +531,7 @@ class RigDecoder:
                     nozzles["time_ns"][i] = t
             block.nozzles = nozzles
             self._nozzles = []
-        first_tick = min(stamped, default=self.clock._tick)
+        first_tick = min(stamped, default=self.clock.last_tick)
         for index, tick, arrived_near in event_ticks:
             # came before any tick was known (before the heartbeat): the first row's tick
             near = arrived_near if arrived_near is not None else first_tick
