@@ -19,8 +19,9 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import CodeType, FrameType
 
 import can
 import numpy as np
@@ -28,10 +29,13 @@ import pytest
 
 import recorder.can as rcan
 from pipeline.loader import load, load_topic
+from recorder.can._bus import message_from_frame
+from recorder.can._timebase import SampleClock
 from recorder.can.codec import RigCodec, RigEncoder
 from recorder.can.decoder import RigDecoder
 from recorder.record import record
 from recorder.sim import SimSource
+from tests._can_waits import wait_for_ticks
 from tests._processes import finish
 from trials._cli_can import frames_from_series
 from trials.contract import STATE_FIELDS
@@ -83,9 +87,15 @@ class _Watcher(threading.Thread):
                 self.last_rx = time.monotonic()
                 self.first.set()
 
-    def wait_for_traffic(self, timeout_s: float = 20.0) -> None:
+    def wait_for_frames(self, frames: int, timeout_s: float = 60.0) -> None:
+        """Until at least ``frames`` frames came (polled; a generous overall timeout)."""
         if not self.first.wait(timeout_s):
             pytest.fail("nothing came on the bus")
+        deadline = time.monotonic() + timeout_s
+        while len(self.seen) < frames:
+            if time.monotonic() > deadline:
+                pytest.fail(f"only {len(self.seen)} of {frames} frames came")
+            time.sleep(0.02)
 
     def quiet(self, quiet_s: float = 0.5) -> list[can.Message]:
         """What came, once nothing has for ``quiet_s``."""
@@ -133,10 +143,9 @@ def listening_recorder(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], 
 def _signal_once_sending(
     proc: subprocess.Popen[str], watcher: _Watcher, signum: int
 ) -> tuple[str, str, list[can.Message]]:
-    """``signum`` to ``proc`` 0.7 s after its first frame; its output and the frames seen."""
+    """``signum`` to ``proc`` once 800 of its frames came; its output and the frames seen."""
     try:
-        watcher.wait_for_traffic()
-        time.sleep(0.7)
+        watcher.wait_for_frames(800)
         proc.send_signal(signum)
         stdout, stderr = finish(proc, 10)
         return stdout, stderr, watcher.quiet()
@@ -229,10 +238,7 @@ def test_a_signal_to_record_leaves_no_partial_last_tick(tmp_path: Path, signum: 
         text=True,
     )
     try:
-        deadline = time.monotonic() + 20
-        while not out.exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(1.0)
+        wait_for_ticks(out, 400)  # a chunk of the recording is on disk
         proc.send_signal(signum)
         _, stderr = finish(proc, 10)
     finally:
@@ -286,3 +292,105 @@ def test_a_tick_cut_at_the_end_is_not_partial_one_in_the_middle_is(cut: bool) ->
     assert dec.counters.partial_ticks == (1 if cut else 2)
     assert partial[0] == "partial tick: tick 2 lacks part A or B"
     assert dec.counters.ticks == len(ticks)
+
+
+def _interrupt_at(code: CodeType, *, nth: int, only: str | None = None) -> Callable[..., None]:
+    """A profile hook that raises a real SIGINT in this process at the ``nth`` call of
+    ``code`` (with local ``name == only``, when given), inside that call, then removes
+    itself: the interleaving of a Ctrl-C that comes while the recorder decodes."""
+    calls = 0
+
+    def hook(frame: FrameType, event: str, _arg: object) -> None:
+        nonlocal calls
+        if event != "call" or frame.f_code is not code:
+            return
+        if only is not None and frame.f_locals.get("name") != only:
+            return
+        calls += 1
+        if calls == nth:
+            sys.setprofile(None)
+            signal.raise_signal(signal.SIGINT)
+
+    return hook
+
+
+_INSIDE = {
+    # between taking a part B off the reader's queue and feeding it to the decoder
+    "feeding part B": (RigDecoder.feed.__code__, 100, None),
+    # while a part B is decoded (its frame already kept, the row not yet complete)
+    "decoding part B": (RigCodec.decode.__code__, 50, "ControllerStateB"),
+    # while a block is taken (frames and events already moved out of the decoder)
+    "taking a block": (SampleClock.stamp.__code__, 1, None),
+}
+
+
+@pytest.mark.parametrize("where", list(_INSIDE))
+def test_ctrl_c_inside_the_decoder_loses_no_frame_and_leaves_no_half_tick(
+    tmp_path: Path, where: str
+) -> None:
+    """A Ctrl-C that comes while frames are decoded, with more frames queued behind: the
+    recording ends with every tick whole and every frame kept. (It used to be raised in
+    the decoder's middle, which then went on with the queue: a NaN half tick, and frames
+    or a whole block lost.)"""
+    channel = f"race-{random.randrange(1 << 30):x}"
+    frames = [f for f in _rig_frames(200) if f.arbitration_id not in (0x120, 0x121)]  # no stop
+    junk = can.Message(arbitration_id=0x7FF, is_extended_id=False)  # starts the recording
+
+    def send(*messages: can.Message) -> None:
+        with can.Bus(interface="virtual", channel=channel) as bus:
+            for m in messages:
+                bus.send(m)
+
+    src = rcan.open_source(
+        interface="virtual", channel=channel, announce_timeout_s=0.01,
+        on_listening=lambda: send(junk),
+    )  # fmt: skip
+    send(*(message_from_frame(f) for f in frames))
+    deadline = time.monotonic() + 30
+    while len(src._reader.queue) < len(frames) and time.monotonic() < deadline:
+        time.sleep(0.01)  # every frame queued before the first block is decoded
+    assert len(src._reader.queue) >= len(frames)  # (the first frame may be in it too)
+    code, nth, only = _INSIDE[where]
+    sys.setprofile(_interrupt_at(code, nth=nth, only=only))
+    try:
+        summary = record(src, tmp_path / "race.mcap")
+    finally:
+        sys.setprofile(None)
+    assert summary.ended_by == "SIGINT"
+    log = load(tmp_path / "race.mcap")
+    assert log.state["tick"].tolist() == list(range(200))
+    for field in STATE_FIELDS[1:]:
+        assert not np.isnan(log.state[field]).any(), field
+    assert len(load_topic(tmp_path / "race.mcap", "/can/frames")) == len(frames) + 1
+    summary_event = next(e.detail for e in log.events if e.detail.startswith("summary:"))
+    assert "partial_ticks=0" in summary_event and "end='interrupted'" in summary_event
+
+
+def test_ctrl_c_before_the_first_frame_leaves_no_log(tmp_path: Path) -> None:
+    """Stopped before the rig ever sent a frame, the recorder records nothing: no empty
+    log blocks the next try (exit 130, ``interrupted``)."""
+    port, group, out = _port(), _group(), tmp_path / "never.mcap"
+    rec = subprocess.Popen(
+        [
+            *(sys.executable, "-m", "trials", "record", "--source", "can"),
+            *("--interface", "udp_multicast", "--channel", group, "-o", str(out)),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, CAN_CONFIG=json.dumps({"port": port})),
+    )
+    try:
+        assert rec.stderr is not None
+        first = rec.stderr.readline()
+        assert first.startswith("listening on "), first
+        # past the 1.5 s wait for the rig's announcement (a recorder once started its log
+        # then, and gave up 5 s later); not a race: any longer wait must end the same way
+        time.sleep(2.0)
+        rec.send_signal(signal.SIGINT)
+        _, stderr = finish(rec, 30)
+    finally:
+        finish(rec, 1)
+    assert rec.returncode == 130, stderr
+    assert stderr.strip() == "interrupted"
+    assert not out.exists()
