@@ -386,11 +386,11 @@ def test_ctrl_c_before_the_first_frame_leaves_no_log(tmp_path: Path) -> None:
         assert first.startswith("listening on "), first
         # past the 1.5 s wait for the rig's announcement (a recorder once started its log
         # then, and gave up 5 s later); not a race: any longer wait must end the same way
-        time.sleep(2.0)
+        time.sleep(2.0)  # not timing: any wait ends the same way
         rec.send_signal(signal.SIGINT)
         _, stderr = finish(rec, 30)
     finally:
         finish(rec, 1)
     assert rec.returncode == 130, stderr
-    assert stderr.strip() == "interrupted"
+    assert stderr.strip() == "interrupted: nothing written"
     assert not out.exists()
