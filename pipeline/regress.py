@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from trials.errors import LogFormatError
+from trials.output import write_bytes
 
 __all__ = [
     "GOLDEN_SUFFIX",
@@ -222,5 +223,7 @@ def run_regression(
         else:
             result.missing_goldens.append(log.name)
     for golden, report in to_write:
-        golden.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", "utf-8")
+        # Whole or not at all: a full disk must not leave a golden cut short.
+        text = json.dumps(report, indent=2, sort_keys=True) + "\n"
+        write_bytes(golden, text.encode("utf-8"), force=True)
     return result

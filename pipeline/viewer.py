@@ -59,7 +59,7 @@ from pipeline._viewer_layout import (
 )
 from pipeline._viewer_markdown import report_markdown
 from pipeline.log import LoggedEvent, TrialLog
-from trials.errors import TrialError
+from trials.errors import OutputWriteError, TrialError
 from trials.source import Block
 
 __all__ = [
@@ -277,8 +277,8 @@ def _open_stream(
 def _close_stream(rec: rr.RecordingStream) -> None:
     try:
         rec.flush(timeout_sec=_FLUSH_TIMEOUT_S)
-    except Exception as exc:  # a viewer that went away, a full disk
-        raise TrialError(f"the viewer or file did not take the recording: {exc}") from None
+    except Exception as exc:  # a viewer that went away, a full disk: a fault, exit 3
+        raise OutputWriteError(f"the viewer or file did not take the recording: {exc}") from None
     finally:
         rec.disconnect()
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from recorder.writer import LogWriter
 from trials.contract import UPDATE_METADATA_NAME
+from trials.errors import OutputWriteError, TrialError
 from trials.source import Block, BlockSink, Source
 
 __all__ = ["END_METADATA_NAME", "EndedBy", "RecordSummary", "record"]
@@ -242,6 +243,31 @@ def _source_end_metadata(source: Source) -> dict[str, str]:
         return {"summary_metadata_error": f"{type(exc).__name__}: {exc}"}
 
 
+def _write_failed(writer: LogWriter) -> OutputWriteError:
+    """The error of a recording whose file refused a write: what it holds, said truly."""
+    assert writer.write_error is not None
+    why = writer.write_error.strerror or str(writer.write_error)
+    writer.close()  # writes nothing more: the file stays as the disk took it
+    if writer.chunks_on_disk == 0:
+        gone = "; the empty file was removed" if writer.discard() else ""
+        return OutputWriteError(f"writing {writer.path} failed ({why}); nothing was recorded{gone}")
+    return OutputWriteError(
+        f"writing {writer.path} failed ({why}); what reached the disk before is readable: "
+        f"trial info {writer.path} (trial repair finishes it)"
+    )
+
+
+@contextlib.contextmanager
+def _write_failures(writer: LogWriter) -> Iterator[None]:
+    """A write that fails while the recording ends (its trial_end, the summary)."""
+    try:
+        yield
+    except OSError as exc:
+        if writer.write_error is None or isinstance(exc, TrialError):
+            raise
+        raise _write_failed(writer) from None
+
+
 def record(
     source: Source,
     path: str | os.PathLike[str],
@@ -251,12 +277,17 @@ def record(
     plan_filename: str = "plan.toml",
     sinks: Sequence[BlockSink] = (),
     progress: ProgressCallback | None = None,
+    unique: bool = False,
 ) -> RecordSummary:
     """Record every block of ``source`` to a new log at ``path`` and return a summary.
 
     SIGINT/SIGTERM end the recording cleanly (``ended_by`` says which). An exception from
     the source finishes the file, then propagates with a note saying what was kept.
-    Raises :class:`~trials.errors.OutputExistsError` if ``path`` exists and not ``force``.
+    Raises :class:`~trials.errors.OutputExistsError` if ``path`` exists and not ``force``
+    (``unique``: the first free name of ``path``, ``<stem>-2.mcap``, … is used instead).
+    A write that fails (a full disk) stops the recording and raises
+    :class:`~trials.errors.OutputWriteError` saying what the file holds; a file that
+    holds no chunk is removed first (it is only a header).
     """
     started = time.monotonic()
     tally = _Tally()
@@ -278,14 +309,22 @@ def record(
     try:
         with _SignalGuard() as guard:
             # Created under the guard: a Ctrl-C from here on always leaves a finished file.
-            writer = LogWriter(
-                path,
-                metadata=source.metadata,
-                plan_text=plan_text,
-                plan_filename=plan_filename,
-                force=force,
-            )
-            with writer:
+            try:
+                writer = LogWriter(
+                    path,
+                    metadata=source.metadata,
+                    plan_text=plan_text,
+                    plan_filename=plan_filename,
+                    force=force,
+                    unique=unique,
+                )
+            except OSError as exc:
+                if isinstance(exc, TrialError):
+                    raise
+                why = exc.strerror or str(exc)
+                msg = f"writing {path} failed ({why}); nothing was recorded"
+                raise OutputWriteError(msg) from None
+            with _write_failures(writer), writer:
                 for name, media_type, payload in _source_attachments(source):
                     writer.add_attachment(name, media_type, payload)
                 error = _drive(source, guard, take)
@@ -305,7 +344,10 @@ def record(
                 if error is not None:
                     end_meta["error"] = f"{type(error).__name__}: {error}"
                 end_meta.update(_source_end_metadata(source))
-                writer.add_metadata(END_METADATA_NAME, end_meta)
+                if writer.write_error is None:
+                    writer.add_metadata(END_METADATA_NAME, end_meta)
+            if writer.write_error is not None:
+                raise _write_failed(writer) from None
             if error is not None:
                 error.add_note(
                     f"the log {writer.path} was finished with the {tally.ticks} ticks "

@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import os
+import stat
 import struct
 import time
 import zlib
@@ -116,8 +117,18 @@ class LogWriter:
     ``schema_version``, ``software_version`` and ``started_at`` are filled in. The plan,
     when given, is attached as ``plan_filename`` (``application/toml``).
 
-    Raises :class:`OutputExistsError` if ``path`` exists and ``force`` is false, and
-    :class:`TrialError` if the file cannot be created.
+    ``unique``: never fail on an existing ``path``; take the first free name of
+    ``path``, ``<stem>-2.mcap``, ``<stem>-3.mcap``, … (each tried with O_EXCL, so two
+    processes never get the same file); :attr:`path` is the one created.
+
+    A write that fails (a full disk) is final: :attr:`write_error` holds it, the file
+    stays as it was (readable up to its last whole chunk; a summary written after a
+    half-written chunk would point at the wrong bytes), and :meth:`close` writes nothing
+    more. When even the first records fail, the file this writer created is removed
+    and the ``OSError`` raised.
+
+    Raises :class:`OutputExistsError` if ``path`` exists and neither ``force`` nor
+    ``unique`` is given, and :class:`TrialError` if the file cannot be created.
     """
 
     def __init__(
@@ -128,6 +139,7 @@ class LogWriter:
         plan_text: str | None = None,
         plan_filename: str = "plan.toml",
         force: bool = False,
+        unique: bool = False,
         chunk_size_bytes: int = 256 * 1024,
         flush_interval_s: float = 1.0,
     ) -> None:
@@ -139,13 +151,10 @@ class LogWriter:
         self._chunk_size_bytes = chunk_size_bytes
         self._flush_interval_s = flush_interval_s
         self._flush_interval_ns = round(flush_interval_s * _NS_PER_S)
-        try:
-            # "x" makes the existence check and the creation one atomic step.
-            self._file: IO[bytes] = open(self.path, "wb" if force else "xb")  # noqa: SIM115
-        except FileExistsError:
-            raise OutputExistsError(f"{self.path}: exists; pass --force to overwrite it") from None
-        except OSError as exc:
-            raise TrialError(f"{self.path}: cannot create ({exc.strerror})") from None
+        self._file: IO[bytes] = self._create(force=force, unique=unique)
+        self._created = os.fstat(self._file.fileno())
+        self.write_error: OSError | None = None
+        self._chunks_on_disk = 0
         self._closed = False
         self._pos = 0
         self._data_crc = 0
@@ -179,10 +188,29 @@ class LogWriter:
             self._add_metadata(METADATA_NAME, meta)
             if plan_text is not None:
                 self._add_attachment(plan_filename, PLAN_ATTACHMENT_MEDIA_TYPE, plan_text.encode())
-            self._file.flush()
-        except BaseException:
-            self._file.close()
+            self._flush_file()
+        except BaseException as exc:
+            with contextlib.suppress(OSError):  # closing flushes what the disk refused
+                self._file.close()
+            if isinstance(exc, OSError):
+                self.discard()  # nothing but a header: not a log anyone can use
             raise
+
+    def _create(self, *, force: bool, unique: bool) -> IO[bytes]:
+        base = self.path
+        for n in range(1, 10_000):
+            if n > 1:
+                self.path = base.with_name(f"{base.stem}-{n}{base.suffix}")
+            try:
+                # "x" makes the existence check and the creation one atomic step.
+                return open(self.path, "wb" if force and not unique else "xb")
+            except FileExistsError:
+                if not unique:
+                    msg = f"{self.path}: exists; pass --force to overwrite it"
+                    raise OutputExistsError(msg) from None
+            except OSError as exc:
+                raise TrialError(f"{self.path}: cannot create ({exc.strerror})") from None
+        raise TrialError(f"{base}: no free name beside it (tried {base.stem}-2 … -9999)")
 
     # -- public ----------------------------------------------------------------------
 
@@ -195,10 +223,36 @@ class LogWriter:
     def closed(self) -> bool:
         return self._closed
 
+    @property
+    def chunks_on_disk(self) -> int:
+        """Chunks written and flushed to the OS: what a streaming reader finds."""
+        return self._chunks_on_disk
+
+    def discard(self) -> bool:
+        """Remove the file, if it is still the regular file this writer created (never a
+        device such as ``/dev/full``, nor a file another process put in its place).
+        Returns whether it was removed. For a file that holds nothing worth keeping."""
+        try:
+            now = os.lstat(self.path)
+        except OSError:
+            return False
+        mine = (now.st_dev, now.st_ino) == (self._created.st_dev, self._created.st_ino)
+        if not (mine and stat.S_ISREG(now.st_mode)):
+            return False
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+            return True
+        return False
+
+    def _usable(self, what: str) -> None:
+        if self._closed:
+            raise ValueError(f"{self.path}: {what} to a closed LogWriter")
+        if self.write_error is not None:
+            raise self.write_error
+
     def write(self, block: Block) -> None:
         """Add every message of ``block``; closes and flushes chunks as they fill."""
-        if self._closed:
-            raise ValueError(f"{self.path}: write to a closed LogWriter")
+        self._usable("write")
         # Every check and every encoding first, so that a bad block leaves no trace.
         fixed: list[tuple[str, np.ndarray, np.dtype, np.ndarray]] = []
         for topic, data, dtype in (
@@ -241,22 +295,21 @@ class LogWriter:
 
     def add_attachment(self, name: str, media_type: str, payload: bytes) -> None:
         """Attach a file (e.g. the DBC a bus recording was decoded with)."""
-        if self._closed:
-            raise ValueError(f"{self.path}: add_attachment to a closed LogWriter")
+        self._usable("add_attachment")
         self._add_attachment(name, media_type, payload)
 
     def add_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
         """Write one more metadata record (e.g. what is known only at the end)."""
-        if self._closed:
-            raise ValueError(f"{self.path}: add_metadata to a closed LogWriter")
+        self._usable("add_metadata")
         self._add_metadata(name, {str(k): str(v) for k, v in metadata.items()})
 
     def flush(self) -> None:
         """Close the open chunk (if it holds messages) and flush the file to the OS."""
         if self._closed:
             return
+        self._usable("flush")
         self._close_chunk()
-        self._file.flush()
+        self._flush_file()
         now = time.monotonic()
         self._last_flush_wall = now
         if now - self._last_fsync_wall >= self._flush_interval_s:
@@ -270,13 +323,18 @@ class LogWriter:
         if self._closed:
             return
         try:
-            self._close_chunk()
-            self._write(_record_bytes(DataEnd(data_section_crc=self._data_crc)))
-            self._write_summary()
-            self._file.flush()
+            if self.write_error is None:
+                self._close_chunk()
+                self._write(_record_bytes(DataEnd(data_section_crc=self._data_crc)))
+                self._write_summary()
+                self._flush_file()
         finally:
             self._closed = True
-            self._file.close()
+            if self.write_error is None:
+                self._file.close()
+            else:
+                with contextlib.suppress(OSError):  # it would only fail again
+                    self._file.close()
 
     def __enter__(self) -> LogWriter:
         return self
@@ -291,8 +349,20 @@ class LogWriter:
 
     # -- records outside chunks ------------------------------------------------------
 
+    def _flush_file(self) -> None:
+        try:
+            self._file.flush()
+        except OSError as exc:
+            self.write_error = exc
+            raise
+        self._chunks_on_disk = len(self._chunk_indexes)
+
     def _write(self, data: bytes | memoryview) -> None:
-        self._file.write(data)
+        try:
+            self._file.write(data)
+        except OSError as exc:
+            self.write_error = exc
+            raise
         self._data_crc = zlib.crc32(data, self._data_crc)
         self._pos += len(data)
 
@@ -468,7 +538,7 @@ class LogWriter:
         self._start_ns = min(self._start_ns, self._chunk_start)
         self._end_ns = max(self._end_ns, self._chunk_end)
         self._reset_chunk()
-        self._file.flush()
+        self._flush_file()
         self._last_flush_wall = time.monotonic()
 
     # -- summary ---------------------------------------------------------------------

@@ -96,7 +96,7 @@ def test_default_output_goes_to_runs(tmp_path: Path, monkeypatch: pytest.MonkeyP
     code, stdout, stderr = invoke("record", "--plan", "paper-fig2", "--duration", "0.2")
     assert code == 0, stderr
     (made,) = list((tmp_path / "runs").iterdir())
-    assert re.fullmatch(r"paper-fig2-\d{8}-\d{6}\.mcap", made.name)
+    assert re.fullmatch(r"paper-fig2-\d{8}-\d{6}\.\d{3}\.mcap", made.name)
     assert stdout.strip().endswith(str(Path("runs") / made.name))
     # Again at once (within the same second, or not): a new file, the first one kept.
     code, stdout, stderr = invoke("record", "--plan", "paper-fig2", "--duration", "0.2")

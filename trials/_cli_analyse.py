@@ -13,23 +13,27 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from trials._cli_common import EXIT_CHECKS_FAILED, ForceOption, check_outputs, handles_errors
+from trials._cli_common import (
+    EXIT_CHECKS_FAILED,
+    STDOUT,
+    ForceOption,
+    check_outputs,
+    handles_errors,
+)
 from trials.errors import TrialError
+from trials.output import replacing, write_bytes
 
 __all__ = ["register"]
 
 _JSON_HELP = "Write the JSON report to PATH ('-': stdout, and the table goes to stderr)."
 
 
-def _write_json(doc: Any, target: str) -> None:
+def _write_json(doc: Any, target: str, *, force: bool) -> None:
     text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-    if target == "-":
+    if target == STDOUT:
         sys.stdout.write(text)
         return
-    try:
-        Path(target).write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise TrialError(f"{target}: cannot write the JSON report ({exc.strerror})") from None
+    write_bytes(target, text.encode("utf-8"), force=force)
 
 
 def _console(json_target: str | None) -> Console:
@@ -67,9 +71,9 @@ def analyse(
     doc = report.to_dict()
     _console(json_out).print(render_report(doc))
     if json_out is not None:
-        _write_json(doc, json_out)
+        _write_json(doc, json_out, force=force)
     if rrd is not None or view or connect is not None:
-        _show(loaded, doc, rrd=rrd, spawn=view, connect=connect)
+        _show(loaded, doc, rrd=rrd, spawn=view, connect=connect, force=force)
     if strict and report.failed:
         raise typer.Exit(EXIT_CHECKS_FAILED)
 
@@ -84,12 +88,18 @@ def _check_viewer(*, rrd: Path | None, spawn: bool, connect: str | None) -> None
     check_viewer_outputs(rrd=rrd, spawn=spawn, connect=connect)
 
 
-def _show(log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | None) -> None:
+def _show(
+    log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | None, force: bool
+) -> None:
     try:
         from pipeline.viewer import show_analysis
     except ImportError as exc:
         raise TrialError(f"the Rerun viewer is not available in this build ({exc})") from None
-    show_analysis(log, doc, rrd=rrd, spawn=spawn, connect=connect)
+    if rrd is None:
+        show_analysis(log, doc, spawn=spawn, connect=connect)
+        return
+    with replacing(rrd, force=force) as tmp:
+        show_analysis(log, doc, rrd=tmp, spawn=spawn, connect=connect)
 
 
 @handles_errors
@@ -113,7 +123,8 @@ def compare(
             print(f"warning: {name}: {warning}", file=sys.stderr)
     if json_out is not None:
         rows = [{"metric": label, "values": values} for label, values in compare_rows(docs)]
-        _write_json({"logs": [str(p) for p in logs], "table": rows, "reports": docs}, json_out)
+        doc = {"logs": [str(p) for p in logs], "table": rows, "reports": docs}
+        _write_json(doc, json_out, force=force)
 
 
 def _labels(logs: list[Path]) -> list[str]:
@@ -139,7 +150,7 @@ def info(
     doc = jsonable(inspect(log).to_dict())
     _console(json_out).print(render_info(doc))
     if json_out is not None:
-        _write_json(doc, json_out)
+        _write_json(doc, json_out, force=force)
 
 
 def register(app: typer.Typer) -> None:

@@ -12,18 +12,21 @@ from typing import Annotated, Final, ParamSpec, TypeVar
 
 import typer
 
-from trials.errors import OutputExistsError, TrialError
+from trials.errors import OutputExistsError, OutputWriteError, TrialError
+from trials.output import temporary_name
 
 __all__ = [
     "EXIT_BAD_INPUT",
     "EXIT_CHECKS_FAILED",
     "EXIT_FAULT",
     "EXIT_OK",
+    "STDOUT",
     "BitrateOption",
     "DurationOption",
     "ForceOption",
     "SetOption",
     "check_bitrate",
+    "check_log_output",
     "check_outputs",
     "check_speed",
     "handles_errors",
@@ -35,6 +38,7 @@ EXIT_CHECKS_FAILED = 1
 #: Bad input: an unknown plan, a malformed file, an existing output without --force.
 EXIT_BAD_INPUT = 2
 #: The recording ended on a fault (bus off, adapter gone, silence); the log is finished.
+#: Also: an output could not be written (a full disk); no half-written file is left.
 EXIT_FAULT = 3
 
 #: Options that several commands share, declared once.
@@ -72,19 +76,33 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+#: The value of a JSON option (a ``str``) that means stdout.
+STDOUT = "-"
+
+
 def check_outputs(
     outputs: Sequence[Path | str | None], *, inputs: Sequence[Path], force: bool
 ) -> None:
     """Before any work is done: an output that is one of the inputs is refused even with
-    ``force`` (it would destroy the log it is made from), an existing one without it,
-    and one whose folder is missing or not writable. ``None`` and ``-`` (stdout) pass."""
+    ``force`` (it would destroy the log it is made from), two outputs on one path (one
+    would silently replace the other), an existing one without ``force``, and one whose
+    folder is missing or not writable. ``None`` passes, and so does ``-`` given as a
+    ``str`` (a JSON option: stdout); a ``Path`` named ``-`` (``--rrd -``, ``-o -``) is
+    refused, as a file called ``-`` is never what was meant."""
+    seen: list[Path] = []
     for out in outputs:
-        if out is None or str(out) == "-":
+        if out is None or (isinstance(out, str) and out == STDOUT):
             continue
         path = Path(out)
+        if str(path) == STDOUT:
+            raise TrialError("-: this output is a file and cannot go to stdout; give a file name")
         for log in inputs:
             if _same_file(path, log):
                 raise TrialError(f"{path}: is the log being read; give another output path.")
+        for other in seen:
+            if _same_file(path, other):
+                raise TrialError(f"{path}: given for two outputs; give each its own path")
+        seen.append(path)
         if path.is_dir():
             raise TrialError(f"{path}: is a directory; give a file name, e.g. {path / 'out'}")
         if (path.exists() or path.is_symlink()) and not force:  # a dangling link too
@@ -95,19 +113,27 @@ def check_outputs(
             raise TrialError(f"{path}: cannot create it (the folder {folder} {why})")
         if not os.access(folder, os.W_OK | os.X_OK):
             raise TrialError(f"{path}: cannot create it ({folder} is not writable)")
-        if not path.exists() and not path.is_symlink():
-            _probe(path)
+        _probe(path)
+
+
+def check_log_output(path: Path) -> None:
+    """A log being written (``record -o``, ``repair -o``) is an MCAP file named ``*.mcap``:
+    it cannot go to stdout (a reader needs to seek, and a recording is read while it
+    grows), and MCAP under another name (``out.txt``) is a typo more often than a wish."""
+    if str(path) == STDOUT:
+        raise TrialError("-o -: a log cannot go to stdout; give a file name ending in .mcap")
+    if path.suffix.lower() != ".mcap" and not path.is_dir():  # a folder: check_outputs says so
+        raise TrialError(f"{path}: a trial log is MCAP; give a file name ending in .mcap")
 
 
 def _probe(path: Path) -> None:
-    """Create and remove ``path``: what a folder accepts is only known by trying (a
-    read-only mount, ``/proc``, a full disk's metadata)."""
+    """Create and remove a file beside ``path``: what a folder accepts is only known by
+    trying (a read-only mount, ``/proc``, a full disk's metadata). A name of its own, so
+    that another process writing ``path`` itself is never disturbed."""
     try:
-        with path.open("xb"):
-            pass
+        temporary_name(path).unlink()
     except OSError as exc:
         raise TrialError(f"{path}: cannot write it ({exc.strerror or exc}).") from None
-    path.unlink(missing_ok=True)
 
 
 P = ParamSpec("P")
@@ -115,7 +141,8 @@ R = TypeVar("R")
 
 
 def handles_errors(func: Callable[P, R]) -> Callable[P, R]:
-    """Turn a :class:`TrialError` into one line on stderr and exit code 2."""
+    """Turn a :class:`TrialError` into one line on stderr and exit code 2 (3 for an output
+    that could not be written)."""
 
     @functools.wraps(func)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
@@ -123,6 +150,7 @@ def handles_errors(func: Callable[P, R]) -> Callable[P, R]:
             return func(*args, **kwargs)
         except TrialError as exc:
             print(f"error: {exc}", file=sys.stderr)
-            raise typer.Exit(EXIT_BAD_INPUT) from None
+            code = EXIT_FAULT if isinstance(exc, OutputWriteError) else EXIT_BAD_INPUT
+            raise typer.Exit(code) from None
 
     return wrapper

@@ -27,11 +27,13 @@ from trials._cli_common import (
     DurationOption,
     SetOption,
     check_bitrate,
+    check_log_output,
     check_outputs,
     check_speed,
     handles_errors,
 )
 from trials.errors import BusError, PlanError, SimulationError, TrialError
+from trials.output import replacing, write_bytes
 from trials.plans import Plan, bundled_plan_names, load_plan
 
 __all__ = ["DemoAnalysis", "analyse_demo", "register"]
@@ -68,25 +70,28 @@ class SourceKind(enum.StrEnum):
 
 
 def _default_output(stem: str) -> Path:
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    path = Path("runs") / f"{stem}-{stamp}.mcap"
-    n = 1
-    while path.exists():  # two runs within a second: never clobber, never fail
-        n += 1
-        path = Path("runs") / f"{stem}-{stamp}-{n}.mcap"
-    return path
+    """``runs/<stem>-<date>-<time to the ms>.mcap``: the name the writer starts from.
+    Two runs in the same millisecond still get two files: the writer creates the name
+    with O_EXCL and moves on to ``…-2.mcap`` when another process has it
+    (``record(unique=True)``)."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S.%f")[:-3]
+    return Path("runs") / f"{stem}-{stamp}.mcap"
 
 
-def _check_output(path: Path, *, force: bool, make_folder: bool = False) -> None:
+def _check_output(
+    path: Path, *, force: bool, make_folder: bool = False, unique: bool = False
+) -> None:
     """Checked before the (slow) source starts, so that a recorder never listens on a
     bus, or says so, for a file it cannot write; the writer checks again atomically.
-    ``make_folder``: create the missing folder (the default ``runs/``, a demo's)."""
+    ``make_folder``: create the missing folder (the default ``runs/``, a demo's).
+    ``unique``: the writer picks a free name, so an existing one is no error."""
+    check_log_output(path)
     if make_folder and not path.parent.is_dir():
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise TrialError(f"{path.parent}: cannot create the folder ({exc.strerror})") from None
-    check_outputs([path], inputs=[], force=force)
+    check_outputs([path], inputs=[], force=force or unique)
 
 
 def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: int | None) -> Plan:
@@ -155,10 +160,11 @@ def _record_to(
     plan: Plan | None,
     sinks: Sequence[Any] = (),
     show_progress: bool,
+    unique: bool = False,
 ) -> Any:
     from recorder.record import record
 
-    kwargs: dict[str, Any] = {"force": force, "sinks": sinks}
+    kwargs: dict[str, Any] = {"force": force, "sinks": sinks, "unique": unique}
     if plan is not None:
         kwargs.update(plan_text=plan.to_toml(), plan_filename=f"{plan.name}.toml")
     label = f"recording {output.name}"
@@ -173,13 +179,8 @@ def _record_to(
             print(note, file=sys.stderr)
         print(f"error: {exc}", file=sys.stderr)
         raise typer.Exit(EXIT_FAULT) from None
-    except OSError as exc:  # the disk filled up, or went away, while recording
-        print(
-            f"error: writing {output} failed ({exc.strerror or exc}); what reached the disk "
-            f"before is readable: trial info {output}",
-            file=sys.stderr,
-        )
-        raise typer.Exit(EXIT_FAULT) from None
+    # A full disk is the recorder's OutputWriteError (exit 3), saying what the file it
+    # created holds: handled with every other TrialError.
     for problem in summary.sink_errors:
         print(f"warning: live view dropped ({problem}); the recording went on", file=sys.stderr)
     return summary
@@ -301,7 +302,7 @@ def record_command(
     if the_plan is None and (overrides or duration is not None or seed is not None):
         raise PlanError("--set/--duration/--seed change a plan: give --plan too")
     out = output or _default_output(the_plan.name if the_plan is not None else "can")
-    _check_output(out, force=force, make_folder=output is None)
+    _check_output(out, force=force, make_folder=output is None, unique=output is None)
     src = _open_source(
         source, the_plan, interface=interface, channel=channel, bitrate=bitrate, dbc=dbc,
         emulate=emulate,
@@ -312,8 +313,9 @@ def record_command(
         src = PacedSource(src, speed=speed)
     sinks = _live_sinks(src, view=view, connect=connect)
     summary = _record_to(
-        src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty()
-    )
+        src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty(),
+        unique=output is None,
+    )  # fmt: skip
     print(summary.line())
 
 
@@ -349,19 +351,24 @@ class DemoAnalysis:
         return f"analysis: {counts}"
 
 
-def analyse_demo(log_path: Path, out_dir: Path) -> DemoAnalysis:
-    """Analyse the demo log: the JSON report and a Rerun .rrd beside it."""
+def _demo_outputs(log_path: Path, out_dir: Path) -> tuple[Path, Path]:
+    """The JSON report and the .rrd the demo writes beside its log."""
+    return out_dir / f"{log_path.stem}.report.json", out_dir / f"{log_path.stem}.rrd"
+
+
+def analyse_demo(log_path: Path, out_dir: Path, *, force: bool = False) -> DemoAnalysis:
+    """Analyse the demo log: the JSON report and a Rerun .rrd beside it (each written
+    whole or not at all; an existing one is replaced only with ``force``)."""
     from pipeline import analyse, loader, viewer
 
     log = loader.load(log_path)
     report = analyse.analyse(log).to_dict()
-    files: list[Path] = []
-    json_path = out_dir / f"{log_path.stem}.report.json"
-    json_path.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    files.append(json_path)
-    rrd_path = out_dir / f"{log_path.stem}.rrd"
-    viewer.show_analysis(log, report, rrd=rrd_path)
-    files.append(rrd_path)
+    json_path, rrd_path = _demo_outputs(log_path, out_dir)
+    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
+    write_bytes(json_path, text.encode("utf-8"), force=force)
+    with replacing(rrd_path, force=force) as tmp:
+        viewer.show_analysis(log, report, rrd=tmp)
+    files = [json_path, rrd_path]
     counts = Counter(str(c.get("status")) for c in report.get("checks", ()))
     return DemoAnalysis(files=tuple(files), check_counts=dict(counts))
 
@@ -380,10 +387,11 @@ def demo_command(
     plan = load_plan(DEMO_PLAN)
     log_path = output_dir / f"{DEMO_PLAN}.mcap"
     _check_output(log_path, force=force, make_folder=True)
+    check_outputs(_demo_outputs(log_path, output_dir), inputs=[], force=force)
     src = _sim_source(plan)
     summary = _record_to(src, log_path, force=force, plan=plan, show_progress=sys.stderr.isatty())
     print(summary.line())
-    analysis = analyse_demo(log_path, output_dir)
+    analysis = analyse_demo(log_path, output_dir, force=force)
     for path in analysis.files:
         print(f"wrote {path}")
     print(f"{analysis.line()} (trial analyse {log_path} shows the table)")

@@ -18,7 +18,7 @@ from typing import Annotated, Any, Final
 
 import typer
 
-from trials._cli_common import ForceOption, check_outputs, handles_errors
+from trials._cli_common import ForceOption, check_log_output, check_outputs, handles_errors
 from trials.contract import (
     PLAN_ATTACHMENT_MEDIA_TYPE,
     TOPIC_CAN_FRAMES,
@@ -28,6 +28,7 @@ from trials.contract import (
     TOPIC_STATE,
 )
 from trials.errors import TrialError
+from trials.output import replacing
 from trials.source import Block
 
 __all__ = ["register"]
@@ -103,6 +104,7 @@ def repair(
     from recorder.writer import LogWriter
     from trials._cli_can import frames_from_series
 
+    check_log_output(output)
     check_outputs([output], inputs=[log_path], force=force)
     log = load(log_path)
     present = topics(log_path)
@@ -116,21 +118,25 @@ def repair(
     files = attachments(log_path)
     ended = metadata_records(log_path).get("trial_end")
     plan = next(((n, d) for n, m, d in files if m == PLAN_ATTACHMENT_MEDIA_TYPE), None)
-    with LogWriter(
-        output,
-        metadata=log.metadata,
-        plan_text=plan[1].decode("utf-8", "replace") if plan else None,
-        plan_filename=plan[0] if plan else "plan.toml",
-        force=force,
-    ) as writer:
+    with (
+        replacing(output, force=force) as tmp,  # a whole repaired file or none
+        LogWriter(
+            tmp,
+            metadata=log.metadata,
+            plan_text=plan[1].decode("utf-8", "replace") if plan else None,
+            plan_filename=plan[0] if plan else "plan.toml",
+            force=True,  # the temporary file is this process's own
+        ) as writer,
+    ):
         for name, media, data in files:
             if media != PLAN_ATTACHMENT_MEDIA_TYPE:
                 writer.add_attachment(name, media, data)
         for block in _blocks(log, frames):
             writer.write(block)
         writer.add_metadata("trial_end", _ending(ended, log_path, len(log.state), writer))
-    if writer.message_count == 0:
-        raise TrialError(f"{log_path}: nothing to repair")
+        writer.close()
+        if writer.message_count == 0:
+            raise TrialError(f"{log_path}: nothing to repair")
     kept = "" if not log.quality.warnings else f"; {log.quality.warnings[0]}"
     typer.echo(f"wrote {output}: {len(log.state)} ticks, {writer.message_count} messages{kept}")
 

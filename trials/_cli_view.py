@@ -17,6 +17,7 @@ import typer
 
 from trials._cli_common import check_bitrate, check_outputs, check_speed, handles_errors
 from trials.errors import TrialError
+from trials.output import replacing
 
 if TYPE_CHECKING:
     from pipeline.log import TrialLog
@@ -33,6 +34,8 @@ class ReplayRequest:
     speed: float
     rrd: Path | None = None
     connect: str | None = None
+    #: ``--force``: the .rrd may replace an existing file.
+    force: bool = False
     #: For bus targets (``--to can``): the python-can interface, channel and bit rate.
     interface: str | None = None
     channel: str | None = None
@@ -40,14 +43,22 @@ class ReplayRequest:
 
 
 def _replay_to_viewer(log: TrialLog, request: ReplayRequest) -> None:
+    if request.rrd is None:
+        _play_to_viewer(log, request, rrd=None)
+        return
+    with replacing(request.rrd, force=request.force) as tmp:  # a whole replay or no file
+        _play_to_viewer(log, request, rrd=tmp)
+
+
+def _play_to_viewer(log: TrialLog, request: ReplayRequest, *, rrd: Path | None) -> None:
     from pipeline._viewer_replay import log_blocks, play
     from pipeline.viewer import LiveSink
 
     sink = LiveSink(
         metadata=log.metadata,
-        spawn=request.rrd is None and request.connect is None,
+        spawn=rrd is None and request.connect is None,
         connect=request.connect,
-        rrd=request.rrd,
+        rrd=rrd,
         origin_ns=log.start_ns,
         name=f"replay of {Path(log.path).name}",
     )
@@ -140,15 +151,13 @@ def view(
     for path in logs:
         log = _load(path)
         runs.append((log, analyse(log).to_dict()))
-    show_runs(
-        runs,
-        labels=run_labels([str(p) for p in logs]),
-        rrd=rrd,
-        spawn=rrd is None and connect is None,
-        connect=connect,
-    )
-    if rrd is not None:
-        typer.echo(f"wrote {rrd}")
+    labels = run_labels([str(p) for p in logs])
+    if rrd is None:
+        show_runs(runs, labels=labels, spawn=connect is None, connect=connect)
+        return
+    with replacing(rrd, force=force) as tmp:
+        show_runs(runs, labels=labels, rrd=tmp, spawn=False, connect=connect)
+    typer.echo(f"wrote {rrd}")
 
 
 @handles_errors
@@ -195,7 +204,7 @@ def replay(
     log = _load(log_path)
     start_ns, end_ns = replay_window(log, from_s=from_s, to_s=end_s)
     request = ReplayRequest(
-        start_ns, end_ns, speed, rrd=rrd, connect=connect, interface=interface,
+        start_ns, end_ns, speed, rrd=rrd, connect=connect, force=force, interface=interface,
         channel=channel, bitrate=bitrate,
     )  # fmt: skip
     REPLAY_TARGETS[target](log, request)

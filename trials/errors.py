@@ -10,6 +10,7 @@ __all__ = [
     "BusError",
     "LogFormatError",
     "OutputExistsError",
+    "OutputWriteError",
     "PlanError",
     "SimulationError",
     "TrialError",
@@ -30,6 +31,10 @@ class LogFormatError(TrialError, ValueError):
 
 class OutputExistsError(TrialError, FileExistsError):
     """The output file exists and ``--force`` was not given."""
+
+
+class OutputWriteError(TrialError, OSError):
+    """An output could not be written (a full disk, a folder gone); the CLI exits 3."""
 
 
 class SimulationError(TrialError, RuntimeError):
