@@ -106,13 +106,36 @@ def test_replay_arguments(log: Path, extra: list[str], says: str | None) -> None
         _one_error_line(res, 2, says)
 
 
-def test_a_full_disk_while_recording_is_one_line_and_exit_3(tmp_path: Path) -> None:
-    full = Path("/dev/full")
-    if not full.exists():
-        pytest.skip("no /dev/full on this system")
-    res = _trial("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(full), "--force",
-                 cwd=tmp_path)  # fmt: skip
-    _one_error_line(res, 3, "No space left on device", "trial info")
+# A full disk, for real, is in test_full_disk.py (a small tmpfs).
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["analyse", "{log}", "--json", "out.json", "--rrd", "out.json"], "given for two outputs"),
+        (["analyse", "{log}", "--json", "out.json", "--rrd", "./out.json"], "given for two"),
+        (["analyse", "{log}", "--rrd", "-"], "cannot go to stdout"),
+        (["view", "{log}", "--rrd", "-"], "cannot go to stdout"),
+        (["repair", "{log}", "-o", "-"], "-o -: a log cannot go to stdout"),
+        (["repair", "{log}", "-o", "fixed.txt"], "give a file name ending in .mcap"),
+        (["record", "--plan", "paper-fig2", "-o", "-"], "-o -: a log cannot go to stdout"),
+        (["record", "--plan", "paper-fig2", "-o", "run.txt"], "give a file name ending in .mcap"),
+    ],
+)
+def test_outputs_that_would_lose_or_hide_a_file_are_refused(
+    log: Path, tmp_path: Path, args: list[str], says: str
+) -> None:
+    res = _trial(*(a.format(log=log) for a in args), cwd=tmp_path)
+    _one_error_line(res, 2, says)
+    assert res.stdout == ""  # refused before any work
+    assert list(tmp_path.iterdir()) == []  # no "-", no out.json, no run.txt
+
+
+def test_json_to_stdout_still_goes_to_stdout_beside_an_rrd(log: Path, tmp_path: Path) -> None:
+    res = _trial("analyse", str(log), "--json", "-", "--rrd", "out.rrd", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("{")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.rrd"]  # no temporary file
 
 
 def test_a_bus_recorder_checks_its_output_before_it_listens(tmp_path: Path) -> None:
@@ -188,21 +211,42 @@ def test_a_plan_file_that_is_not_text_is_one_line(tmp_path: Path) -> None:
     _one_error_line(res, 2, "not UTF-8 text")
 
 
-def test_a_planned_trial_stopped_by_a_signal_says_how_much_is_missing(tmp_path: Path) -> None:
-    import signal
+def _wait_for_first_chunk(path: Path, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
+    """Until the growing log holds a whole chunk of state (what a reader would find)."""
     import time
 
+    from pipeline.loader import load
+    from trials.errors import TrialError
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, "the recorder ended before its first chunk"
+        try:
+            if path.exists() and len(load(path).state) > 0:
+                return
+        except (TrialError, OSError):
+            pass  # not created yet, or no chunk yet
+        time.sleep(0.05)
+    raise AssertionError(f"no chunk in {path} after {timeout_s} s")
+
+
+def test_a_planned_trial_stopped_by_a_signal_says_how_much_is_missing(tmp_path: Path) -> None:
+    import signal
+
     out = tmp_path / "stopped.mcap"
-    cmd = [sys.executable, "-m", "trials", "record", "--plan", "paper-fig2", "--speed", "10",
+    # Paced as live: the 30 s plan is still running long after its first chunk is on disk.
+    cmd = [sys.executable, "-m", "trials", "record", "--plan", "paper-fig2", "--speed", "1",
            "-o", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 30
-    while not out.exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.5)
-    proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=30)
-    assert proc.returncode == 0
+    try:
+        _wait_for_first_chunk(out, proc, timeout_s=120)  # a cold numba compile included
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, stderr
     res = _trial("analyse", str(out), "--json", "-", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     import json
