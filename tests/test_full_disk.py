@@ -145,3 +145,16 @@ def test_a_recording_that_fills_the_disk_keeps_what_reached_it(disk: SmallDisk) 
     kept = load(out)  # readable up to its last whole chunk
     assert 0 < len(kept.state) < 3000
     assert kept.quality.warnings  # an unfinished file, and it says so
+
+
+def test_regress_update_on_a_full_disk_writes_no_golden_cut_short(
+    disk: SmallDisk, log: Path
+) -> None:
+    folder = disk.path / "logs"
+    folder.mkdir()
+    shutil.copy(log, folder / "run.mcap")
+    disk.leave(0)
+    res = _trial("regress", str(folder), "--update", cwd=disk.path)
+    assert res.returncode == 3, res.stdout + res.stderr
+    assert "error: writing" in res.stderr and "No space left on device" in res.stderr
+    assert sorted(p.name for p in folder.iterdir()) == ["run.mcap"]  # no golden, no temp
