@@ -247,14 +247,13 @@ def _write_failed(writer: LogWriter) -> OutputWriteError:
     """The error of a recording whose file refused a write: what it holds, said truly."""
     assert writer.write_error is not None
     why = writer.write_error.strerror or str(writer.write_error)
-    writer.close()  # writes nothing more: the file stays as the disk took it
     if writer.chunks_on_disk == 0:
         gone = "; the empty file was removed" if writer.discard() else ""
         return OutputWriteError(f"writing {writer.path} failed ({why}); nothing was recorded{gone}")
     return OutputWriteError(
         f"writing {writer.path} failed ({why}); what reached the disk before is readable: "
         f"trial info {writer.path} (trial repair finishes it)"
-    )
+    )  # and close() writes nothing more: the file stays as the disk took it
 
 
 @contextlib.contextmanager
@@ -332,6 +331,8 @@ def record(
                     ended_by = guard.received
                 if error is None:
                     error = _final_words(source, take)
+                if writer.write_error is not None:  # asked while the file is still open
+                    raise _write_failed(writer)
                 if error is not None:
                     ended_by = EndedBy.ERROR
                 end_meta = {
@@ -344,10 +345,7 @@ def record(
                 if error is not None:
                     end_meta["error"] = f"{type(error).__name__}: {error}"
                 end_meta.update(_source_end_metadata(source))
-                if writer.write_error is None:
-                    writer.add_metadata(END_METADATA_NAME, end_meta)
-            if writer.write_error is not None:
-                raise _write_failed(writer) from None
+                writer.add_metadata(END_METADATA_NAME, end_meta)
             if error is not None:
                 error.add_note(
                     f"the log {writer.path} was finished with the {tally.ticks} ticks "

@@ -26,7 +26,6 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import os
-import stat
 import struct
 import time
 import zlib
@@ -74,6 +73,7 @@ from trials.contract import (
     TOPIC_STATE,
 )
 from trials.errors import OutputExistsError, TrialError
+from trials.output import remove_own
 from trials.source import Block
 
 __all__ = ["LogWriter", "write_log"]
@@ -190,10 +190,10 @@ class LogWriter:
                 self._add_attachment(plan_filename, PLAN_ATTACHMENT_MEDIA_TYPE, plan_text.encode())
             self._flush_file()
         except BaseException as exc:
-            with contextlib.suppress(OSError):  # closing flushes what the disk refused
-                self._file.close()
             if isinstance(exc, OSError):
                 self.discard()  # nothing but a header: not a log anyone can use
+            with contextlib.suppress(OSError):  # closing flushes what the disk refused
+                self._file.close()
             raise
 
     def _create(self, *, force: bool, unique: bool) -> IO[bytes]:
@@ -229,20 +229,14 @@ class LogWriter:
         return self._chunks_on_disk
 
     def discard(self) -> bool:
-        """Remove the file, if it is still the regular file this writer created (never a
-        device such as ``/dev/full``, nor a file another process put in its place).
-        Returns whether it was removed. For a file that holds nothing worth keeping."""
-        try:
-            now = os.lstat(self.path)
-        except OSError:
-            return False
-        mine = (now.st_dev, now.st_ino) == (self._created.st_dev, self._created.st_ino)
-        if not (mine and stat.S_ISREG(now.st_mode)):
-            return False
-        with contextlib.suppress(OSError):
-            self.path.unlink()
-            return True
-        return False
+        """Stop writing and remove the file, if it is still the regular file this writer
+        created (:func:`trials.output.remove_own`, asked while this writer's descriptor
+        keeps the inode from being reused); for a file that holds nothing worth keeping."""
+        removed = remove_own(self.path, self._created)
+        self._closed = True
+        with contextlib.suppress(OSError):  # closing flushes what the disk refused
+            self._file.close()
+        return removed
 
     def _usable(self, what: str) -> None:
         if self._closed:

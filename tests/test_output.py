@@ -102,3 +102,21 @@ def test_two_recorders_started_together_each_report_their_own_file(tmp_path: Pat
     )
     for seed, path in reported.items():  # the file each names is the one it wrote
         assert metadata_records(path)["trial"]["seed"] == str(seed)
+
+
+def test_only_the_regular_file_this_process_created_is_removed(tmp_path: Path) -> None:
+    import os
+
+    from trials.output import remove_own
+
+    mine = tmp_path / "run.mcap"
+    with mine.open("xb") as held:  # open, as a writer holds it: its inode is not reused
+        created = os.fstat(held.fileno())
+        other = tmp_path / "other"
+        other.write_bytes(b"another process's file, put in its place")
+        other.replace(mine)
+        assert not remove_own(mine, created) and mine.exists()
+    fifo = tmp_path / "fifo.mcap"  # stands in for a device such as /dev/full
+    os.mkfifo(fifo)
+    assert not remove_own(fifo, os.stat(fifo)) and fifo.exists()
+    assert remove_own(mine, os.stat(mine)) and not mine.exists()

@@ -20,12 +20,13 @@ import contextlib
 import errno
 import os
 import secrets
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 
 from trials.errors import OutputExistsError, OutputWriteError, TrialError
 
-__all__ = ["replacing", "temporary_name", "write_bytes"]
+__all__ = ["remove_own", "replacing", "temporary_name", "write_bytes"]
 
 
 def temporary_name(path: Path) -> Path:
@@ -109,3 +110,22 @@ def write_bytes(path: str | os.PathLike[str], data: bytes, *, force: bool) -> No
     """Write ``data`` to ``path`` through :func:`replacing`: all of it or no file."""
     with replacing(path, force=force) as tmp, tmp.open("wb") as f:
         f.write(data)
+
+
+def remove_own(path: Path, created: os.stat_result) -> bool:
+    """Remove ``path`` if it is still the regular file ``created`` (an ``fstat`` taken when
+    this process created it) describes: never a device such as ``/dev/full``, nor a file
+    another process put in its place. Call it while the file is still open, so that its
+    inode cannot have been reused. Returns whether it was removed."""
+    try:
+        now = os.lstat(path)
+    except OSError:
+        return False
+    mine = (now.st_dev, now.st_ino) == (created.st_dev, created.st_ino)
+    if not (mine and stat.S_ISREG(now.st_mode)):
+        return False
+    try:
+        path.unlink()
+    except OSError:
+        return False
+    return True
