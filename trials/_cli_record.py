@@ -32,7 +32,7 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
-from trials.errors import BusError, PlanError, SimulationError, TrialError
+from trials.errors import BusError, OutputExistsError, PlanError, SimulationError, TrialError
 from trials.output import replacing, write_bytes
 from trials.plans import Plan, bundled_plan_names, load_plan
 
@@ -174,13 +174,15 @@ def _record_to(
                 summary = record(source, output, progress=progress, **kwargs)
         else:
             summary = record(source, output, **kwargs)
-    except (SimulationError, BusError) as exc:
+    except OutputExistsError:
+        raise  # another process took the name after the check: bad input, exit 2
+    except (SimulationError, BusError, OSError) as exc:
+        # OSError: a full disk is the recorder's OutputWriteError, which says what the
+        # file it created holds; any other is a source's, after the file was finished.
         for note in getattr(exc, "__notes__", ()):
             print(note, file=sys.stderr)
         print(f"error: {exc}", file=sys.stderr)
         raise typer.Exit(EXIT_FAULT) from None
-    # A full disk is the recorder's OutputWriteError (exit 3), saying what the file it
-    # created holds: handled with every other TrialError.
     for problem in summary.sink_errors:
         print(f"warning: live view dropped ({problem}); the recording went on", file=sys.stderr)
     return summary
