@@ -120,3 +120,24 @@ def test_only_the_regular_file_this_process_created_is_removed(tmp_path: Path) -
     os.mkfifo(fifo)
     assert not remove_own(fifo, os.stat(fifo)) and fifo.exists()
     assert remove_own(mine, os.stat(mine)) and not mine.exists()
+
+
+def test_a_link_stays_a_link_and_a_pipe_is_written_in_place(tmp_path: Path) -> None:
+    import os
+    import threading
+
+    real = tmp_path / "real.json"
+    real.write_bytes(b"old")
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    write_bytes(link, b"new", force=True)
+    assert link.is_symlink() and real.read_bytes() == b"new"
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    write_bytes(fifo, b"through the pipe", force=True)
+    reader.join(timeout=60)
+    assert got == [b"through the pipe"] and fifo.exists() and not fifo.is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo.json", "link.json", "real.json"]

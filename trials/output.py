@@ -80,14 +80,23 @@ def replacing(path: str | os.PathLike[str], *, force: bool) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` to write; give it ``path``'s name on success.
 
     The temporary file exists (empty) when the block starts; the block may write it or
-    hand its name to a library that creates the file anew. When the block ends normally
-    the file is fsynced and renamed to ``path`` (over an existing one only with
-    ``force``). When it raises (any exception, Ctrl-C too) the temporary file is removed
+    hand its name to a library that creates the file anew. A symbolic link keeps being
+    one: the file it points to is replaced. A target that exists and is not a regular
+    file (``/dev/null``, a FIFO) is yielded itself, to be written in place. When the
+    block ends normally the file is fsynced and renamed to ``path`` (over an existing one
+    only with ``force``). When it raises (any exception, Ctrl-C too) the temporary file is removed
     and nothing is renamed. An :class:`OSError` that is not a :class:`TrialError`, in the
     block or while finishing, becomes :class:`OutputWriteError` (exit 3 in the CLI).
     Raises :class:`OutputExistsError` when ``path`` appeared meanwhile and not ``force``.
     """
     target = Path(path)
+    if target.is_symlink():  # replace what it points to, and keep the link
+        target = target.resolve()
+    if target.exists() and not target.is_file():
+        # A device or a pipe (``/dev/null``, ``/dev/stdout``): written in place, never
+        # renamed over, and there is no half-written file to leave behind.
+        yield target
+        return
     try:
         tmp = temporary_name(target)
     except OSError as exc:
