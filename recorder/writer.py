@@ -225,8 +225,17 @@ class LogWriter:
 
     @property
     def chunks_on_disk(self) -> int:
-        """Chunks written and flushed to the OS: what a streaming reader finds."""
-        return self._chunks_on_disk
+        """Whole chunks in the file: what a streaming reader finds. After a failed write,
+        the file's size says which bytes got there (a buffer may have reached the disk
+        in part, or a chunk before its message index)."""
+        if self.write_error is None or self._closed:
+            return self._chunks_on_disk
+        try:
+            size = os.fstat(self._file.fileno()).st_size
+        except OSError:
+            return self._chunks_on_disk
+        ends = (c.chunk_start_offset + c.chunk_length for c in self._chunk_indexes)
+        return max(self._chunks_on_disk, sum(1 for end in ends if end <= size))
 
     def discard(self) -> bool:
         """Stop writing and remove the file, if it is still the regular file this writer
