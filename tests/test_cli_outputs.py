@@ -284,3 +284,13 @@ def test_trial_alone_shows_its_help_and_exits_0(tmp_path: Path) -> None:
 def test_emulate_checks_its_bus_before_it_says_it_emulates(tmp_path: Path) -> None:
     res = _trial("emulate", "--interface", "nosuchif", "--channel", "x", cwd=tmp_path)
     _one_error_line(res, 2, "unknown CAN interface 'nosuchif'")
+
+
+def test_demo_checks_all_its_outputs_before_it_records(tmp_path: Path) -> None:
+    earlier = tmp_path / "trial-demo" / "paper-fig2.report.json"
+    earlier.parent.mkdir()
+    earlier.write_text("{}")
+    res = _trial("demo", cwd=tmp_path)
+    _one_error_line(res, 2, f"{earlier.relative_to(tmp_path)}: exists", "--force")
+    assert earlier.read_text() == "{}"
+    assert sorted(p.name for p in earlier.parent.iterdir()) == ["paper-fig2.report.json"]
