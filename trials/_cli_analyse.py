@@ -15,6 +15,7 @@ from rich.console import Console
 
 from trials._cli_common import (
     EXIT_CHECKS_FAILED,
+    STDOUT,
     VIEWER_PORT,
     ForceOption,
     ViewerPortOption,
@@ -23,21 +24,19 @@ from trials._cli_common import (
 )
 from trials._cli_feedback import interruptible, sent_to_viewers, status, wrote
 from trials.errors import TrialError
+from trials.output import replacing, write_bytes
 
 __all__ = ["register"]
 
 _JSON_HELP = "Write the JSON report to PATH ('-': stdout, and the table goes to stderr)."
 
 
-def _write_json(doc: Any, target: str) -> None:
+def _write_json(doc: Any, target: str, *, force: bool) -> None:
     text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-    if target == "-":
+    if target == STDOUT:
         sys.stdout.write(text)
         return
-    try:
-        Path(target).write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise TrialError(f"{target}: cannot write the JSON report ({exc.strerror})") from None
+    write_bytes(target, text.encode("utf-8"), force=force)
     wrote(target)
 
 
@@ -79,10 +78,18 @@ def analyse(
     doc = report.to_dict()
     _console(json_out).print(render_report(doc))
     if json_out is not None:
-        _write_json(doc, json_out)
+        _write_json(doc, json_out, force=force)
     if rrd is not None or view or connect is not None:
         with status("sending to Rerun"):
-            _show(loaded, doc, rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
+            _show(
+                loaded,
+                doc,
+                rrd=rrd,
+                spawn=view,
+                connect=connect,
+                viewer_port=viewer_port,
+                force=force,
+            )
         if rrd is not None:
             wrote(rrd, err=json_out == "-")
         sent_to_viewers(spawn=view, connect=connect, err=json_out == "-")
@@ -101,13 +108,24 @@ def _check_viewer(*, rrd: Path | None, spawn: bool, connect: str | None, viewer_
 
 
 def _show(
-    log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | None, viewer_port: int
+    log: Any,
+    doc: Any,
+    *,
+    rrd: Path | None,
+    spawn: bool,
+    connect: str | None,
+    viewer_port: int,
+    force: bool,
 ) -> None:
     try:
         from pipeline.viewer import show_analysis
     except ImportError as exc:
         raise TrialError(f"the Rerun viewer is not available in this build ({exc})") from None
-    show_analysis(log, doc, rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
+    if rrd is None:
+        show_analysis(log, doc, spawn=spawn, connect=connect, viewer_port=viewer_port)
+        return
+    with replacing(rrd, force=force) as tmp:
+        show_analysis(log, doc, rrd=tmp, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
 @handles_errors
@@ -136,7 +154,8 @@ def compare(
             print(f"warning: {name}: {warning}", file=sys.stderr)
     if json_out is not None:
         rows = [{"metric": label, "values": values} for label, values in compare_rows(docs)]
-        _write_json({"logs": [str(p) for p in logs], "table": rows, "reports": docs}, json_out)
+        doc = {"logs": [str(p) for p in logs], "table": rows, "reports": docs}
+        _write_json(doc, json_out, force=force)
 
 
 def _labels(logs: list[Path]) -> list[str]:
@@ -163,7 +182,7 @@ def info(
     doc = jsonable(inspect(log).to_dict())
     _console(json_out).print(render_info(doc))
     if json_out is not None:
-        _write_json(doc, json_out)
+        _write_json(doc, json_out, force=force)
 
 
 def register(app: typer.Typer) -> None:

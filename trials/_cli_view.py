@@ -25,6 +25,7 @@ from trials._cli_common import (
 )
 from trials._cli_feedback import ProgressBar, interruptible, sent_to_viewers, status, wrote
 from trials.errors import TrialError
+from trials.output import replacing
 
 if TYPE_CHECKING:
     from pipeline.log import TrialLog
@@ -43,6 +44,8 @@ class ReplayRequest:
     connect: str | None = None
     #: The viewer to show in (started when none answers there) without --rrd/--connect.
     viewer_port: int = VIEWER_PORT
+    #: ``--force``: the .rrd may replace an existing file.
+    force: bool = False
     #: For bus targets (``--to can``): the python-can interface, channel and bit rate.
     interface: str | None = None
     channel: str | None = None
@@ -50,6 +53,14 @@ class ReplayRequest:
 
 
 def _replay_to_viewer(log: TrialLog, request: ReplayRequest) -> None:
+    if request.rrd is None:
+        _play_to_viewer(log, request, rrd=None)
+        return
+    with replacing(request.rrd, force=request.force) as tmp:  # a whole replay or no file
+        _play_to_viewer(log, request, rrd=tmp)
+
+
+def _play_to_viewer(log: TrialLog, request: ReplayRequest, *, rrd: Path | None) -> None:
     from pipeline._viewer_replay import log_blocks, play
     from pipeline.viewer import LiveSink
 
@@ -58,7 +69,7 @@ def _replay_to_viewer(log: TrialLog, request: ReplayRequest) -> None:
         metadata=log.metadata,
         spawn=spawn,
         connect=request.connect,
-        rrd=request.rrd,
+        rrd=rrd,
         viewer_port=request.viewer_port,
         origin_ns=log.start_ns,
         name=f"replay of {Path(log.path).name}",
@@ -177,20 +188,21 @@ def view(
     _check_viewer(rrd=rrd, connect=connect, viewer_port=viewer_port)
     runs = []
     spawn = rrd is None and connect is None
+    labels = run_labels([str(p) for p in logs])
     with status("analysing") as say:
         for n, path in enumerate(logs, 1):
             say(f"analysing {path} ({n}/{len(logs)})")
             log = _load(path)
             runs.append((log, analyse(log).to_dict()))
         say("sending to Rerun")
-        show_runs(
-            runs,
-            labels=run_labels([str(p) for p in logs]),
-            rrd=rrd,
-            spawn=spawn,
-            connect=connect,
-            viewer_port=viewer_port,
-        )
+        if rrd is None:
+            show_runs(runs, labels=labels, spawn=spawn, connect=connect, viewer_port=viewer_port)
+        else:
+            with replacing(rrd, force=force) as tmp:
+                show_runs(
+                    runs, labels=labels, rrd=tmp, spawn=False, connect=connect,
+                    viewer_port=viewer_port,
+                )  # fmt: skip
     if rrd is not None:
         wrote(rrd)
     sent_to_viewers(spawn=spawn, connect=connect)
@@ -251,7 +263,7 @@ def replay(
     start_ns, end_ns = replay_window(log, from_s=from_s, to_s=end_s)
     request = ReplayRequest(
         start_ns, end_ns, speed, rrd=rrd, connect=connect, viewer_port=viewer_port,
-        interface=interface, channel=channel, bitrate=bitrate,
+        force=force, interface=interface, channel=channel, bitrate=bitrate,
     )  # fmt: skip
     REPLAY_TARGETS[target](log, request)
 
