@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from _sim_metrics import plan_from, ripple_free
 
-from recorder.sim import PlantParams, simulate
+from recorder.sim import DelayModel, PlantParams, simulate
 from trials.plans import load_plan
 from trials.source import Block
 
@@ -26,7 +26,7 @@ def _open_loop(schedule: list[list[float]], *, duration_s: float, extra=(), mode
 
 @pytest.mark.parametrize(("volts", "field"), [(8.0, "delay_up_s"), (-8.0, "delay_down_s")])
 def test_pure_delay_holds_the_return_valve_for_exactly_h(volts: float, field: str) -> None:
-    prm = PlantParams(delay_model="pure")
+    prm = PlantParams(delay_model=DelayModel.PURE)
     h_s = getattr(prm, field)
     pure = ["plant.delay_model=pure"]
     still = _open_loop([[0.0, 0.0]], duration_s=1.0, extra=pure)
@@ -64,7 +64,7 @@ def test_compliance_winds_up_on_reversal_then_moves_at_km_fd() -> None:
     turn = int(np.argmax(angle))
     stand = np.flatnonzero(np.abs(angle[turn:] - angle[turn]) < 1e-4)
     stand_s = (stand[-1] + turn) / 1000.0 - 0.5
-    prm = PlantParams(delay_model="compliance")
+    prm = PlantParams(delay_model=DelayModel.COMPLIANCE)
     # the motor turns at about Km·|u| (the wind-up torque goes from −c0 to +c1 in volts)
     expected_s = prm.support_windup_deg / (prm.Km_deg_per_vs * 8.0)
     assert stand_s == pytest.approx(expected_s, rel=0.25)
@@ -163,7 +163,7 @@ def _stand_after_reversal_s(angle: np.ndarray, *, reversal_s: float, up_first: b
 
 @pytest.mark.parametrize("up_first", [True, False])
 def test_backlash_motor_crosses_the_gap_alone_then_drives_the_ball(up_first: bool) -> None:
-    prm = PlantParams(delay_model="backlash")
+    prm = PlantParams(delay_model=DelayModel.BACKLASH)
     v = 8.0 if up_first else -8.0
     blk = _open_loop([[0.0, v], [0.5, -v]], duration_s=1.5, extra=["plant.delay_model=backlash"])
     angle = blk.plant["valve_angle_deg"]
@@ -179,7 +179,7 @@ def test_backlash_motor_crosses_the_gap_alone_then_drives_the_ball(up_first: boo
 
 def test_backlash_default_crosses_more_slowly_after_an_upward_motion() -> None:
     prm = PlantParams()
-    assert prm.delay_model == "backlash"
+    assert prm.delay_model is DelayModel.BACKLASH
     assert prm.gap_speed_factor(after_up=True) < prm.gap_speed_factor(after_up=False)
 
 

@@ -8,10 +8,13 @@ import numpy as np
 import pytest
 from _sim_metrics import plan_from
 
-from recorder.sim import PlantParams, SimSource, simulate
+from recorder.sim import ControllerKind, DelayModel, PlantParams, SimSource, simulate
+from recorder.sim import _layout as K
+from recorder.sim.source import controller_vector
 from trials.contract import METADATA_KEYS, NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
+from trials.controllers import OpenLoopGains, PidGains, SmcGains
 from trials.errors import PlanError, SimulationError
-from trials.plans import bundled_plan_names, load_plan
+from trials.plans import bundled_plan_names, load_plan, parse_plan
 from trials.source import Block
 
 SHORT = ["duration_s=0.6", "setpoint.schedule=[[0.0, 2.0], [0.2, 3.0]]"]
@@ -231,3 +234,48 @@ def test_initial_state_is_at_rest_at_the_first_set_point() -> None:
     assert math.isclose(blk.plant["delay_s"][0], prm.transport_delay_s, abs_tol=1e-4)
     pure = simulate(load_plan("paper-fig2", ["duration_s=0.1", "plant.delay_model=pure"]))
     assert math.isclose(pure.plant["delay_s"][0], prm.delay_up_s, abs_tol=1e-4)
+
+
+@pytest.mark.parametrize("model", list(DelayModel))
+def test_every_delay_model_goes_from_its_name_to_the_kernel_s_code(model: DelayModel) -> None:
+    src = SimSource(load_plan("paper-fig2", [*SHORT, f"plant.delay_model={model.label}"]))
+    assert src.params.delay_model is model
+    assert src.metadata["delay_model"] == model.label
+    assert src._p[K.P_DELAY_MODEL] == float(model)
+    assert np.isfinite(simulate(src.plan).state["pressure_bar"]).all()
+
+
+OPEN_LOOP = {"kind": "open_loop", "voltage_schedule": [[0.0, 3.0]]}
+PID = {"kind": "pid", "kp_v_per_bar": 1.0, "ki_v_per_bar_s": 2.0, "inner_kp_v_per_deg": 3.0}
+
+
+@pytest.mark.parametrize(
+    ("table", "kind"),
+    [({}, ControllerKind.SMC), (PID, ControllerKind.PID), (OPEN_LOOP, ControllerKind.OPEN_LOOP)],
+)
+def test_every_controller_kind_packs_its_typed_gains(table: dict, kind: ControllerKind) -> None:
+    plan = parse_plan({"duration_s": 0.05, "controller": table})
+    assert plan.controller_kind == kind.label
+    c = controller_vector(plan.gains, PlantParams(), sample_rate_hz=plan.sample_rate_hz)
+    assert c[K.C_KIND] == float(kind) and c[K.C_UMAX] == 14.0
+    if kind is ControllerKind.PID:
+        assert (c[K.C_KP], c[K.C_KI], c[K.C_KD], c[K.C_INNER]) == (1.0, 2.0, 0.0, 3.0)
+    else:
+        assert c[K.C_KP] == c[K.C_KI] == c[K.C_INNER] == 0.0
+    assert np.isfinite(simulate(plan).state["voltage_v"]).all()
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (lambda: SmcGains(E=-1.0), r"controller\.E: must be >= 0"),
+        (lambda: SmcGains(u_max_v=0.0), r"controller\.u_max_v: must be > 0"),
+        (lambda: SmcGains(a=math.inf), r"controller\.a: must be finite"),
+        (lambda: SmcGains(sign_zero="half"), r"expected 'zero' or 'one'"),
+        (lambda: PidGains(kp_v_per_bar=1, ki_v_per_bar_s=-2, inner_kp_v_per_deg=1), "ki_v"),
+        (lambda: OpenLoopGains(voltage_schedule=((1.0, 2.0),)), "first entry must be at time 0"),
+    ],
+)
+def test_gains_built_by_hand_are_validated_too(build: object, message: str) -> None:
+    with pytest.raises(PlanError, match=message):
+        build()  # type: ignore[operator]

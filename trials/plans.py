@@ -44,6 +44,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Final
 
+from trials.controllers import CONTROLLER_KEYS, CONTROLLERS, ControllerGains, gains_table
 from trials.errors import PlanError
 
 __all__ = [
@@ -58,29 +59,6 @@ __all__ = [
 
 #: The relief (check) valve of the paper's rig opens at 7 bar: no set point may exceed it.
 RELIEF_PRESSURE_BAR: Final = 7.0
-
-#: The keys each controller kind takes, with their defaults (None: required).
-CONTROLLER_KEYS: Final[dict[str, dict[str, Any]]] = {
-    "smc": {
-        "E": 7.0,
-        "a": 10.0,
-        "h_hat_s": 0.0,
-        "sign_zero": "zero",  # sign(0): "zero" (sign(0) = 0) or "one" (sign(0) = +1)
-        "u_max_v": 14.0,
-    },
-    "pid": {
-        "kp_v_per_bar": None,
-        "ki_v_per_bar_s": None,
-        "kd_v_s_per_bar": 0.0,
-        "inner_kp_v_per_deg": None,
-        "derivative_filter_s": 0.02,
-        "u_max_v": 14.0,
-    },
-    "open_loop": {
-        "voltage_schedule": [[0.0, 0.0]],  # piecewise constant, [time_s, voltage_v]
-        "u_max_v": 14.0,
-    },
-}
 
 _TOP_KEYS: Final = {
     "name",
@@ -115,14 +93,24 @@ class Plan:
     sample_rate_hz: float
     plant_model: str
     plant_params: Mapping[str, Any]
-    controller_kind: str
-    controller: Mapping[str, Any]
+    #: The ``[controller]`` table, typed (its class is the kind).
+    gains: ControllerGains
     setpoint_schedule: tuple[tuple[float, float], ...]
     nozzle_sections: int
     nozzle_schedule: tuple[tuple[float, int], ...]
     pump_schedule: tuple[tuple[float, float], ...]
     pressure_noise_sd_bar: float
     raw: Mapping[str, Any]
+
+    @property
+    def controller_kind(self) -> str:
+        """``controller.kind``: ``"smc"``, ``"pid"`` or ``"open_loop"``."""
+        return self.gains.KIND
+
+    @property
+    def controller(self) -> Mapping[str, Any]:
+        """The ``[controller]`` table with every default filled in, without ``kind``."""
+        return gains_table(self.gains)
 
     @property
     def ticks(self) -> int:
@@ -267,11 +255,11 @@ def _table(doc: Mapping[str, Any], name: str, origin: str) -> dict[str, Any]:
     return dict(table)
 
 
-def _controller(doc: Mapping[str, Any], origin: str) -> tuple[str, dict[str, Any]]:
+def _controller(doc: Mapping[str, Any], origin: str) -> ControllerGains:
     table = _table(doc, "controller", origin)
     kind = table.pop("kind", "smc")
-    if kind not in CONTROLLER_KEYS:
-        raise PlanError(f"{origin}: controller.kind {kind!r}; valid: {', '.join(CONTROLLER_KEYS)}")
+    if kind not in CONTROLLERS:
+        raise PlanError(f"{origin}: controller.kind {kind!r}; valid: {', '.join(CONTROLLERS)}")
     spec = CONTROLLER_KEYS[kind]
     unknown = set(table) - set(spec)
     if unknown:
@@ -280,23 +268,25 @@ def _controller(doc: Mapping[str, Any], origin: str) -> tuple[str, dict[str, Any
             f"{origin}: controller.{sorted(unknown)[0]} is not a key of a {kind} controller; "
             f"valid: {valid}"
         )
-    out: dict[str, Any] = {}
+    # the types here; the ranges are the gains class's own (its __post_init__)
+    values: dict[str, Any] = {}
     for key, default in spec.items():
-        value = table.get(key, default)
-        if value is None:
-            raise PlanError(f"{origin}: controller.{key} is required for a {kind} controller")
         where = f"{origin}: controller.{key}"
-        if key == "sign_zero":
-            if value not in ("zero", "one"):
-                raise PlanError(f"{where}: expected 'zero' or 'one', got {value!r}")
-            out[key] = value
+        if key not in table:
+            if default is None:
+                raise PlanError(f"{origin}: controller.{key} is required for a {kind} controller")
+        elif isinstance(default, str):
+            if not isinstance(table[key], str):
+                raise PlanError(f"{where}: expected a string, got {table[key]!r}")
+            values[key] = table[key]
         elif key == "voltage_schedule":
-            out[key] = _schedule(where, value)
-        elif key == "u_max_v":
-            out[key] = _number(where, value, minimum=0.0, strict=True)
+            values[key] = tuple(_schedule(where, table[key]))
         else:
-            out[key] = _number(where, value, minimum=0.0)
-    return kind, out
+            values[key] = _number(where, table[key])
+    try:
+        return CONTROLLERS[kind](**values)
+    except PlanError as exc:
+        raise PlanError(f"{origin}: {exc}") from None
 
 
 def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
@@ -330,7 +320,7 @@ def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
     if model not in _PLANT_MODELS:
         raise PlanError(f"{origin}: plant.model {model!r}; valid: {', '.join(_PLANT_MODELS)}")
 
-    kind, controller = _controller(doc, origin)
+    gains = _controller(doc, origin)
 
     sp = _table(doc, "setpoint", origin)
     setpoints = _schedule(f"{origin}: setpoint.schedule", sp.get("schedule", [[0.0, 2.0]]))
@@ -375,8 +365,7 @@ def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
         sample_rate_hz=rate,
         plant_model=model,
         plant_params=plant,
-        controller_kind=kind,
-        controller=controller,
+        gains=gains,
         setpoint_schedule=tuple(setpoints),
         nozzle_sections=sections,
         nozzle_schedule=tuple(nozzle_schedule),

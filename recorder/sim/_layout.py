@@ -1,123 +1,197 @@
-"""Index layout of the arrays the kernel shares with Python (parameters, controller,
-state, outputs). numba freezes these module-level integers as compile-time constants."""
+"""The kernel's codes and the index layout of the arrays it shares with Python
+(parameters, controller, float and integer state, per-tick outputs).
+
+Each array's slots are declared once below, in order, each with its size: a slot's index
+is the running total of the sizes before it (:class:`Slots`), never a number typed by
+hand, and the array's length is the total. They are plain module-level ``int``s, which
+numba reads once when it compiles a function and folds as constants (a global is frozen
+at compile time, never looked up at run time), so ``p[P_V + b]`` costs what ``p[42 + b]``
+did. The codes are ``IntEnum``s: numba types a member as an integer constant, and
+compares it with the ``int`` read out of a packed vector.
+
+numba's on-disk cache does not see a change here: ``kernel.DEPENDENCY_STAMP`` must
+(tests/test_sim_cache_stamp.py).
+"""
 
 from __future__ import annotations
 
-# --- packed parameter vector (see pack_params) ----------------------------------------
-P_FULL = 0  # 1: full plant (eqs 1–14), 0: reduced (eqs 16, 20)
-P_DELAY_MODEL = 1  # 0 pure, 1 compliance, 2 none, 3 backlash
-P_KM_DEG = 2
-P_C0 = 3
-P_C1 = 4
-P_ALPHA = 5
-P_BETA = 6
-P_GAMMA = 7
-P_DELAY_UP = 8
-P_DELAY_DOWN = 9
-P_HYST_DEG = 10
-P_K_SUP = 11
-P_C_SUP = 12
-P_TRANSPORT = 13
-P_R = 14
-P_L = 15
-P_I = 16
-P_BL = 17
-P_C = 18
-P_FC = 19
-P_FS = 20
-P_KP = 21  # mean pump flow at nominal speed [m³/s]
-P_RPM_NOM = 22
-P_ACC_CONST = 23
-P_KAPPA = 24
-P_DUCT_W = 25
-P_DUCT_Z = 26
-P_RELIEF_PA = 27
-P_RELIEF_G = 28  # relief conductance [m³/(s·Pa)]
-P_RET_B = 29
-P_X1_ZERO = 30
-P_RET_MIN = 31
-P_RN = 32
-P_SQRT_EPS = 33
-P_DT_SUB = 34
-P_NSUB = 35
-P_DT_TICK = 36
-P_WINDUP_DEG = 37
-P_MSUB = 38  # RK2 motor steps per hydraulic sub-step (compliance model)
-P_EXACT = 39  # 1: the motor/ball is integrated exactly (linear between events)
-P_L1 = 40  # eigenvalues of the sliding motor/ball matrix M [1/s]
-P_L2 = 41
-P_V = 42  # eigenvectors V (4 entries, row major), then V⁻¹ (4), then M⁻¹ (4)
-P_VI = 46
-P_MI = 50
-P_E1 = 54  # exp(λ·dt) and (exp(λ·dt) − 1)/λ for one hydraulic sub-step
-P_E2 = 55
-P_G1 = 56
-P_G2 = 57
-P_DECAY = 58  # exp(−dt·R/L): the current of a stuck motor over one sub-step
-P_TRANSPORT_DOWN = 59  # extra transport delay while the valve last moved down [s]
-P_GAP_F = 60  # backlash: Coulomb friction of the motor alone in the play [N·m]
-P_GAP_C_AFTER_UP = 61  # backlash: extra damping in the play after an up motion [N·m·s/rad]
-P_GAP_C_AFTER_DOWN = 62  # ... after a down motion
-P_GAP_K_AFTER_UP = 63  # reduced plant: speed factor in the play after an up motion
-P_GAP_K_AFTER_DOWN = 64
-P_BACKLASH_EXACT = 65  # 1: the backlash phases are integrated exactly (see motor.py)
-N_PARAMS = 66
+from enum import IntEnum
+from typing import Final
 
-# --- packed controller vector ---------------------------------------------------------
-C_KIND = 0  # 0 smc, 1 pid, 2 open loop
-C_E = 1
-C_A = 2
-C_HHAT_TICKS = 3
-C_SIGN_ZERO = 4  # value of sign(0): 0.0 or 1.0
-C_UMAX = 5
-C_UD = 6
-C_KP = 7
-C_KI = 8
-C_KD = 9
-C_INNER = 10
-C_DFILT = 11
-N_CTRL = 12
+
+class DelayModel(IntEnum):
+    """The models of the direction-dependent "delay" between motor and valve
+    (``PlantParams.delay_model``; the plan names them by :attr:`label`)."""
+
+    #: The paper's literal transport delay on x1 (eq 5), by direction.
+    PURE = 0
+    #: No transport delay; the motor support turns on rubber pins and winds up first.
+    COMPLIANCE = 1
+    #: No delay at all (the ideal plant of the observer).
+    NONE = 2
+    #: A free play between motor and ball, crossed at a direction-dependent speed.
+    BACKLASH = 3
+
+    @property
+    def label(self) -> str:
+        """The name a plan uses: ``"pure"``, ``"compliance"``, ``"none"``, ``"backlash"``."""
+        return self.name.lower()
+
+
+class ControllerKind(IntEnum):
+    """The controllers of the kernel (a plan's ``controller.kind``, by :attr:`label`)."""
+
+    SMC = 0
+    PID = 1
+    OPEN_LOOP = 2
+
+    @property
+    def label(self) -> str:
+        """The name a plan uses: ``"smc"``, ``"pid"``, ``"open_loop"``."""
+        return self.name.lower()
+
+
+class Slots:
+    """Consecutive slots of one array: :meth:`take` returns the next index."""
+
+    def __init__(self) -> None:
+        self._size = 0
+        self._closed = False
+
+    def take(self, size: int = 1) -> int:
+        """The index of the next ``size`` slots."""
+        if self._closed or size < 1:
+            raise RuntimeError("a layout takes slots of size >= 1 until it is closed")
+        index = self._size
+        self._size += size
+        return index
+
+    def close(self) -> int:
+        """The array's length; no slot may be taken after it."""
+        self._closed = True
+        return self._size
+
+
+# --- packed parameter vector (source.pack_params) ---------------------------------------
+_p = Slots()
+P_FULL: Final = _p.take()  # 1: full plant (eqs 1–14), 0: reduced (eqs 16, 20)
+P_DELAY_MODEL: Final = _p.take()  # a DelayModel
+P_KM_DEG: Final = _p.take()
+P_C0: Final = _p.take()
+P_C1: Final = _p.take()
+P_ALPHA: Final = _p.take()
+P_BETA: Final = _p.take()
+P_GAMMA: Final = _p.take()
+P_DELAY_UP: Final = _p.take()
+P_DELAY_DOWN: Final = _p.take()
+P_HYST_DEG: Final = _p.take()
+P_K_SUP: Final = _p.take()
+P_C_SUP: Final = _p.take()
+P_TRANSPORT: Final = _p.take()
+P_R: Final = _p.take()
+P_L: Final = _p.take()
+P_I: Final = _p.take()
+P_BL: Final = _p.take()
+P_C: Final = _p.take()
+P_FC: Final = _p.take()
+P_FS: Final = _p.take()
+P_KP: Final = _p.take()  # mean pump flow at nominal speed [m³/s]
+P_RPM_NOM: Final = _p.take()
+P_ACC_CONST: Final = _p.take()
+P_KAPPA: Final = _p.take()
+P_DUCT_W: Final = _p.take()
+P_DUCT_Z: Final = _p.take()
+P_RELIEF_PA: Final = _p.take()
+P_RELIEF_G: Final = _p.take()  # relief conductance [m³/(s·Pa)]
+P_RET_B: Final = _p.take()
+P_X1_ZERO: Final = _p.take()
+P_RET_MIN: Final = _p.take()
+P_RN: Final = _p.take()
+P_SQRT_EPS: Final = _p.take()
+P_DT_SUB: Final = _p.take()
+P_NSUB: Final = _p.take()
+P_DT_TICK: Final = _p.take()
+P_WINDUP_DEG: Final = _p.take()
+P_MSUB: Final = _p.take()  # RK2 motor steps per hydraulic sub-step (compliance model)
+P_EXACT: Final = _p.take()  # 1: the motor/ball is integrated exactly (linear between events)
+P_L1: Final = _p.take()  # eigenvalues of the sliding motor/ball matrix M [1/s]
+P_L2: Final = _p.take()
+P_V: Final = _p.take(4)  # eigenvectors V (row major)
+P_VI: Final = _p.take(4)  # V⁻¹ (row major)
+P_MI: Final = _p.take(4)  # M⁻¹ (row major)
+P_E1: Final = _p.take()  # exp(λ·dt) and (exp(λ·dt) − 1)/λ for one hydraulic sub-step
+P_E2: Final = _p.take()
+P_G1: Final = _p.take()
+P_G2: Final = _p.take()
+P_DECAY: Final = _p.take()  # exp(−dt·R/L): the current of a stuck motor over one sub-step
+P_TRANSPORT_DOWN: Final = _p.take()  # extra transport delay while the valve last moved down [s]
+P_GAP_F: Final = _p.take()  # backlash: Coulomb friction of the motor alone in the play [N·m]
+P_GAP_C_AFTER_UP: Final = _p.take()  # backlash: extra damping in the play after an up motion
+P_GAP_C_AFTER_DOWN: Final = _p.take()  # ... after a down motion [N·m·s/rad]
+P_GAP_K_AFTER_UP: Final = _p.take()  # reduced plant: speed factor in the play after an up motion
+P_GAP_K_AFTER_DOWN: Final = _p.take()
+P_BACKLASH_EXACT: Final = _p.take()  # 1: the backlash phases are integrated exactly (motor.py)
+N_PARAMS: Final = _p.close()
+
+# --- packed controller vector (source.controller_vector) --------------------------------
+_c = Slots()
+C_KIND: Final = _c.take()  # a ControllerKind
+C_E: Final = _c.take()
+C_A: Final = _c.take()
+C_HHAT_TICKS: Final = _c.take()
+C_SIGN_ZERO: Final = _c.take()  # value of sign(0): 0.0 or 1.0
+C_UMAX: Final = _c.take()
+C_UD: Final = _c.take()
+C_KP: Final = _c.take()
+C_KI: Final = _c.take()
+C_KD: Final = _c.take()
+C_INNER: Final = _c.take()
+C_DFILT: Final = _c.take()
+N_CTRL: Final = _c.close()
 
 # --- float state ------------------------------------------------------------------------
-S_I = 0  # motor current [A]
-S_X1 = 1  # ball (valve) angle [rad]
-S_V1 = 2  # ball speed [rad/s]
-S_PHI = 3  # twist of the motor support [rad] (compliance); motor angle [rad] (reduced)
-S_X3 = 4  # valve pressure [Pa]
-S_D1 = 5  # duct output y [Pa]
-S_D2 = 6  # its derivative [Pa/s]
-S_PUMP = 7  # pump shaft phase [rad]
-S_XHAT = 8  # observer x̂1 [°]
-S_PID_I = 9  # PID integral [V]
-S_PID_D = 10  # filtered pressure derivative [bar/s]
-S_EXT = 11  # extreme angle since the last reversal [°]
-S_YPREV = 12  # previous measured pressure [bar]
-S_VM = 13  # motor speed while it crosses the backlash gap [rad/s] (0: held there)
-N_STATE = 14
+_s = Slots()
+S_I: Final = _s.take()  # motor current [A]
+S_X1: Final = _s.take()  # ball (valve) angle [rad]
+S_V1: Final = _s.take()  # ball speed [rad/s]
+S_PHI: Final = _s.take()  # twist of the motor support [rad] (compliance); motor angle (reduced)
+S_X3: Final = _s.take()  # valve pressure [Pa]
+S_D1: Final = _s.take()  # duct output y [Pa]
+S_D2: Final = _s.take()  # its derivative [Pa/s]
+S_PUMP: Final = _s.take()  # pump shaft phase [rad]
+S_XHAT: Final = _s.take()  # observer x̂1 [°]
+S_PID_I: Final = _s.take()  # PID integral [V]
+S_PID_D: Final = _s.take()  # filtered pressure derivative [bar/s]
+S_EXT: Final = _s.take()  # extreme angle since the last reversal [°]
+S_YPREV: Final = _s.take()  # previous measured pressure [bar]
+S_VM: Final = _s.take()  # motor speed while it crosses the backlash gap [rad/s] (0: held)
+N_STATE: Final = _s.close()
 
 # --- integer state ----------------------------------------------------------------------
-I_STUCK = 0
-I_SLIDE_DIR = 1
-I_DIR = 2  # direction of the last macroscopic motion (+1 up / −1 down)
-I_LAG = 3  # current delay in sub-steps
-I_XW = 4  # write index into the angle ring
-I_HW = 5  # write index into the observer ring
-I_TICK = 6
-I_ENGAGED = 7  # backlash: +1/−1 the motor pushes the ball that way, 0 in the gap
-N_ISTATE = 8
+_i = Slots()
+I_STUCK: Final = _i.take()
+I_SLIDE_DIR: Final = _i.take()
+I_DIR: Final = _i.take()  # direction of the last macroscopic motion (+1 up / −1 down)
+I_LAG: Final = _i.take()  # current delay in sub-steps
+I_XW: Final = _i.take()  # write index into the angle ring
+I_HW: Final = _i.take()  # write index into the observer ring
+I_TICK: Final = _i.take()
+I_ENGAGED: Final = _i.take()  # backlash: +1/−1 the motor pushes the ball that way, 0 in the gap
+N_ISTATE: Final = _i.close()
 
-# --- per-tick outputs -----------------------------------------------------------------
-O_P_MEAS = 0
-O_SETPOINT = 1
-O_VOLT = 2
-O_XHAT = 3
-O_X1MEAS = 4
-O_SLIDING = 5
-O_ANGLE = 6
-O_DELAY = 7
-O_P_VALVE = 8
-O_CURRENT = 9
-O_Q_PUMP = 10
-O_Q_RET = 11
-O_Q_NOZ = 12
-N_OUT = 13
+# --- per-tick outputs -------------------------------------------------------------------
+_o = Slots()
+O_P_MEAS: Final = _o.take()
+O_SETPOINT: Final = _o.take()
+O_VOLT: Final = _o.take()
+O_XHAT: Final = _o.take()
+O_X1MEAS: Final = _o.take()
+O_SLIDING: Final = _o.take()
+O_ANGLE: Final = _o.take()
+O_DELAY: Final = _o.take()
+O_P_VALVE: Final = _o.take()
+O_CURRENT: Final = _o.take()
+O_Q_PUMP: Final = _o.take()
+O_Q_RET: Final = _o.take()
+O_Q_NOZ: Final = _o.take()
+N_OUT: Final = _o.close()

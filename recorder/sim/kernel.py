@@ -81,6 +81,8 @@ from recorder.sim._layout import (
     S_X3,
     S_XHAT,
     S_YPREV,
+    ControllerKind,
+    DelayModel,
 )
 from recorder.sim.controllers import dead_zone, pid_step, smc_step
 from recorder.sim.motor import (
@@ -96,7 +98,7 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "10ed60e174441cf7"
+DEPENDENCY_STAMP = "73b81303518f56af"
 
 _DEG = math.pi / 180.0
 _LPM = 60_000.0
@@ -184,9 +186,9 @@ def _write_angle(
         elif x1_deg - st[S_EXT] > hyst:
             ist[I_DIR] = 1
             st[S_EXT] = x1_deg
-    if dmodel == 0:
+    if dmodel == DelayModel.PURE:
         target = lag_up if ist[I_DIR] > 0 else lag_down
-    elif dmodel == 1 or dmodel == 3:
+    elif dmodel == DelayModel.COMPLIANCE or dmodel == DelayModel.BACKLASH:
         target = lag_tr if ist[I_DIR] > 0 else lag_tr + lag_extra
     else:
         target = 0
@@ -266,9 +268,9 @@ def run_ticks(
         sp = setpoint_bar[k]
         xdes = _angle_from_sqrt_p(math.sqrt(max(sp, 0.0) * 1e5), alpha, beta, gamma)
         # ---- the controller ---------------------------------------------------------
-        if kind == 0:
+        if kind == ControllerKind.SMC:
             u, xhat_out, s_out = smc_step(st, ist, hbuf, ctrl, x1m, xdes, km, c0, c1, T)
-        elif kind == 1:
+        elif kind == ControllerKind.PID:
             u = pid_step(st, ist, ctrl, sp, y_bar, x1m, xdes, T)
             xhat_out = math.nan
             s_out = math.nan
@@ -309,9 +311,9 @@ def run_ticks(
                 lags[j] = ist[I_LAG]
             if full and exact:
                 motor_step_exact(st, ist, u, dt, p)
-            elif full and dmodel == 3 and p[P_BACKLASH_EXACT] == 1.0:
+            elif full and dmodel == DelayModel.BACKLASH and p[P_BACKLASH_EXACT] == 1.0:
                 motor_step_backlash_exact(st, ist, u, dt, p)
-            elif full and dmodel == 3:
+            elif full and dmodel == DelayModel.BACKLASH:
                 for _m in range(mph):
                     motor_step_backlash(st, ist, u, dtm, p)
             elif full:
@@ -320,7 +322,7 @@ def run_ticks(
             else:
                 # reduced plant eq 16: the motor angle integrates Km·f_d(u) exactly
                 dphi = dt * km * dead_zone(u, c0, c1) * _DEG
-                if dmodel == 1 or dmodel == 3:
+                if dmodel == DelayModel.COMPLIANCE or dmodel == DelayModel.BACKLASH:
                     # compliance or backlash, quasi-static: the ball follows the motor with
                     # a play (the wind-up from −Fc to +Fs, or the backlash), the motor
                     # slowed in the play as the full model's (backlash)

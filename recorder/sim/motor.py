@@ -10,6 +10,7 @@ speed crosses zero.
 from __future__ import annotations
 
 import math
+from typing import Final
 
 import numpy as np
 from numba import njit
@@ -48,10 +49,15 @@ from recorder.sim._layout import (
     S_V1,
     S_VM,
     S_X1,
+    DelayModel,
 )
 
 # IEEE-safe subset: no "nnan"/"ninf", so the divergence check keeps working
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+# the packed vector holds the delay model as a float, which numba does not compare with an
+# IntEnum member: the code as a float constant, folded like the member
+_COMPLIANCE: Final = float(DelayModel.COMPLIANCE)
 
 
 @njit(cache=True, fastmath=FAST)
@@ -62,7 +68,7 @@ def _motor_derivs(
     bl = p[P_BL]
     c = p[P_C]
     v_ball = 0.0 if stuck else v1
-    if p[P_DELAY_MODEL] == 1.0:
+    if p[P_DELAY_MODEL] == _COMPLIANCE:
         # massless motor support on rubber: 0 = −T_m − k·φ − c_r·φ̇, T_m = Bl·i − C·θ̇ and
         # θ̇ = ẋ1 − φ̇ (rotor relative to its support), solved for φ̇
         dphi = (c * v_ball - bl * i - p[P_K_SUP] * phi) / (p[P_C_SUP] + c)
@@ -78,7 +84,7 @@ def _motor_derivs(
 @njit(cache=True, fastmath=FAST)
 def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     bl = p[P_BL]
-    if p[P_DELAY_MODEL] == 1.0:
+    if p[P_DELAY_MODEL] == _COMPLIANCE:
         dphi = (-bl * i - p[P_K_SUP] * phi) / (p[P_C_SUP] + p[P_C])
         return float(bl * i + p[P_C] * dphi)
     return float(bl * i)

@@ -13,11 +13,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any, Final
 
+from recorder.sim._layout import DelayModel
 from trials.errors import PlanError
 
-__all__ = ["DELAY_MODELS", "PlantParams"]
+__all__ = ["DELAY_MODELS", "DelayModel", "PlantParams"]
 
-#: The models of the direction-dependent "delay" between motor and valve.
+#: The names of the :class:`DelayModel` members, as a plan's ``plant.delay_model`` gives them.
 #: ``pure``: the paper's literal transport delay on x1 (eq 5), 0.15 s / 0.23 s by direction.
 #: ``compliance``: no transport delay; the motor support turns on rubber pins, so the
 #: motor winds the rubber up before the ball moves after every reversal (see docs).
@@ -25,9 +26,14 @@ __all__ = ["DELAY_MODELS", "PlantParams"]
 #: ``backlash`` (default): no transport delay; a free play between motor and ball, crossed
 #: by the motor (with its own friction) after every reversal, more slowly after an upward
 #: motion than after a downward one (the paper's two dead times; see docs).
-DELAY_MODELS: Final = ("pure", "compliance", "none", "backlash")
+DELAY_MODELS: Final = tuple(m.label for m in DelayModel)
 
 _DEG: Final = math.pi / 180.0
+
+
+def _repr(value: object) -> str:
+    # a plan's spelling of a code: "backlash", not <DelayModel.BACKLASH: 3>
+    return repr(value.label) if isinstance(value, DelayModel) else repr(value)
 
 
 @dataclass(frozen=True)
@@ -60,10 +66,11 @@ class PlantParams:
     gamma_deg: float = -53.9
 
     # --- the direction-dependent "delay" ------------------------------------------------
-    #: Which model of the delay between motor and valve: one of :data:`DELAY_MODELS`.
-    #: ``backlash`` (a play crossed at a direction-dependent speed) is the one under which
-    #: the paper's design E = 7 works robustly; ``pure`` is the paper's literal model.
-    delay_model: str = "backlash"
+    #: Which model of the delay between motor and valve (a plan names it by its label, one
+    #: of :data:`DELAY_MODELS`). ``backlash`` (a play crossed at a direction-dependent
+    #: speed) is the one under which the paper's design E = 7 works robustly; ``pure`` is
+    #: the paper's literal model.
+    delay_model: DelayModel = DelayModel.BACKLASH
     #: ``pure``: transport delay while the valve last moved toward larger angles (closing
     #: the return, pressure rising) [s]. The paper's 0.15 s / 0.23 s are dead times
     #: measured from voltage to pressure, which include the accumulator and duct lag
@@ -184,7 +191,13 @@ class PlantParams:
                 raise PlanError(f"{origin}: unknown key plant.{key}; valid: {names}")
             default = valid[key].default
             where = f"{origin}: plant.{key}"
-            if isinstance(default, str):
+            if isinstance(default, DelayModel):
+                if value not in DELAY_MODELS:
+                    raise PlanError(
+                        f"{where} = {value!r}: must be one of {', '.join(DELAY_MODELS)}"
+                    )
+                kwargs[key] = DelayModel[str(value).upper()]
+            elif isinstance(default, str):
                 if not isinstance(value, str):
                     raise PlanError(f"{where}: expected a string, got {value!r}")
                 kwargs[key] = value
@@ -213,7 +226,11 @@ class PlantParams:
             if isinstance(v, float) and f.name != "initial_angle_deg":
                 need(math.isfinite(v), f.name, "finite")
         need(self.motor_integrator in ("exact", "rk2"), "motor_integrator", "exact or rk2")
-        need(self.delay_model in DELAY_MODELS, "delay_model", f"one of {', '.join(DELAY_MODELS)}")
+        need(
+            isinstance(self.delay_model, DelayModel),
+            "delay_model",
+            f"a DelayModel ({', '.join(DELAY_MODELS)})",
+        )
         for key in (
             "Km_deg_per_vs",
             "alpha_sqrt_pa",
@@ -336,7 +353,9 @@ class PlantParams:
     @property
     def play_deg(self) -> float:
         """Width of the play the reduced plant uses for ``compliance`` / ``backlash`` [°]."""
-        return self.backlash_deg if self.delay_model == "backlash" else self.support_windup_deg
+        if self.delay_model is DelayModel.BACKLASH:
+            return self.backlash_deg
+        return self.support_windup_deg
 
     def gap_speed_factor(self, *, after_up: bool) -> float:
         """Speed of the motor in the play relative to Km·f_d(u), after an up / down motion."""
@@ -369,7 +388,7 @@ class PlantParams:
 
     def table(self) -> list[tuple[str, str]]:
         """Every field and derived constant as (name, value) strings, for docs and logs."""
-        rows = [(f.name, repr(getattr(self, f.name))) for f in fields(self)]
+        rows = [(f.name, _repr(getattr(self, f.name))) for f in fields(self)]
         for name in (
             "Bl_nm_per_a",
             "damping_nms_per_rad",

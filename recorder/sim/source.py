@@ -15,16 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from recorder.sim import _layout as K
+from recorder.sim._layout import ControllerKind, DelayModel
 from recorder.sim.kernel import run_ticks
-from recorder.sim.params import DELAY_MODELS, PlantParams
+from recorder.sim.params import PlantParams
 from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
+from trials.controllers import ControllerGains, OpenLoopGains, PidGains, SmcGains
 from trials.errors import PlanError, SimulationError
 from trials.plans import Plan
 from trials.source import Block, TrialEvent
 
 __all__ = ["SimSource", "controller_vector", "initial_state", "pack_params", "simulate"]
-
-_KINDS = {"smc": 0.0, "pid": 1.0, "open_loop": 2.0}
 
 
 def _fmt(x: float) -> str:
@@ -43,7 +43,7 @@ def _pack_exact_motor(p: np.ndarray, params: PlantParams, dt_s: float) -> None:
     m = np.array([[-r / ind, -bl / ind], [bl / inertia, -c / inertia]])
     lam, vec = np.linalg.eig(m)
     ok = (
-        params.delay_model != "compliance"
+        params.delay_model is not DelayModel.COMPLIANCE
         and params.motor_integrator == "exact"
         and np.isrealobj(lam)
         and abs(lam[0] - lam[1]) > 1e-6 * abs(lam).max()
@@ -55,7 +55,7 @@ def _pack_exact_motor(p: np.ndarray, params: PlantParams, dt_s: float) -> None:
     lam = lam.real
     vec = vec.real
     # the backlash's contact phase is the direct drive (its own exact step, motor.py)
-    p[K.P_BACKLASH_EXACT if params.delay_model == "backlash" else K.P_EXACT] = 1.0
+    p[K.P_BACKLASH_EXACT if params.delay_model is DelayModel.BACKLASH else K.P_EXACT] = 1.0
     p[K.P_L1], p[K.P_L2] = lam
     p[K.P_V : K.P_V + 4] = vec.ravel()
     p[K.P_VI : K.P_VI + 4] = np.linalg.inv(vec).ravel()
@@ -71,7 +71,7 @@ def pack_params(params: PlantParams, *, full: bool, sample_rate_hz: float) -> np
     p = np.zeros(K.N_PARAMS)
     dt_tick = 1.0 / sample_rate_hz
     p[K.P_FULL] = 1.0 if full else 0.0
-    p[K.P_DELAY_MODEL] = float(DELAY_MODELS.index(params.delay_model))
+    p[K.P_DELAY_MODEL] = float(params.delay_model)
     p[K.P_KM_DEG] = params.Km_deg_per_vs
     p[K.P_C0] = params.c0_v
     p[K.P_C1] = params.c1_v
@@ -115,7 +115,7 @@ def pack_params(params: PlantParams, *, full: bool, sample_rate_hz: float) -> np
     p[K.P_GAP_F] = params.gap_friction_v * params.Bl_nm_per_a / params.motor_resistance_ohm
     p[K.P_GAP_C_AFTER_UP] = params.gap_damping_after_up_nms_per_rad
     p[K.P_GAP_C_AFTER_DOWN] = params.gap_damping_after_down_nms_per_rad
-    if params.delay_model == "backlash":
+    if params.delay_model is DelayModel.BACKLASH:
         p[K.P_GAP_K_AFTER_UP] = params.gap_speed_factor(after_up=True)
         p[K.P_GAP_K_AFTER_DOWN] = params.gap_speed_factor(after_up=False)
     else:
@@ -125,24 +125,29 @@ def pack_params(params: PlantParams, *, full: bool, sample_rate_hz: float) -> np
     return p
 
 
-def controller_vector(plan: Plan, params: PlantParams) -> np.ndarray:
-    """The kernel's controller vector (indices ``kernel.C_*``)."""
+def controller_vector(
+    gains: ControllerGains, params: PlantParams, *, sample_rate_hz: float
+) -> np.ndarray:
+    """The kernel's controller vector (indices ``_layout.C_*``): the one place where a
+    controller's typed gains become slots."""
     c = np.zeros(K.N_CTRL)
-    g = plan.controller
-    c[K.C_KIND] = _KINDS[plan.controller_kind]
-    c[K.C_UMAX] = float(g["u_max_v"])
+    c[K.C_UMAX] = gains.u_max_v
     c[K.C_UD] = params.u_d_deg_s
-    if plan.controller_kind == "smc":
-        c[K.C_E] = float(g["E"])
-        c[K.C_A] = float(g["a"])
-        c[K.C_HHAT_TICKS] = float(round(float(g["h_hat_s"]) * plan.sample_rate_hz))
-        c[K.C_SIGN_ZERO] = 0.0 if g["sign_zero"] == "zero" else 1.0
-    elif plan.controller_kind == "pid":
-        c[K.C_KP] = float(g["kp_v_per_bar"])
-        c[K.C_KI] = float(g["ki_v_per_bar_s"])
-        c[K.C_KD] = float(g["kd_v_s_per_bar"])
-        c[K.C_INNER] = float(g["inner_kp_v_per_deg"])
-        c[K.C_DFILT] = float(g["derivative_filter_s"])
+    if isinstance(gains, SmcGains):
+        c[K.C_KIND] = float(ControllerKind.SMC)
+        c[K.C_E] = gains.E
+        c[K.C_A] = gains.a
+        c[K.C_HHAT_TICKS] = float(round(gains.h_hat_s * sample_rate_hz))
+        c[K.C_SIGN_ZERO] = 0.0 if gains.sign_zero == "zero" else 1.0
+    elif isinstance(gains, PidGains):
+        c[K.C_KIND] = float(ControllerKind.PID)
+        c[K.C_KP] = gains.kp_v_per_bar
+        c[K.C_KI] = gains.ki_v_per_bar_s
+        c[K.C_KD] = gains.kd_v_s_per_bar
+        c[K.C_INNER] = gains.inner_kp_v_per_deg
+        c[K.C_DFILT] = gains.derivative_filter_s
+    else:
+        c[K.C_KIND] = float(ControllerKind.OPEN_LOOP)
     return c
 
 
@@ -199,13 +204,13 @@ def initial_state(plan: Plan, params: PlantParams, p: np.ndarray, c: np.ndarray)
         params.transport_delay_s + params.transport_delay_down_extra_s,
     )
     nx = math.ceil(max_delay / dt) + params.substeps_per_tick + 4
-    if params.delay_model == "pure":
+    if params.delay_model is DelayModel.PURE:
         ist[K.I_LAG] = round(params.delay_up_s / dt)
-    elif params.delay_model in ("compliance", "backlash"):
+    elif params.delay_model in (DelayModel.COMPLIANCE, DelayModel.BACKLASH):
         ist[K.I_LAG] = round(params.transport_delay_s / dt)
     # backlash: start in contact on the upper side, as after a last upward motion
     ist[K.I_ENGAGED] = 1
-    if params.delay_model == "backlash" and plan.plant_model == "full":
+    if params.delay_model is DelayModel.BACKLASH and plan.plant_model == "full":
         st[K.S_PHI] = 0.5 * params.backlash_deg * math.pi / 180.0
     xbuf = np.full(nx, angle)
     hbuf = np.full(int(c[K.C_HHAT_TICKS]) + 2, xhat0)
@@ -242,7 +247,7 @@ class SimSource:
             )
         self._full = plan.plant_model == "full"
         self._p = pack_params(self.params, full=self._full, sample_rate_hz=plan.sample_rate_hz)
-        self._c = controller_vector(plan, self.params)
+        self._c = controller_vector(plan.gains, self.params, sample_rate_hz=plan.sample_rate_hz)
         self.expected_ticks: int | None = plan.ticks
         self._period_ns = round(1e9 / plan.sample_rate_hz)
         self.metadata: Mapping[str, str] = self._metadata()
@@ -250,17 +255,17 @@ class SimSource:
     # ------------------------------------------------------------------------------
     def _metadata(self) -> dict[str, str]:
         plan, prm = self.plan, self.params
-        g = plan.controller
-        smc = plan.controller_kind == "smc"
+        g = plan.gains
+        smc = g if isinstance(g, SmcGains) else None
         md = {
             "schema_version": "1",
             "source": "sim",
             "plan": plan.name,
             "plant": plan.plant_model,
             "controller": plan.controller_kind,
-            "E": _fmt(float(g["E"])) if smc else "",
-            "a": _fmt(float(g["a"])) if smc else "",
-            "h_hat_s": _fmt(float(g["h_hat_s"])) if smc else "",
+            "E": _fmt(smc.E) if smc else "",
+            "a": _fmt(smc.a) if smc else "",
+            "h_hat_s": _fmt(smc.h_hat_s) if smc else "",
             "u_d_deg_s": _fmt(prm.u_d_deg_s),
             "Km_deg_per_vs": _fmt(prm.Km_deg_per_vs),
             "c0_v": _fmt(prm.c0_v),
@@ -269,32 +274,37 @@ class SimSource:
             "h_max_s": _fmt(prm.h_max_s),
             "sample_rate_hz": _fmt(plan.sample_rate_hz),
             "seed": str(plan.seed),
-            "delay_model": prm.delay_model,
+            "delay_model": prm.delay_model.label,
             "pump_rpm": _fmt(plan.pump_schedule[0][1]),
             "nozzle_sections": str(plan.nozzle_sections),
             "substeps_per_tick": str(prm.substeps_per_tick),
-            "u_max_v": _fmt(float(g["u_max_v"])),
+            "u_max_v": _fmt(g.u_max_v),
             "pressure_noise_sd_bar": _fmt(plan.pressure_noise_sd_bar),
         }
         if smc:
-            md["sign_zero"] = str(g["sign_zero"])
-        if prm.delay_model == "pure":
+            md["sign_zero"] = smc.sign_zero
+        if prm.delay_model is DelayModel.PURE:
             md["delay_up_s"] = _fmt(prm.delay_up_s)
             md["delay_down_s"] = _fmt(prm.delay_down_s)
-        elif prm.delay_model == "compliance":
+        elif prm.delay_model is DelayModel.COMPLIANCE:
             md["support_stiffness_nm_per_rad"] = _fmt(prm.support_stiffness_nm_per_rad)
             md["transport_delay_s"] = _fmt(prm.transport_delay_s)
-        if prm.delay_model in ("compliance", "backlash") and prm.transport_delay_down_extra_s:
+        if (
+            prm.delay_model in (DelayModel.COMPLIANCE, DelayModel.BACKLASH)
+            and prm.transport_delay_down_extra_s
+        ):
             md["transport_delay_down_extra_s"] = _fmt(prm.transport_delay_down_extra_s)
-        elif prm.delay_model == "backlash":
+        elif prm.delay_model is DelayModel.BACKLASH:
             md["backlash_deg"] = _fmt(prm.backlash_deg)
             md["gap_friction_v"] = _fmt(prm.gap_friction_v)
             md["gap_damping_after_up_nms_per_rad"] = _fmt(prm.gap_damping_after_up_nms_per_rad)
             md["gap_damping_after_down_nms_per_rad"] = _fmt(prm.gap_damping_after_down_nms_per_rad)
             md["transport_delay_s"] = _fmt(prm.transport_delay_s)
-        if plan.controller_kind == "pid":
-            for key in ("kp_v_per_bar", "ki_v_per_bar_s", "kd_v_s_per_bar", "inner_kp_v_per_deg"):
-                md[key] = _fmt(float(g[key]))
+        if isinstance(g, PidGains):
+            md["kp_v_per_bar"] = _fmt(g.kp_v_per_bar)
+            md["ki_v_per_bar_s"] = _fmt(g.ki_v_per_bar_s)
+            md["kd_v_s_per_bar"] = _fmt(g.kd_v_s_per_bar)
+            md["inner_kp_v_per_deg"] = _fmt(g.inner_kp_v_per_deg)
         return md
 
     def _events(self) -> list[TrialEvent]:
@@ -362,8 +372,8 @@ class SimSource:
         nz_v = np.array([_mask_fraction(m, plan.nozzle_sections) for _, m in plan.nozzle_schedule])
         pu_t = np.array([t for t, _ in plan.pump_schedule])
         pu_v = np.array([v for _, v in plan.pump_schedule])
-        if plan.controller_kind == "open_loop":
-            vs = plan.controller["voltage_schedule"]
+        if isinstance(plan.gains, OpenLoopGains):
+            vs = plan.gains.voltage_schedule
             vo_t = np.array([t for t, _ in vs])
             vo_v = np.array([v for _, v in vs])
         else:
