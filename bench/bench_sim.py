@@ -11,11 +11,15 @@
    the stick–slip friction regularised (tanh, 10⁻⁴ rad/s) because an ODE solver cannot
    switch a stuck flag; the delayed angle is held over each 1 ms sample.
 
-Run: ``python bench/bench_sim.py`` (about a minute; the LSODA part dominates).
+Run: ``python bench/bench_sim.py`` (about a minute; the LSODA part dominates), or
+``python bench/bench_sim.py --speed-only`` for the default row of 3 alone (a few seconds;
+with ``PYTHONPATH`` set to another tree it times that tree's kernel, for before/after
+comparisons run interleaved).
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import time
 
@@ -134,6 +138,16 @@ def lsoda_run(plan: Plan) -> tuple[np.ndarray, float]:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--speed-only", action="store_true", help="only the default step's speed (part 3)"
+    )
+    if parser.parse_args().speed_only:
+        plan = _plan()
+        simulate(plan)
+        _wall, cpu = best_of(plan)
+        print(f"default step, best of 5: {cpu:.5f} s CPU for 10 s, {10.0 / cpu:.0f}x real time")
+        return
     t0 = time.perf_counter()
     simulate(_plan(["duration_s=0.01"]))
     first_s = time.perf_counter() - t0

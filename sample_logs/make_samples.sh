@@ -14,10 +14,11 @@ trial record --plan site-specific --duration 40 -o "$out/site-specific.mcap"
 trial record --plan theorem2 --duration 45 -o "$out/theorem2.mcap"
 trial record --plan theorem2-above --duration 45 -o "$out/theorem2-above.mcap"
 
-# A recording cut short: paced as live, killed with SIGKILL after 14 s (an unfinished file).
+# A recording cut short: paced as live, killed with SIGKILL after 20 s (an unfinished file that
+# holds the first step at 10 s and its settling, even when start-up is slow on a busy machine).
 trial record --plan paper-fig2 --speed 1 -o "$out/killed-paper-fig2.mcap" &
 pid=$!
-sleep 14
+sleep 20
 kill -KILL "$pid"
 wait "$pid" || true
 

@@ -1,8 +1,8 @@
 """The sample logs: the regression against their goldens, their sizes, and determinism.
 
 Re-recording a simulator sample from the plan attached to it (and the seed in it) must
-give the same ``/sprayer/state`` bit for bit and ``/sprayer/plant`` to within an ulp or
-two (see below); the killed sample
+give the same ``/sprayer/state`` and ``/sprayer/plant`` bit for bit, on this machine or any
+other x86-64 (the kernel is strict IEEE: ``recorder/sim/kernel.py``); the killed sample
 is a prefix of its plan's run, the CAN sample equals its plan's run within the DBC's
 quantisation.
 """
@@ -67,11 +67,7 @@ def test_regression_on_the_sample_logs_passes() -> None:
 
 @cache
 def _rerun(plan_text: str) -> Block:
-    """Record the plan again as ``trial record`` does: SimSource's blocks, in order.
-
-    (The kernel's fastmath lets LLVM order a few floating-point operations differently
-    at block boundaries, so ``simulate()`` in one block may differ from a recording by
-    an ulp in a derived output such as the motor current.)"""
+    """Record the plan again as ``trial record`` does: SimSource's blocks, in order."""
     blocks = list(SimSource(parse_plan(tomllib.loads(plan_text), origin="attached plan")).blocks())
     return Block(
         state=np.concatenate([b.state for b in blocks]),
@@ -100,14 +96,8 @@ def test_rerecording_reproduces_the_sample(path: Path) -> None:
             np.testing.assert_array_equal(log.state[field], again.state[field][:n], err_msg=field)
         np.testing.assert_array_equal(log.state.time_ns, again.state["time_ns"][:n])
         assert log.plant is not None
-        # Plant truth to within an ulp or two: the derived motor current comes out an ulp
-        # apart in a few samples between a freshly JIT-compiled kernel and the same kernel
-        # loaded from numba's cache (measured: 2 of 30,000 samples, 1.1e-16 A); the state,
-        # what the controller saw and did, is bit for bit.
         for field in log.plant.columns:
-            np.testing.assert_allclose(
-                log.plant[field], again.plant[field][:n], rtol=1e-14, atol=1e-15, err_msg=field
-            )
+            np.testing.assert_array_equal(log.plant[field], again.plant[field][:n], err_msg=field)
         return
     # over the bus: the same trial tick for tick, within the DBC's quantisation
     ticks = log.state["tick"].astype(np.int64)

@@ -31,10 +31,9 @@ from recorder.sim._layout import (
     S_XHAT,
     S_YPREV,
 )
-from recorder.sim.motor import FAST
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def dead_zone(u: float, c0: float, c1: float) -> float:
     """f_d of eq 17."""
     if abs(u) < c1:
@@ -42,7 +41,7 @@ def dead_zone(u: float, c0: float, c1: float) -> float:
     return u - c0 if u > 0.0 else u + c0
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def smc_step(
     st: np.ndarray,
     ist: np.ndarray,
@@ -79,7 +78,7 @@ def smc_step(
     return float(u), float(xhat), float(s)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def pid_step(
     st: np.ndarray,
     ist: np.ndarray,

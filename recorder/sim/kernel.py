@@ -7,6 +7,20 @@ tick (zero-order hold). The motor and valve (eqs 1–3) do not feel the hydrauli
 tick first runs them alone on fine RK2 steps (the stick/slip events located inside a step:
 speed zero crossing → stick, |torque| crossing Fs → slip), writing the valve angle into
 the delay line, then the hydraulics (eqs 5–14) on coarser RK2 steps read the delayed angle.
+
+No function here, in ``motor.py`` or in ``controllers.py`` uses numba's ``fastmath``: every
+floating-point operation is IEEE as written, so the same plan gives the same bits on any
+x86-64 CPU and whether the kernel was compiled in the process or loaded from numba's cache.
+With fastmath (``reassoc``, ``contract``, ``arcp``, ``afn``) LLVM chose the order, the fused
+multiply-adds and the reciprocals per optimisation context, and the results moved with it:
+in a comparison of 238 columns of 15 plans, 95 differed (the controller's state too) when
+the kernel was compiled for a CPU without FMA (``NUMBA_CPU_NAME=generic``) and 14 between a
+fresh compile and a cache load on the same CPU; without fastmath none differ
+(tests/test_sim_reproducible.py). It cost about 1 % of speed, which the pump rotation
+(recomputed only when the speed changes) and the delay line's index (no integer division)
+took back (``bench/README.md``). What is left to the machine: the C library's ``exp``,
+``log``, ``sin``, ``cos``, ``sinh``, ``cosh`` and ``pow`` (glibc picks its FMA or SSE2 code
+by CPU).
 """
 
 from __future__ import annotations
@@ -86,7 +100,6 @@ from recorder.sim._layout import (
 )
 from recorder.sim.controllers import dead_zone, pid_step, smc_step
 from recorder.sim.motor import (
-    FAST,
     motor_step_backlash,
     motor_step_backlash_exact,
     motor_step_exact,
@@ -98,14 +111,24 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "73b81303518f56af"
+DEPENDENCY_STAMP = "339603546fc3908d"
 
 _DEG = math.pi / 180.0
 _LPM = 60_000.0
-_FAST = FAST
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
+def _ring(i: int, n: int) -> int:
+    # i mod n for −n <= i < 2n (every index into the delay line: the line is longer than
+    # the longest delay plus a tick), without the integer division of Python's %
+    if i < 0:
+        return i + n
+    if i >= n:
+        return i - n
+    return i
+
+
+@njit(cache=True)
 def _sqrt_reg(p: float, eps: float) -> float:
     # √p has an infinite slope at 0; below eps use the line through 0 and (eps, √eps).
     if p >= eps:
@@ -113,25 +136,19 @@ def _sqrt_reg(p: float, eps: float) -> float:
     return p / math.sqrt(eps)
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
 def _angle_from_sqrt_p(r: float, alpha: float, beta: float, gamma: float) -> float:
     # eq 20 inverted (eq 23)
     return (beta - gamma * r) / (r - alpha)
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
 def _return_resistance(xd_deg: float, p: np.ndarray) -> float:
     # eq 19, clamped at a residual opening so the fully open valve keeps a resistance
     return float(p[P_RET_B] * max(xd_deg - p[P_X1_ZERO], p[P_RET_MIN]))
 
 
-@njit(cache=True, fastmath=_FAST)
-def _pump_flow(phase: float, rpm: float, p: np.ndarray) -> float:
-    # eq 12; the flow scales with the shaft speed
-    return float(p[P_KP] * (rpm / p[P_RPM_NOM]) * (0.5 * math.pi) * abs(math.sin(phase)))
-
-
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
 def _hydraulic_derivs(
     x3: float,
     d1: float,
@@ -155,7 +172,7 @@ def _hydraulic_derivs(
     return dx3, d2, dd2
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
 def _write_angle(
     st: np.ndarray,
     ist: np.ndarray,
@@ -171,7 +188,7 @@ def _write_angle(
     x1_deg = st[S_X1] / _DEG
     nx = xbuf.shape[0]
     xbuf[ist[I_XW]] = x1_deg
-    ist[I_XW] = (ist[I_XW] + 1) % nx
+    ist[I_XW] = _ring(ist[I_XW] + 1, nx)
     # direction of the last macroscopic motion, with hysteresis (it sets the pure delay
     # and the speed at which the backlash is crossed)
     if ist[I_DIR] > 0:
@@ -200,7 +217,7 @@ def _write_angle(
         ist[I_LAG] = target
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
 def run_ticks(
     p: np.ndarray,
     ctrl: np.ndarray,
@@ -242,15 +259,23 @@ def run_ticks(
     half_w = 0.5 * p[P_WINDUP_DEG] * _DEG
     eps = p[P_SQRT_EPS]
     lags = np.zeros(nh, dtype=np.int64)
+    h2 = 0.5 * dt
+    # the pump's rotation over half a sub-step, recomputed only when the speed changes
+    rpm_rot = math.nan
+    omega = rc = rs = 0.0
     for k in range(n):
         rpm = pump_rpm[k]
         gfrac = nozzle_frac[k]
-        omega = 2.0 * math.pi * rpm / 60.0
+        if rpm != rpm_rot:
+            rpm_rot = rpm
+            omega = 2.0 * math.pi * rpm / 60.0
+            rc = math.cos(omega * h2)
+            rs = math.sin(omega * h2)
         _write_angle(st, ist, xbuf, lag_up, lag_down, lag_tr, lag_extra, dmodel, hyst)
         lags[0] = ist[I_LAG]
         base = ist[I_XW] - 1
         # ---- the sample: sensor, eq 20 inverted -------------------------------------
-        xd_deg = xbuf[(base - lags[0]) % nx]
+        xd_deg = xbuf[_ring(base - lags[0], nx)]
         if full:
             y_pa = st[S_D1]
         else:
@@ -282,7 +307,12 @@ def run_ticks(
         # ---- plant truth at the sample -------------------------------------------------
         if full:
             f_ret = _return_resistance(xd_deg, p)
-            q_pump_now = _pump_flow(st[S_PUMP], rpm, p)
+            # eq 12; the flow scales with the shaft speed (sin(phase) serves the
+            # hydraulics below too: the motor does not move the pump)
+            ph = st[S_PUMP]
+            sn = math.sin(ph)
+            q_scale = p[P_KP] * (rpm / p[P_RPM_NOM]) * (0.5 * math.pi)
+            q_pump_now = q_scale * abs(sn)
             q_ret_now = _sqrt_reg(st[S_X3], eps) / f_ret
             q_noz_now = gfrac * _sqrt_reg(st[S_D1], eps) / p[P_RN]
             current = st[S_I]
@@ -342,14 +372,9 @@ def run_ticks(
                     st[S_X1] = st[S_PHI]
         # ---- hydraulics over the tick, driven by the delayed angle -------------------
         if full:
-            h2 = 0.5 * dt
-            # the pump's |sin| by rotation: 4 trig calls a tick instead of 2 a sub-step
-            ph = st[S_PUMP]
-            sn = math.sin(ph)
+            # the pump's |sin| by rotation: 2 trig calls a tick (sin(ph) from the sample)
+            # instead of 2 a sub-step
             cs = math.cos(ph)
-            rc = math.cos(omega * h2)
-            rs = math.sin(omega * h2)
-            q_scale = p[P_KP] * (rpm / p[P_RPM_NOM]) * (0.5 * math.pi)
             inv_kappa = 1.0 / p[P_KAPPA]
             # eq 10's stiffness K(x3) = κ(10⁵ + x3)^(1/κ + 1)/const^(1/κ): one pow a tick,
             # carried through the tick by its first-order Taylor term (x3 moves < 2 % of
@@ -359,7 +384,7 @@ def run_ticks(
             k_slope = k0 * (1.0 + inv_kappa) / pabs0
             x3_ref = st[S_X3]
             for j in range(nh):
-                xd_deg = xbuf[(base + j - lags[j]) % nx]
+                xd_deg = xbuf[_ring(base + j - lags[j], nx)]
                 f_ret = _return_resistance(xd_deg, p)
                 x30 = st[S_X3]
                 d10 = st[S_D1]

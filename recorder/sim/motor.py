@@ -52,15 +52,12 @@ from recorder.sim._layout import (
     DelayModel,
 )
 
-# IEEE-safe subset: no "nnan"/"ninf", so the divergence check keeps working
-FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
-
 # the packed vector holds the delay model as a float, which numba does not compare with an
 # IntEnum member: the code as a float constant, folded like the member
 _COMPLIANCE: Final = float(DelayModel.COMPLIANCE)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def _motor_derivs(
     i: float, v1: float, phi: float, stuck: int, sdir: int, u: float, p: np.ndarray
 ) -> tuple[float, float, float, float]:
@@ -81,7 +78,7 @@ def _motor_derivs(
     return di, dv1, dphi, torque
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     bl = p[P_BL]
     if p[P_DELAY_MODEL] == _COMPLIANCE:
@@ -90,7 +87,7 @@ def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     return float(bl * i)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """One RK2 step of motor and ball; stick/slip events located inside the step."""
     i0 = st[S_I]
@@ -136,7 +133,7 @@ def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.n
             st[S_V1] = v1
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def _slide_coeffs(
     i0: float, v0: float, u: float, sd: int, p: np.ndarray, b: int, fc: float
 ) -> tuple[float, float, float, float]:
@@ -153,7 +150,7 @@ def _slide_coeffs(
     return i_eq, v_eq, q1, q2
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def _slide_eval(
     i_eq: float,
     v_eq: float,
@@ -174,7 +171,7 @@ def _slide_eval(
     return i1, v1, dx
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def _slide_at(
     i_eq: float, v_eq: float, q1: float, q2: float, t: float, p: np.ndarray, b: int
 ) -> tuple[float, float, float]:
@@ -185,14 +182,14 @@ def _slide_at(
     return _slide_eval(i_eq, v_eq, q1, q2, t, e1, e2, (e1 - 1.0) / l1, (e2 - 1.0) / l2, p, b)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """Motor and ball over ``dt``, exact between stick/slip events, events located exactly
     (breakaway: where Bl·i reaches Fs; stop: the speed's zero crossing, by regula falsi)."""
     motor_step_exact_at(st, ist, u, dt, p, 0, p[P_FC], p[P_FS], 0)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def motor_step_exact_at(
     st: np.ndarray,
     ist: np.ndarray,
@@ -296,7 +293,7 @@ def motor_step_exact_at(
     return 0.0
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def motor_step_backlash(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:
@@ -389,7 +386,7 @@ def motor_step_backlash(
         st[S_PHI] = d1
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def _lin2_at(
     t: float,
     z1: float,
@@ -428,7 +425,7 @@ def _lin2_at(
     return y1, y2, dx, es
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def _gap_motion(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray, half: float
 ) -> float:
@@ -539,7 +536,7 @@ def _gap_motion(
     return 0.0
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True)
 def motor_step_backlash_exact(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:

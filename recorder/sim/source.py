@@ -31,38 +31,74 @@ def _fmt(x: float) -> str:
     return f"{x:.10g}"
 
 
+def _inverse2(a11: float, a12: float, a21: float, a22: float) -> tuple[float, ...]:
+    """The inverse of a 2×2 matrix, row major."""
+    det = a11 * a22 - a12 * a21
+    return (a22 / det, -a12 / det, -a21 / det, a11 / det)
+
+
+def _eig2(
+    a11: float, a12: float, a21: float, a22: float
+) -> tuple[float, float, tuple[float, ...]] | None:
+    """(λ1, λ2, V row major, eigenvectors in its columns, each of unit length) of a 2×2
+    matrix with real, distinct eigenvalues; None otherwise.
+
+    In closed form, with IEEE operations and square roots only, so the same bits on every
+    CPU (LAPACK's ``dgeev`` behind ``numpy.linalg.eig`` runs CPU-tuned BLAS kernels)."""
+    half_trace = 0.5 * (a11 + a22)
+    half_diff = 0.5 * (a11 - a22)
+    disc = half_diff * half_diff + a12 * a21
+    if not disc > 0.0:
+        return None
+    q = math.sqrt(disc)
+    # the root of larger magnitude without cancellation, the other from the determinant
+    lam1 = half_trace - q if half_trace < 0.0 else half_trace + q
+    lam2 = (a11 * a22 - a12 * a21) / lam1
+    if abs(lam1 - lam2) <= 1e-6 * max(abs(lam1), abs(lam2)):
+        return None
+    cols = []
+    for lam in (lam1, lam2):
+        # (M − λI)·v = 0 by either row; the longer of the two candidates is the better
+        # conditioned
+        x1, y1 = a12, lam - a11
+        x2, y2 = lam - a22, a21
+        x, y = (x1, y1) if x1 * x1 + y1 * y1 >= x2 * x2 + y2 * y2 else (x2, y2)
+        norm = math.sqrt(x * x + y * y)
+        cols.append((x / norm, y / norm))
+    (v11, v21), (v12, v22) = cols
+    return lam1, lam2, (v11, v12, v21, v22)
+
+
 def _pack_exact_motor(p: np.ndarray, params: PlantParams, dt_s: float) -> None:
     """Eigen-decomposition of the sliding motor/ball matrix, for the exact motor step.
 
     Falls back to RK2 (``P_EXACT = 0``) for the compliant support (three states) or when
     the eigenvalues are not real and distinct (an underdamped motor, by user choice). The
-    backlash uses it in contact (``P_BACKLASH_EXACT``).
+    backlash uses it in contact (``P_BACKLASH_EXACT``). Scalar ``math`` only: numpy's
+    ``exp`` has its own AVX-512 code, so its last bit would depend on the CPU.
     """
     r, ind, inertia = params.motor_resistance_ohm, params.motor_inductance_h, params.inertia_kg_m2
     bl, c = params.Bl_nm_per_a, params.damping_nms_per_rad
-    m = np.array([[-r / ind, -bl / ind], [bl / inertia, -c / inertia]])
-    lam, vec = np.linalg.eig(m)
-    ok = (
-        params.delay_model is not DelayModel.COMPLIANCE
-        and params.motor_integrator == "exact"
-        and np.isrealobj(lam)
-        and abs(lam[0] - lam[1]) > 1e-6 * abs(lam).max()
-    )
+    m = (-r / ind, -bl / ind, bl / inertia, -c / inertia)
+    eig = _eig2(*m)
     p[K.P_EXACT] = 0.0
     p[K.P_BACKLASH_EXACT] = 0.0
-    if not ok:
+    if (
+        eig is None
+        or params.delay_model is DelayModel.COMPLIANCE
+        or params.motor_integrator != "exact"
+    ):
         return
-    lam = lam.real
-    vec = vec.real
+    lam1, lam2, vec = eig
     # the backlash's contact phase is the direct drive (its own exact step, motor.py)
     p[K.P_BACKLASH_EXACT if params.delay_model is DelayModel.BACKLASH else K.P_EXACT] = 1.0
-    p[K.P_L1], p[K.P_L2] = lam
-    p[K.P_V : K.P_V + 4] = vec.ravel()
-    p[K.P_VI : K.P_VI + 4] = np.linalg.inv(vec).ravel()
-    p[K.P_MI : K.P_MI + 4] = np.linalg.inv(m).ravel()
-    e = np.exp(lam * dt_s)
-    p[K.P_E1], p[K.P_E2] = e
-    p[K.P_G1], p[K.P_G2] = (e - 1.0) / lam
+    p[K.P_L1], p[K.P_L2] = lam1, lam2
+    p[K.P_V : K.P_V + 4] = vec
+    p[K.P_VI : K.P_VI + 4] = _inverse2(*vec)
+    p[K.P_MI : K.P_MI + 4] = _inverse2(*m)
+    e1, e2 = math.exp(lam1 * dt_s), math.exp(lam2 * dt_s)
+    p[K.P_E1], p[K.P_E2] = e1, e2
+    p[K.P_G1], p[K.P_G2] = (e1 - 1.0) / lam1, (e2 - 1.0) / lam2
     p[K.P_DECAY] = math.exp(-dt_s * r / ind)
 
 
