@@ -169,7 +169,7 @@ def main() -> None:
     )
     print(
         f"\naccuracy vs 1 µs reference, paper-fig2 10 s, delay model "
-        f"{PlantParams().delay_model} (default), and speed (best of 5):"
+        f"{PlantParams().delay_model.label} (default), and speed (best of 5):"
     )
     print(
         f"{'hydraulic step':>15s} {'max |Δp| bar':>13s} {'wall s':>8s} {'x real (wall)':>14s} "
