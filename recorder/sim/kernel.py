@@ -10,7 +10,8 @@ the delay line, then the hydraulics (eqs 5–14) on coarser RK2 steps read the d
 
 No function here, in ``motor.py`` or in ``controllers.py`` uses numba's ``fastmath``: every
 floating-point operation is IEEE as written, so the same plan gives the same bits on any
-x86-64 CPU and whether the kernel was compiled in the process or loaded from numba's cache.
+x86-64 CPU with FMA and whether the kernel was compiled in the process or loaded from
+numba's cache.
 With fastmath (``reassoc``, ``contract``, ``arcp``, ``afn``) LLVM chose the order, the fused
 multiply-adds and the reciprocals per optimisation context, and the results moved with it:
 in a comparison of 238 columns of 15 plans, 95 differed (the controller's state too) when
