@@ -86,7 +86,7 @@ def report_markdown(
     for key, heading in (
         ("log", "Log"),
         ("steps", "Steps (times in s from the log start)"),
-        ("delay", "Loop delay"),
+        ("delay", "Closed-loop lag"),
         ("pump", "Pump harmonics"),
         ("chattering", "Chattering"),
         ("limit_cycle", "Limit cycle"),

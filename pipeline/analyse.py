@@ -2,7 +2,9 @@
 
 Data flow, in two waves: steps, pump harmonics and delay first; then settling (steps,
 notching the pump lines found), limit cycle (steps, pump lines), chattering (pump lines
-excluded) and the design check (metadata, with the delay the log shows). A stage that
+excluded) and the design check (metadata, with the plant's delay: an identified plant
+passed as ``plant``, else what the metadata declares; the closed-loop lag of stage 3 is
+carried along for information only). A stage that
 raises does not kill the report: its error becomes a failed check (``stage NAME``) and
 the stages that need its result say so. ``raise_errors=True`` re-raises instead (tests
 use it, so that a bug in a stage shows).
@@ -28,7 +30,7 @@ from pipeline.report import Report, jsonable, log_summary
 from pipeline.stages import chattering, delay, design, harmonics, limit_cycle, settling, steps
 from pipeline.stages.chattering import ChatteringParams
 from pipeline.stages.delay import DelayParams
-from pipeline.stages.design import DesignParams
+from pipeline.stages.design import DesignParams, PlantDelay
 from pipeline.stages.harmonics import HarmonicsParams
 from pipeline.stages.limit_cycle import LimitCycleParams
 from pipeline.stages.settling import SettlingParams
@@ -60,12 +62,14 @@ def analyse(
     raise_errors: bool = False,
     file_size_bytes: int | None = None,
     workers: int | None = None,
+    plant: PlantDelay | None = None,
 ) -> Report:
     """Analyse ``log`` with every stage; see the module docstring for the flow.
 
     Stages that do not need each other run side by side on ``workers`` threads (default
     min(2, cores)); they are pure functions, and their numpy/scipy work releases the GIL.
     ``workers=1`` runs them one after the other. The results do not depend on it.
+    ``plant``: the plant's dead times for the design check (``pipeline.identify``).
     """
     p = params or AnalysisParams()
     results: dict[str, Any] = {}
@@ -76,14 +80,10 @@ def analyse(
         pump = results.get("pump")
         return tuple(pump.line_frequencies_hz()) if pump is not None else ()
 
-    def delay_s(*, slower: bool) -> float | None:
-        # Theorem 2 must cover the slower direction; the oscillation it predicts is set
-        # by the loop delay as a whole (both directions pooled).
+    def loop_lag_s() -> float | None:
+        # the closed-loop lag, both directions pooled: what sets the limit cycle's period
         found = results.get("delay")
-        if found is None:
-            return None
-        value: float | None = found.max_s if slower else found.loop_delay_s
-        return value
+        return None if found is None else found.loop_delay_s
 
     # (name, stages it cannot run without, call); each wave needs only earlier waves.
     waves: tuple[tuple[tuple[str, tuple[str, ...], Callable[[], Any]], ...], ...] = (
@@ -108,7 +108,7 @@ def analyse(
                     results["steps"],
                     pump=results.get("pump"),
                     params=p.limit_cycle,
-                    delay_s=delay_s(slower=False),
+                    delay_s=loop_lag_s(),
                 ),
             ),
             (
@@ -120,7 +120,7 @@ def analyse(
                 "design",
                 (),
                 lambda: design.design_check(
-                    log.metadata, measured_delay_s=delay_s(slower=True), params=p.design
+                    log.metadata, closed_loop_lag_s=loop_lag_s(), plant=plant, params=p.design
                 ),
             ),
         ),

@@ -73,11 +73,11 @@ def _steps_table(steps: Sequence[Mapping[str, Any]]) -> Table:
 
 #: (label, section, key, unit, digits) of the one-value metrics shown and compared.
 _METRICS: Final = (
-    ("loop delay", "delay", "loop_delay_s", " s", 3),
-    ("delay opening", "delay", "opening_s", " s", 3),
-    ("delay closing", "delay", "closing_s", " s", 3),
-    ("delay quality", "delay", "quality", "", 2),
-    ("delay truth (plant)", "delay", "truth_s", " s", 3),
+    ("closed-loop lag", "delay", "loop_delay_s", " s", 3),
+    ("lag opening", "delay", "opening_s", " s", 3),
+    ("lag closing", "delay", "closing_s", " s", 3),
+    ("lag quality", "delay", "quality", "", 2),
+    ("plant delay truth", "delay", "truth_s", " s", 3),
     ("pump fundamental", "pump", "fundamental_hz", " Hz", 3),
     ("pump shaft speed", "pump", "shaft_rpm", " rpm", 0),
     ("pump ripple p-p", "pump", "ripple_pp_bar", " bar", 4),
@@ -92,6 +92,9 @@ _METRICS: Final = (
     ("design E", "design", "E", "", 2),
     ("Theorem 1 bound (1/h_max)", "design", "bound_theorem1", "", 2),
     ("Theorem 2 bound (π/2h_max)", "design", "bound_theorem2", "", 2),
+    ("3/2 bound (3/2h_max)", "design", "bound_time_varying_delay", "", 2),
+    ("plant delay h_max", "design", "plant_delay_max_s", " s", 3),
+    ("Theorem 2 bound (plant)", "design", "bound_theorem2_plant", "", 2),
 )
 
 

@@ -50,10 +50,18 @@ def analyse(
         str | None, typer.Option("--connect", metavar="URL", help="Send to a running viewer.")
     ] = None,
     force: ForceOption = False,
+    plant: Annotated[
+        Path | None,
+        typer.Option(
+            "--plant",
+            metavar="FILE",
+            help="An identified plant (trial identify) for the design check.",
+        ),
+    ] = None,
 ) -> None:
     """Analyse a trial log: its metrics and checks, optionally as JSON and in Rerun.
 
-    Steps and settling, loop delay, pump ripple, chattering, limit cycle and the design
+    Steps and settling, closed-loop lag, pump ripple, chattering, limit cycle and the design
     bounds, in a table with pass/warn/fail marks. Exit 0 analysed, 1 a check failed with
     --strict, 2 bad input.
     """
@@ -63,7 +71,12 @@ def analyse(
     check_outputs([json_out, rrd], inputs=[log], force=force)
     if rrd is not None or view or connect is not None:
         _check_viewer(rrd=rrd, spawn=view, connect=connect)
-    loaded, report = analyse_file(log)
+    plant_delay = None
+    if plant is not None:
+        from pipeline.plant_file import read_plant_delay
+
+        plant_delay = read_plant_delay(plant)
+    loaded, report = analyse_file(log, plant=plant_delay)
     doc = report.to_dict()
     _console(json_out).print(render_report(doc))
     if json_out is not None:

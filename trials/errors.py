@@ -8,6 +8,7 @@ from __future__ import annotations
 
 __all__ = [
     "BusError",
+    "IdentificationError",
     "LogFormatError",
     "OutputExistsError",
     "PlanError",
@@ -38,3 +39,7 @@ class SimulationError(TrialError, RuntimeError):
 
 class BusError(TrialError, OSError):
     """A CAN bus could not be opened, or failed while recording."""
+
+
+class IdentificationError(TrialError, ValueError):
+    """A log from which the plant cannot be identified (not open-loop pulses)."""

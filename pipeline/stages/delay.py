@@ -1,4 +1,12 @@
-"""Stage 3: the loop delay h, per direction of valve motion.
+"""Stage 3: the closed-loop lag, per direction of valve motion.
+
+What this measures is the effective lag of the closed loop (the play or compliance
+crossing plus the hydraulics, at whatever voltages the loop used), not the plant's delay
+h of Theorem 2: 0.133 s on paper-fig2, where an open-loop test of the same plant gives
+0.227 s down (a play's dead time varies about 3× between 8 V and 4 V). It is
+informative and gets no Theorem 2 verdict; the design check takes the plant's delay from
+the metadata or an identified plant (``pipeline.identify``). On a plant with a pure
+transport delay the two agree (compared with ``/sprayer/plant.delay_s`` as truth).
 
 The controller logs the observer state x̂1 (``angle_est_deg``) and the valve angle it
 reads back through the pressure, x1(t − h) (``angle_meas_deg``, eq 20 inverted). The
@@ -200,7 +208,7 @@ class DelayResult:
             ("opening", self.opening),
             ("closing", self.closing),
         ):
-            label = f"delay {name}"
+            label = "closed-loop lag" if name == "loop" else f"closed-loop lag {name}"
             if d.delay_s is None:
                 out.append(Check(label, Status.SKIP, d.reason or "not estimated"))
                 continue
