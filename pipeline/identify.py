@@ -84,8 +84,9 @@ class IdentifyParams:
     min_travel_deg: float = 0.05
     #: a ramp that starts later after the pulse's start is no response to it [s]
     max_dead_time_s: float = 2.0
-    #: shortest ramp whose slope enters the Km, c0 regression [s]
-    min_ramp_s: float = 0.1
+    #: shortest ramp whose slope enters the Km, c0 regression [s]: the full plant's 45 ms of
+    #: hydraulic lag rounds a shorter one (Km 13 % low with the 0.09 s ramps at 8 V)
+    min_ramp_s: float = 0.2
     #: |u| below this is a rest [V]
     rest_v: float = 0.05
     #: part of a rest, from its end, averaged for eq 20 (the valve settled) [s]

@@ -158,7 +158,7 @@ def test_real_mcap_round_trip_through_writer_and_loader(tmp_path, plant: bool) -
 
     from pipeline.loader import load
     from pipeline.stages.chattering import chattering
-    from pipeline.stages.design import DesignParams, design_check
+    from pipeline.stages.design import DesignParams, PlantDelay, design_check
     from pipeline.stages.limit_cycle import limit_cycle
     from recorder.writer import write_log
 
@@ -189,8 +189,12 @@ def test_real_mcap_round_trip_through_writer_and_loader(tmp_path, plant: bool) -
     cyc = limit_cycle(log, [], pump=pump)
     assert cyc.detected is True and cyc.frequency_hz == pytest.approx(0.8, rel=0.01)
     assert cyc.predicted_from == ("plant delay_s (median)" if plant else "metadata h_max_s")
-    design = design_check(log.metadata, measured_delay_s=0.23, params=DesignParams(lmi=False))
-    assert design.to_dict()["passes_theorem2_measured"] is False
+    design = design_check(
+        log.metadata,
+        plant=PlantDelay(0.23, 0.23, "identified: p.toml"),
+        params=DesignParams(lmi=False),
+    )
+    assert design.to_dict()["passes_theorem2_plant"] is False
     # The same arrays in memory give the same results.
     keep = np.ones(t.size, dtype=bool)
     keep[4000:4250] = False

@@ -19,7 +19,7 @@ from rich.console import Console
 from pipeline.analyse import analyse
 from pipeline.loader import load
 from pipeline.report_table import render_compare
-from pipeline.stages.design import design_check
+from pipeline.stages.design import PlantDelay, design_check
 from recorder.writer import write_log
 from tests import _loader_logs as L
 from trials.source import Block
@@ -128,14 +128,15 @@ def test_checks_of_the_sample_logs_read_well(pid: dict[str, Any], smc: dict[str,
 
 def test_a_delay_at_h_max_does_not_exceed_it() -> None:
     meta = {**L.meta(), "E": "7", "h_max_s": "0.2"}
-    at = design_check(meta, measured_delay_s=0.2000008)  # theorem2.mcap's estimate
-    detail = next(c.detail for c in at.checks() if c.name == "Theorem 2 with the measured delay")
-    assert detail.startswith("h = 0.200 s") and "exceeds" not in detail
-    assert at.to_dict()["measured_exceeds_h_max"] is False
-    past = design_check(meta, measured_delay_s=0.2008)
-    detail = next(c.detail for c in past.checks() if c.name == "Theorem 2 with the measured delay")
-    assert "h = 0.201 s" in detail and "exceeds the design's h_max = 0.2 s" in detail
-    assert past.to_dict()["measured_exceeds_h_max"] is True
+    name = "Theorem 2 with the plant's delay"
+    at = design_check(meta, plant=PlantDelay(0.2000008, 0.2000008, "identified: p.toml"))
+    detail = next(c.detail for c in at.checks() if c.name == name)
+    assert detail.startswith("h_max = 0.200 s") and "exceeds" not in detail
+    assert at.to_dict()["plant_delay_exceeds_h_max"] is False
+    past = design_check(meta, plant=PlantDelay(0.2008, 0.2008, "identified: p.toml"))
+    detail = next(c.detail for c in past.checks() if c.name == name)
+    assert "h_max = 0.201 s" in detail and "exceeds the design's h_max = 0.2 s" in detail
+    assert past.to_dict()["plant_delay_exceeds_h_max"] is True
 
 
 def test_compare_shows_each_metric_with_its_own_digits() -> None:
