@@ -58,6 +58,7 @@ from scipy import optimize
 
 from pipeline._identify_map import Eq20Fit, eq20_fit, prediction_fit, smooth
 from pipeline.log import TrialLog
+from pipeline.stages._check import Check, Status
 from trials.errors import IdentificationError
 
 __all__ = [
@@ -70,6 +71,9 @@ __all__ = [
 ]
 
 PulseKind = Literal["first", "reversal", "same"]
+
+#: Below this pressure fit (%) the identified model is said to describe the plant poorly.
+MIN_FIT_PCT = 80.0
 
 
 @dataclass(frozen=True)
@@ -226,6 +230,33 @@ class IdentifiedPlant:
             "pulses": [p.to_dict() for p in self.pulses],
             "notes": list(self.notes),
         }
+
+    def checks(self) -> list[Check]:
+        """The identification's verdicts: how well the model predicts, what it is."""
+        fit = self.pressure_fit_pct
+        out = [
+            Check(
+                "identified model predicts the pressure",
+                Status.PASS if fit >= MIN_FIT_PCT else Status.WARN,
+                f"fit {fit:.1f} % (pulse-ahead; below {MIN_FIT_PCT:g} % the reduced model "
+                "with a pure delay describes this plant poorly)",
+            ),
+            Check(
+                "Km, c0 by regression",
+                Status.PASS,
+                f"Km = {self.Km_deg_per_vs:.4g} ± {self.Km_sd:.2g} °/(V·s), "
+                f"c0 = {self.c0_v:.4g} ± {self.c0_sd:.2g} V",
+            ),
+        ]
+        e = self.eq20
+        if e.reason is not None:
+            out.append(Check("eq 20", Status.SKIP, e.reason))
+        else:
+            out.append(
+                Check("eq 20", Status.PASS, f"from {e.rests} rests, rms {e.rms_bar:.4f} bar")
+            )
+        out += [Check("dead time", Status.WARN, note) for note in self.notes]
+        return out
 
     def to_dataframe(self) -> Any:
         """One row a pulse."""

@@ -54,7 +54,7 @@ def test_identify_recovers_a_reduced_plant_with_a_pure_delay(name: str, tmp_path
     out = tmp_path / "plant.toml"
     code, stdout, err = invoke("identify", str(log), "-o", str(out))
     assert code == 0, err
-    assert f"wrote {out}" in stdout
+    assert f"wrote {out}" in stdout and "pass: identified model predicts the pressure" in stdout
     doc = tomllib.loads(out.read_text(encoding="utf-8"))
     plant = doc["plant"]
     assert plant["Km_deg_per_vs"] == pytest.approx(km, rel=0.05)
@@ -88,7 +88,8 @@ def test_a_play_is_told_from_a_delay(tmp_path: Path) -> None:
     out = tmp_path / "plant.toml"
     code, stdout, err = invoke("identify", str(log), "-o", str(out))
     assert code == 0, err
-    assert "a play or a compliance, not a transport delay" in stdout
+    assert "warn: dead time: " in stdout and "a play or a compliance, not a transport" in stdout
+    assert "warn: identified model predicts the pressure" in stdout  # a play is no delay
     doc = tomllib.loads(out.read_text(encoding="utf-8"))
     rev, same = doc["dead_time"]["down_reversal"], doc["dead_time"]["down_same"]
     assert rev["max_s"] > 2 * same["max_s"]

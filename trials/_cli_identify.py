@@ -49,9 +49,8 @@ def identify(
         f"dead time up {plant.delay_up_s:.3f} s, down {plant.delay_down_s:.3f} s "
         f"(the slowest of each direction); pressure fit {plant.pressure_fit_pct:.1f} %"
     )
-    print(f"eq 20: {plant.eq20.reason or 'identified from the valve angle'}")
-    for note in plant.notes:
-        print(f"note: {note}")
+    for check in plant.checks():
+        print(f"{check.status.value}: {check.name}: {check.detail}")
     print(f"wrote {output}")
 
 
