@@ -16,8 +16,8 @@ from trials.cli import app
 runner = CliRunner()
 
 COMMANDS = (
-    "record", "plans", "demo", "analyse", "compare", "info", "view", "replay", "emulate",
-    "regress", "repair",
+    "record", "plans", "demo", "analyse", "compare", "info", "identify", "view", "replay",
+    "emulate", "regress", "repair", "export", "batch", "query", "campaign",
 )  # fmt: skip
 
 

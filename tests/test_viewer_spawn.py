@@ -169,14 +169,16 @@ def _ends_ns(recording: Recording) -> dict[str, int | None]:
 
 
 def _holding(port: int, *, trial_end_ns: int, count: int = 1) -> list[Recording]:
-    """The viewer's recordings once ``count`` of them reach ``trial_end_ns`` on trial_time."""
+    """The viewer's recordings once ``count`` of them reach ``trial_end_ns`` on trial_time
+    (the log's last sample)."""
     found: list[Recording] = []
 
     def arrived() -> bool:
         nonlocal found
         state = _state(port)
         recs = [] if state is None else state.recordings
-        found = [r for r in recs if _ends_ns(r).get("trial_time") == trial_end_ns]
+        # the log's last sample, or past it: a marker may sit at the log's end, one period on
+        found = [r for r in recs if (_ends_ns(r).get("trial_time") or -1) >= trial_end_ns]
         return len(found) >= count
 
     _wait_for(arrived, f"{count} recording(s) in the viewer", timeout_s=VIEWER_TIMEOUT_S)
