@@ -52,6 +52,17 @@ class AnalysisParams:
     limit_cycle: LimitCycleParams = field(default_factory=LimitCycleParams)
     design: DesignParams = field(default_factory=DesignParams)
 
+    def changed(self) -> dict[str, Any]:
+        """``stage.field`` -> JSON value of every field that differs from its default."""
+        default = AnalysisParams()
+        out: dict[str, Any] = {}
+        for stage in dataclasses.fields(self):
+            mine, theirs = getattr(self, stage.name), getattr(default, stage.name)
+            for f in dataclasses.fields(mine):
+                if getattr(mine, f.name) != getattr(theirs, f.name):
+                    out[f"{stage.name}.{f.name}"] = jsonable(getattr(mine, f.name))
+        return out
+
 
 def analyse(
     log: TrialLog,
@@ -157,6 +168,8 @@ def analyse(
         "software_version": trials.__version__,
         "stage_seconds": timings,
         "params": {f.name: _params_dict(getattr(p, f.name)) for f in dataclasses.fields(p)},
+        # What a reader of the report needs first: which parameters were not the defaults.
+        "params_changed": p.changed(),
     }
     return Report(
         log=log_summary(log, file_size_bytes=file_size_bytes),

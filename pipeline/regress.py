@@ -4,6 +4,11 @@ Each log ``NAME.mcap`` has its golden report ``NAME.golden.json`` (the JSON the 
 gave when the golden was last written on purpose). :func:`compare_reports` flattens both
 reports to dotted paths (``steps[1].settling_time_s``) and compares every leaf under the
 tolerance of the first rule in :data:`TOLERANCES` whose pattern matches the path.
+
+Metrics are compared only under equal analysis parameters: a report records them
+(``analysis.params``), and a golden made under other ones is not compared at all — every
+metric could move for that reason alone. :func:`params_differ` says which keys differ,
+and the regression lists such a log apart from the ones whose metrics moved.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ __all__ = [
     "flatten",
     "golden_path",
     "pair_logs",
+    "params_differ",
     "run_regression",
 ]
 
@@ -147,6 +153,48 @@ def compare_reports(golden: Mapping[str, Any], new: Mapping[str, Any]) -> list[D
     return diffs
 
 
+def params_differ(golden: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+    """The analysis parameters under which ``golden`` and ``new`` were made that differ,
+    as ``stage.key: golden G, now N`` (empty: the same parameters)."""
+    old_params, new_params = _params(golden), _params(new)
+    if old_params is None or new_params is None:
+        if old_params is None and new_params is None:
+            return []  # neither says: nothing to tell them apart by
+        side = "golden" if old_params is None else "new report"
+        return [f"the {side} records no analysis parameters"]
+    keys = sorted(
+        f"{stage}.{name}"
+        for params in (old_params, new_params)
+        for stage, table in params.items()
+        for name in (table if isinstance(table, Mapping) else {})
+    )
+    out = []
+    for key in dict.fromkeys(keys):
+        old, cur = _param(old_params, key), _param(new_params, key)
+        if old != cur:
+            out.append(f"{key}: golden {_text(old)}, now {_text(cur)}")
+    return out
+
+
+_ABSENT: Final = object()
+
+
+def _params(report: Mapping[str, Any]) -> Mapping[str, Any] | None:
+    analysis = report.get("analysis")
+    params = analysis.get("params") if isinstance(analysis, Mapping) else None
+    return params if isinstance(params, Mapping) else None
+
+
+def _param(params: Mapping[str, Any], key: str) -> Any:
+    stage, _, name = key.partition(".")
+    table = params.get(stage)
+    return table.get(name, _ABSENT) if isinstance(table, Mapping) else _ABSENT
+
+
+def _text(value: Any) -> str:
+    return "absent" if value is _ABSENT else json.dumps(value)
+
+
 def golden_path(log: Path) -> Path:
     """Where the golden report of ``log`` lives."""
     return log.with_name(log.name[: -len(".mcap")] + GOLDEN_SUFFIX)
@@ -173,13 +221,17 @@ class RegressionResult:
     """What one run of the regression found, per log."""
 
     differences: dict[str, list[Difference]] = field(default_factory=dict)
+    #: log name -> the analysis parameters that differ from its golden's (not compared)
+    other_params: dict[str, list[str]] = field(default_factory=dict)
     missing_goldens: list[str] = field(default_factory=list)
     updated: list[str] = field(default_factory=list)
     created: list[str] = field(default_factory=list)
 
     @property
     def regressed(self) -> bool:
-        return any(self.differences.values()) or bool(self.missing_goldens)
+        return (
+            any(self.differences.values()) or bool(self.missing_goldens) or bool(self.other_params)
+        )
 
 
 def _read_golden(golden: Path, schema: Any) -> Mapping[str, Any]:
@@ -205,15 +257,21 @@ def run_regression(
     ``update``, write the goldens that moved or are new (a golden whose values all hold
     stays as it is, so its diff is empty), and only once every log and golden of the
     folder has been read: a bad file leaves every golden untouched. ``analyse_log`` maps
-    a log path to its JSON report."""
+    a log path to its JSON report. Without ``update``, a golden made under other analysis
+    parameters is not compared (``other_params``); with it, it is rewritten."""
     result = RegressionResult()
     to_write: list[tuple[Path, dict[str, Any]]] = []
     for log, golden in pair_logs(folder):
         report = analyse_log(log)
         if golden.exists():
-            diffs = compare_reports(_read_golden(golden, report.get("schema")), report)
+            old = _read_golden(golden, report.get("schema"))
+            other = params_differ(old, report)
+            diffs = compare_reports(old, report)
+            if other and not update:
+                result.other_params[log.name] = other
+                continue
             result.differences[log.name] = diffs
-            if update and diffs:
+            if update and (diffs or other):
                 to_write.append((golden, report))
                 result.updated.append(golden.name)
         elif update:

@@ -12,6 +12,7 @@ import dataclasses
 import enum
 import json
 import math
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Final
@@ -21,9 +22,10 @@ import numpy as np
 from pipeline.log import TrialLog
 from pipeline.quality import ENDED_ON_ERROR, RATE_TOLERANCE, REPAIRED, STOPPED_SHORT
 from pipeline.stages._check import Check, Status
+from trials.contract import PLANT_METADATA_KEYS
 from trials.wording import count
 
-__all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary"]
+__all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary", "plant_summary"]
 
 #: Bumped when a key changes meaning or disappears (adding keys does not bump it).
 REPORT_SCHEMA: Final = "trial-report/1"
@@ -81,7 +83,47 @@ def log_summary(log: TrialLog, *, file_size_bytes: int | None = None) -> dict[st
         "declared_rate_hz": q.declared_rate_hz,
         "observed_rate_hz": q.observed_rate_hz,
         "warnings": list(q.warnings),
+        "plant": plant_summary(log),
     }
+
+
+def plant_summary(log: TrialLog) -> dict[str, Any]:
+    """Which plant made ``log``: its model and delay model and their parameters as the
+    metadata gives them (:data:`~trials.contract.PLANT_METADATA_KEYS`, numbers as
+    numbers), and the ``[plant]`` table of the plan attached to the log, which names every
+    simulator parameter the plan set (the others were the simulator's defaults of the
+    software version in the metadata). A log from the rig has neither: ``None`` / ``{}``.
+    """
+    meta = log.metadata
+    parameters = {k: _number(meta[k]) for k in PLANT_METADATA_KEYS[1:] if k in meta}
+    return {
+        "source": meta.get("source"),
+        "model": meta.get("plant"),
+        "delay_model": meta.get("delay_model"),
+        "parameters": parameters,
+        "plan_plant": _plan_plant(log.plan_text),
+    }
+
+
+def _number(text: str) -> float | str:
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _plan_plant(plan_text: str | None) -> dict[str, Any]:
+    """The plan's ``[plant]`` keys but ``model`` (a damaged plan: none; ``trial info``
+    reports it)."""
+    if plan_text is None:
+        return {}
+    try:
+        table = tomllib.loads(plan_text).get("plant", {})
+    except tomllib.TOMLDecodeError:
+        return {}
+    if not isinstance(table, dict):
+        return {}
+    return {str(k): jsonable(v) for k, v in table.items() if k != "model"}
 
 
 def _quality_checks(log: Mapping[str, Any]) -> list[Check]:

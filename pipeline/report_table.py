@@ -40,8 +40,10 @@ def _get(doc: Mapping[str, Any] | None, key: str) -> Any:
     return None if doc is None else doc.get(key)
 
 
-def _steps_table(steps: Sequence[Mapping[str, Any]]) -> Table:
-    t = Table(title="Steps (times in s from the step; band 2 % of the step)", title_justify="left")
+def _steps_table(steps: Sequence[Mapping[str, Any]], *, band_frac: float | None) -> Table:
+    # The band is a parameter (--set settling.settling_frac): the title says the one used.
+    band = "" if band_frac is None else f"; band {band_frac * 100:g} % of the step"
+    t = Table(title=f"Steps (times in s from the step{band})", title_justify="left")
     for col in (
         "#",
         "at s",
@@ -133,7 +135,32 @@ def _header(doc: Mapping[str, Any]) -> Text:
         f"{meta.get('controller', '?')} on {meta.get('plant', '?')} plant "
         f"(plan {meta.get('plan', '?')}, source {meta.get('source', '?')})"
     )
+    if (plant := _plant_line(log.get("plant"))) is not None:
+        head.append(f"\n{plant}")
+    if changed := doc.get("analysis", {}).get("params_changed"):
+        head.append("\nanalysis parameters: " + _assignments(changed) + " (others default)")
     return head
+
+
+def _assignments(values: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={_short(v)}" for k, v in values.items())
+
+
+def _short(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _plant_line(plant: Mapping[str, Any] | None) -> str | None:
+    """What made a simulated log: the delay model and its parameters, and what the plan
+    set in ``[plant]`` (``None`` for a log that names no delay model: the rig's)."""
+    if not plant or plant.get("delay_model") is None:
+        return None
+    line = f"plant: {plant.get('model', '?')}, delay model {plant['delay_model']}"
+    if plant.get("parameters"):
+        line += f" ({_assignments(plant['parameters'])})"
+    given = plant.get("plan_plant") or {}
+    line += "; plan sets " + _assignments(given) if given else "; no [plant] keys in the plan"
+    return line + " (the rest: the simulator's defaults)"
 
 
 def _warnings(doc: Mapping[str, Any]) -> list[Text]:
@@ -146,7 +173,8 @@ def render_report(doc: Mapping[str, Any]) -> RenderableType:
     """The whole report of one log: header, warnings, steps, metrics, checks."""
     parts: list[RenderableType] = [_header(doc), *_warnings(doc)]
     if doc["steps"]:
-        parts.append(_steps_table(doc["steps"]))
+        settling = doc.get("analysis", {}).get("params", {}).get("settling") or {}
+        parts.append(_steps_table(doc["steps"], band_frac=settling.get("settling_frac")))
     parts.append(_metrics_table(doc))
     parts.append(_checks_table(doc["checks"]))
     return Group(*parts)

@@ -16,8 +16,11 @@ from rich.console import Console
 from trials._cli_common import (
     EXIT_CHECKS_FAILED,
     VIEWER_PORT,
+    AnalysisSetOption,
     ForceOption,
+    ParamsFileOption,
     ViewerPortOption,
+    analysis_params,
     check_outputs,
     handles_errors,
 )
@@ -61,21 +64,27 @@ def analyse(
     ] = None,
     force: ForceOption = False,
     viewer_port: ViewerPortOption = VIEWER_PORT,
+    set_: AnalysisSetOption = None,
+    params_file: ParamsFileOption = None,
 ) -> None:
     """Analyse a trial log: its metrics and checks, optionally as JSON and in Rerun.
 
     Steps and settling, loop delay, pump ripple, chattering, limit cycle and the design
     bounds, in a table with pass/warn/fail marks. Exit 0 analysed, 1 a check failed with
     --strict, 2 bad input.
+
+    Every stage's parameters can be set (--set STAGE.KEY=VALUE, --params FILE.toml); the
+    report records them (docs/analysis.md, "Analysis parameters").
     """
     from pipeline.analyse import analyse_file
     from pipeline.report_table import render_report
 
+    params = analysis_params(set_, params_file)
     check_outputs([json_out, rrd], inputs=[log], force=force)
     if rrd is not None or view or connect is not None:
         _check_viewer(rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
     with status(f"analysing {log}"):
-        loaded, report = analyse_file(log)
+        loaded, report = analyse_file(log, params=params)
     doc = report.to_dict()
     _console(json_out).print(render_report(doc))
     if json_out is not None:
@@ -116,11 +125,17 @@ def compare(
     logs: Annotated[list[Path], typer.Argument(help="Two or more trial logs (.mcap).")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
     force: ForceOption = False,
+    set_: AnalysisSetOption = None,
+    params_file: ParamsFileOption = None,
 ) -> None:
-    """Put the metrics of several logs side by side (e.g. SMC against PID, Fig. 4)."""
+    """Put the metrics of several logs side by side (e.g. SMC against PID, Fig. 4).
+
+    Every log is analysed with the same parameters (--set, --params).
+    """
     from pipeline.analyse import analyse_file
     from pipeline.report_table import compare_rows, render_compare
 
+    params = analysis_params(set_, params_file)
     if len(logs) < 2:
         raise TrialError("compare needs at least two logs")
     check_outputs([json_out], inputs=logs, force=force)
@@ -128,7 +143,7 @@ def compare(
         docs = []
         for n, path in enumerate(logs, 1):
             say(f"analysing {path} ({n}/{len(logs)})")
-            docs.append(analyse_file(path)[1].to_dict())
+            docs.append(analyse_file(path, params=params)[1].to_dict())
     names = _labels(logs)
     _console(json_out).print(render_compare(docs, names))
     for name, doc in zip(names, docs, strict=True):  # what the table cannot show

@@ -8,11 +8,14 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Final, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Final, ParamSpec, TypeVar
 
 import typer
 
 from trials.errors import OutputExistsError, TrialError
+
+if TYPE_CHECKING:
+    from pipeline.analyse import AnalysisParams
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -20,11 +23,14 @@ __all__ = [
     "EXIT_FAULT",
     "EXIT_OK",
     "VIEWER_PORT",
+    "AnalysisSetOption",
     "BitrateOption",
     "DurationOption",
     "ForceOption",
+    "ParamsFileOption",
     "SetOption",
     "ViewerPortOption",
+    "analysis_params",
     "check_bitrate",
     "check_outputs",
     "check_speed",
@@ -43,6 +49,25 @@ EXIT_FAULT = 3
 SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override a plan key, e.g. --set controller.E=30 (repeat)."),
+]
+#: The analysis parameters, for every command that analyses (pipeline/analysis_params.py).
+AnalysisSetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="STAGE.KEY=VALUE",
+        help="Override an analysis parameter, e.g. --set settling.settling_frac=0.05 "
+        "(repeat; an unknown key lists the valid ones).",
+    ),
+]
+ParamsFileOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--params",
+        metavar="FILE.toml",
+        help="Analysis parameters, one table per stage ([settling] settling_frac = 0.05); "
+        "--set applies on top.",
+    ),
 ]
 DurationOption = Annotated[
     float | None, typer.Option("--duration", help="Trial length in s (overrides the plan).")
@@ -72,6 +97,13 @@ def check_speed(speed: float) -> None:
     low, high = SPEED_RANGE
     if not (math.isfinite(speed) and low <= speed <= high):
         raise TrialError(f"--speed {speed:g}: must be between {low:g} and {high:g}.")
+
+
+def analysis_params(set_: Sequence[str] | None, params_file: Path | None) -> AnalysisParams:
+    """The analysis parameters of ``--params`` and ``--set`` (defaults without either)."""
+    from pipeline.analysis_params import load_params
+
+    return load_params(params_file=params_file, overrides=list(set_ or ()))
 
 
 def check_bitrate(bitrate: int) -> None:

@@ -4,26 +4,50 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from trials._cli_common import EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, handles_errors
+from trials._cli_common import (
+    EXIT_BAD_INPUT,
+    EXIT_CHECKS_FAILED,
+    AnalysisSetOption,
+    ParamsFileOption,
+    analysis_params,
+    handles_errors,
+)
 from trials._cli_feedback import interruptible, status
 from trials.errors import TrialError
 from trials.wording import count
 
+if TYPE_CHECKING:
+    from pipeline.analyse import AnalysisParams
+
 __all__ = ["register"]
 
+#: How many differing parameters the one line about a golden names before "and N more".
+_SHOWN_PARAMS = 3
 
-def _analyse_to_dict(path: Path) -> dict[str, Any]:
+
+def _analyse_to_dict(path: Path, params: AnalysisParams) -> dict[str, Any]:
     from pipeline.analyse import analyse
     from pipeline.loader import load
 
-    report: dict[str, Any] = analyse(load(path)).to_dict()
+    report: dict[str, Any] = analyse(load(path), params=params).to_dict()
     return report
+
+
+def _other_params_line(name: str, differing: list[str]) -> str:
+    shown = "; ".join(differing[:_SHOWN_PARAMS])
+    more = len(differing) - _SHOWN_PARAMS
+    if more > 0:
+        shown += f"; and {more} more"
+    return (
+        f"error: {name}: its golden was made under other analysis parameters ({shown}): "
+        "not compared (--update rewrites it)"
+    )
 
 
 def _short(value: Any) -> str:
@@ -59,21 +83,26 @@ def regress(
     update: Annotated[
         bool, typer.Option("--update", help="Rewrite the goldens on purpose; show the diff.")
     ] = False,
+    set_: AnalysisSetOption = None,
+    params_file: ParamsFileOption = None,
 ) -> None:
     """Re-analyse every log of FOLDER and compare each metric with its golden value.
 
-    Exits 1 when a metric moved beyond its tolerance, 2 on a log without a golden (or a
-    golden without a log) or unreadable input.
+    Metrics are compared only under the analysis parameters the golden was made with
+    (--set and --params choose them; the defaults without). Exits 1 when a metric moved
+    beyond its tolerance, 2 on a log without a golden (or a golden without a log), a
+    golden made under other parameters, or unreadable input.
     """
     from pipeline.regress import run_regression
 
+    params = analysis_params(set_, params_file)
     console = Console()
     folder = folder if folder is not None else _sample_logs()
     with status(f"analysing {folder}") as say:
 
         def analyse_one(path: Path) -> dict[str, Any]:
             say(f"analysing {path.name}")
-            return _analyse_to_dict(path)
+            return _analyse_to_dict(path, params)
 
         result = run_regression(folder, analyse_one, update=update)
     table = Table(title=f"{'updated' if update else 'regression'}: {folder}")
@@ -85,7 +114,7 @@ def regress(
             table.add_row(log_name, d.path, _short(d.golden), _short(d.new), tol)
     if table.row_count:
         console.print(table)
-    n_logs = len(result.differences) + len(result.missing_goldens)
+    n_logs = len(result.differences) + len(result.missing_goldens) + len(result.other_params)
     moved = sum(len(d) for d in result.differences.values())
     if update:
         for name in result.created:
@@ -97,14 +126,18 @@ def regress(
         )
         return
     missing = f", {len(result.missing_goldens)} without a golden" if result.missing_goldens else ""
+    if result.other_params:
+        missing += f", {len(result.other_params)} not compared (other analysis parameters)"
     console.print(  # one line, however long the path: scripts read it
         f"{folder}: {count(n_logs, 'log')}, "
         f"{count(moved, 'metric')} moved beyond tolerance{missing}",
         soft_wrap=True,
     )
-    if result.missing_goldens:
-        for name in result.missing_goldens:
-            print(f"error: {name} has no golden report (run with --update)", file=sys.stderr)
+    for name, differing in result.other_params.items():
+        print(_other_params_line(name, differing), file=sys.stderr)
+    for name in result.missing_goldens:
+        print(f"error: {name} has no golden report (run with --update)", file=sys.stderr)
+    if result.missing_goldens or result.other_params:
         raise typer.Exit(EXIT_BAD_INPUT)
     if moved:
         raise typer.Exit(EXIT_CHECKS_FAILED)

@@ -17,7 +17,10 @@ import typer
 
 from trials._cli_common import (
     VIEWER_PORT,
+    AnalysisSetOption,
+    ParamsFileOption,
     ViewerPortOption,
+    analysis_params,
     check_bitrate,
     check_outputs,
     check_speed,
@@ -161,6 +164,8 @@ def view(
         bool, typer.Option("--force", help="Overwrite an existing --rrd file.")
     ] = False,
     viewer_port: ViewerPortOption = VIEWER_PORT,
+    set_: AnalysisSetOption = None,
+    params_file: ParamsFileOption = None,
 ) -> None:
     """Open logs with their analyses in the Rerun viewer.
 
@@ -168,11 +173,12 @@ def view(
     none answers there; the command returns once it holds them. Several logs share one
     recording, one column each under runs/<file name>/, lined up on trial_time (seconds
     from each log's start), so an SMC run and a PID run of the same plan compare step
-    for step.
+    for step. The analyses take --set and --params as `trial analyse` does.
     """
     from pipeline.analyse import analyse
     from pipeline.viewer import run_labels, show_runs
 
+    params = analysis_params(set_, params_file)
     check_outputs([rrd], inputs=logs, force=force)
     _check_viewer(rrd=rrd, connect=connect, viewer_port=viewer_port)
     runs = []
@@ -181,7 +187,7 @@ def view(
         for n, path in enumerate(logs, 1):
             say(f"analysing {path} ({n}/{len(logs)})")
             log = _load(path)
-            runs.append((log, analyse(log).to_dict()))
+            runs.append((log, analyse(log, params=params).to_dict()))
         say("sending to Rerun")
         show_runs(
             runs,

@@ -29,6 +29,7 @@ __all__ = [
     "NOZZLE_DTYPE",
     "PLANT_DTYPE",
     "PLANT_FIELDS",
+    "PLANT_METADATA_KEYS",
     "PLAN_ATTACHMENT_MEDIA_TYPE",
     "SCHEMA_NAME",
     "SCHEMA_VERSION",
@@ -184,6 +185,22 @@ METADATA_KEYS: Final = (
     "seed",
     "software_version",
     "started_at",
+)
+#: Optional keys of ``trial`` that say which plant model made a simulated log (the
+#: simulator writes those of its delay model); the report shows them with the plan's
+#: ``[plant]`` table.
+PLANT_METADATA_KEYS: Final = (
+    "delay_model",
+    "delay_up_s",
+    "delay_down_s",
+    "backlash_deg",
+    "gap_friction_v",
+    "gap_damping_after_up_nms_per_rad",
+    "gap_damping_after_down_nms_per_rad",
+    "support_stiffness_nm_per_rad",
+    "transport_delay_s",
+    "transport_delay_down_extra_s",
+    "substeps_per_tick",
 )
 PLAN_ATTACHMENT_MEDIA_TYPE: Final = "application/toml"
 

@@ -7,6 +7,7 @@ non-zero. Any other exception reaching the user is a bug.
 from __future__ import annotations
 
 __all__ = [
+    "AnalysisParamsError",
     "BusError",
     "LogFormatError",
     "OutputExistsError",
@@ -22,6 +23,10 @@ class TrialError(Exception):
 
 class PlanError(TrialError, ValueError):
     """A trial plan (or an override of one) is invalid."""
+
+
+class AnalysisParamsError(TrialError, ValueError):
+    """An analysis parameter (``--set stage.key=value``, ``--params FILE``) is invalid."""
 
 
 class LogFormatError(TrialError, ValueError):

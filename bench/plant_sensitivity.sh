@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# The sensitivity of the paper's two designs (E = 7: paper-fig2, E = 30: paper-fig3) to
+# the plant choices the paper does not pin down (docs/simulator.md, "How much the default
+# plant decides"). Records each variant with `trial record` and analyses it with
+# `trial analyse --json`, then prints one row per run. Run from the repository root:
+#   bash bench/plant_sensitivity.sh [OUT_DIR]     (about 32 short runs, a few minutes)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-$(mktemp -d)}
+mkdir -p "$out"
+slow="plant.motor_inductance_h=2e-3 plant.inertia_kg_m2=1.0"   # the prototype's motor
+declare -A variant=(
+  [default]=""
+  [slow-motor]="$slow"
+  [compliance]="plant.delay_model=compliance"
+  [pure]="plant.delay_model=pure"
+  [pure-paper]="plant.delay_model=pure plant.delay_up_s=0.15 plant.delay_down_s=0.23"
+  [acc-0.12L]="plant.accumulator_gas_l=0.12"
+  [slow-motor-compliance]="$slow plant.delay_model=compliance"
+  [none]="plant.delay_model=none"
+)
+for name in default slow-motor compliance pure pure-paper acc-0.12L slow-motor-compliance none; do
+  for hyst in 0.01 0; do
+    for plan in paper-fig2 paper-fig3; do
+      log="$out/$plan-$name-h$hyst.mcap"
+      sets=()
+      for s in ${variant[$name]} plant.direction_hysteresis_deg=$hyst; do sets+=(--set "$s"); done
+      trial record --plan "$plan" "${sets[@]}" -o "$log" --force >/dev/null 2>&1
+      trial analyse "$log" --json "${log%.mcap}.json" --force >/dev/null 2>&1
+    done
+  done
+done
+python - "$out" <<'PY'
+import json, sys
+from pathlib import Path
+
+def row(path: Path) -> str:
+    d = json.loads(path.read_text())
+    steps = d["steps"]
+    err = [abs(s["to_bar"] - s["final_bar"]) if s.get("final_bar") is not None else None
+           for s in steps]
+    settle = [s.get("settling_time_s") for s in steps]
+    lc = d["limit_cycle"]
+    fmt = lambda x, p=2: "-" if x is None else f"{x:.{p}f}"
+    return (f"{path.stem:44s} {' / '.join(fmt(e, 3) for e in err):>14s} "
+            f"{' / '.join(fmt(s) for s in settle):>12s} "
+            f"{fmt(lc['amplitude_pp_bar'], 3):>7s} {fmt(lc['frequency_hz']):>6s}")
+
+print(f"{'run':44s} {'|SP - y_end| bar':>14s} {'settle s':>12s} {'LC p-p':>7s} {'LC Hz':>6s}")
+for p in sorted(Path(sys.argv[1]).glob("*.json")):
+    print(row(p))
+PY
