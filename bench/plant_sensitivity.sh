@@ -34,19 +34,28 @@ python - "$out" <<'PY'
 import json, sys
 from pathlib import Path
 
+def fmt(x, p=2):
+    return "-" if x is None else f"{x:.{p}f}"
+
 def row(path: Path) -> str:
     d = json.loads(path.read_text())
+    plant = d["log"]["plant"]
+    given = {k: v for k, v in plant["plan_plant"].items() if k != "delay_model"}
+    what = plant["delay_model"] + "".join(f" {k}={v:g}" for k, v in given.items())
     steps = d["steps"]
-    err = [abs(s["to_bar"] - s["final_bar"]) if s.get("final_bar") is not None else None
-           for s in steps]
+    err = [None if s.get("final_bar") is None else abs(s["to_bar"] - s["final_bar"]) for s in steps]
     settle = [s.get("settling_time_s") for s in steps]
+    osh = [s.get("overshoot_pct") for s in steps]
     lc = d["limit_cycle"]
-    fmt = lambda x, p=2: "-" if x is None else f"{x:.{p}f}"
-    return (f"{path.stem:44s} {' / '.join(fmt(e, 3) for e in err):>14s} "
-            f"{' / '.join(fmt(s) for s in settle):>12s} "
-            f"{fmt(lc['amplitude_pp_bar'], 3):>7s} {fmt(lc['frequency_hz']):>6s}")
+    return (
+        f"{d['metadata']['plan']:11s} {d['metadata']['E']:>3s} {what:70s} "
+        f"{' / '.join(fmt(e, 3) for e in err):>13s} {' / '.join(fmt(s) for s in settle):>12s} "
+        f"{' / '.join(fmt(o, 0) for o in osh):>9s} "
+        f"{fmt(lc['amplitude_pp_bar'], 3):>6s} {fmt(lc['frequency_hz']):>5s}"
+    )
 
-print(f"{'run':44s} {'|SP - y_end| bar':>14s} {'settle s':>12s} {'LC p-p':>7s} {'LC Hz':>6s}")
+print(f"{'plan':11s} {'E':>3s} {'delay model, plan [plant] keys':70s} "
+      f"{'|SP-y_end| bar':>13s} {'settling s':>12s} {'osh %':>9s} {'LC pp':>6s} {'LC Hz':>5s}")
 for p in sorted(Path(sys.argv[1]).glob("*.json")):
     print(row(p))
 PY
