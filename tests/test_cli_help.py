@@ -117,7 +117,12 @@ def test_shell_completion_completes_commands_options_and_plans() -> None:
     assert _complete("trial re") == {"record", "replay", "regress", "repair"}
     assert _complete("trial record --sou") == {"--source"}
     assert _complete("trial record --source ") == {"sim", "can"}
-    assert _complete("trial record --plan paper-fig") == {"paper-fig2", "paper-fig3", "paper-fig4"}
+    assert _complete("trial record --plan paper-fig4") == {"paper-fig4"}
+    assert _complete("trial record --plan paper-fig2-") == {
+        "paper-fig2-compliance",
+        "paper-fig2-pure",
+        "paper-fig2-slow-motor",
+    }
     assert _complete("trial plans theo") == {"theorem2", "theorem2-above"}
 
 
