@@ -65,8 +65,9 @@ ParamsFileOption = Annotated[
     typer.Option(
         "--params",
         metavar="FILE.toml",
-        help="Analysis parameters, one table per stage ([settling] settling_frac = 0.05); "
-        "--set applies on top.",
+        # No square brackets: the help is rich markup, and "[settling]" would vanish.
+        help="Analysis parameters: a TOML table per stage, e.g. settling_frac = 0.05 in the "
+        "table settling; --set applies on top.",
     ),
 ]
 DurationOption = Annotated[
