@@ -21,6 +21,7 @@ from trials._cli_common import (
     check_outputs,
     handles_errors,
 )
+from trials._cli_report import HtmlOption, write_compare_html, write_trial_html
 from trials.errors import TrialError
 
 __all__ = ["register"]
@@ -56,10 +57,11 @@ def analyse(
     connect: Annotated[
         str | None, typer.Option("--connect", metavar="URL", help="Send to a running viewer.")
     ] = None,
+    html: HtmlOption = None,
     force: ForceOption = False,
     viewer_port: ViewerPortOption = VIEWER_PORT,
 ) -> None:
-    """Analyse a trial log: its metrics and checks, optionally as JSON and in Rerun.
+    """Analyse a trial log: its metrics and checks, optionally as JSON, HTML and in Rerun.
 
     Steps and settling, loop delay, pump ripple, chattering, limit cycle and the design
     bounds, in a table with pass/warn/fail marks. Exit 0 analysed, 1 a check failed with
@@ -68,7 +70,7 @@ def analyse(
     from pipeline.analyse import analyse_file
     from pipeline.report_table import render_report
 
-    check_outputs([json_out, rrd], inputs=[log], force=force)
+    check_outputs([json_out, rrd, html], inputs=[log], force=force)
     if rrd is not None or view or connect is not None:
         _check_viewer(rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
     loaded, report = analyse_file(log)
@@ -76,6 +78,8 @@ def analyse(
     _console(json_out).print(render_report(doc))
     if json_out is not None:
         _write_json(doc, json_out)
+    if html is not None:
+        write_trial_html(loaded, report, html)
     if rrd is not None or view or connect is not None:
         _show(loaded, doc, rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
     if strict and report.failed:
@@ -106,16 +110,22 @@ def _show(
 def compare(
     logs: Annotated[list[Path], typer.Argument(help="Two or more trial logs (.mcap).")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
+    html: HtmlOption = None,
     force: ForceOption = False,
 ) -> None:
-    """Put the metrics of several logs side by side (e.g. SMC against PID, Fig. 4)."""
+    """Put the metrics of several logs side by side (e.g. SMC against PID, Fig. 4).
+
+    With --html, also a self-contained page: each step of every log overlaid from its
+    onset, and the metrics in a table.
+    """
     from pipeline.analyse import analyse_file
     from pipeline.report_table import compare_rows, render_compare
 
     if len(logs) < 2:
         raise TrialError("compare needs at least two logs")
-    check_outputs([json_out], inputs=logs, force=force)
-    docs = [analyse_file(p)[1].to_dict() for p in logs]
+    check_outputs([json_out, html], inputs=logs, force=force)
+    runs = [analyse_file(p) for p in logs]
+    docs = [r.to_dict() for _log, r in runs]
     names = _labels(logs)
     _console(json_out).print(render_compare(docs, names))
     for name, doc in zip(names, docs, strict=True):  # what the table cannot show
@@ -124,6 +134,8 @@ def compare(
     if json_out is not None:
         rows = [{"metric": label, "values": values} for label, values in compare_rows(docs)]
         _write_json({"logs": [str(p) for p in logs], "table": rows, "reports": docs}, json_out)
+    if html is not None:
+        write_compare_html(runs, names, html)
 
 
 def _labels(logs: list[Path]) -> list[str]:

@@ -29,6 +29,7 @@ app = typer.Typer(
 _COMMAND_MODULES = (
     "trials._cli_record",  # record, plans, demo
     "trials._cli_analyse",  # analyse, compare, info
+    "trials._cli_report",  # report
     "trials._cli_view",  # view, replay
     "trials._cli_can",  # emulate (and the CAN options of record/replay)
     "trials._cli_regress",  # regress
