@@ -1,0 +1,160 @@
+"""The HTML report without a browser: what the page is made of, the packed full data
+decoded as the page decodes it, and the commands' outputs (one line and exit 2 on bad
+input, no overwrite without --force). The browser side is tests/test_html_browser.py."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.analyse import analyse
+from pipeline.html import compare_page, render_trial, trial_page
+from pipeline.html._series import Packed, overview_indices, pack
+from pipeline.loader import load
+from recorder.record import record
+from recorder.sim import SimSource
+from trials.plans import load_plan
+
+
+def _unpack(p: Packed) -> np.ndarray:
+    """What _zoom.js does: inflate, unshuffle the four byte planes, cumulative sum."""
+    planes = np.frombuffer(zlib.decompress(base64.b64decode(p.data)), dtype=np.uint8)
+    deltas = planes.reshape(4, -1).T.copy().view("<i4").ravel()
+    out = (p.first + np.cumsum(deltas.astype(np.int64))) * p.quantum
+    out[list(p.nan_at)] = np.nan
+    return out
+
+
+def test_packed_columns_decode_to_the_samples_within_half_a_quantum() -> None:
+    rng = np.random.default_rng(3)
+    t = np.arange(20_000) * 1e-3
+    x = 2.0 + 0.08 * np.sin(2 * np.pi * 23 * t) + rng.normal(0, 0.005, t.shape)
+    x[[5, 6, 7, 19_999]] = np.nan
+    got = _unpack(pack(x, quantum=1e-4))
+    assert np.array_equal(np.isnan(got), np.isnan(x))
+    ok = np.isfinite(x)
+    assert np.abs(got[ok] - x[ok]).max() <= 0.5e-4 + 1e-12
+    np.testing.assert_allclose(_unpack(pack(t, quantum=1e-6)), t, atol=0.5e-6)
+
+
+def test_a_jump_beyond_int32_quanta_is_refused() -> None:
+    with pytest.raises(ValueError, match="int32"):
+        pack(np.array([0.0, 1e6]), quantum=1e-4)
+
+
+def test_the_overview_keeps_every_extreme() -> None:
+    t = np.arange(200_000) * 1e-3
+    y = np.sin(2 * np.pi * 23 * t)
+    y[123_457] = 5.0  # one spike among 200 000 samples
+    y[7] = -5.0
+    idx = overview_indices(t, [y], 4000)
+    assert len(idx) <= 4100
+    assert 123_457 in idx and 7 in idx and 0 in idx and len(t) - 1 in idx
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("html") / "run.mcap"
+    record(SimSource(load_plan("paper-fig2", ["duration_s=14"])), path)
+    return path
+
+
+def test_the_page_shows_the_stages_numbers_not_its_own(log: Path) -> None:
+    loaded = load(log)
+    report = analyse(loaded)
+    page = trial_page(loaded, report)
+    (step,) = page.steps
+    settling = report.results["settling"][0]
+    assert step.reaction_s == pytest.approx(settling.time_s + settling.reaction_time_s)
+    assert step.settled_s == pytest.approx(settling.time_s + settling.settling_time_s)
+    pump = report.results["pump"]
+    assert page.spectrum is not None
+    assert [f for _o, f, _a in page.spectrum.lines] == [h.freq_hz for h in pump.harmonics]
+    assert page.delay_s == report.results["delay"].loop_delay_s
+    assert [c.name for c in page.checks] == [c.name for c in report.checks()]
+    text = render_trial(loaded, report)
+    assert f"settling {settling.settling_time_s:.3f} s" in text
+    assert "Theorem 2: E &lt;" in text
+    # everything inline: no script or style fetched from anywhere
+    assert not re.search(r"<script[^>]+src=|<link[^>]+href=", text)
+    packed = json.loads(re.search(r'id="trial-packed">(.*?)</script>', text, re.S)[1])
+    assert packed["pressure_bar"]["length"] == len(loaded.state)
+    cmp = compare_page([(loaded, report), (loaded, report)], ["a", "b"])
+    assert cmp.steps[0][0] == 1 and all(xy is not None for xy in cmp.steps[0][2])
+
+
+def _trial(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "trials", *args], capture_output=True, text=True, cwd=cwd,
+        timeout=300,
+    )  # fmt: skip
+
+
+def _one_error_line(res: subprocess.CompletedProcess[str], *parts: str) -> None:
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2, res.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    for part in parts:
+        assert part in lines[0], lines[0]
+
+
+def test_report_writes_once_and_overwrites_only_with_force(log: Path) -> None:
+    out = log.parent / "run.html"
+    res = _trial("report", str(log), "-o", str(out), cwd=log.parent)
+    assert res.returncode == 0, res.stderr
+    assert out.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
+    out.write_text("mine")
+    _one_error_line(_trial("report", str(log), "-o", str(out), cwd=log.parent), "exists")
+    assert out.read_text() == "mine"
+    res = _trial("report", str(log), "-o", str(out), "--force", cwd=log.parent)
+    assert res.returncode == 0, res.stderr
+    assert "</html>" in out.read_text(encoding="utf-8")
+    assert [p.name for p in log.parent.iterdir() if p.name.startswith(".run.html")] == []
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["report", "{log}", "-o", "{log}", "--force"],
+        ["analyse", "{log}", "--html", "{log}", "--force"],
+        ["compare", "{log}", "{log}", "--html", "{log}", "--force"],
+    ],
+)
+def test_the_input_log_is_never_the_html_output(log: Path, args: list[str]) -> None:
+    before = log.read_bytes()
+    _one_error_line(_trial(*(a.format(log=log) for a in args), cwd=log.parent),
+                    "is the log being read")  # fmt: skip
+    assert log.read_bytes() == before
+
+
+def test_analyse_and_compare_write_html(log: Path) -> None:
+    one = log.parent / "analysed.html"
+    res = _trial("analyse", str(log), "--html", str(one), cwd=log.parent)
+    assert res.returncode == 0, res.stderr
+    assert "Pressure and set point" in one.read_text(encoding="utf-8")
+    both = log.parent / "compared.html"
+    res = _trial("compare", str(log), str(log), "--html", str(both), cwd=log.parent)
+    assert res.returncode == 0, res.stderr
+    assert "overlaid from each onset" in both.read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize(
+    ("content", "says"),
+    [(None, "no such file"), (b"not a log at all", "not an MCAP file")],
+)
+def test_a_bad_log_is_one_line_and_no_file(tmp_path: Path, content: bytes | None, says: str) -> None:
+    bad = tmp_path / "bad.mcap"
+    if content is not None:
+        bad.write_bytes(content)
+    out = tmp_path / "bad.html"
+    res = _trial("report", str(bad), "-o", str(out), cwd=tmp_path)
+    _one_error_line(res, says)
+    assert not out.exists()
