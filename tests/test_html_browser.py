@@ -16,7 +16,9 @@ from PIL import Image
 from tests._chromium import CHROMIUM, Browser
 from trials.cli import app
 
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH (apt install chromium)")
+pytestmark = pytest.mark.skipif(
+    CHROMIUM is None, reason="no chromium on PATH (apt install chromium)"
+)
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 

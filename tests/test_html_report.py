@@ -150,7 +150,9 @@ def test_analyse_and_compare_write_html(log: Path) -> None:
     ("content", "says"),
     [(None, "no such file"), (b"not a log at all", "not an MCAP file")],
 )
-def test_a_bad_log_is_one_line_and_no_file(tmp_path: Path, content: bytes | None, says: str) -> None:
+def test_a_bad_log_is_one_line_and_no_file(
+    tmp_path: Path, content: bytes | None, says: str
+) -> None:
     bad = tmp_path / "bad.mcap"
     if content is not None:
         bad.write_bytes(content)

@@ -180,8 +180,11 @@ def _identity(log: TrialLog, report: Report) -> tuple[tuple[str, str], ...]:
         ("date", meta.get("started_at", "—")),
         ("duration", _fmt(float(summary.get("duration_s") or 0.0), "s")),
         ("finished", _fmt(summary.get("finished"))),
-        ("software", f"{meta.get('software_version', '?')} (analysed with "
-         f"{report.analysis.get('software_version', '?')})"),
+        (
+            "software",
+            f"{meta.get('software_version', '?')} (analysed with "
+            f"{report.analysis.get('software_version', '?')})",
+        ),
     ]
     return tuple(rows)
 
@@ -350,7 +353,7 @@ def _spectrum(log: TrialLog, report: Report) -> Spectrum | None:
     rate = nominal_rate_hz(t, log.quality.declared_rate_hz)
     if rate <= 0:
         return None
-    nper = int(round(rate / pump.params.psd_resolution_hz))
+    nper = round(rate / pump.params.psd_resolution_hz)
     segs = excerpt(
         segments_of(t, x, rate_hz=rate, min_samples=nper),
         max_samples=int(pump.params.max_spectral_s * rate),
@@ -463,9 +466,7 @@ def _from_onset(log: TrialLog, report: Report, number: int) -> tuple[np.ndarray,
     return rel, np.asarray(log.state["pressure_bar"][a:b], dtype=np.float64)
 
 
-def compare_page(
-    runs: Sequence[tuple[TrialLog, Report]], names: Sequence[str]
-) -> ComparePage:
+def compare_page(runs: Sequence[tuple[TrialLog, Report]], names: Sequence[str]) -> ComparePage:
     """The comparison of ``runs`` (each a log and its report), titled by ``names``."""
     docs: list[Mapping[str, Any]] = [rep.to_dict() for _log, rep in runs]
     n_steps = max((len(rep.results.get("steps") or ()) for _log, rep in runs), default=0)

@@ -11,6 +11,7 @@ import dataclasses
 import html
 import json
 from collections import Counter
+from collections.abc import Sequence
 from importlib import resources
 from typing import Any, Final
 
@@ -54,7 +55,7 @@ def _head(title: str) -> str:
     bokeh = Resources(mode="inline", components=["bokeh", "bokeh-gl"])
     zoom = resources.files("pipeline.html").joinpath("_zoom.js").read_text(encoding="utf-8")
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         f"<title>{_e(title)}</title>\n<style>{_CSS}</style>\n"
         f"{bokeh.render_js()}\n{bokeh.render_css()}\n<script>{zoom}</script>\n</head>\n"
     )
@@ -71,7 +72,7 @@ def _plot(divs: dict[str, str], key: str) -> str:
 
 
 def _document(title: str, body: list[str], models: dict[str, Any], binder: Binder) -> str:
-    script, divs = ("", {})
+    script, divs = "", dict[str, str]()
     if models:
         doc = Document()
         with doc.models.freeze():  # one walk of the model graph, not one per figure
@@ -91,7 +92,7 @@ def _document(title: str, body: list[str], models: dict[str, Any], binder: Binde
     )
 
 
-def _table(rows: list[tuple[str, ...]], head: tuple[str, ...] = ()) -> str:
+def _table(rows: Sequence[tuple[str, ...]], head: tuple[str, ...] = ()) -> str:
     out = ["<table>"]
     if head:
         out.append("<tr>" + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr>")
@@ -117,8 +118,14 @@ def trial_html(page: TrialPage) -> str:
     body.append("<h2>Checks</h2>\n")
     body.append(
         _table(
-            [(f'<span class="{_MARKS[c.status][1]}">{_MARKS[c.status][0]}</span>', _e(c.name),
-              _e(c.detail)) for c in page.checks],
+            [
+                (
+                    f'<span class="{_MARKS[c.status][1]}">{_MARKS[c.status][0]}</span>',
+                    _e(c.name),
+                    _e(c.detail),
+                )
+                for c in page.checks
+            ],
             ("status", "check", "detail"),
         )
     )
@@ -148,9 +155,13 @@ def trial_html(page: TrialPage) -> str:
 
 
 def _section(section: Any) -> str:
-    link = f' <a class="def" href="{DOCS}#{section.anchor}">definitions</a>' if section.anchor else ""
-    rows = [(_e(m.label), _e(m.value), f'<span class="def">{_e(m.definition)}</span>')
-            for m in section.metrics]
+    link = (
+        f' <a class="def" href="{DOCS}#{section.anchor}">definitions</a>' if section.anchor else ""
+    )
+    rows = [
+        (_e(m.label), _e(m.value), f'<span class="def">{_e(m.definition)}</span>')
+        for m in section.metrics
+    ]
     note = f'<p class="note">{_e(section.note)}</p>\n' if section.note else ""
     return f'<h2 id="{_e(section.key)}">{_e(section.title)}{link}</h2>\n{note}{_table(rows)}'
 
@@ -162,6 +173,10 @@ def compare_html(page: ComparePage) -> str:
     body: list[Any] = [f"<h1>{_e(title)}</h1>\n", "<h2>Steps, overlaid from each onset</h2>\n"]
     body.append(lambda d: "".join(_plot(d, k) for k in d))
     body.append("<h2>Metrics</h2>\n")
-    body.append(_table([(_e(label), *(_e(v) for v in values)) for label, values in page.rows],
-                       ("metric", *page.names)))
+    body.append(
+        _table(
+            [(_e(label), *(_e(v) for v in values)) for label, values in page.rows],
+            ("metric", *page.names),
+        )
+    )
     return _document(title, body, figures, Binder())

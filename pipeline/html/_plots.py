@@ -12,15 +12,14 @@ from typing import Any, Final
 
 import numpy as np
 from bokeh.models import (
-    BoxAnnotation,
-    ColorBar,
     ColumnDataSource,
     CustomJS,
+    FactorRange,
     HoverTool,
     LinearColorMapper,
     Range1d,
-    Span,
 )
+from bokeh.models.annotations import BoxAnnotation, ColorBar, Span
 from bokeh.palettes import Category10_10, Viridis256
 from bokeh.plotting import figure
 
@@ -48,6 +47,11 @@ PRESSURE_COLOUR: Final = "#1f77b4"
 SETPOINT_COLOUR: Final = "#d62728"
 MARKER_COLOURS: Final = {"reaction": "#ff7f0e", "rise end": "#2ca02c", "settled": "#9467bd"}
 _TOOLS: Final = "xpan,xwheel_zoom,box_zoom,reset,save"
+#: Beyond this many samples (about 17 min at 1 kHz) only the pressure keeps every sample
+#: in the page; the voltage and angles zoom into a MinMaxLTTB level of 1 in THIN_FACTOR,
+#: which keeps a one-hour log under 15 MB (each noisy column costs ~1.6 B a sample).
+FULL_SAMPLES_MAX: Final = 1_000_000
+THIN_FACTOR: Final = 10
 
 
 @dataclass
@@ -70,11 +74,19 @@ class Binder:
         x_range: Range1d,
         *,
         window_s: tuple[float, float] | None = None,
+        thin: bool = False,
     ) -> ColumnDataSource:
         """A source with the overview (or, for ``window_s``, the samples of that window
-        thinned out) that turns to the full data when its range is zoomed in."""
+        thinned out) that turns to the full data when its range is zoomed in; with
+        ``thin``, a long log's zoom shows a MinMaxLTTB level of 1 in :data:`THIN_FACTOR`
+        samples instead (see :data:`FULL_SAMPLES_MAX`)."""
         t = time.time_s
         cols = {k: tr.values for k, tr in traces.items()}
+        zoom_t, zoom_cols, suffix = t, cols, ""
+        if thin and t.shape[0] > FULL_SAMPLES_MAX:
+            keep = overview_indices(t, list(cols.values()), t.shape[0] // THIN_FACTOR)
+            zoom_t, suffix = t[keep], f"@{name}"
+            zoom_cols = {k: v[keep] for k, v in cols.items()}
         if window_s is None:
             idx = overview_indices(t, list(cols.values()), OVERVIEW_POINTS)
         else:
@@ -84,9 +96,13 @@ class Binder:
         data.update({k: v[idx].astype(np.float32) for k, v in cols.items()})
         source = ColumnDataSource(data, name=name)
         spec = {
-            "time": self.column("t", t, TIME_QUANTUM_S),
-            "columns": {k: self.column(tr.name, tr.values, VALUE_QUANTUM) for k, tr in traces.items()},
+            "time": self.column("t" + suffix, zoom_t, TIME_QUANTUM_S),
+            "columns": {
+                k: self.column(tr.name + suffix, zoom_cols[k], VALUE_QUANTUM)
+                for k, tr in traces.items()
+            },
             "duration_s": float(t[-1] - t[0]) if t.shape[0] > 1 else 1.0,
+            "thinned": bool(suffix),
             "full_points": FULL_POINTS,
         }
         assert x_range.name is not None
@@ -98,6 +114,12 @@ class Binder:
         x_range.js_on_change("start", callback)
         x_range.js_on_change("end", callback)
         return source
+
+
+def _thinned(trace: Trace) -> str:
+    if trace.time_s.shape[0] <= FULL_SAMPLES_MAX:
+        return ""
+    return f" (zoomed in: 1 sample in {THIN_FACTOR}, extremes kept)"
 
 
 def _figure(title: str, x_range: Range1d | None, y_label: str, **kw: Any) -> Any:
@@ -133,32 +155,56 @@ def _setpoint_source(page: TrialPage) -> ColumnDataSource:
 
 def _pressure_plot(page: TrialPage, binder: Binder, x_range: Range1d) -> Any:
     p = _figure("Pressure and set point, whole log", x_range, "pressure (bar)", height=360)
-    src = binder.source(
-        "pressure_source", page.pressure, {"y": page.pressure}, x_range
-    )
+    src = binder.source("pressure_source", page.pressure, {"y": page.pressure}, x_range)
     line = p.line("x", "y", source=src, color=PRESSURE_COLOUR, legend_label="pressure")
-    p.step("x", "y", source=_setpoint_source(page), mode="after", color=SETPOINT_COLOUR,
-           legend_label="set point", line_dash="dashed")
+    p.step(
+        "x",
+        "y",
+        source=_setpoint_source(page),
+        mode="after",
+        color=SETPOINT_COLOUR,
+        legend_label="set point",
+        line_dash="dashed",
+    )
     _hover(p, line, [("t", "@x{0.000} s"), ("pressure", "@y{0.0000} bar")])
     for s in page.steps:
         if s.band_bar is not None:
-            p.add_layout(BoxAnnotation(left=s.time_s, right=s.end_s, bottom=s.to_bar - s.band_bar,
-                                       top=s.to_bar + s.band_bar, fill_alpha=0.12,
-                                       fill_color="green", line_alpha=0))
+            p.add_layout(
+                BoxAnnotation(
+                    left=s.time_s,
+                    right=s.end_s,
+                    bottom=s.to_bar - s.band_bar,
+                    top=s.to_bar + s.band_bar,
+                    fill_alpha=0.12,
+                    fill_color="green",
+                    line_alpha=0,
+                )
+            )
     _markers(p, page, legend=True)
     for c in page.cycles:
-        p.add_layout(BoxAnnotation(left=c.start_s, right=c.end_s, fill_alpha=0.08,
-                                   fill_color="red" if c.sustained else "grey", line_alpha=0))
+        p.add_layout(
+            BoxAnnotation(
+                left=c.start_s,
+                right=c.end_s,
+                fill_alpha=0.08,
+                fill_color="red" if c.sustained else "grey",
+                line_alpha=0,
+            )
+        )
     p.legend.location = "top_left"
     p.legend.click_policy = "hide"
     return p
 
 
-def _markers(p: Any, page: TrialPage, *, legend: bool, window: tuple[float, float] | None = None
-             ) -> None:
+def _markers(
+    p: Any, page: TrialPage, *, legend: bool, window: tuple[float, float] | None = None
+) -> None:
     t, y = page.pressure.time_s, page.pressure.values
-    for kind, attr in (("reaction", "reaction_s"), ("rise end", "rise_end_s"),
-                       ("settled", "settled_s")):
+    for kind, attr in (
+        ("reaction", "reaction_s"),
+        ("rise end", "rise_end_s"),
+        ("settled", "settled_s"),
+    ):
         xs = [getattr(s, attr) for s in page.steps if getattr(s, attr) is not None]
         if window is not None:
             xs = [x for x in xs if window[0] <= x <= window[1]]
@@ -167,10 +213,15 @@ def _markers(p: Any, page: TrialPage, *, legend: bool, window: tuple[float, floa
         ys = np.interp(xs, t, np.nan_to_num(y))
         src = ColumnDataSource({"x": xs, "y": ys, "kind": [kind] * len(xs)})
         kw = {"legend_label": kind} if legend else {}
-        r = p.scatter("x", "y", source=src, size=9, marker="diamond",
-                      color=MARKER_COLOURS[kind], **kw)
-        p.add_tools(HoverTool(renderers=[r], tooltips=[("", "@kind"), ("t", "@x{0.000} s"),
-                                                       ("pressure", "@y{0.000} bar")]))
+        r = p.scatter(
+            "x", "y", source=src, size=9, marker="diamond", color=MARKER_COLOURS[kind], **kw
+        )
+        p.add_tools(
+            HoverTool(
+                renderers=[r],
+                tooltips=[("", "@kind"), ("t", "@x{0.000} s"), ("pressure", "@y{0.000} bar")],
+            )
+        )
 
 
 def _step_plots(page: TrialPage, binder: Binder) -> list[Any]:
@@ -178,19 +229,38 @@ def _step_plots(page: TrialPage, binder: Binder) -> list[Any]:
     for s in page.steps[:MAX_STEP_PLOTS]:
         lo = s.time_s - PRE_STEP_S
         hi = min(s.end_s, s.time_s + MAX_STEP_VIEW_S)
-        xr = Range1d(lo, hi, name=f"step_range_{s.number}")
+        xr = Range1d(start=lo, end=hi, name=f"step_range_{s.number}")
         settled = {True: "settled", False: "not settled", None: "not analysed"}[s.settled]
-        p = _figure(f"Step {s.number}: {s.from_bar:.2f} → {s.to_bar:.2f} bar ({settled})", xr,
-                    "pressure (bar)", height=240)
-        src = binder.source(f"step_source_{s.number}", page.pressure, {"y": page.pressure}, xr,
-                            window_s=(lo, hi))
+        p = _figure(
+            f"Step {s.number}: {s.from_bar:.2f} → {s.to_bar:.2f} bar ({settled})",
+            xr,
+            "pressure (bar)",
+            height=240,
+        )
+        src = binder.source(
+            f"step_source_{s.number}", page.pressure, {"y": page.pressure}, xr, window_s=(lo, hi)
+        )
         line = p.line("x", "y", source=src, color=PRESSURE_COLOUR)
-        p.step("x", "y", source=_setpoint_source(page), mode="after", color=SETPOINT_COLOUR,
-               line_dash="dashed")
+        p.step(
+            "x",
+            "y",
+            source=_setpoint_source(page),
+            mode="after",
+            color=SETPOINT_COLOUR,
+            line_dash="dashed",
+        )
         if s.band_bar is not None:
-            p.add_layout(BoxAnnotation(left=s.time_s, right=s.end_s,
-                                       bottom=s.to_bar - s.band_bar, top=s.to_bar + s.band_bar,
-                                       fill_alpha=0.15, fill_color="green", line_alpha=0))
+            p.add_layout(
+                BoxAnnotation(
+                    left=s.time_s,
+                    right=s.end_s,
+                    bottom=s.to_bar - s.band_bar,
+                    top=s.to_bar + s.band_bar,
+                    fill_alpha=0.15,
+                    fill_color="green",
+                    line_alpha=0,
+                )
+            )
         _markers(p, page, legend=False, window=(lo, hi))
         _hover(p, line, [("t", "@x{0.000} s"), ("pressure", "@y{0.0000} bar")])
         out.append(p)
@@ -200,16 +270,20 @@ def _step_plots(page: TrialPage, binder: Binder) -> list[Any]:
 def _voltage_plots(page: TrialPage, binder: Binder, x_range: Range1d) -> list[Any]:
     out = []
     if page.voltage is not None:
-        p = _figure("Valve voltage u", x_range, "voltage (V)", height=240)
-        src = binder.source("voltage_source", page.voltage, {"y": page.voltage}, x_range)
+        p = _figure("Valve voltage u" + _thinned(page.voltage), x_range, "voltage (V)", height=240)
+        src = binder.source("voltage_source", page.voltage, {"y": page.voltage}, x_range, thin=True)
         r = p.line("x", "y", source=src, color="#555555")
         _hover(p, r, [("t", "@x{0.000} s"), ("u", "@y{0.000} V")])
         out.append(p)
     if page.switching is not None and page.switching.time_s.shape[0]:
         p = _figure("Switching rate of u (0.5 s windows)", x_range, "switching (Hz)", height=200)
-        r = p.step("x", "y", mode="after", color="#8c564b",
-                   source=ColumnDataSource({"x": page.switching.time_s,
-                                            "y": page.switching.values}))
+        r = p.step(
+            "x",
+            "y",
+            mode="after",
+            color="#8c564b",
+            source=ColumnDataSource({"x": page.switching.time_s, "y": page.switching.values}),
+        )
         _hover(p, r, [("t", "@x{0.0} s"), ("switching", "@y{0.0} Hz")])
         out.append(p)
     return out
@@ -220,10 +294,15 @@ def _angle_plot(page: TrialPage, binder: Binder, x_range: Range1d) -> Any | None
     if not traces:
         return None
     delay = "" if page.delay_s is None else f" (loop delay h = {page.delay_s:.3f} s)"
-    p = _figure(f"Valve angle: estimated x̂1 and measured x1(t − h){delay}", x_range,
-                "angle (deg)", height=260)
+    p = _figure(
+        f"Valve angle: estimated x̂1 and measured x1(t − h){delay}"
+        + _thinned(next(iter(traces.values()))),
+        x_range,
+        "angle (deg)",
+        height=260,
+    )
     time = next(iter(traces.values()))
-    src = binder.source("angle_source", time, traces, x_range)
+    src = binder.source("angle_source", time, traces, x_range, thin=True)
     colours = {"est": "#17becf", "meas": "#bcbd22"}
     labels = {"est": "estimated", "meas": "measured"}
     for k in traces:
@@ -238,23 +317,40 @@ def _spectrum_plot(page: TrialPage) -> Any | None:
     if sp is None:
         return None
     keep = sp.psd_bar2_per_hz > 0
-    p = _figure("Pressure spectrum (Welch PSD) with the pump harmonics", None,
-                "PSD (bar²/Hz)", height=300, y_axis_type="log")
+    p = _figure(
+        "Pressure spectrum (Welch PSD) with the pump harmonics",
+        None,
+        "PSD (bar²/Hz)",
+        height=300,
+        y_axis_type="log",
+    )
     p.xaxis.axis_label = "frequency (Hz)"
     r = p.line(sp.freq_hz[keep], sp.psd_bar2_per_hz[keep], color=PRESSURE_COLOUR)
     _hover(p, r, [("f", "@x{0.00} Hz"), ("PSD", "@y{0.000e} bar²/Hz")])
-    for order, f, _amp in sp.lines:
+    for _order, f, _amp in sp.lines:
         p.add_layout(Span(location=f, dimension="height", line_color="orange", line_dash="dotted"))
     if sp.lines:
-        lines = ColumnDataSource({
-            "x": [f for _o, f, _a in sp.lines],
-            "y": [float(np.interp(f, sp.freq_hz, sp.psd_bar2_per_hz)) for _o, f, _a in sp.lines],
-            "order": [o for o, _f, _a in sp.lines],
-            "amp": [a for _o, _f, a in sp.lines],
-        })
+        lines = ColumnDataSource(
+            {
+                "x": [f for _o, f, _a in sp.lines],
+                "y": [
+                    float(np.interp(f, sp.freq_hz, sp.psd_bar2_per_hz)) for _o, f, _a in sp.lines
+                ],
+                "order": [o for o, _f, _a in sp.lines],
+                "amp": [a for _o, _f, a in sp.lines],
+            }
+        )
         r = p.scatter("x", "y", source=lines, size=8, color="orange", legend_label="pump lines")
-        p.add_tools(HoverTool(renderers=[r], tooltips=[("order", "@order"), ("f", "@x{0.00} Hz"),
-                                                       ("amplitude", "@amp{0.0000} bar")]))
+        p.add_tools(
+            HoverTool(
+                renderers=[r],
+                tooltips=[
+                    ("order", "@order"),
+                    ("f", "@x{0.00} Hz"),
+                    ("amplitude", "@amp{0.0000} bar"),
+                ],
+            )
+        )
     return p
 
 
@@ -269,8 +365,14 @@ def _spectrogram_plot(page: TrialPage, x_range: Range1d) -> Any | None:
     mapper = LinearColorMapper(palette=Viridis256, low=lo, high=hi)
     p = _figure("Pressure spectrogram", x_range, "frequency (Hz)", height=280)
     dt = float(np.median(np.diff(t)))
-    p.image(image=[db], x=float(t[0]) - dt / 2, y=float(f[0]), dw=float(t[-1] - t[0]) + dt,
-            dh=float(f[-1] - f[0]), color_mapper=mapper)
+    p.image(
+        image=[db],
+        x=float(t[0]) - dt / 2,
+        y=float(f[0]),
+        dw=float(t[-1] - t[0]) + dt,
+        dh=float(f[-1] - f[0]),
+        color_mapper=mapper,
+    )
     p.add_layout(ColorBar(color_mapper=mapper, title="dB bar²/Hz"), "right")
     return p
 
@@ -279,24 +381,29 @@ def _design_plot(page: TrialPage) -> Any | None:
     if not page.design or page.design_e is None:
         return None
     names = [n for n, _v in page.design]
-    p = figure(title="Design check: E against the stability bounds", y_range=names[::-1],
-               height=40 * len(names) + 80, sizing_mode="stretch_width", tools="save")
+    p = figure(
+        title="Design check: E against the stability bounds",
+        y_range=FactorRange(factors=names[::-1]),
+        x_range=Range1d(start=0, end=1.1 * max(page.design_e, *(v for _n, v in page.design))),
+        height=40 * len(names) + 80,
+        sizing_mode="stretch_width",
+        tools="save",
+    )
     values = [v for _n, v in page.design]
     colour = ["#2ca02c" if v > page.design_e else "#d62728" for v in values]
     src = ColumnDataSource({"y": names, "right": values, "color": colour})
     r = p.hbar(y="y", right="right", height=0.6, source=src, color="color")
-    p.add_layout(Span(location=page.design_e, dimension="height", line_color="black",
-                      line_width=2))
+    p.add_layout(Span(location=page.design_e, dimension="height", line_color="black", line_width=2))
     p.add_tools(HoverTool(renderers=[r], tooltips=[("bound", "@y"), ("E <", "@right{0.000}")]))
     p.xaxis.axis_label = f"gain E (the log's E = {page.design_e:g}: black line)"
-    p.x_range.start = 0
     return p
 
 
 def trial_figures(page: TrialPage, binder: Binder) -> dict[str, Any]:
     """The figures of ``page`` by the slot of the page they go to."""
     t = page.pressure.time_s
-    x_range = Range1d(float(t[0]), float(t[-1]) if t.shape[0] > 1 else 1.0, name="main_x_range")
+    end = float(t[-1]) if t.shape[0] > 1 else 1.0
+    x_range = Range1d(start=float(t[0]), end=end, name="main_x_range")
     x_range.bounds = "auto"
     out: dict[str, Any] = {"pressure": _pressure_plot(page, binder, x_range)}
     for k, p in enumerate(_step_plots(page, binder)):
@@ -324,8 +431,9 @@ def compare_figures(page: ComparePage) -> dict[str, Any]:
                 continue
             rel, y = xy
             idx = overview_indices(rel, [y], OVERVIEW_POINTS // 2)
-            r = p.line(rel[idx], y[idx].astype(np.float32), legend_label=name,
-                       color=Category10_10[k % 10])
+            r = p.line(
+                rel[idx], y[idx].astype(np.float32), legend_label=name, color=Category10_10[k % 10]
+            )
             _hover(p, r, [("log", name), ("t", "@x{0.000} s"), ("pressure", "@y{0.0000} bar")])
         p.legend.location = "bottom_right"
         p.legend.click_policy = "hide"

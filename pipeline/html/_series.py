@@ -82,7 +82,7 @@ def overview_indices(time_s: np.ndarray, columns: Sequence[np.ndarray], n_out: i
     if n <= n_out:
         return np.arange(n)
     picked = [np.array([0, n - 1])]
-    down = MinMaxLTTBDownsampler()
+    down = MinMaxLTTBDownsampler()  # type: ignore[no-untyped-call]
     for col in columns:
         y = np.asarray(col, dtype=np.float64)
         finite = np.isfinite(y)
