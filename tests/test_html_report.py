@@ -160,3 +160,32 @@ def test_a_bad_log_is_one_line_and_no_file(
     res = _trial("report", str(bad), "-o", str(out), cwd=tmp_path)
     _one_error_line(res, says)
     assert not out.exists()
+
+
+def test_a_long_log_keeps_every_pressure_sample_and_thins_the_rest() -> None:
+    from bokeh.models import Range1d
+
+    from pipeline.html._model import Trace
+    from pipeline.html._plots import FULL_SAMPLES_MAX, THIN_FACTOR, Binder
+
+    n = FULL_SAMPLES_MAX + 200_000
+    t = np.arange(n) * 1e-3
+    pressure = Trace("pressure_bar", "bar", t, 2 + 0.1 * np.sin(2 * np.pi * 23 * t))
+    voltage = Trace("voltage_v", "V", t, np.where(np.arange(n) % 2, 4.0, -4.0))
+    voltage.values[777_777] = 14.0  # a spike the thinned level must keep
+    binder = Binder()
+    xr = Range1d(start=0, end=float(t[-1]), name="x")
+    binder.source("p", pressure, {"y": pressure}, xr)
+    binder.source("v", voltage, {"y": voltage}, xr, thin=True)
+    lengths = {k: p.length for k, p in binder.packed.items()}
+    assert lengths["pressure_bar"] == lengths["t"] == n
+    assert lengths["voltage_v@v"] == lengths["t@v"] <= n // THIN_FACTOR + 10
+    thinned = _unpack(binder.packed["voltage_v@v"])
+    assert thinned.max() == pytest.approx(14.0) and thinned.min() == pytest.approx(-4.0)
+    (spec,) = [b["spec"] for b in binder.bindings if b["source"] == "v"]
+    assert spec["thinned"] and spec["time"] == "t@v"
+    # a log under the limit keeps every sample of every column
+    few = Binder()
+    short = Trace("voltage_v", "V", t[:5000], voltage.values[:5000])
+    few.source("s", short, {"y": short}, xr, thin=True)
+    assert {k: p.length for k, p in few.packed.items()} == {"t": 5000, "voltage_v": 5000}

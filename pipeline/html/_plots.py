@@ -56,7 +56,11 @@ THIN_FACTOR: Final = 10
 
 @dataclass
 class Binder:
-    """The packed columns of a page and which plot source shows which of them."""
+    """The packed columns of a page and which plot source shows which of them.
+
+    Columns are packed once by key: every trace given to one binder is a column of the
+    log's ``/sprayer/state``, so they share one time column ``t``.
+    """
 
     packed: dict[str, Packed] = field(default_factory=dict)
     bindings: list[dict[str, Any]] = field(default_factory=list)
