@@ -87,6 +87,15 @@ def test_the_page_shows_the_stages_numbers_not_its_own(log: Path) -> None:
     assert not re.search(r"<script[^>]+src=|<link[^>]+href=", text)
     packed = json.loads(re.search(r'id="trial-packed">(.*?)</script>', text, re.S)[1])
     assert packed["pressure_bar"]["length"] == len(loaded.state)
+    # each section links to a heading that docs/analysis.md has (GitHub's anchor slugs)
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "analysis.md").read_text("utf-8")
+    slugs = {
+        re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+        for h in re.findall(r"^#+ (.*)$", doc, re.M)
+    }
+    assert {s.key for s in page.sections} >= {"settling", "delay", "pump", "design"}
+    for section in page.sections:
+        assert section.anchor in slugs, section.anchor
     cmp = compare_page([(loaded, report), (loaded, report)], ["a", "b"])
     assert cmp.steps[0][0] == 1 and all(xy is not None for xy in cmp.steps[0][2])
 

@@ -166,25 +166,40 @@ def _trace(log: TrialLog, name: str, unit: str) -> Trace | None:
     return Trace(name, unit, log.seconds(log.state.time_ns), values)
 
 
+#: Metadata keys that are a controller's gains (SMC, then PID), in the order shown.
+_GAINS: Final = (
+    "E",
+    "a",
+    "h_hat_s",
+    "kp_v_per_bar",
+    "ki_v_per_bar_s",
+    "kd_v_s_per_bar",
+    "inner_kp_v_per_deg",
+)
+
+
 def _identity(log: TrialLog, report: Report) -> tuple[tuple[str, str], ...]:
     meta = report.metadata
-    gains = ", ".join(f"{k} = {meta[k]}" for k in ("E", "a", "h_hat_s", "kp", "ki") if k in meta)
+    gains = ", ".join(f"{k} = {meta[k]}" for k in _GAINS if meta.get(k))
+    plant = meta.get("plant", "—")
+    extra = [f"{meta['delay_model']} delay model"] if meta.get("delay_model") else []
+    extra += [f"pump {meta['pump_rpm']} rpm"] if meta.get("pump_rpm") else []
     summary = report.log
+    software = (
+        f"recorded with {meta.get('software_version', '?')}, analysed with "
+        f"{report.analysis.get('software_version', '?')}"
+    )
     rows = [
         ("log", str(summary.get("path", log.path))),
         ("plan", meta.get("plan", "—")),
         ("source", meta.get("source", "—")),
         ("controller", meta.get("controller", "—")),
         ("gains", gains or "—"),
-        ("plant", meta.get("plant", "—")),
+        ("plant", f"{plant} ({', '.join(extra)})" if extra else plant),
         ("date", meta.get("started_at", "—")),
         ("duration", _fmt(float(summary.get("duration_s") or 0.0), "s")),
         ("finished", _fmt(summary.get("finished"))),
-        (
-            "software",
-            f"{meta.get('software_version', '?')} (analysed with "
-            f"{report.analysis.get('software_version', '?')})",
-        ),
+        ("software", software),
     ]
     return tuple(rows)
 
