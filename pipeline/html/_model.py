@@ -496,7 +496,7 @@ def compare_page(runs: Sequence[tuple[TrialLog, Report]], names: Sequence[str]) 
         per_log = tuple(_from_onset(log, rep, number) for log, rep in runs)
         steps.append((number, " / ".join(sorted(labels)), per_log))
     rows = tuple(
-        (label, tuple(_fmt(v) if not isinstance(v, float) else _fmt(v, "", 4) for v in values))
+        (label, tuple(f"{v:.4g}" if isinstance(v, float) else _fmt(v) for v in values))
         for label, values in compare_rows(docs)
     )
     return ComparePage(tuple(names), tuple(steps), rows)
