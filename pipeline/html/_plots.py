@@ -19,7 +19,7 @@ from bokeh.models import (
     LinearColorMapper,
     Range1d,
 )
-from bokeh.models.annotations import BoxAnnotation, ColorBar, Span
+from bokeh.models.annotations import ColorBar, Span
 from bokeh.palettes import Category10_10, Viridis256
 from bokeh.plotting import figure
 
@@ -157,116 +157,94 @@ def _setpoint_source(page: TrialPage) -> ColumnDataSource:
     return ColumnDataSource({"x": sp.time_s[keep], "y": v[keep]})
 
 
-def _pressure_plot(page: TrialPage, binder: Binder, x_range: Range1d) -> Any:
+def _pressure_axes(
+    p: Any, page: TrialPage, src: ColumnDataSource, setpoint: ColumnDataSource, *, legend: bool
+) -> None:
+    """The pressure line, the set point, the settling bands and the step markers: one
+    glyph each (not one annotation a step: a long log has hundreds of steps)."""
+    label = {"legend_label": "pressure"} if legend else {}
+    line = p.line("x", "y", source=src, color=PRESSURE_COLOUR, **label)
+    label = {"legend_label": "set point"} if legend else {}
+    p.step("x", "y", source=setpoint, mode="after", color=SETPOINT_COLOUR, line_dash="dashed",
+           **label)  # fmt: skip
+    _hover(p, line, [("t", "@x{0.000} s"), ("pressure", "@y{0.0000} bar")])
+    banded = [s for s in page.steps if s.band_bar is not None]
+    if banded:
+        bands = ColumnDataSource(
+            {
+                "left": [s.time_s for s in banded],
+                "right": [s.end_s for s in banded],
+                "bottom": [s.to_bar - (s.band_bar or 0.0) for s in banded],
+                "top": [s.to_bar + (s.band_bar or 0.0) for s in banded],
+            }
+        )
+        p.quad(source=bands, fill_color="green", fill_alpha=0.15, line_alpha=0)
+    _markers(p, page, legend=legend)
+
+
+def _pressure_plot(
+    page: TrialPage, binder: Binder, x_range: Range1d, setpoint: ColumnDataSource
+) -> Any:
     p = _figure("Pressure and set point, whole log", x_range, "pressure (bar)", height=360)
     src = binder.source("pressure_source", page.pressure, {"y": page.pressure}, x_range)
-    line = p.line("x", "y", source=src, color=PRESSURE_COLOUR, legend_label="pressure")
-    p.step(
-        "x",
-        "y",
-        source=_setpoint_source(page),
-        mode="after",
-        color=SETPOINT_COLOUR,
-        legend_label="set point",
-        line_dash="dashed",
-    )
-    _hover(p, line, [("t", "@x{0.000} s"), ("pressure", "@y{0.0000} bar")])
-    for s in page.steps:
-        if s.band_bar is not None:
-            p.add_layout(
-                BoxAnnotation(
-                    left=s.time_s,
-                    right=s.end_s,
-                    bottom=s.to_bar - s.band_bar,
-                    top=s.to_bar + s.band_bar,
-                    fill_alpha=0.12,
-                    fill_color="green",
-                    line_alpha=0,
-                )
-            )
-    _markers(p, page, legend=True)
-    for c in page.cycles:
-        p.add_layout(
-            BoxAnnotation(
-                left=c.start_s,
-                right=c.end_s,
-                fill_alpha=0.08,
-                fill_color="red" if c.sustained else "grey",
-                line_alpha=0,
-            )
+    if page.cycles:
+        y = page.pressure.values
+        lo, hi = float(np.nanmin(y)), float(np.nanmax(y))
+        boxes = ColumnDataSource(
+            {
+                "left": [c.start_s for c in page.cycles],
+                "right": [c.end_s for c in page.cycles],
+                "colour": ["red" if c.sustained else "grey" for c in page.cycles],
+                "label": [c.label for c in page.cycles],
+            }
         )
+        r = p.quad(source=boxes, bottom=lo, top=hi, fill_color="colour", fill_alpha=0.08,
+                   line_alpha=0)  # fmt: skip
+        p.add_tools(HoverTool(renderers=[r], tooltips=[("", "@label")]))
+    _pressure_axes(p, page, src, setpoint, legend=True)
     p.legend.location = "top_left"
     p.legend.click_policy = "hide"
     return p
 
 
-def _markers(
-    p: Any, page: TrialPage, *, legend: bool, window: tuple[float, float] | None = None
-) -> None:
-    t, y = page.pressure.time_s, page.pressure.values
-    for kind, attr in (
-        ("reaction", "reaction_s"),
-        ("rise end", "rise_end_s"),
-        ("settled", "settled_s"),
-    ):
-        xs = [getattr(s, attr) for s in page.steps if getattr(s, attr) is not None]
-        if window is not None:
-            xs = [x for x in xs if window[0] <= x <= window[1]]
-        if not xs:
-            continue
-        ys = np.interp(xs, t, np.nan_to_num(y))
-        src = ColumnDataSource({"x": xs, "y": ys, "kind": [kind] * len(xs)})
-        kw = {"legend_label": kind} if legend else {}
-        r = p.scatter(
-            "x", "y", source=src, size=9, marker="diamond", color=MARKER_COLOURS[kind], **kw
+def _markers(p: Any, page: TrialPage, *, legend: bool) -> None:
+    rows = [
+        (getattr(s, attr), kind)
+        for s in page.steps
+        for kind, attr in (
+            ("reaction", "reaction_s"),
+            ("rise end", "rise_end_s"),
+            ("settled", "settled_s"),
         )
-        p.add_tools(
-            HoverTool(
-                renderers=[r],
-                tooltips=[("", "@kind"), ("t", "@x{0.000} s"), ("pressure", "@y{0.000} bar")],
-            )
-        )
+        if getattr(s, attr) is not None
+    ]
+    if not rows:
+        return
+    xs = [x for x, _k in rows]
+    ys = np.interp(xs, page.pressure.time_s, np.nan_to_num(page.pressure.values))
+    kinds = [k for _x, k in rows]
+    src = ColumnDataSource(
+        {"x": xs, "y": ys, "kind": kinds, "colour": [MARKER_COLOURS[k] for k in kinds]}
+    )
+    kw = {"legend_group": "kind"} if legend else {}
+    r = p.scatter("x", "y", source=src, size=9, marker="diamond", color="colour", **kw)
+    tips = [("", "@kind"), ("t", "@x{0.000} s"), ("pressure", "@y{0.000} bar")]
+    p.add_tools(HoverTool(renderers=[r], tooltips=tips))
 
 
-def _step_plots(page: TrialPage, binder: Binder) -> list[Any]:
+def _step_plots(page: TrialPage, binder: Binder, setpoint: ColumnDataSource) -> list[Any]:
     out = []
     for s in page.steps[:MAX_STEP_PLOTS]:
         lo = s.time_s - PRE_STEP_S
         hi = min(s.end_s, s.time_s + MAX_STEP_VIEW_S)
         xr = Range1d(start=lo, end=hi, name=f"step_range_{s.number}")
         settled = {True: "settled", False: "not settled", None: "not analysed"}[s.settled]
-        p = _figure(
-            f"Step {s.number}: {s.from_bar:.2f} → {s.to_bar:.2f} bar ({settled})",
-            xr,
-            "pressure (bar)",
-            height=240,
-        )
+        title = f"Step {s.number}: {s.from_bar:.2f} → {s.to_bar:.2f} bar ({settled})"
+        p = _figure(title, xr, "pressure (bar)", height=240)
         src = binder.source(
             f"step_source_{s.number}", page.pressure, {"y": page.pressure}, xr, window_s=(lo, hi)
         )
-        line = p.line("x", "y", source=src, color=PRESSURE_COLOUR)
-        p.step(
-            "x",
-            "y",
-            source=_setpoint_source(page),
-            mode="after",
-            color=SETPOINT_COLOUR,
-            line_dash="dashed",
-        )
-        if s.band_bar is not None:
-            p.add_layout(
-                BoxAnnotation(
-                    left=s.time_s,
-                    right=s.end_s,
-                    bottom=s.to_bar - s.band_bar,
-                    top=s.to_bar + s.band_bar,
-                    fill_alpha=0.15,
-                    fill_color="green",
-                    line_alpha=0,
-                )
-            )
-        _markers(p, page, legend=False, window=(lo, hi))
-        _hover(p, line, [("t", "@x{0.000} s"), ("pressure", "@y{0.0000} bar")])
+        _pressure_axes(p, page, src, setpoint, legend=False)
         out.append(p)
     return out
 
@@ -409,8 +387,9 @@ def trial_figures(page: TrialPage, binder: Binder) -> dict[str, Any]:
     end = float(t[-1]) if t.shape[0] > 1 else 1.0
     x_range = Range1d(start=float(t[0]), end=end, name="main_x_range")
     x_range.bounds = "auto"
-    out: dict[str, Any] = {"pressure": _pressure_plot(page, binder, x_range)}
-    for k, p in enumerate(_step_plots(page, binder)):
+    setpoint = _setpoint_source(page)
+    out: dict[str, Any] = {"pressure": _pressure_plot(page, binder, x_range, setpoint)}
+    for k, p in enumerate(_step_plots(page, binder, setpoint)):
         out[f"step{k}"] = p
     for k, p in enumerate(_voltage_plots(page, binder, x_range)):
         out[f"voltage{k}"] = p
