@@ -115,8 +115,8 @@ def compare(
 ) -> None:
     """Put the metrics of several logs side by side (e.g. SMC against PID, Fig. 4).
 
-    With --html, also a self-contained page: each step of every log overlaid from its
-    onset, and the metrics in a table.
+    With --html, also a self-contained page: each step of every log
+    overlaid from its onset, and the metrics in a table.
     """
     from pipeline.analyse import analyse_file
     from pipeline.report_table import compare_rows, render_compare

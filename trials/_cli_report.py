@@ -59,11 +59,12 @@ def report(
     ],
     force: ForceOption = False,
 ) -> None:
-    """Write one self-contained HTML report of a trial log, to open in any browser offline.
+    """Write one self-contained HTML report of a log, for any browser, offline.
 
-    The trial's identity, the verdicts and every check on top, then a section per stage
-    with its numbers and plots (pan, zoom, hover; full resolution when zoomed in). Exit 0
-    written, 2 bad input or an existing output without --force.
+    The trial's identity, the verdicts and every check on top, then a section
+    per stage with its numbers and plots (pan, zoom, hover; full resolution
+    when zoomed in). Exit 0 written, 2 bad input or an existing output
+    without --force.
     """
     from pipeline.analyse import analyse_file
 
