@@ -19,7 +19,9 @@ field order, extra fields and extra topics load. Two ways to decode:
 Both give the same arrays (``tests/test_loader.py`` proves it). An unfinished file (the
 recorder was killed, so no summary) loads up to its last complete chunk, with a warning
 in ``log.quality.warnings`` saying how much is missing; a damaged chunk (bad CRC, does
-not decompress or parse) is skipped with a warning and its ticks show as a gap. Anything
+not decompress or parse) is skipped with a warning naming its time range, and its ticks
+show as a gap. Where damage breaks the scan of a finished file, the summary's chunk index
+takes over (:mod:`pipeline._mcapscan`), so the damage costs the damaged chunk only. Anything
 that is not a trial log this version reads raises :class:`~trials.errors.LogFormatError`
 with one line naming the file and the problem.
 """
@@ -33,13 +35,13 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
 from pipeline import _mcapscan as mc
-from pipeline._columns import Channel, lengths
-from pipeline._ros2msg import parse_schema
+from pipeline._columns import Channel, lengths, log_times
+from pipeline._printable import plain, printable
 from pipeline.log import LoggedEvent, Series, TrialLog
 from pipeline.quality import assess
 from trials.contract import (
@@ -58,10 +60,8 @@ from trials.errors import LogFormatError
 from trials.wording import count
 
 __all__ = [
-    "LogInfo",
-    "TopicInfo",
+    "LOSS_WARNINGS",
     "attachments",
-    "inspect",
     "load",
     "load_topic",
     "metadata_records",
@@ -77,44 +77,11 @@ REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {
 }
 
 
-@dataclass(frozen=True)
-class TopicInfo:
-    """One topic of a log as ``trial info`` shows it."""
-
-    topic: str
-    schema_name: str
-    message_count: int
-    fields: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class LogInfo:
-    """What :func:`inspect` found: every topic with its count, and the loaded log."""
-
-    log: TrialLog
-    topics: tuple[TopicInfo, ...]
-    file_size_bytes: int
-    attachments: tuple[str, ...]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: ``log`` (as in a report), topics, metadata, attachments."""
-        from pipeline.report import log_summary
-
-        return {
-            "log": log_summary(self.log, file_size_bytes=self.file_size_bytes),
-            "file_size_bytes": self.file_size_bytes,
-            "topics": [
-                {
-                    "topic": t.topic,
-                    "schema": t.schema_name,
-                    "messages": t.message_count,
-                    "fields": list(t.fields),
-                }
-                for t in self.topics
-            ],
-            "metadata": dict(self.log.metadata),
-            "attachments": list(self.attachments),
-        }
+#: How the warnings about data lost to damage start (``trial repair`` carries them over).
+LOST_CHUNK: Final = "damaged chunk at byte"
+LOST_MESSAGES: Final = "messages lost to the damage"
+LOST_TAIL: Final = "the file stops being readable at"
+LOSS_WARNINGS: Final = (LOST_CHUNK, LOST_MESSAGES, LOST_TAIL)
 
 
 @dataclass
@@ -124,6 +91,8 @@ class _Read:
     scan: mc.Scan
     decoded: dict[int, Channel]
     counts: dict[int, int]
+    #: channel id → (first, last) log_time in ns of its messages, when asked for
+    spans: dict[int, tuple[int, int]]
 
 
 def _unindexed(
@@ -198,25 +167,33 @@ def _decompressed(s: mc.Scan, *, ahead: int = 4) -> Iterator[tuple[mc.ChunkRef, 
             yield c, buf, damage
 
 
-def _read(s: mc.Scan, topics: set[str], *, fast: bool) -> _Read:
+def read(s: mc.Scan, topics: set[str], *, fast: bool, spans: bool = False) -> _Read:
+    """Decode the channels of ``topics`` from every chunk of ``s`` and count the messages of
+    all channels; ``spans`` also finds each channel's first and last ``log_time``. A
+    damaged chunk is added to ``s.damaged`` and skipped."""
     capacity: dict[int, int] = {}
     for c in s.chunks:
         for cid, offs in c.indexed.items():
             capacity[cid] = capacity.get(cid, 0) + len(offs)
     decoded: dict[int, Channel] = {}
     counts: dict[int, int] = {}
+    first_last: dict[int, tuple[int, int]] = {}
 
     def feed(buf: Any, u8: np.ndarray, per_channel: Mapping[int, np.ndarray]) -> int:
         covered = 0
         for cid, offs in per_channel.items():
-            counts[cid] = counts.get(cid, 0) + len(offs)
             ch = s.channels.get(cid)
             if ch is None or ch.topic not in topics:
                 covered += int(lengths(buf, len(u8), offs).sum()) + 9 * len(offs)
-                continue
-            if cid not in decoded:
-                decoded[cid] = Channel(s, ch, fast=fast, capacity=capacity.get(cid, 0))
-            covered += decoded[cid].add(buf, u8, offs, cid)
+            else:
+                if cid not in decoded:
+                    decoded[cid] = Channel(s, ch, fast=fast, capacity=capacity.get(cid, 0))
+                covered += decoded[cid].add(buf, u8, offs, cid)
+            counts[cid] = counts.get(cid, 0) + len(offs)  # once read: a damaged one is not
+            if spans and len(offs):
+                t = log_times(buf, len(u8), offs)
+                lo, hi = first_last.get(cid, (int(t.min()), int(t.max())))
+                first_last[cid] = (min(lo, int(t.min())), max(hi, int(t.max())))
         return covered
 
     for chunk, buf, damage in _decompressed(s):
@@ -232,7 +209,7 @@ def _read(s: mc.Scan, topics: set[str], *, fast: bool) -> _Read:
         mm_u8 = np.frombuffer(s.mm, dtype=np.uint8)
         feed(s.mm, mm_u8, {k: np.asarray(v, dtype=np.int64) for k, v in s.loose.items()})
         del mm_u8
-    return _Read(s, decoded, counts)
+    return _Read(s, decoded, counts, first_last)
 
 
 def _index_fits(buf: bytes, u8: np.ndarray, indexed: Mapping[int, np.ndarray]) -> bool:
@@ -319,7 +296,8 @@ def _metadata(path: Path, s: mc.Scan) -> tuple[dict[str, str], list[str]]:
     try:
         version = int(raw)
     except ValueError:
-        raise LogFormatError(f"{path}: schema_version {raw!r} is not a number") from None
+        msg = f"{path}: schema_version {printable(raw)} is not a number"
+        raise LogFormatError(msg) from None
     if version > SCHEMA_VERSION:
         msg = f"{path}: log schema {version} is newer than this reader ({SCHEMA_VERSION})"
         raise LogFormatError(msg)
@@ -348,38 +326,83 @@ def _how_it_ended(s: mc.Scan) -> str:
     bus that stayed silent, say), so the one line a user gets says it."""
     end = s.metadata.get("trial_end", {})
     why = end.get("error") or end.get("can_end_reason") or end.get("ended_by")
-    return f"; the recording ended: {why}" if why else ""
+    return f"; the recording ended: {plain(why, limit=200)}" if why else ""
 
 
-def _to_log(r: _Read) -> TrialLog:
+def _topic_list(s: mc.Scan) -> str:
+    found = sorted({plain(c.topic) for c in s.channels.values()})
+    return ", ".join(found) if found else "no topics at all"
+
+
+def _unreadable(s: mc.Scan) -> LogFormatError:
+    """The error for a file of which no chunk could be read, saying why."""
+    if not s.stop:
+        return LogFormatError(
+            f"{s.path}: unfinished file with no complete chunk ({count(s.file_size, 'byte')}): "
+            "the recorder stopped before its first flush, there is no data to read"
+        )
+    why = (
+        f"the summary cannot help ({s.summary_problem})"
+        if s.summary_problem
+        else "there is no summary to read past it"
+    )
+    return LogFormatError(f"{s.path}: no data can be read: {s.stop}, before any chunk, and {why}")
+
+
+def _damage_warnings(r: _Read, state: Series) -> list[str]:
+    """One warning for each damaged part of the file read past or lost, and how many
+    messages of each topic that cost (where the summary counts them)."""
+    s = r.scan
+    out = list(s.notes)
+    lost = {c.file_offset for c, _ in s.damaged}
+    for c in s.chunks:
+        if c.via_index and c.file_offset not in lost:
+            out.append(
+                f"the chunk at byte {c.file_offset} has a damaged record header: "
+                "read through the summary's chunk index"
+            )
+    # times from the start of the recording: the first chunk's, even when it is the lost one
+    origin = min([int(state.time_ns[0]), *(c.start_time_ns for c in s.chunks)])
+    for chunk, reason in s.damaged:
+        out.append(
+            f"{LOST_CHUNK} {chunk.file_offset} (log time "
+            f"{(chunk.start_time_ns - origin) * 1e-9:.3f}–"
+            f"{(chunk.end_time_ns - origin) * 1e-9:.3f} s) skipped: {reason}"
+            f"{'; its record header is damaged too' if chunk.via_index else ''}"
+        )
+    for offset, op, reason in s.damaged_records:
+        out.append(f"damaged record (opcode 0x{op:02x}) at byte {offset} skipped: {reason}")
+    short = [
+        f"{plain(ch.topic)} {n - r.counts.get(cid, 0)} of {n}"
+        for cid, n in sorted((s.statistics or {}).items())
+        if (ch := s.channels.get(cid)) is not None and r.counts.get(cid, 0) < n
+    ]
+    if short and (s.damaged or s.damaged_records or s.notes):
+        out.append(f"{LOST_MESSAGES} (of the summary's counts): {', '.join(short)}")
+    if s.stop:
+        out.append(f"{LOST_TAIL} {s.stop}: the {s.unreadable_bytes} bytes from there on are lost")
+    return out
+
+
+def to_log(r: _Read) -> TrialLog:
+    """The :class:`TrialLog` of what :func:`read` decoded, with its data quality; raises
+    :class:`LogFormatError` for what :func:`load` refuses."""
     s = r.scan
     path = s.path
     state = _series(r, TOPIC_STATE)
     if state is None and not s.finished and not s.chunks and not s.loose:
-        raise LogFormatError(
-            f"{path}: unfinished file with no complete chunk ({count(s.file_size, 'byte')}): "
-            "the recorder stopped before its first flush, there is no data to read"
-        )
+        raise _unreadable(s)
     if state is None:
-        found = sorted({c.topic for c in s.channels.values()})
-        what = ", ".join(found) if found else "no topics at all"
         unfinished = "" if s.finished else " (unfinished file)"
         raise LogFormatError(
-            f"{path}: no {TOPIC_STATE} topic{unfinished}; it has {what}{_how_it_ended(s)}"
+            f"{path}: no {TOPIC_STATE} topic{unfinished}; it has {_topic_list(s)}{_how_it_ended(s)}"
         )
     _check_fields(path, TOPIC_STATE, state)
     if len(state) == 0:
         why = f" (every chunk damaged: {s.damaged[0][1]})" if s.damaged else ""
         raise LogFormatError(f"{path}: {TOPIC_STATE} has no messages{why}{_how_it_ended(s)}")
     meta, warnings = _metadata(path, s)
-    for chunk, reason in s.damaged:
-        warnings.append(
-            f"damaged chunk at byte {chunk.file_offset} (log time "
-            f"{(chunk.start_time_ns - state.time_ns[0]) * 1e-9:.3f}–"
-            f"{(chunk.end_time_ns - state.time_ns[0]) * 1e-9:.3f} s) skipped: {reason}"
-        )
-    for offset, op, reason in s.damaged_records:
-        warnings.append(f"damaged record (opcode 0x{op:02x}) at byte {offset} skipped: {reason}")
+    warnings += _damage_warnings(r, state)
     cols = dict(state.columns)
     bad_stamps = sum(c.stamp_mismatches for c in r.decoded.values() if c.topic == TOPIC_STATE)
     if bad_stamps:
@@ -432,7 +455,8 @@ def _to_log(r: _Read) -> TrialLog:
     )
 
 
-_LOG_TOPICS = {TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS}
+#: The topics :func:`load` decodes (the others are counted, not decoded).
+LOG_TOPICS = {TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS}
 
 
 def load(path: str | Path, *, fast: bool = True) -> TrialLog:
@@ -444,7 +468,7 @@ def load(path: str | Path, *, fast: bool = True) -> TrialLog:
     """
     s = mc.scan(path)
     try:
-        return _to_log(_read(s, _LOG_TOPICS, fast=fast))
+        return to_log(read(s, LOG_TOPICS, fast=fast))
     finally:
         s.close()
 
@@ -485,44 +509,11 @@ def load_topic(path: str | Path, topic: str, *, fast: bool = True) -> Series:
     """
     s = mc.scan(path)
     try:
-        r = _read(s, {topic}, fast=fast)
+        r = read(s, {topic}, fast=fast)
         series = _series(r, topic)
         if series is None:
-            found = ", ".join(sorted({c.topic for c in s.channels.values()})) or "none"
-            raise LogFormatError(f"{s.path}: no topic {topic} (topics: {found})")
+            msg = f"{s.path}: no topic {plain(topic)} (topics: {_topic_list(s)})"
+            raise LogFormatError(msg)
         return series
-    finally:
-        s.close()
-
-
-def inspect(path: str | Path) -> LogInfo:
-    """Every topic with its message count, plus the loaded log (for ``trial info``)."""
-    s = mc.scan(path)
-    try:
-        r = _read(s, _LOG_TOPICS, fast=True)
-        log = _to_log(r)
-        by_topic: dict[str, tuple[str, int, tuple[str, ...]]] = {}
-        for cid, ch in sorted(s.channels.items()):
-            schema = s.schemas.get(ch.schema_id)
-            name = schema.name if schema else ""
-            dec = r.decoded.get(cid)
-            fields: tuple[str, ...] = ()
-            if dec is not None:
-                fields = tuple(k for k in dec.dtypes if k != "time_ns")
-            elif schema is not None and schema.encoding == "ros2msg":
-                try:
-                    msg = parse_schema(name, schema.data.decode("utf-8", "replace"))
-                    fields = tuple(f.name for f in msg.fields if f.name != "stamp")
-                except LogFormatError:
-                    fields = ()
-            _, n0, _ = by_topic.get(ch.topic, ("", 0, ()))
-            by_topic[ch.topic] = (name, n0 + r.counts.get(cid, 0), fields)
-        topics = tuple(TopicInfo(t, n, c, f) for t, (n, c, f) in sorted(by_topic.items()))
-        return LogInfo(
-            log=log,
-            topics=topics,
-            file_size_bytes=s.file_size,
-            attachments=tuple(name for name, _m, _d in s.attachments),
-        )
     finally:
         s.close()

@@ -10,7 +10,8 @@
 * the duration, :func:`trials.contract.log_duration_s` (first to last stamp plus one
   sample period, what ``trial record`` printed for the same log);
 * the sample rate seen — samples per second over the runs without lost ticks — against
-  the ``sample_rate_hz`` the metadata declares (a warning past 1 %);
+  the ``sample_rate_hz`` the metadata declares (a warning past 1 %; past 10 % the log's
+  time base is wrong, every time off by that factor, and the report fails the check);
 * an unfinished file: how much of it could not be read, and, when the attached plan
   states ``duration_s``, how much of the planned trial the log lacks;
 * a finished file whose ``trial_end`` says an error ended it, or a signal stopped a
@@ -28,10 +29,21 @@ from pipeline.log import DataQuality, Gap, Series
 from trials.contract import NOT_ALWAYS_LOGGED, TOPIC_PLANT, TOPIC_STATE, log_duration_s
 from trials.wording import count
 
-__all__ = ["ENDED_ON_ERROR", "RATE_TOLERANCE", "REPAIRED", "STOPPED_SHORT", "assess"]
+__all__ = [
+    "ENDED_ON_ERROR",
+    "RATE_MISMATCH",
+    "RATE_TOLERANCE",
+    "REPAIRED",
+    "STOPPED_SHORT",
+    "assess",
+]
 
 #: Relative difference of the seen sample rate from the declared one that is warned about.
 RATE_TOLERANCE = 0.01
+#: A difference this large is no jitter nor drift: the times do not follow the declared
+#: rate (e.g. a bus stream played at ×2 stamped by arrival) and every time derived from
+#: them is off by that factor: the report fails its ``Sample rate`` check.
+RATE_MISMATCH = 0.1
 
 
 def _gaps(time_ns: np.ndarray, dt: np.ndarray, dtick: np.ndarray) -> tuple[Gap, ...]:
@@ -71,6 +83,7 @@ def _nan_counts(state: Series, plant: Series | None) -> tuple[dict[str, int], tu
 ENDED_ON_ERROR: Final = "the recording ended on an error"
 STOPPED_SHORT: Final = "the recording was stopped by"
 REPAIRED: Final = "repaired from an unfinished file"
+REPAIRED_DAMAGED: Final = "repaired from a damaged file"
 
 
 def _plan_missing(duration_s: float, plan_duration_s: float | None) -> list[str]:
@@ -87,11 +100,22 @@ def _plan_missing(duration_s: float, plan_duration_s: float | None) -> list[str]
 def _ending(
     end: Mapping[str, str], finished: bool, duration_s: float, plan_duration_s: float | None
 ) -> list[str]:
-    """What a finished file's ``trial_end`` says that a reader must not miss: an error
-    ended it, or a signal stopped a planned trial short (a bus recording stopped with
-    Ctrl-C, which has no plan, is the normal way to end one and is not flagged)."""
+    """What a finished file's ``trial_end`` says that a reader must not miss: what a
+    repair lost to damage (``source_damage``), then how it ended."""
     if not finished:
         return []  # the unfinished-file warning says it
+    # what the repair could not read is not in the repaired file: only this says it
+    damage = end.get("source_damage")
+    lost = [f"{REPAIRED_DAMAGED} ({end.get('repaired_from', 'unknown')}): {damage}"]
+    return (lost if damage else []) + _how_it_ended(end, duration_s, plan_duration_s)
+
+
+def _how_it_ended(
+    end: Mapping[str, str], duration_s: float, plan_duration_s: float | None
+) -> list[str]:
+    """A repair of an unfinished file, an error that ended it, or a signal that stopped a
+    planned trial short (a bus recording stopped with Ctrl-C, which has no plan, is the
+    normal way to end one and is not flagged)."""
     how = end.get("ended_by")
     if how == "repaired" and end.get("source_finished") == "false":
         out = [f"{REPAIRED} ({end.get('repaired_from', 'unknown')}: its recorder did not close it)"]
@@ -170,8 +194,10 @@ def assess(
         listed = ", ".join(f"{k} {v}" for k, v in sorted(nans.items()))
         warnings.append(f"NaN values: {listed}")
     if declared and observed and abs(observed / declared - 1.0) > RATE_TOLERANCE:
+        off = abs(observed / declared - 1.0) > RATE_MISMATCH
+        why = f": the times are off by ×{declared / observed:.3g}" if off else ""
         warnings.append(
-            f"sample rate seen {observed:.2f} Hz differs from the declared {declared:g} Hz"
+            f"sample rate seen {observed:.2f} Hz differs from the declared {declared:g} Hz{why}"
         )
     return DataQuality(
         gaps=gaps,

@@ -8,9 +8,14 @@ only in the main thread (Python delivers them nowhere else).
 
 A signal that comes while the source is producing a block is raised inside it (as a
 ``BaseException``, so a source can hand out one last block before it stops); one that
-comes while a block is written lets that block finish. Four optional methods of a
-source are used when present: ``final_block()`` (what it still held after an early stop),
-``summary_metadata()`` (strings for the ``trial_end`` metadata record, e.g. bus counters),
+comes while a block is written lets that block finish. A source that yields often and
+keeps state that an exception raised at an arbitrary point would leave half-changed (a
+bus decoder between a frame taken off its queue and the row it completes) sets
+``stops_between_blocks = True``: the signal then only asks it to stop, and the recording
+ends at its next yield (the generator is closed there, then ``final_block()`` asked).
+Four optional methods of a source are used when present: ``final_block()`` (what it
+still held after an early stop), ``summary_metadata()`` (strings for the ``trial_end``
+metadata record, e.g. bus counters),
 ``metadata_update()`` (asked after every block: keys of ``trial`` learned since, e.g.
 a rig's parameters announced after the recording began; written at once as a
 ``trial_update`` record, so a killed recorder keeps them) and ``attachments()`` ((name,
@@ -36,6 +41,7 @@ import numpy as np
 
 from recorder.writer import LogWriter
 from trials.contract import UPDATE_METADATA_NAME, log_duration_s
+from trials.errors import OutputWriteError, TrialError
 from trials.source import Block, BlockSink, Source
 from trials.wording import count
 
@@ -137,17 +143,18 @@ class _Tally:
 class _SignalGuard:
     """Turns SIGINT/SIGTERM into a stop request while active (main thread only)."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, interrupt_source: bool = True) -> None:
         self.received: EndedBy | None = None
         self.in_source = False
+        self.interrupt_source = interrupt_source
         self._previous: dict[int, Any] = {}
 
     def _handle(self, signum: int, _frame: FrameType | None) -> None:
         if self.received is None:
             self.received = EndedBy.SIGINT if signum == signal.SIGINT else EndedBy.SIGTERM
         # Inside the writer or a sink, let the current step finish; a source waiting on a
-        # bus is interrupted at once.
-        if self.in_source:
+        # bus is interrupted at once, unless it asked to stop only between its blocks.
+        if self.in_source and self.interrupt_source:
             raise _Stop
 
     def __enter__(self) -> _SignalGuard:
@@ -244,6 +251,30 @@ def _source_end_metadata(source: Source) -> dict[str, str]:
         return {"summary_metadata_error": f"{type(exc).__name__}: {exc}"}
 
 
+def _write_failed(writer: LogWriter) -> OutputWriteError:
+    """The error of a recording whose file refused a write: what it holds, said truly."""
+    assert writer.write_error is not None
+    why = writer.write_error.strerror or str(writer.write_error)
+    if writer.chunks_on_disk == 0:
+        gone = "; the empty file was removed" if writer.discard() else ""
+        return OutputWriteError(f"writing {writer.path} failed ({why}); nothing was recorded{gone}")
+    return OutputWriteError(
+        f"writing {writer.path} failed ({why}); what reached the disk before is readable: "
+        f"trial info {writer.path} (trial repair finishes it)"
+    )  # and close() writes nothing more: the file stays as the disk took it
+
+
+@contextlib.contextmanager
+def _write_failures(writer: LogWriter) -> Iterator[None]:
+    """A write that fails while the recording ends (its trial_end, the summary)."""
+    try:
+        yield
+    except OSError as exc:
+        if writer.write_error is None or isinstance(exc, TrialError):
+            raise
+        raise _write_failed(writer) from None
+
+
 def record(
     source: Source,
     path: str | os.PathLike[str],
@@ -253,12 +284,17 @@ def record(
     plan_filename: str = "plan.toml",
     sinks: Sequence[BlockSink] = (),
     progress: ProgressCallback | None = None,
+    unique: bool = False,
 ) -> RecordSummary:
     """Record every block of ``source`` to a new log at ``path`` and return a summary.
 
     SIGINT/SIGTERM end the recording cleanly (``ended_by`` says which). An exception from
     the source finishes the file, then propagates with a note saying what was kept.
-    Raises :class:`~trials.errors.OutputExistsError` if ``path`` exists and not ``force``.
+    Raises :class:`~trials.errors.OutputExistsError` if ``path`` exists and not ``force``
+    (``unique``: the first free name of ``path``, ``<stem>-2.mcap``, … is used instead).
+    A write that fails (a full disk) stops the recording and raises
+    :class:`~trials.errors.OutputWriteError` saying what the file holds; a file that
+    holds no chunk is removed first (it is only a header).
     """
     started = time.monotonic()
     tally = _Tally()
@@ -278,16 +314,25 @@ def record(
             progress(tally.ticks, source.expected_ticks)
 
     try:
-        with _SignalGuard() as guard:
+        between = bool(getattr(source, "stops_between_blocks", False))
+        with _SignalGuard(interrupt_source=not between) as guard:
             # Created under the guard: a Ctrl-C from here on always leaves a finished file.
-            writer = LogWriter(
-                path,
-                metadata=source.metadata,
-                plan_text=plan_text,
-                plan_filename=plan_filename,
-                force=force,
-            )
-            with writer:
+            try:
+                writer = LogWriter(
+                    path,
+                    metadata=source.metadata,
+                    plan_text=plan_text,
+                    plan_filename=plan_filename,
+                    force=force,
+                    unique=unique,
+                )
+            except OSError as exc:
+                if isinstance(exc, TrialError):
+                    raise
+                why = exc.strerror or str(exc)
+                msg = f"writing {path} failed ({why}); nothing was recorded"
+                raise OutputWriteError(msg) from None
+            with _write_failures(writer), writer:
                 for name, media_type, payload in _source_attachments(source):
                     writer.add_attachment(name, media_type, payload)
                 error = _drive(source, guard, take)
@@ -295,6 +340,8 @@ def record(
                     ended_by = guard.received
                 if error is None:
                     error = _final_words(source, take)
+                if writer.write_error is not None:  # asked while the file is still open
+                    raise _write_failed(writer)
                 if error is not None:
                     ended_by = EndedBy.ERROR
                 end_meta = {

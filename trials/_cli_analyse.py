@@ -15,29 +15,30 @@ from rich.console import Console
 
 from trials._cli_common import (
     EXIT_CHECKS_FAILED,
+    STDOUT,
     VIEWER_PORT,
     ForceOption,
     ViewerPortOption,
     check_outputs,
     handles_errors,
 )
+from trials._cli_feedback import interruptible, sent_to_viewers, status, wrote
 from trials._cli_report import HtmlOption, write_compare_html, write_trial_html
 from trials.errors import TrialError
+from trials.output import replacing, write_bytes
 
 __all__ = ["register"]
 
 _JSON_HELP = "Write the JSON report to PATH ('-': stdout, and the table goes to stderr)."
 
 
-def _write_json(doc: Any, target: str) -> None:
+def _write_json(doc: Any, target: str, *, force: bool) -> None:
     text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-    if target == "-":
+    if target == STDOUT:
         sys.stdout.write(text)
         return
-    try:
-        Path(target).write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise TrialError(f"{target}: cannot write the JSON report ({exc.strerror})") from None
+    write_bytes(target, text.encode("utf-8"), force=force)
+    wrote(target)
 
 
 def _console(json_target: str | None) -> Console:
@@ -46,6 +47,7 @@ def _console(json_target: str | None) -> Console:
 
 
 @handles_errors
+@interruptible
 def analyse(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap).")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
@@ -60,10 +62,18 @@ def analyse(
     html: HtmlOption = None,
     force: ForceOption = False,
     viewer_port: ViewerPortOption = VIEWER_PORT,
+    plant: Annotated[
+        Path | None,
+        typer.Option(
+            "--plant",
+            metavar="FILE",
+            help="An identified plant (trial identify) for the design check.",
+        ),
+    ] = None,
 ) -> None:
     """Analyse a trial log: its metrics and checks, optionally as JSON, HTML and in Rerun.
 
-    Steps and settling, loop delay, pump ripple, chattering, limit cycle and the design
+    Steps and settling, closed-loop lag, pump ripple, chattering, limit cycle and the design
     bounds, in a table with pass/warn/fail marks. Exit 0 analysed, 1 a check failed with
     --strict, 2 bad input.
     """
@@ -73,15 +83,35 @@ def analyse(
     check_outputs([json_out, rrd, html], inputs=[log], force=force)
     if rrd is not None or view or connect is not None:
         _check_viewer(rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
-    loaded, report = analyse_file(log)
+    plant_delay = None
+    if plant is not None:
+        from pipeline.plant_file import read_plant_delay
+
+        plant_delay = read_plant_delay(plant)
+    with status(f"analysing {log}"):
+        loaded, report = analyse_file(log, plant=plant_delay)
     doc = report.to_dict()
     _console(json_out).print(render_report(doc))
     if json_out is not None:
-        _write_json(doc, json_out)
+        _write_json(doc, json_out, force=force)
     if html is not None:
-        write_trial_html(loaded, report, html)
+        with status(f"writing {html}"):
+            write_trial_html(loaded, report, html, force=force)
+        wrote(html, err=json_out == "-")
     if rrd is not None or view or connect is not None:
-        _show(loaded, doc, rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
+        with status("sending to Rerun"):
+            _show(
+                loaded,
+                doc,
+                rrd=rrd,
+                spawn=view,
+                connect=connect,
+                viewer_port=viewer_port,
+                force=force,
+            )
+        if rrd is not None:
+            wrote(rrd, err=json_out == "-")
+        sent_to_viewers(spawn=view, connect=connect, err=json_out == "-")
     if strict and report.failed:
         raise typer.Exit(EXIT_CHECKS_FAILED)
 
@@ -97,16 +127,28 @@ def _check_viewer(*, rrd: Path | None, spawn: bool, connect: str | None, viewer_
 
 
 def _show(
-    log: Any, doc: Any, *, rrd: Path | None, spawn: bool, connect: str | None, viewer_port: int
+    log: Any,
+    doc: Any,
+    *,
+    rrd: Path | None,
+    spawn: bool,
+    connect: str | None,
+    viewer_port: int,
+    force: bool,
 ) -> None:
     try:
         from pipeline.viewer import show_analysis
     except ImportError as exc:
         raise TrialError(f"the Rerun viewer is not available in this build ({exc})") from None
-    show_analysis(log, doc, rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
+    if rrd is None:
+        show_analysis(log, doc, spawn=spawn, connect=connect, viewer_port=viewer_port)
+        return
+    with replacing(rrd, force=force) as tmp:
+        show_analysis(log, doc, rrd=tmp, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
 @handles_errors
+@interruptible
 def compare(
     logs: Annotated[list[Path], typer.Argument(help="Two or more trial logs (.mcap).")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
@@ -124,7 +166,11 @@ def compare(
     if len(logs) < 2:
         raise TrialError("compare needs at least two logs")
     check_outputs([json_out, html], inputs=logs, force=force)
-    runs = [analyse_file(p) for p in logs]
+    with status("analysing") as say:
+        runs = []
+        for n, path in enumerate(logs, 1):
+            say(f"analysing {path} ({n}/{len(logs)})")
+            runs.append(analyse_file(path))
     docs = [r.to_dict() for _log, r in runs]
     names = _labels(logs)
     _console(json_out).print(render_compare(docs, names))
@@ -133,9 +179,12 @@ def compare(
             print(f"warning: {name}: {warning}", file=sys.stderr)
     if json_out is not None:
         rows = [{"metric": label, "values": values} for label, values in compare_rows(docs)]
-        _write_json({"logs": [str(p) for p in logs], "table": rows, "reports": docs}, json_out)
+        doc = {"logs": [str(p) for p in logs], "table": rows, "reports": docs}
+        _write_json(doc, json_out, force=force)
     if html is not None:
-        write_compare_html(runs, names, html)
+        with status(f"writing {html}"):
+            write_compare_html(runs, names, html, force=force)
+        wrote(html, err=json_out == "-")
 
 
 def _labels(logs: list[Path]) -> list[str]:
@@ -147,13 +196,14 @@ def _labels(logs: list[Path]) -> list[str]:
 
 
 @handles_errors
+@interruptible
 def info(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap); may be unfinished.")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
     force: ForceOption = False,
 ) -> None:
     """Topics, message counts, duration, gaps, data quality and metadata of a log."""
-    from pipeline.loader import inspect
+    from pipeline.loginfo import inspect
     from pipeline.report import jsonable
     from pipeline.report_table import render_info
 
@@ -161,7 +211,7 @@ def info(
     doc = jsonable(inspect(log).to_dict())
     _console(json_out).print(render_info(doc))
     if json_out is not None:
-        _write_json(doc, json_out)
+        _write_json(doc, json_out, force=force)
 
 
 def register(app: typer.Typer) -> None:

@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import enum
-import functools
 import json
 import sys
-import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import Annotated, Any
 
 import typer
 
@@ -29,39 +27,20 @@ from trials._cli_common import (
     SetOption,
     ViewerPortOption,
     check_bitrate,
+    check_log_output,
     check_outputs,
     check_speed,
     handles_errors,
 )
-from trials.errors import BusError, PlanError, SimulationError, TrialError
+from trials._cli_feedback import ProgressBar, interruptible, note_written, sent_to_viewers, wrote
+from trials._cli_plans import complete_plan, describe_plan, resolve_plan
+from trials.errors import BusError, OutputExistsError, PlanError, SimulationError, TrialError
+from trials.output import replacing, write_bytes
 from trials.plans import Plan, bundled_plan_names, load_plan
 
 __all__ = ["DemoAnalysis", "analyse_demo", "register"]
 
 DEMO_PLAN = "paper-fig2"
-
-
-P = ParamSpec("P")
-R = TypeVar("R")
-#: Exit code of a command stopped by Ctrl-C outside a recording (128 + SIGINT).
-EXIT_INTERRUPTED = 130
-
-
-def _interruptible(func: Callable[P, R]) -> Callable[P, R]:
-    """Ctrl-C outside :func:`recorder.record.record` (start-up, analysis): one line.
-
-    Inside a recording SIGINT is the normal way to stop, and the recorder handles it.
-    """
-
-    @functools.wraps(func)
-    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        try:
-            return func(*args, **kwargs)
-        except KeyboardInterrupt:
-            print("interrupted", file=sys.stderr)
-            raise typer.Exit(EXIT_INTERRUPTED) from None
-
-    return wrapper
 
 
 class SourceKind(enum.StrEnum):
@@ -70,25 +49,28 @@ class SourceKind(enum.StrEnum):
 
 
 def _default_output(stem: str) -> Path:
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    path = Path("runs") / f"{stem}-{stamp}.mcap"
-    n = 1
-    while path.exists():  # two runs within a second: never clobber, never fail
-        n += 1
-        path = Path("runs") / f"{stem}-{stamp}-{n}.mcap"
-    return path
+    """``runs/<stem>-<date>-<time to the ms>.mcap``: the name the writer starts from.
+    Two runs in the same millisecond still get two files: the writer creates the name
+    with O_EXCL and moves on to ``…-2.mcap`` when another process has it
+    (``record(unique=True)``)."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S.%f")[:-3]
+    return Path("runs") / f"{stem}-{stamp}.mcap"
 
 
-def _check_output(path: Path, *, force: bool, make_folder: bool = False) -> None:
+def _check_output(
+    path: Path, *, force: bool, make_folder: bool = False, unique: bool = False
+) -> None:
     """Checked before the (slow) source starts, so that a recorder never listens on a
     bus, or says so, for a file it cannot write; the writer checks again atomically.
-    ``make_folder``: create the missing folder (the default ``runs/``, a demo's)."""
+    ``make_folder``: create the missing folder (the default ``runs/``, a demo's).
+    ``unique``: the writer picks a free name, so an existing one is no error."""
+    check_log_output(path)
     if make_folder and not path.parent.is_dir():
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise TrialError(f"{path.parent}: cannot create the folder ({exc.strerror})") from None
-    check_outputs([path], inputs=[], force=force)
+    check_outputs([path], inputs=[], force=force or unique)
 
 
 def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: int | None) -> Plan:
@@ -101,52 +83,13 @@ def _plan(name: str, overrides: Sequence[str], duration_s: float | None, seed: i
         if seed < 0:
             raise PlanError(f"--seed: must be a non-negative integer, got {seed}")
         extra.append(f"seed={seed}")
-    return load_plan(name, extra)
+    return resolve_plan(name, extra)
 
 
 def _sim_source(plan: Plan) -> Any:
     import recorder.sim as sim  # lazily: numba loads only when a trial runs
 
     return sim.SimSource(plan)
-
-
-class _ProgressBar:
-    """A rich progress bar on stderr, redrawn at most 10 times a second."""
-
-    def __init__(self, label: str) -> None:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        self._progress = Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("ticks"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            transient=True,
-        )
-        self._task = self._progress.add_task(label, total=None)
-        self._last = 0.0
-
-    def __enter__(self) -> Callable[[int, int | None], None]:
-        self._progress.start()
-        return self.update
-
-    def __exit__(self, *_exc: object) -> None:
-        self._progress.stop()
-
-    def update(self, ticks: int, expected: int | None) -> None:
-        now = time.monotonic()
-        if now - self._last >= 0.1 or (expected is not None and ticks >= expected):
-            self._last = now
-            self._progress.update(self._task, completed=ticks, total=expected)
 
 
 def _record_to(
@@ -157,31 +100,30 @@ def _record_to(
     plan: Plan | None,
     sinks: Sequence[Any] = (),
     show_progress: bool,
+    unique: bool = False,
 ) -> Any:
     from recorder.record import record
 
-    kwargs: dict[str, Any] = {"force": force, "sinks": sinks}
+    kwargs: dict[str, Any] = {"force": force, "sinks": sinks, "unique": unique}
     if plan is not None:
         kwargs.update(plan_text=plan.to_toml(), plan_filename=f"{plan.name}.toml")
     label = f"recording {output.name}"
     try:
         if show_progress:
-            with _ProgressBar(label) as progress:
+            with ProgressBar(label) as progress:
                 summary = record(source, output, progress=progress, **kwargs)
         else:
             summary = record(source, output, **kwargs)
-    except (SimulationError, BusError) as exc:
+    except OutputExistsError:
+        raise  # another process took the name after the check: bad input, exit 2
+    except (SimulationError, BusError, OSError) as exc:
+        # OSError: a full disk is the recorder's OutputWriteError, which says what the
+        # file it created holds; any other is a source's, after the file was finished.
         for note in getattr(exc, "__notes__", ()):
             print(note, file=sys.stderr)
         print(f"error: {exc}", file=sys.stderr)
         raise typer.Exit(EXIT_FAULT) from None
-    except OSError as exc:  # the disk filled up, or went away, while recording
-        print(
-            f"error: writing {output} failed ({exc.strerror or exc}); what reached the disk "
-            f"before is readable: trial info {output}",
-            file=sys.stderr,
-        )
-        raise typer.Exit(EXIT_FAULT) from None
+    note_written(summary.path)  # its summary line names it
     for problem in summary.sink_errors:
         print(f"warning: live view dropped ({problem}); the recording went on", file=sys.stderr)
     return summary
@@ -196,6 +138,7 @@ def _open_source(
     bitrate: int,
     dbc: Path | None,
     emulate: bool,
+    wait_s: float | None = None,
 ) -> Any:
     if kind is SourceKind.SIM:
         assert plan is not None  # checked by the caller
@@ -210,14 +153,19 @@ def _open_source(
         if not emulate:  # an operator (or a script) may now start the rig
             print(f"listening on {interface} {channel}", file=sys.stderr, flush=True)
 
-    return can.open_source(
-        interface=interface,
-        channel=channel or "",  # virtual + emulate: a private channel of its own
-        bitrate=bitrate,
-        dbc=str(dbc) if dbc is not None else None,
-        emulate_plan=plan if emulate else None,
-        on_listening=listening,
-    )
+    try:
+        return can.open_source(
+            interface=interface,
+            channel=channel or "",  # virtual + emulate: a private channel of its own
+            bitrate=bitrate,
+            dbc=str(dbc) if dbc is not None else None,
+            emulate_plan=plan if emulate else None,
+            wait_s=wait_s,
+            on_listening=listening,
+        )
+    except can.BusFault as exc:  # no frame came (--wait) or the adapter failed first: no log
+        print(f"error: {exc}", file=sys.stderr)
+        raise typer.Exit(EXIT_FAULT) from None
 
 
 def _live_sinks(src: Any, *, view: bool, connect: str | None, viewer_port: int) -> list[Any]:
@@ -239,11 +187,17 @@ def _live_sinks(src: Any, *, view: bool, connect: str | None, viewer_port: int) 
 
 
 @handles_errors
-@_interruptible
+@interruptible
 def record_command(
     plan: Annotated[
         str | None,
-        typer.Option("--plan", "-p", help="Bundled plan name (see `trial plans`) or a TOML file."),
+        typer.Option(
+            "--plan",
+            "-p",
+            metavar="PLAN",
+            autocompletion=complete_plan,
+            help="Bundled plan name (see `trial plans`), a TOML file, or a log (its plan again).",
+        ),
     ] = None,
     set_: SetOption = None,
     duration: DurationOption = None,
@@ -259,7 +213,10 @@ def record_command(
         SourceKind, typer.Option("--source", help="sim: the simulator; can: a CAN bus.")
     ] = SourceKind.SIM,
     interface: Annotated[
-        str | None, typer.Option("--interface", help="python-can interface (can source).")
+        str | None,
+        typer.Option(
+            "--interface", help="python-can interface (can source; with --emulate: virtual)."
+        ),
     ] = None,
     channel: Annotated[
         str | None, typer.Option("--channel", help="CAN channel, e.g. can0.")
@@ -276,7 +233,8 @@ def record_command(
     ] = False,
     view: Annotated[bool, typer.Option("--view", help="Show a live Rerun viewer.")] = False,
     connect: Annotated[
-        str | None, typer.Option("--connect", help="Stream live to a Rerun viewer at this URL.")
+        str | None,
+        typer.Option("--connect", metavar="URL", help="Stream live to a Rerun viewer at this URL."),
     ] = None,
     viewer_port: ViewerPortOption = VIEWER_PORT,
     speed: Annotated[
@@ -285,6 +243,14 @@ def record_command(
             "--speed",
             help="Pace the simulator at this multiple of real time (1 = as live); "
             "default: as fast as it runs.",
+        ),
+    ] = None,
+    wait: Annotated[
+        float | None,
+        typer.Option(
+            "--wait",
+            help="Give up (exit 3, no log) if no frame came on the bus within this many "
+            "seconds (can; default: wait until stopped).",
         ),
     ] = None,
 ) -> None:
@@ -298,20 +264,26 @@ def record_command(
         raise PlanError("--plan with --source can is the emulated rig's plan: add --emulate")
     if emulate and plan is None:
         plan = DEMO_PLAN  # as `trial emulate` does
+    if emulate and interface is None:
+        interface = "virtual"  # the emulated rig on a private in-process bus
     if source is SourceKind.CAN:
         check_bitrate(bitrate)
     if speed is not None:
         check_speed(speed)
     if speed is not None and source is not SourceKind.SIM:
         raise PlanError("--speed paces the simulator: a bus runs at its own pace")
+    if wait is not None and source is not SourceKind.CAN:
+        raise PlanError("--wait is how long a bus recorder waits for its first frame: --source can")
+    if wait is not None and not wait > 0:
+        raise PlanError(f"--wait: must be > 0 s, got {wait:g}")
     the_plan = _plan(plan, overrides, duration, seed) if plan is not None else None
     if the_plan is None and (overrides or duration is not None or seed is not None):
         raise PlanError("--set/--duration/--seed change a plan: give --plan too")
     out = output or _default_output(the_plan.name if the_plan is not None else "can")
-    _check_output(out, force=force, make_folder=output is None)
+    _check_output(out, force=force, make_folder=output is None, unique=output is None)
     src = _open_source(
         source, the_plan, interface=interface, channel=channel, bitrate=bitrate, dbc=dbc,
-        emulate=emulate,
+        emulate=emulate, wait_s=wait,
     )  # fmt: skip
     if speed is not None:
         from recorder.pace import PacedSource
@@ -319,9 +291,12 @@ def record_command(
         src = PacedSource(src, speed=speed)
     sinks = _live_sinks(src, view=view, connect=connect, viewer_port=viewer_port)
     summary = _record_to(
-        src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty()
-    )
+        src, out, force=force, plan=the_plan, sinks=sinks, show_progress=sys.stderr.isatty(),
+        unique=output is None,
+    )  # fmt: skip
     print(summary.line())
+    if sinks and not summary.sink_errors:
+        sent_to_viewers(spawn=view, connect=connect)
 
 
 def _names() -> str:
@@ -329,8 +304,28 @@ def _names() -> str:
 
 
 @handles_errors
-def plans_command() -> None:
-    """List the bundled trial plans with their descriptions."""
+@interruptible
+def plans_command(
+    name: Annotated[
+        str | None,
+        typer.Argument(
+            metavar="PLAN",
+            autocompletion=complete_plan,
+            help="A plan name, TOML file or log: print its TOML and keys.",
+        ),
+    ] = None,
+    set_: SetOption = None,
+) -> None:
+    """List the bundled trial plans, or print one plan: its TOML and the keys --set takes.
+
+    The output of `trial plans PLAN` is itself a plan file (the keys are TOML comments):
+    `trial plans paper-fig2 --set controller.E=30 > mine.toml` starts a new plan.
+    """
+    if name is not None:
+        print(describe_plan(resolve_plan(name, set_ or [])))
+        return
+    if set_:
+        raise PlanError("--set changes a plan: give its name, e.g. trial plans paper-fig2 --set …")
     names = bundled_plan_names()
     if not names:
         raise TrialError("no bundled plans found in this installation")
@@ -356,25 +351,30 @@ class DemoAnalysis:
         return f"analysis: {counts}"
 
 
-def analyse_demo(log_path: Path, out_dir: Path) -> DemoAnalysis:
-    """Analyse the demo log: the JSON report and a Rerun .rrd beside it."""
+def _demo_outputs(log_path: Path, out_dir: Path) -> tuple[Path, Path]:
+    """The JSON report and the .rrd the demo writes beside its log."""
+    return out_dir / f"{log_path.stem}.report.json", out_dir / f"{log_path.stem}.rrd"
+
+
+def analyse_demo(log_path: Path, out_dir: Path, *, force: bool = False) -> DemoAnalysis:
+    """Analyse the demo log: the JSON report and a Rerun .rrd beside it (each written
+    whole or not at all; an existing one is replaced only with ``force``)."""
     from pipeline import analyse, loader, viewer
 
     log = loader.load(log_path)
     report = analyse.analyse(log).to_dict()
-    files: list[Path] = []
-    json_path = out_dir / f"{log_path.stem}.report.json"
-    json_path.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    files.append(json_path)
-    rrd_path = out_dir / f"{log_path.stem}.rrd"
-    viewer.show_analysis(log, report, rrd=rrd_path)
-    files.append(rrd_path)
+    json_path, rrd_path = _demo_outputs(log_path, out_dir)
+    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
+    write_bytes(json_path, text.encode("utf-8"), force=force)
+    with replacing(rrd_path, force=force) as tmp:
+        viewer.show_analysis(log, report, rrd=tmp)
+    files = [json_path, rrd_path]
     counts = Counter(str(c.get("status")) for c in report.get("checks", ()))
     return DemoAnalysis(files=tuple(files), check_counts=dict(counts))
 
 
 @handles_errors
-@_interruptible
+@interruptible
 def demo_command(
     output_dir: Annotated[
         Path, typer.Option("--output-dir", "-o", help="Where the demo's files go.")
@@ -387,12 +387,13 @@ def demo_command(
     plan = load_plan(DEMO_PLAN)
     log_path = output_dir / f"{DEMO_PLAN}.mcap"
     _check_output(log_path, force=force, make_folder=True)
+    check_outputs(_demo_outputs(log_path, output_dir), inputs=[], force=force)
     src = _sim_source(plan)
     summary = _record_to(src, log_path, force=force, plan=plan, show_progress=sys.stderr.isatty())
     print(summary.line())
-    analysis = analyse_demo(log_path, output_dir)
+    analysis = analyse_demo(log_path, output_dir, force=force)
     for path in analysis.files:
-        print(f"wrote {path}")
+        wrote(path)
     print(f"{analysis.line()} (trial analyse {log_path} shows the table)")
 
 

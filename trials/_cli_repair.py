@@ -18,7 +18,8 @@ from typing import Annotated, Any, Final
 
 import typer
 
-from trials._cli_common import ForceOption, check_outputs, handles_errors
+from trials._cli_common import ForceOption, check_log_output, check_outputs, handles_errors
+from trials._cli_feedback import interruptible
 from trials.contract import (
     PLAN_ATTACHMENT_MEDIA_TYPE,
     TOPIC_CAN_FRAMES,
@@ -28,6 +29,7 @@ from trials.contract import (
     TOPIC_STATE,
 )
 from trials.errors import TrialError
+from trials.output import replacing
 from trials.source import Block
 from trials.wording import count
 
@@ -69,27 +71,33 @@ def _blocks(log: Any, frames: list[Any]) -> Iterator[Block]:
         yield block
 
 
-def _ending(ended: dict[str, str] | None, source: Path, ticks: int, writer: Any) -> dict[str, str]:
+def _ending(
+    ended: dict[str, str] | None, source: Path, ticks: int, writer: Any, *, finished: bool
+) -> dict[str, str]:
     """The ``trial_end`` of the repaired file. A source that has one (a finished file, an
     earlier repair) keeps how it ended, its counters and its error; only the message
-    count is the new file's. One without (its recorder was killed) ends ``repaired``."""
+    count is the new file's. One without (its recorder was killed, or a writer that
+    records no ending) ends ``repaired``. ``source_finished`` is whether the source was
+    a finished file (a damaged finished file is repaired too)."""
+    was_finished = "true" if finished else "false"
     if ended is not None:
         return {
             **ended,
             "repaired_from": ended.get("repaired_from", str(source)),
-            "source_finished": ended.get("source_finished", "true"),
+            "source_finished": ended.get("source_finished", was_finished),
             "messages": str(writer.message_count),
         }
     return {
         "ended_by": "repaired",
         "repaired_from": str(source),
-        "source_finished": "false",
+        "source_finished": was_finished,
         "ticks": str(ticks),
         "messages": str(writer.message_count),
     }
 
 
 @handles_errors
+@interruptible
 def repair(
     log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The unfinished log (.mcap).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="The repaired log to write.")],
@@ -100,10 +108,18 @@ def repair(
     The input is only read. What its last, incomplete chunk held is lost already (at most
     about a second); everything before it is kept.
     """
-    from pipeline.loader import attachments, load, load_topic, metadata_records, topics
+    from pipeline.loader import (
+        LOSS_WARNINGS,
+        attachments,
+        load,
+        load_topic,
+        metadata_records,
+        topics,
+    )
     from recorder.writer import LogWriter
     from trials._cli_can import frames_from_series
 
+    check_log_output(output)
     check_outputs([output], inputs=[log_path], force=force)
     log = load(log_path)
     present = topics(log_path)
@@ -117,21 +133,29 @@ def repair(
     files = attachments(log_path)
     ended = metadata_records(log_path).get("trial_end")
     plan = next(((n, d) for n, m, d in files if m == PLAN_ATTACHMENT_MEDIA_TYPE), None)
-    with LogWriter(
-        output,
-        metadata=log.metadata,
-        plan_text=plan[1].decode("utf-8", "replace") if plan else None,
-        plan_filename=plan[0] if plan else "plan.toml",
-        force=force,
-    ) as writer:
+    with (
+        replacing(output, force=force) as tmp,  # a whole repaired file or none
+        LogWriter(
+            tmp,
+            metadata=log.metadata,
+            plan_text=plan[1].decode("utf-8", "replace") if plan else None,
+            plan_filename=plan[0] if plan else "plan.toml",
+            force=True,  # the temporary file is this process's own
+        ) as writer,
+    ):
         for name, media, data in files:
             if media != PLAN_ATTACHMENT_MEDIA_TYPE:
                 writer.add_attachment(name, media, data)
         for block in _blocks(log, frames):
             writer.write(block)
-        writer.add_metadata("trial_end", _ending(ended, log_path, len(log.state), writer))
-    if writer.message_count == 0:
-        raise TrialError(f"{log_path}: nothing to repair")
+        end = _ending(ended, log_path, len(log.state), writer, finished=log.quality.finished)
+        lost = [w for w in log.quality.warnings if w.startswith(LOSS_WARNINGS)]
+        if lost:  # the repaired file has no damage to show: say what the source lost
+            end["source_damage"] = "; ".join(lost)
+        writer.add_metadata("trial_end", end)
+        writer.close()
+        if writer.message_count == 0:
+            raise TrialError(f"{log_path}: nothing to repair")
     kept = "" if not log.quality.warnings else f"; {log.quality.warnings[0]}"
     ticks, messages = count(len(log.state), "tick"), count(writer.message_count, "message")
     typer.echo(f"wrote {output}: {ticks}, {messages}{kept}")

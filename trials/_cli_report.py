@@ -7,15 +7,14 @@ exists: ``report`` then tells a store from a log by what it is given.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from trials._cli_common import ForceOption, check_outputs, handles_errors
-from trials.errors import TrialError
+from trials._cli_feedback import interruptible, status, wrote
+from trials.output import write_bytes
 
 __all__ = ["HtmlOption", "register", "write_compare_html", "write_trial_html"]
 
@@ -25,33 +24,25 @@ HtmlOption = Annotated[
 ]
 
 
-def _write(text: str, target: Path) -> None:
-    """Write ``text`` to ``target`` through a temporary file beside it, so an interrupted
-    write never leaves half a report where a whole one (or nothing) was."""
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent or Path("."))
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, target)
-    except OSError as exc:
-        raise TrialError(f"{target}: cannot write the HTML report ({exc.strerror})") from None
-
-
-def write_trial_html(log: Any, report: Any, target: Path) -> None:
-    """Render ``log`` and its ``report`` to ``target`` (checked by the caller)."""
+def write_trial_html(log: Any, report: Any, target: Path, *, force: bool) -> None:
+    """Render ``log`` and its ``report`` to ``target`` (whole or not at all, as every
+    output: trials.output)."""
     from pipeline.html import render_trial
 
-    _write(render_trial(log, report), target)
+    write_bytes(target, render_trial(log, report).encode("utf-8"), force=force)
 
 
-def write_compare_html(runs: list[tuple[Any, Any]], names: list[str], target: Path) -> None:
+def write_compare_html(
+    runs: list[tuple[Any, Any]], names: list[str], target: Path, *, force: bool
+) -> None:
     """Render the comparison of ``runs`` (log, report) to ``target``."""
     from pipeline.html import render_compare
 
-    _write(render_compare(runs, names), target)
+    write_bytes(target, render_compare(runs, names).encode("utf-8"), force=force)
 
 
 @handles_errors
+@interruptible
 def report(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap).")],
     output: Annotated[
@@ -69,9 +60,11 @@ def report(
     from pipeline.analyse import analyse_file
 
     check_outputs([output], inputs=[log], force=force)
-    loaded, analysed = analyse_file(log)
-    write_trial_html(loaded, analysed, output)
-    print(f"wrote {output}")
+    with status(f"analysing {log}"):
+        loaded, analysed = analyse_file(log)
+    with status(f"writing {output}"):
+        write_trial_html(loaded, analysed, output, force=force)
+    wrote(output)
 
 
 def register(app: typer.Typer) -> None:

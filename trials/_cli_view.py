@@ -23,7 +23,9 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
+from trials._cli_feedback import ProgressBar, interruptible, sent_to_viewers, status, wrote
 from trials.errors import TrialError
+from trials.output import replacing
 
 if TYPE_CHECKING:
     from pipeline.log import TrialLog
@@ -42,6 +44,8 @@ class ReplayRequest:
     connect: str | None = None
     #: The viewer to show in (started when none answers there) without --rrd/--connect.
     viewer_port: int = VIEWER_PORT
+    #: ``--force``: the .rrd may replace an existing file.
+    force: bool = False
     #: For bus targets (``--to can``): the python-can interface, channel and bit rate.
     interface: str | None = None
     channel: str | None = None
@@ -49,28 +53,45 @@ class ReplayRequest:
 
 
 def _replay_to_viewer(log: TrialLog, request: ReplayRequest) -> None:
+    if request.rrd is None:
+        _play_to_viewer(log, request, rrd=None)
+        return
+    with replacing(request.rrd, force=request.force) as tmp:  # a whole replay or no file
+        _play_to_viewer(log, request, rrd=tmp)
+
+
+def _play_to_viewer(log: TrialLog, request: ReplayRequest, *, rrd: Path | None) -> None:
     from pipeline._viewer_replay import log_blocks, play
     from pipeline.viewer import LiveSink
 
+    spawn = request.rrd is None and request.connect is None
     sink = LiveSink(
         metadata=log.metadata,
-        spawn=request.rrd is None and request.connect is None,
+        spawn=spawn,
         connect=request.connect,
-        rrd=request.rrd,
+        rrd=rrd,
         viewer_port=request.viewer_port,
         origin_ns=log.start_ns,
         name=f"replay of {Path(log.path).name}",
     )
-    stats = play(
-        log_blocks(log, start_ns=request.start_ns, end_ns=request.end_ns),
-        sink,
-        speed=request.speed,
-        start_ns=request.start_ns,
-    )
+    times = log.state.time_ns
+    total = int(((times >= request.start_ns) & (times < request.end_ns)).sum())
+    with ProgressBar(f"replaying {Path(log.path).name}") as update:
+        stats = play(
+            log_blocks(log, start_ns=request.start_ns, end_ns=request.end_ns),
+            sink,
+            speed=request.speed,
+            start_ns=request.start_ns,
+            progress=lambda ticks: update(ticks, total),
+        )
+    how = f", stopped by {stats.stopped_by}" if stats.stopped_by else ""
     typer.echo(
         f"replayed {stats.log_s:.3f} s of log in {stats.wall_s:.3f} s "
-        f"(×{request.speed:g}, at most {stats.max_late_s * 1e3:.0f} ms late)"
+        f"(×{request.speed:g}, at most {stats.max_late_s * 1e3:.0f} ms late{how})"
     )
+    if request.rrd is not None:
+        wrote(request.rrd)
+    sent_to_viewers(spawn=spawn, connect=request.connect)
 
 
 #: Replay targets by name: ``trial replay LOG --to NAME``.
@@ -135,15 +156,21 @@ def _check_viewer(*, rrd: Path | None, connect: str | None, viewer_port: int) ->
 
 
 @handles_errors
+@interruptible
 def view(
     logs: Annotated[
         list[Path], typer.Argument(help="Trial logs (.mcap); several go side by side.")
     ],
     rrd: Annotated[Path | None, typer.Option(help="Save the recording to this .rrd file.")] = None,
     connect: Annotated[
-        str | None, typer.Option(help="Stream to a running viewer (rerun+http://HOST:PORT/proxy).")
+        str | None,
+        typer.Option(
+            metavar="URL", help="Stream to a running viewer (rerun+http://HOST:PORT/proxy)."
+        ),
     ] = None,
-    force: Annotated[bool, typer.Option(help="Overwrite an existing --rrd file.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite an existing --rrd file.")
+    ] = False,
     viewer_port: ViewerPortOption = VIEWER_PORT,
 ) -> None:
     """Open logs with their analyses in the Rerun viewer.
@@ -160,22 +187,29 @@ def view(
     check_outputs([rrd], inputs=logs, force=force)
     _check_viewer(rrd=rrd, connect=connect, viewer_port=viewer_port)
     runs = []
-    for path in logs:
-        log = _load(path)
-        runs.append((log, analyse(log).to_dict()))
-    show_runs(
-        runs,
-        labels=run_labels([str(p) for p in logs]),
-        rrd=rrd,
-        spawn=rrd is None and connect is None,
-        connect=connect,
-        viewer_port=viewer_port,
-    )
+    spawn = rrd is None and connect is None
+    labels = run_labels([str(p) for p in logs])
+    with status("analysing") as say:
+        for n, path in enumerate(logs, 1):
+            say(f"analysing {path} ({n}/{len(logs)})")
+            log = _load(path)
+            runs.append((log, analyse(log).to_dict()))
+        say("sending to Rerun")
+        if rrd is None:
+            show_runs(runs, labels=labels, spawn=spawn, connect=connect, viewer_port=viewer_port)
+        else:
+            with replacing(rrd, force=force) as tmp:
+                show_runs(
+                    runs, labels=labels, rrd=tmp, spawn=False, connect=connect,
+                    viewer_port=viewer_port,
+                )  # fmt: skip
     if rrd is not None:
-        typer.echo(f"wrote {rrd}")
+        wrote(rrd)
+    sent_to_viewers(spawn=spawn, connect=connect)
 
 
 @handles_errors
+@interruptible
 def replay(
     log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The trial log (.mcap).")],
     speed: Annotated[float, typer.Option(help="Replay speed: 2.0 plays twice as fast.")] = 1.0,
@@ -191,9 +225,14 @@ def replay(
     ] = None,
     rrd: Annotated[Path | None, typer.Option(help="Save the replay to this .rrd file.")] = None,
     connect: Annotated[
-        str | None, typer.Option(help="Stream to a running viewer (rerun+http://HOST:PORT/proxy).")
+        str | None,
+        typer.Option(
+            metavar="URL", help="Stream to a running viewer (rerun+http://HOST:PORT/proxy)."
+        ),
     ] = None,
-    force: Annotated[bool, typer.Option(help="Overwrite an existing --rrd file.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite an existing --rrd file.")
+    ] = False,
     interface: Annotated[
         str | None, typer.Option(help="--to can: python-can interface, e.g. socketcan.")
     ] = None,
@@ -224,7 +263,7 @@ def replay(
     start_ns, end_ns = replay_window(log, from_s=from_s, to_s=end_s)
     request = ReplayRequest(
         start_ns, end_ns, speed, rrd=rrd, connect=connect, viewer_port=viewer_port,
-        interface=interface, channel=channel, bitrate=bitrate,
+        force=force, interface=interface, channel=channel, bitrate=bitrate,
     )  # fmt: skip
     REPLAY_TARGETS[target](log, request)
 

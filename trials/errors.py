@@ -8,8 +8,10 @@ from __future__ import annotations
 
 __all__ = [
     "BusError",
+    "IdentificationError",
     "LogFormatError",
     "OutputExistsError",
+    "OutputWriteError",
     "PlanError",
     "SimulationError",
     "TrialError",
@@ -32,9 +34,17 @@ class OutputExistsError(TrialError, FileExistsError):
     """The output file exists and ``--force`` was not given."""
 
 
+class OutputWriteError(TrialError, OSError):
+    """An output could not be written (a full disk, a folder gone); the CLI exits 3."""
+
+
 class SimulationError(TrialError, RuntimeError):
     """The simulator met a state it cannot continue from (NaN, divergence)."""
 
 
 class BusError(TrialError, OSError):
     """A CAN bus could not be opened, or failed while recording."""
+
+
+class IdentificationError(TrialError, ValueError):
+    """A log from which the plant cannot be identified (not open-loop pulses)."""

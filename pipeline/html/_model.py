@@ -274,10 +274,14 @@ def _sections(report: Report) -> tuple[Section, ...]:
         out.append(
             Section(
                 "delay",
-                "Loop delay",
-                "stage-3-delay",
+                "Closed-loop lag",
+                "stage-3-closed-loop-lag-delay",
                 (
-                    Metric("loop delay h", _fmt(d.loop_delay_s, "s"), "pooled over directions"),
+                    Metric(
+                        "closed-loop lag",
+                        _fmt(d.loop_delay_s, "s"),
+                        "pooled over directions; not the plant's delay h of Theorem 2",
+                    ),
                     Metric("opening", _fmt(d.opening.delay_s, "s"), d.opening.reason or ""),
                     Metric("closing", _fmt(d.closing.delay_s, "s"), d.closing.reason or ""),
                     Metric("quality", _fmt(d.pooled.quality), "peak normalised correlation"),
@@ -347,9 +351,23 @@ def _sections(report: Report) -> tuple[Section, ...]:
                     Metric("h_max", _fmt(dc.h_max_s, "s"), "the designed delay"),
                     Metric("Theorem 1: E <", _fmt(dc.bound_theorem1), "1/h_max"),
                     Metric("Theorem 2: E <", _fmt(dc.bound_theorem2), "π/(2·h_max)"),
-                    Metric("Theorem 4: E <", _fmt(dc.bound_theorem4), "with the dead zone"),
-                    Metric("measured delay", _fmt(dc.measured_delay_s, "s")),
-                    Metric("Theorem 2 at it: E <", _fmt(dc.bound_theorem2_measured)),
+                    Metric(
+                        "3/2 theorem: E <",
+                        _fmt(dc.bound_time_varying_delay),
+                        "3/(2·h_max), for a delay varying in [h_min, h_max]",
+                    ),
+                    Metric("Theorem 4: E <", _fmt(dc.bound_theorem4), dc.theorem4_reason or ""),
+                    Metric(
+                        "plant delay",
+                        "—"
+                        if dc.plant_delay is None
+                        else f"up {dc.plant_delay.up_s:.3f} s, down {dc.plant_delay.down_s:.3f} s",
+                        dc.plant_delay_reason
+                        or ("" if dc.plant_delay is None else dc.plant_delay.source),
+                    ),
+                    Metric("Theorem 2 with it: E <", _fmt(dc.bound_theorem2_plant)),
+                    Metric("3/2 theorem with it: E <", _fmt(dc.bound_time_varying_plant)),
+                    Metric("closed-loop lag", _fmt(dc.closed_loop_lag_s, "s"), "information only"),
                 ),
                 dc.reason or "",
             )
@@ -406,10 +424,10 @@ def _design(report: Report) -> tuple[tuple[tuple[str, float], ...], float | None
     named = (
         ("Theorem 1", dc.bound_theorem1),
         ("Theorem 2", dc.bound_theorem2),
+        ("3/2 theorem (varying delay)", dc.bound_time_varying_delay),
         ("Theorem 4", dc.bound_theorem4),
-        ("Theorem 1, measured h", dc.bound_theorem1_measured),
-        ("Theorem 2, measured h", dc.bound_theorem2_measured),
-        ("Theorem 4, measured h", dc.bound_theorem4_measured),
+        ("Theorem 2, plant delay", dc.bound_theorem2_plant),
+        ("3/2 theorem, plant delay", dc.bound_time_varying_plant),
         ("LMI (31)", dc.lmi31_max_E),
     )
     bars = tuple((k, float(v)) for k, v in named if v is not None and math.isfinite(v))

@@ -275,9 +275,9 @@ def _angle_plot(page: TrialPage, binder: Binder, x_range: Range1d) -> Any | None
     traces = {k: v for k, v in (("est", page.angle_est), ("meas", page.angle_meas)) if v}
     if not traces:
         return None
-    delay = "" if page.delay_s is None else f" (loop delay h = {page.delay_s:.3f} s)"
+    delay = "" if page.delay_s is None else f" (closed-loop lag {page.delay_s:.3f} s)"
     p = _figure(
-        f"Valve angle: estimated x̂1 and measured x1(t − h){delay}"
+        f"Valve angle: estimated x̂1 and measured through the pressure{delay}"
         + _thinned(next(iter(traces.values()))),
         x_range,
         "angle (deg)",

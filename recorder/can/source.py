@@ -9,12 +9,19 @@ long on the main thread; docs/can.md).
 How a recording ends:
 
 - the rig's ``stop`` event, or the end of an in-process emulation: normally;
-- bus-off, the adapter failing or vanishing, no frame for ``idle_timeout_s``: the last
+- bus-off, the adapter failing or vanishing, no frame for ``idle_timeout_s`` (counted
+  from the last frame; never before the first, which ``open_source`` waits for): the last
   block carries a ``fault`` event with the reason and the ``bus`` summary, then
   :class:`BusFault` is raised (the recorder finishes the file and exits with
   ``EXIT_FAULT``);
 - the consumer closing the generator (Ctrl-C in ``record``): the generator stops the
   reader; :meth:`CanSource.final_block` then gives what was still queued plus the summary.
+
+A signal is never raised inside the generator (``stops_between_blocks``): ``record``
+closes it at its next yield, at most a block interval later. Raised at an arbitrary
+point, it fell between a part B taken off the queue and the row it completes now and
+then, and the rest of the queue, decoded after it, logged that tick as a NaN half tick
+(or lost the frames of the block being taken).
 
 Ending by choice (the rig's stop, an interrupt, the emulation's end) leaves out a last
 tick that has its part A but not yet its part B: the interrupt falls between a tick's two
@@ -67,7 +74,9 @@ class _Reader(threading.Thread):
         self.queue: collections.deque[Any] = collections.deque()
         self.stop = threading.Event()
         self.error: BaseException | None = None
-        self.last_rx = time.monotonic()
+        #: Monotonic time of the last frame; None until the first (the idle timeout
+        #: counts from it: before it the rig may simply not have been started yet).
+        self.last_rx: float | None = None
 
     def run(self) -> None:
         recv, put, convert = self.bus.recv, self.queue.append, frame_from_message
@@ -85,6 +94,9 @@ class _Reader(threading.Thread):
 
 class CanSource:
     """Records the rig protocol from an open bus. Use :func:`recorder.can.open_source`."""
+
+    #: ``record`` stops it at a yield, never by an exception inside a block (above).
+    stops_between_blocks: Final = True
 
     def __init__(
         self,
@@ -134,7 +146,7 @@ class CanSource:
     def _settle(self, quiet_s: float = 0.2, limit_s: float = 3.0) -> None:
         """Drain until the bus has been quiet for ``quiet_s`` (or ``limit_s`` passed)."""
         end = time.monotonic() + limit_s
-        while time.monotonic() < end and time.monotonic() - self._reader.last_rx < quiet_s:
+        while time.monotonic() < end and time.monotonic() - (self._reader.last_rx or 0) < quiet_s:
             time.sleep(quiet_s / 4)
         self._drain()
 
@@ -146,7 +158,7 @@ class CanSource:
             return "CAN reader stopped"
         if self.decoder.bus_off:
             return "bus-off (the controller left the bus after too many errors)"
-        idle = time.monotonic() - r.last_rx
+        idle = 0.0 if r.last_rx is None else time.monotonic() - r.last_rx
         if idle > self.idle_timeout_s:
             return (
                 f"no traffic on the bus for {idle:.1f} s (idle timeout {self.idle_timeout_s:g} s)"
@@ -180,18 +192,6 @@ class CanSource:
                     yield self._last_block(now, reason=fault, fault=True)
                     raise BusFault(fault)
                 yield self.decoder.take_block(now)
-        except GeneratorExit:
-            raise
-        except Exception:
-            raise
-        except BaseException:
-            # Ctrl-C (KeyboardInterrupt, or a recorder's own stop exception raised from
-            # its signal handler): hand out what was still queued and the summary as one
-            # last block first, then stop; resumed again, the interrupt propagates.
-            self._stop_reader()
-            self._drain()
-            yield self._last_block(time.time_ns(), reason="interrupted", fault=False)
-            raise
         finally:
             self._stop_reader()
 
@@ -250,6 +250,8 @@ class CanSource:
     def summary_metadata(self) -> dict[str, str]:
         """The counters as ``can_*`` metadata strings (for a metadata record at the end)."""
         out = {f"can_{k}": str(v) for k, v in self.counters.items()}
+        if (speed := self.decoder.arrival_speed) is not None:  # 1.000: at the rig's pace
+            out["can_arrival_speed"] = f"{speed:.3f}"
         if self.end_reason is not None:
             out["can_end_reason"] = self.end_reason
         return out

@@ -1,0 +1,211 @@
+"""``trial batch``, ``trial query`` and ``trial campaign``: many logs, one store
+(``trials.campaign``; ``docs/campaigns.md``)."""
+
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, ParamSpec, TypeVar
+
+import typer
+
+from trials._cli_common import EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, EXIT_FAULT
+from trials.errors import TrialError
+
+__all__ = ["register"]
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+StoreArgument = Annotated[Path, typer.Argument(metavar="STORE", help="The campaign store.")]
+
+
+def _store_errors(func: Callable[P, R]) -> Callable[P, R]:
+    """One line on stderr: exit 3 when the store could not be written or the engine
+    failed mid-batch (what was done is kept), 2 for any other bad input."""
+
+    @functools.wraps(func)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        from trials.campaign import EngineFault, StoreWriteError
+
+        try:
+            return func(*args, **kwargs)
+        except (EngineFault, StoreWriteError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            raise typer.Exit(EXIT_FAULT) from None
+        except TrialError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+
+    return wrapper
+
+
+class _Bar:
+    """Logs done, logs/s and time left on stderr (a terminal only), at most 10 Hz."""
+
+    def __init__(self, label: str) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeRemainingColumn,
+        )
+
+        self._progress = Progress(
+            TextColumn(f"[bold]{label}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("logs  {task.fields[rate]} logs/s"),
+            TimeRemainingColumn(),
+            transient=True,
+        )
+        self._task = self._progress.add_task(label, total=None, rate="–")
+        self._t0 = time.monotonic()
+        self._last = 0.0
+
+    def __enter__(self) -> Callable[[int, int], None]:
+        self._progress.start()
+        return self.update
+
+    def __exit__(self, *_exc: object) -> None:
+        self._progress.stop()
+
+    def update(self, done: int, total: int) -> None:
+        now = time.monotonic()
+        if now - self._last >= 0.1 or done >= total:
+            self._last = now
+            rate = f"{done / (now - self._t0):.1f}" if done else "–"
+            self._progress.update(self._task, completed=done, total=total, rate=rate)
+
+
+def _run(paths: list[Path], store: Any, engine: Any, *, force: bool, flush_every: int) -> Any:
+    from trials.campaign import run_batch
+
+    if not sys.stderr.isatty():
+        return run_batch(paths, store, engine, force=force, flush_every=flush_every)
+    with _Bar(f"batch ({engine.describe()})") as bar:
+        return run_batch(paths, store, engine, force=force, progress=bar, flush_every=flush_every)
+
+
+@_store_errors
+def batch(
+    paths: Annotated[list[Path], typer.Argument(help="Logs (.mcap) and folders of logs.")],
+    store_dir: Annotated[Path, typer.Option("--store", metavar="DIR", help="The store.")],
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Local worker processes (default: cores).")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Re-analyse every log.")] = False,
+    strict: Annotated[
+        bool, typer.Option("--strict", help="Exit 1 when a log failed or a check failed.")
+    ] = False,
+    dask: Annotated[
+        str | None,
+        typer.Option("--dask", metavar="ADDRESS", help="A dask scheduler (tcp://host:8786)."),
+    ] = None,
+    flush_every: Annotated[int, typer.Option("--flush-every", hidden=True)] = 32,
+) -> None:
+    """Analyse every .mcap under PATHS into a campaign store of Parquet tables, once.
+
+    A log already in the store with the same content and analysis parameters is not
+    analysed again. A log that cannot be analysed is a row with status 'error'. Exit 0
+    when the batch ran, 1 with --strict when a log or a check failed, 2 bad input, 3 the
+    store could not be written or a worker died (what was done is kept).
+    """
+    from trials.campaign import DaskEngine, Engine, LocalEngine, Store, find_logs
+
+    if dask is not None and workers is not None:
+        raise TrialError("give --workers or --dask, not both (dask workers are the cluster's)")
+    engine: Engine
+    if dask is not None:
+        engine = DaskEngine(dask)
+    else:
+        engine = LocalEngine(workers if workers is not None else (os.cpu_count() or 1))
+    find_logs(paths, skip=store_dir)  # a bad path is found before a store is made
+    store = Store.open(store_dir, create=True)
+    with store.writing():
+        try:
+            if isinstance(engine, DaskEngine):
+                engine.connect()  # before any work: a scheduler that does not answer
+            summary = _run(paths, store, engine, force=force, flush_every=flush_every)
+        finally:
+            engine.close()
+    print(summary.line(store_dir), file=sys.stderr)
+    if summary.interrupted:
+        raise typer.Exit(130)
+    if strict and (summary.errors or summary.logs_with_failed_checks):
+        raise typer.Exit(EXIT_CHECKS_FAILED)
+
+
+def _console() -> Any:
+    from rich.console import Console
+
+    return Console(soft_wrap=False, width=160)
+
+
+@_store_errors
+def query(
+    store_dir: StoreArgument,
+    sql: Annotated[str, typer.Argument(metavar="SQL", help="DuckDB SQL on runs, steps, checks.")],
+    csv_out: Annotated[bool, typer.Option("--csv", help="Print CSV instead of a table.")] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON records.")] = False,
+) -> None:
+    """Run SQL (DuckDB) on a campaign store: its tables are the views runs, steps, checks.
+
+    Example: trial query STORE "SELECT plan, median(settling_time_s) FROM runs GROUP BY
+    plan". A bad query is one line and exit 2.
+    """
+    from trials.campaign import Store
+    from trials.campaign.query import run_query
+    from trials.campaign.render import query_table
+
+    if csv_out and json_out:
+        raise TrialError("give --csv or --json, not both")
+    result = run_query(Store.open(store_dir), sql)
+    if json_out:
+        sys.stdout.write(json.dumps(result.records(), indent=2, allow_nan=False) + "\n")
+    elif csv_out:
+        writer = csv.writer(sys.stdout, lineterminator="\n")
+        writer.writerow(result.columns)
+        for record in result.records():
+            writer.writerow(["" if v is None else v for v in record.values()])
+    else:
+        _console().print(query_table(result))
+
+
+@_store_errors
+def campaign(
+    store_dir: StoreArgument,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Summarise a campaign store: runs by plan, controller, pump speed and sections.
+
+    For each group: the median and 90th percentile of settling time, overshoot, loop
+    delay and pump ripple, the checks passed/warned/failed, and the outliers (robust
+    z-score over 3.5 on median/MAD) with their log and metric.
+    """
+    from trials.campaign import Store
+    from trials.campaign.render import campaign_table, outlier_table
+    from trials.campaign.summary import summarise
+
+    summary = summarise(Store.open(store_dir))
+    if json_out:
+        sys.stdout.write(json.dumps(summary.to_dict(), indent=2, allow_nan=False) + "\n")
+        return
+    console = _console()
+    console.print(campaign_table(summary))
+    outliers = outlier_table(summary)
+    console.print(outliers if outliers is not None else "no outliers")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``batch``, ``query`` and ``campaign`` to ``app``."""
+    app.command("batch")(batch)
+    app.command("query")(query)
+    app.command("campaign")(campaign)
