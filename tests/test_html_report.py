@@ -119,6 +119,7 @@ def test_report_writes_once_and_overwrites_only_with_force(log: Path) -> None:
     out = log.parent / "run.html"
     res = _trial("report", str(log), "-o", str(out), cwd=log.parent)
     assert res.returncode == 0, res.stderr
+    assert res.stdout.splitlines()[-1] == f"wrote {out}"
     assert out.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
     out.write_text("mine")
     _one_error_line(_trial("report", str(log), "-o", str(out), cwd=log.parent), "exists")

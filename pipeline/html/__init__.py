@@ -5,7 +5,8 @@ inside it, and it makes no request to any host. Long series are drawn decimated
 (MinMaxLTTB) and switch to the full data when zoomed in, with no server
 (:mod:`pipeline.html._series`). What the page shows is read from the report in one module,
 :mod:`pipeline.html._model`; the campaign report (a store of many runs) is to be a third
-page model and renderer beside ``trial_html`` and ``compare_html``.
+page beside ``trial_html`` and ``compare_html``, drawn from plain records that
+``trials.campaign`` builds (``pipeline`` never imports it).
 """
 
 from __future__ import annotations
