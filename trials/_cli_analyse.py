@@ -26,6 +26,7 @@ from trials._cli_common import (
     handles_errors,
 )
 from trials._cli_feedback import interruptible, sent_to_viewers, status, wrote
+from trials._cli_report import HtmlOption, write_compare_html, write_trial_html
 from trials.errors import TrialError
 from trials.output import replacing, write_bytes
 
@@ -61,6 +62,7 @@ def analyse(
     connect: Annotated[
         str | None, typer.Option("--connect", metavar="URL", help="Send to a running viewer.")
     ] = None,
+    html: HtmlOption = None,
     force: ForceOption = False,
     viewer_port: ViewerPortOption = VIEWER_PORT,
     plant: Annotated[
@@ -74,7 +76,7 @@ def analyse(
     set_: AnalysisSetOption = None,
     params_file: ParamsFileOption = None,
 ) -> None:
-    """Analyse a trial log: its metrics and checks, optionally as JSON and in Rerun.
+    """Analyse a trial log: its metrics and checks, optionally as JSON, HTML and in Rerun.
 
     Steps and settling, closed-loop lag, pump ripple, chattering, limit cycle and the design
     bounds, in a table with pass/warn/fail marks. Exit 0 analysed, 1 a check failed with
@@ -87,7 +89,7 @@ def analyse(
     from pipeline.report_table import render_report
 
     params = analysis_params(set_, params_file)
-    check_outputs([json_out, rrd], inputs=[log], force=force)
+    check_outputs([json_out, rrd, html], inputs=[log], force=force)
     if rrd is not None or view or connect is not None:
         _check_viewer(rrd=rrd, spawn=view, connect=connect, viewer_port=viewer_port)
     plant_delay = None
@@ -101,6 +103,10 @@ def analyse(
     _console(json_out).print(render_report(doc))
     if json_out is not None:
         _write_json(doc, json_out, force=force)
+    if html is not None:
+        with status(f"writing {html}"):
+            write_trial_html(loaded, report, html, force=force)
+        wrote(html, err=json_out == "-")
     if rrd is not None or view or connect is not None:
         with status("sending to Rerun"):
             _show(
@@ -155,13 +161,16 @@ def _show(
 def compare(
     logs: Annotated[list[Path], typer.Argument(help="Two or more trial logs (.mcap).")],
     json_out: Annotated[str | None, typer.Option("--json", metavar="PATH", help=_JSON_HELP)] = None,
+    html: HtmlOption = None,
     force: ForceOption = False,
     set_: AnalysisSetOption = None,
     params_file: ParamsFileOption = None,
 ) -> None:
     """Put the metrics of several logs side by side (e.g. SMC against PID, Fig. 4).
 
-    Every log is analysed with the same parameters (--set, --params).
+    Every log is analysed with the same parameters (--set, --params). With --html, also
+    a self-contained page: each step of every log overlaid from its onset, and the
+    metrics in a table.
     """
     from pipeline.analyse import analyse_file
     from pipeline.report_table import compare_rows, render_compare
@@ -169,12 +178,13 @@ def compare(
     params = analysis_params(set_, params_file)
     if len(logs) < 2:
         raise TrialError("compare needs at least two logs")
-    check_outputs([json_out], inputs=logs, force=force)
+    check_outputs([json_out, html], inputs=logs, force=force)
     with status("analysing") as say:
-        docs = []
+        runs = []
         for n, path in enumerate(logs, 1):
             say(f"analysing {path} ({n}/{len(logs)})")
-            docs.append(analyse_file(path, params=params)[1].to_dict())
+            runs.append(analyse_file(path, params=params))
+    docs = [r.to_dict() for _log, r in runs]
     names = _labels(logs)
     _console(json_out).print(render_compare(docs, names))
     for name, doc in zip(names, docs, strict=True):  # what the table cannot show
@@ -184,6 +194,10 @@ def compare(
         rows = [{"metric": label, "values": values} for label, values in compare_rows(docs)]
         doc = {"logs": [str(p) for p in logs], "table": rows, "reports": docs}
         _write_json(doc, json_out, force=force)
+    if html is not None:
+        with status(f"writing {html}"):
+            write_compare_html(runs, names, html, force=force)
+        wrote(html, err=json_out == "-")
 
 
 def _labels(logs: list[Path]) -> list[str]:
