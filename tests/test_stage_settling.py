@@ -352,3 +352,38 @@ def test_on_the_simulated_paper_fig2(tmp_path: Path) -> None:
         # the pressure cannot react before the valve's motion reaches the return line
         assert m.reaction_time_s > transport_s
         assert abs(m.steady_state_error_bar) < 0.02
+
+
+def test_a_step_that_settles_off_its_set_point_does_not_pass(tmp_path: Path) -> None:
+    # a valve stuck in the dead zone: the pressure settles 0.13 bar short of a 1 bar step
+    # up and 0.04 bar past a 0.5 bar step down (stepinfo's band about y∞ calls both settled)
+    reached = [2.0, 2.87, 1.96, 2.5]
+    clean = fopdt(T, onsets_s=ONSETS, levels_bar=reached, dead_s=DEAD_S, tau_s=TAU_S)
+    p = clean + ripple(T, freq_hz=23.0, amplitude_bar=0.08)
+    r, plant = make_rows(T, pressure_bar=p, setpoint_bar=staircase(T, ONSETS, LEVELS))
+    log = write_and_load(tmp_path / "offset.mcap", r, plant)
+    res = settle_all(log, find_steps(log))
+    assert [m.settled for m in res] == [True, True, True]
+    assert [m.on_setpoint for m in res] == [False, False, True]
+    np.testing.assert_allclose(
+        [m.setpoint_error_bar for m in res], [0.13, 0.04, 0.0], atol=3e-3
+    )
+    statuses = [c.status for c in res.checks()]
+    assert statuses == [Status.FAIL, Status.FAIL, Status.PASS]
+    details = [c.detail for c in res.checks()]
+    assert "0.130 bar short of the set point" in details[0]
+    assert "0.040 bar beyond the set point" in details[1]
+    assert res[0].to_dict()["setpoint_band_bar"] == pytest.approx(0.02)
+    # a tighter band about the set point is a parameter
+    loose = settle_all(log, find_steps(log), params=SettlingParams(setpoint_frac=0.15))
+    assert [m.on_setpoint for m in loose] == [True, True, True]
+
+
+def test_on_setpoint_is_null_when_the_step_did_not_settle() -> None:
+    t = np.arange(0.0, 12.0, 1.0 / FS)
+    p = fopdt(t, onsets_s=ONSETS, levels_bar=LEVELS, dead_s=DEAD_S, tau_s=TAU_S)
+    p = p + 0.2 * np.sin(2 * np.pi * 1.3 * t) * (t > 6.0)  # oscillates after step 2
+    log = make_log(t, pressure_bar=p, setpoint_bar=staircase(t, ONSETS, LEVELS))
+    res = settle_all(log, find_steps(log))
+    assert res[1].settled is False
+    assert res[1].on_setpoint is None and res[1].setpoint_error_bar is None

@@ -28,6 +28,12 @@ filtered on its own. For a step with onset ``t = 0``:
 - ``peak_bar`` / ``peak_time_s``: the filtered pressure at its extreme in the direction
   of the step, and when.
 - ``steady_state_error_bar``: set point − y∞.
+- ``on_setpoint``: whether a settled step settled *on its set point*: true when
+  |set point − y∞| ≤ ``setpoint_frac``·|set-point change| (2 % by default), None when the
+  step did not settle. stepinfo's band is about y∞, so a valve stuck in the dead zone
+  0.13 bar short of a 1 bar step "settles"; this is what tells it. A step that settled off
+  its set point does not pass its check, and the check says by how much.
+  ``setpoint_error_bar``: set point − y∞ of a settled step (None when not settled).
 - ``iae_bar_s``: ∫ |set point − y| dt over the analysed window (filtered pressure).
 
 A metric that cannot be trusted is None with a reason in ``reasons``, never 0.
@@ -101,11 +107,20 @@ class SettlingParams:
     max_fill_s: float = 0.005
     #: the low-pass used when no pump line is given and none is found (None: no filter)
     lowpass_hz: float | None = 20.0
+    #: y∞ is on the set point within this fraction of |set-point change| (``on_setpoint``)
+    setpoint_frac: float = 0.02
 
     def __post_init__(self) -> None:
         lo, hi = self.rise_limits
-        if not (0.0 < self.settling_frac < 1.0 and 0.0 <= lo < hi <= 1.0):
-            msg = "SettlingParams: need 0 < settling_frac < 1 and 0 <= rise low < high <= 1"
+        if not (
+            0.0 < self.settling_frac < 1.0
+            and 0.0 <= lo < hi <= 1.0
+            and 0.0 < self.setpoint_frac < 1.0
+        ):
+            msg = (
+                "SettlingParams: need 0 < settling_frac < 1, 0 < setpoint_frac < 1 and"
+                " 0 <= rise low < high <= 1"
+            )
             raise ValueError(msg)
         if self.band_about not in ("final", "setpoint"):
             msg = (
@@ -137,6 +152,10 @@ class SettlingMetrics:
     steady_state_error_bar: float | None = None
     iae_bar_s: float | None = None
     band_bar: float | None = None
+    on_setpoint: bool | None = None
+    setpoint_error_bar: float | None = None
+    #: the half-width of the band about the set point ``on_setpoint`` is judged by, bar
+    setpoint_band_bar: float | None = None
     analysed_s: float = 0.0
     ripple_removal: str = ""
     reasons: Mapping[str, str] = field(default_factory=dict)
@@ -159,6 +178,9 @@ class SettlingMetrics:
         out.update({name: getattr(self, name) for name in _METRICS})
         out.update(
             band_bar=self.band_bar,
+            on_setpoint=self.on_setpoint,
+            setpoint_error_bar=self.setpoint_error_bar,
+            setpoint_band_bar=self.setpoint_band_bar,
             analysed_s=self.analysed_s,
             ripple_removal=self.ripple_removal,
             reason=self.reason,
@@ -172,13 +194,24 @@ class SettlingMetrics:
             return [Check(name, Status.SKIP, self.reason or "not evaluated")]
         if not self.settled:
             return [Check(name, Status.FAIL, f"did not settle: {self.reason}")]
-        return [Check(name, Status.PASS, f"settled in {self.settling_time_s:.3f} s")]
+        settled = f"settled in {self.settling_time_s:.3f} s"
+        if self.on_setpoint is False and self.setpoint_error_bar is not None:
+            # the error's sign relative to the step's direction: short of it or past it
+            short = (self.setpoint_error_bar > 0) == (self.to_bar > self.from_bar)
+            where = "short of" if short else "beyond"
+            band = self.setpoint_band_bar or 0.0
+            detail = (
+                f"{settled}, but {abs(self.setpoint_error_bar):.3f} bar {where} the set point"
+                f" (band ±{band:.3f} bar): settled off its set point"
+            )
+            return [Check(name, Status.FAIL, detail)]
+        return [Check(name, Status.PASS, settled)]
 
 
 #: The columns of the data frame: the keys of ``SettlingMetrics.to_dict`` but ``reasons``.
 SETTLING_COLUMNS: Final = (
     "number", "time_s", "from_bar", "to_bar", "initial_bar", "final_bar", "settled",
-    *_METRICS, "band_bar", "analysed_s", "ripple_removal", "reason",
+    *_METRICS, "band_bar", "on_setpoint", "setpoint_error_bar", "setpoint_band_bar", "analysed_s", "ripple_removal", "reason",
 )  # fmt: skip
 
 
@@ -391,9 +424,14 @@ def _settle_one(ctx: _Context, step: StepWindow, *, not_before: int) -> Settling
             notes[name] = "the step did not settle: no final value to measure it against"
     if why_transient:
         notes["transient_time_s"] = why_transient
+    sp_band = p.setpoint_frac * abs(d_sp)
+    sp_error = step.to_bar - y_inf
     return replace(
         measured,
         settled=settle is not None,
+        on_setpoint=None if settle is None else abs(sp_error) <= sp_band,
+        setpoint_error_bar=None if settle is None else sp_error,
+        setpoint_band_bar=sp_band,
         reaction_time_s=reaction,
         rise_time_s=rise,
         settling_time_s=settle,
