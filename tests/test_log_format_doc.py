@@ -13,6 +13,7 @@ from trials.contract import (
     CAN_FRAME_SCHEMA,
     EVENT_KINDS,
     METADATA_KEYS,
+    OPTIONAL_METADATA_KEYS,
     MSGDEF,
     NOT_ALWAYS_LOGGED,
     NOZZLE_DTYPE,
@@ -67,6 +68,11 @@ def test_metadata_table_lists_every_key_in_order() -> None:
     keys = [r[0].strip("`") for r in table_rows("| key | meaning")]
     assert tuple(keys) == METADATA_KEYS
     assert f"`{PLAN_ATTACHMENT_MEDIA_TYPE}`" in DOC
+
+
+def test_optional_metadata_table_lists_every_optional_key() -> None:
+    keys = [r[0].strip("`") for r in table_rows("| optional key | meaning")]
+    assert tuple(keys) == OPTIONAL_METADATA_KEYS
 
 
 def test_end_metadata_is_documented() -> None:

@@ -126,3 +126,27 @@ def test_constant_u_and_short_logs_give_null_and_reason() -> None:
     c = chattering(make_log(t, 2 + 0 * t, voltage_v=np.sign(np.sin(300 * t))), pump=None)
     assert c.hf_power_ratio is None and c.visible_in_pressure is None and c.reason
     assert c.switching_hz is not None  # what could be measured still is
+
+
+def test_a_log_sampled_below_the_control_rate_cannot_tell(tmp_path) -> None:
+    # the simulated loop switches u at 1 kHz; a logger keeping every 10th sample sees 100 Hz
+    from _verdict_logs import simulate
+
+    sets = ["duration_s=6"]
+    full = simulate(tmp_path / "full.mcap", "paper-fig2", sets)
+    assert full.metadata["control_rate_hz"] == "1000"
+    slow = simulate(tmp_path / "slow.mcap", "paper-fig2", sets, every=10)
+    assert slow.metadata["sample_rate_hz"] == "100"
+    res = chattering(slow, pump=None, params=ChatteringParams(nperseg=256))
+    assert res.visible_in_pressure is None and res.switches is None
+    assert "below the controller's 1000 Hz" in res.reason
+    assert [c.status for c in res.checks()] == [Status.SKIP]
+    # without the key the same log is judged at the log's own rate ...
+    blind = simulate(
+        tmp_path / "blind.mcap", "paper-fig2", sets, every=10, metadata={"control_rate_hz": None}
+    )
+    judged = chattering(blind, pump=None, params=ChatteringParams(nperseg=256))
+    # ... and without it reads "u does not switch: no chattering", the pass issue 13 found
+    assert judged.switches is False and "does not switch" in judged.reason
+    assert [c.status for c in judged.checks()] == [Status.PASS]
+    assert chattering(full, pump=pump_harmonics(full)).visible_in_pressure is not None

@@ -365,9 +365,7 @@ def test_a_step_that_settles_off_its_set_point_does_not_pass(tmp_path: Path) -> 
     res = settle_all(log, find_steps(log))
     assert [m.settled for m in res] == [True, True, True]
     assert [m.on_setpoint for m in res] == [False, False, True]
-    np.testing.assert_allclose(
-        [m.setpoint_error_bar for m in res], [0.13, 0.04, 0.0], atol=3e-3
-    )
+    np.testing.assert_allclose([m.setpoint_error_bar for m in res], [0.13, 0.04, 0.0], atol=3e-3)
     statuses = [c.status for c in res.checks()]
     assert statuses == [Status.FAIL, Status.FAIL, Status.PASS]
     details = [c.detail for c in res.checks()]

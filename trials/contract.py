@@ -24,6 +24,7 @@ __all__ = [
     "EVENT_KINDS",
     "METADATA_KEYS",
     "METADATA_NAME",
+    "OPTIONAL_METADATA_KEYS",
     "MSGDEF",
     "NOT_ALWAYS_LOGGED",
     "NOZZLE_DTYPE",
@@ -185,6 +186,11 @@ METADATA_KEYS: Final = (
     "software_version",
     "started_at",
 )
+#: Keys of ``trial`` the analysis reads when a log has them (a rig log may not):
+#: ``pump_pistons``, the pump's number of pistons (the shaft-order lines of the pump
+#: stage); ``control_rate_hz``, the rate the controller ran at (a log sampled below it
+#: cannot show its switching: the chattering stage says so).
+OPTIONAL_METADATA_KEYS: Final = ("pump_pistons", "control_rate_hz")
 PLAN_ATTACHMENT_MEDIA_TYPE: Final = "application/toml"
 
 

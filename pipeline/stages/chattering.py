@@ -140,6 +140,8 @@ def chattering(
     - ``pressure_coherent_bar``: the part of that pressure band which is linearly coherent
       with u (coherent output power, Σ γ²·Ppp, Bendat & Piersol), as a sinusoid's p-p
       (2√2·rms); ``hf_coherence`` is γ² averaged with u's power as weight.
+    - Null with the reason when the log declares ``control_rate_hz`` (metadata) and is
+      sampled below it: the switching of u cannot be seen then.
     - ``visible_in_pressure``: false when u does not switch; false when the valve's
       measured oscillation times the pressure-per-degree slope stays under
       ``visible_min_bar``; else true when the coherent pressure oscillation reaches
@@ -151,6 +153,16 @@ def chattering(
     rate = nominal_rate_hz(st.time_ns, log.meta_float("sample_rate_hz"))
     if params.cutoff_hz >= 0.45 * rate:
         return _none(f"cutoff {params.cutoff_hz:g} Hz is above a {rate:.0f} Hz log's band", params)
+    control_hz = log.meta_float("control_rate_hz")
+    # a u switching at every control tick and sampled slower is aliased or averaged away:
+    # "u does not switch" would be a pass where the answer is "cannot tell" (1 % slack for
+    # a rig's clock against the declared rate)
+    if control_hz is not None and control_hz > 0 and rate < 0.99 * control_hz:
+        return _none(
+            f"the log is sampled at {rate:.0f} Hz, below the controller's {control_hz:g} Hz"
+            " (control_rate_hz): its switching cannot be seen, chattering not judged",
+            params,
+        )
     u = np.asarray(st["voltage_v"], dtype=float)
     segs = segments_of(st.time_ns, u, rate_hz=rate)
     covered_s = sum(e - s - 1 for s, e in segs) / rate

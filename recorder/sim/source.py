@@ -268,6 +268,10 @@ class SimSource:
             "h_min_s": _fmt(prm.h_min_s),
             "h_max_s": _fmt(prm.h_max_s),
             "sample_rate_hz": _fmt(plan.sample_rate_hz),
+            # optional keys (contract.OPTIONAL_METADATA_KEYS): the simulated controller runs
+            # at the log's rate, and its pump is the paper's two-piston |sin| (eq 12)
+            "control_rate_hz": _fmt(plan.sample_rate_hz),
+            "pump_pistons": "2",
             "seed": str(plan.seed),
             "delay_model": prm.delay_model,
             "pump_rpm": _fmt(plan.pump_schedule[0][1]),
