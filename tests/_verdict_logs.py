@@ -33,7 +33,8 @@ def simulate(
     """Simulate ``plan`` with ``sets``, transform, write to ``path`` and load it back.
 
     ``every``: keep one state sample in ``every`` (the declared ``sample_rate_hz``
-    follows, the plant truth is dropped, as on a rig); ``metadata``: keys replaced (None removes the key)."""
+    follows, the plant truth is dropped, as on a rig); ``metadata``: keys replaced (None
+    removes the key)."""
     source = SimSource(load_plan(plan, list(sets)))
     meta = dict(source.metadata)
     rate_hz = float(meta["sample_rate_hz"])

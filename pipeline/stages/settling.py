@@ -211,7 +211,8 @@ class SettlingMetrics:
 #: The columns of the data frame: the keys of ``SettlingMetrics.to_dict`` but ``reasons``.
 SETTLING_COLUMNS: Final = (
     "number", "time_s", "from_bar", "to_bar", "initial_bar", "final_bar", "settled",
-    *_METRICS, "band_bar", "on_setpoint", "setpoint_error_bar", "setpoint_band_bar", "analysed_s", "ripple_removal", "reason",
+    *_METRICS, "band_bar", "on_setpoint", "setpoint_error_bar", "setpoint_band_bar",
+    "analysed_s", "ripple_removal", "reason",
 )  # fmt: skip
 
 
