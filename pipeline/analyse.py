@@ -1,8 +1,9 @@
 """Run every analysis stage on a loaded log and gather the results into a :class:`Report`.
 
-Data flow, in two waves: steps, pump harmonics and delay first; then settling (steps,
-notching the pump lines found), limit cycle (steps, pump lines), chattering (pump lines
-excluded) and the design check (metadata, with the delay the log shows). A stage that
+Data flow, in three waves: steps and pump harmonics first; then delay and settling (both
+removing the pump's line family found, shaft-order lines included) and chattering (pump
+lines excluded); then limit cycle (steps, pump lines, the delay's prediction) and the
+design check (metadata, with the delay the log shows). A stage that
 raises does not kill the report: its error becomes a failed check (``stage NAME``) and
 the stages that need its result say so. ``raise_errors=True`` re-raises instead (tests
 use it, so that a bug in a stage shows).
@@ -76,6 +77,12 @@ def analyse(
         pump = results.get("pump")
         return tuple(pump.line_frequencies_hz()) if pump is not None else ()
 
+    def delay_params() -> DelayParams:
+        # the pump's whole line family (shaft-order lines too), unless the caller gave lines
+        if p.delay.ripple_hz or not lines():
+            return p.delay
+        return dataclasses.replace(p.delay, ripple_hz=lines())
+
     def delay_s(*, slower: bool) -> float | None:
         # Theorem 2 must cover the slower direction; the oscillation it predicts is set
         # by the loop delay as a whole (both directions pooled).
@@ -90,9 +97,9 @@ def analyse(
         (
             ("steps", (), lambda: steps.find_steps(log, params=p.steps)),
             ("pump", (), lambda: harmonics.pump_harmonics(log, params=p.harmonics)),
-            ("delay", (), lambda: delay.estimate_delay(log, params=p.delay)),
         ),
         (
+            ("delay", (), lambda: delay.estimate_delay(log, params=delay_params())),
             (
                 "settling",
                 ("steps",),
@@ -100,6 +107,13 @@ def analyse(
                     log, results["steps"], ripple_hz=lines(), params=p.settling
                 ),
             ),
+            (
+                "chattering",
+                (),
+                lambda: chattering.chattering(log, pump=results.get("pump"), params=p.chattering),
+            ),
+        ),
+        (
             (
                 "limit_cycle",
                 ("steps",),
@@ -110,11 +124,6 @@ def analyse(
                     params=p.limit_cycle,
                     delay_s=delay_s(slower=False),
                 ),
-            ),
-            (
-                "chattering",
-                (),
-                lambda: chattering.chattering(log, pump=results.get("pump"), params=p.chattering),
             ),
             (
                 "design",

@@ -6,6 +6,15 @@ ripple's fundamental is twice the shaft frequency and its harmonics are multiple
 of each order, the ripple's peak-to-peak and THD, follows the fundamental over time, and
 asks whether the voltage could have made the line (the paper's point: the 23 Hz is the
 pump, not chattering).
+
+The pump's whole line family: pistons that are not quite equal add lines at the orders
+of the *shaft* frequency f/n (n pistons: f/2 for two, f/3 and 2f/3 for three), which a
+later stage would otherwise take for a limit cycle. ``fundamental_hz`` stays the piston
+line f; ``shaft_hz`` = f/n, with n from the log's ``pump_pistons`` metadata when it says,
+else found (the largest n ≤ ``max_pistons`` with a line at f/n), else
+``pulses_per_rev``; the shaft-order lines found are reported in ``shaft_lines`` and
+included in :meth:`PumpHarmonics.line_frequencies_hz`, so that settling, delay and the
+limit-cycle stage remove them with the rest.
 """
 
 from __future__ import annotations
@@ -33,7 +42,14 @@ from pipeline.stages._spectral import (
 )
 from trials.wording import amount
 
-__all__ = ["Harmonic", "HarmonicsParams", "PumpHarmonics", "TrackPoint", "pump_harmonics"]
+__all__ = [
+    "Harmonic",
+    "HarmonicsParams",
+    "PumpHarmonics",
+    "ShaftLine",
+    "TrackPoint",
+    "pump_harmonics",
+]
 
 
 @dataclass(frozen=True)
@@ -44,8 +60,13 @@ class HarmonicsParams:
     band_hz: tuple[float, float] = (8.0, 80.0)
     #: Orders fitted (1 = fundamental); orders at or above Nyquist are left out.
     orders: int = 6
-    #: Pressure pulses per shaft revolution: 2 for the paper's two-piston pump.
+    #: Pressure pulses per shaft revolution: 2 for the paper's two-piston pump. Used when
+    #: the log has no ``pump_pistons`` metadata and no shaft-order line is found.
     pulses_per_rev: int = 2
+    #: Largest piston count tried when looking for shaft-order lines at f/n.
+    max_pistons: int = 5
+    #: Shaft-order lines below this are not looked for (slow drift, limit cycles), Hz.
+    min_shaft_hz: float = 3.0
     #: A line counts when its PSD bin exceeds the median of its ±2 Hz neighbourhood by this.
     min_line_snr: float = 20.0
     #: A fundamental smaller than this is not reported as pump ripple (a far harmonic of a
@@ -85,6 +106,17 @@ class TrackPoint:
 
 
 @dataclass(frozen=True)
+class ShaftLine:
+    """A line at an order of the shaft frequency that is not a multiple of the pistons'."""
+
+    order: int
+    freq_hz: float
+    amplitude_bar: float
+    #: it stands ``min_line_snr`` above its local floor in the spectrum
+    significant: bool
+
+
+@dataclass(frozen=True)
 class PumpHarmonics:
     """Result of :func:`pump_harmonics`; ``None`` fields come with ``reason``."""
 
@@ -103,15 +135,34 @@ class PumpHarmonics:
     origin_reason: str
     reason: str | None
     params: HarmonicsParams = field(default=HarmonicsParams(), repr=False)
+    shaft_hz: float | None = None
+    pistons: int | None = None
+    #: where ``pistons`` comes from: "metadata", "found" or "assumed" (``pulses_per_rev``)
+    pistons_from: str | None = None
+    shaft_lines: tuple[ShaftLine, ...] = ()
 
     def line_frequencies_hz(self) -> tuple[float, ...]:
-        """The fundamental and its harmonics (Hz), empty when no ripple was found."""
-        return tuple(h.freq_hz for h in self.harmonics)
+        """The fundamental, its harmonics and the significant shaft-order lines (Hz),
+        ascending; empty when no ripple was found."""
+        shaft = [s.freq_hz for s in self.shaft_lines if s.significant]
+        return tuple(sorted([h.freq_hz for h in self.harmonics] + shaft))
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "fundamental_hz": _f(self.fundamental_hz),
+            "shaft_hz": _f(self.shaft_hz),
             "shaft_rpm": _f(self.shaft_rpm),
+            "pistons": self.pistons,
+            "pistons_from": self.pistons_from,
+            "shaft_lines": [
+                {
+                    "order": s.order,
+                    "freq_hz": _f(s.freq_hz),
+                    "amplitude_bar": _f(s.amplitude_bar),
+                    "significant": s.significant,
+                }
+                for s in self.shaft_lines
+            ],
             "ripple_pp_bar": _f(self.ripple_pp_bar),
             "thd": _f(self.thd),
             "harmonics": [
@@ -145,6 +196,14 @@ class PumpHarmonics:
             f"{self.fundamental_hz:.2f} Hz (shaft {self.shaft_rpm:.0f} rpm), "
             f"{self.ripple_pp_bar:.3f} bar p-p, THD {amount(100 * (self.thd or 0.0), '%', 0)}"
         )
+        found = [s for s in self.shaft_lines if s.significant]
+        if found and self.pistons:
+            names = ", ".join(
+                f"{_order_name(s.order, self.pistons)} {s.freq_hz:.2f} Hz"
+                f" ({amount(s.amplitude_bar, 'bar', 4)})"
+                for s in found
+            )
+            head += f"; shaft-order lines (pump, {self.pistons} pistons): {names}"
         out = [Check("Pump ripple", Status.PASS, head)]
         if self.speed_steady is False and self.fundamental_range_hz is not None:
             lo, hi = self.fundamental_range_hz
@@ -156,6 +215,13 @@ class PumpHarmonics:
 
 def _f(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _order_name(order: int, pistons: int) -> str:
+    """The shaft order k as a fraction of the piston line f: f/2, 2f/3, 3f/2."""
+    g = math.gcd(order, pistons)
+    num, den = order // g, pistons // g
+    return f"{'' if num == 1 else num}f/{den}" if den != 1 else f"{num}f"
 
 
 def _none(reason: str, params: HarmonicsParams) -> PumpHarmonics:
@@ -262,7 +328,11 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     the refined fundamental (no FFT scalloping), corrected for the high-pass gain.
     ``ripple_pp_bar`` is the peak-to-peak of the fitted waveform, ``thd`` =
     √(Σ_{k≥2} A_k²)/A_1 (IEEE 1057 / IEC 61000 "THD_F", relative to the fundamental),
-    ``shaft_rpm`` = 60·f0/``pulses_per_rev``. Tracking: the fundamental in sliding windows;
+    ``shaft_hz`` = f0/n and ``shaft_rpm`` = 60·``shaft_hz`` with n pistons (module
+    docstring: from ``pump_pistons``, else found, else ``pulses_per_rev``); the shaft-order
+    lines k·f0/n (k < 2n, not a multiple of n) get least-squares amplitudes at the shaft
+    frequency and are ``significant`` when their PSD bin stands ``min_line_snr`` above the
+    local floor and they reach ``min_amplitude_bar``. Tracking: the fundamental in sliding windows;
     when it is not steady the amplitudes are the medians of per-window fits.
     ``coherence_with_voltage`` is the magnitude-squared coherence of pressure and voltage
     at f0; ``voltage_explained_ratio`` bounds the valve motion the voltage's own line can
@@ -361,9 +431,29 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
 
     snr = line[1] if line else None
     coh, explained, origin, why = _origin(log, v, hp, spec_segs, f0, t_s, segs, rate, params)
+    pistons, pistons_from, significant = _pistons(
+        log, f, pxx, f0, rate_hz=rate, resolution_hz=rate / nperseg, params=params
+    )
+    shaft_hz = f0 / pistons
+    shaft_orders = [k for k in range(1, 2 * pistons) if k % pistons and k * shaft_hz < 0.95 * nyq]
+    shaft_amps = _shaft_amplitudes(
+        t_s, hp, segs, sos, rate, shaft_hz, shaft_orders, steady, tracking, pistons, params
+    )
     return PumpHarmonics(
         fundamental_hz=f0,
-        shaft_rpm=60.0 * f0 / params.pulses_per_rev,
+        shaft_hz=shaft_hz,
+        pistons=pistons,
+        pistons_from=pistons_from,
+        shaft_lines=tuple(
+            ShaftLine(
+                order=k,
+                freq_hz=k * shaft_hz,
+                amplitude_bar=float(a),
+                significant=k in significant and a >= params.min_amplitude_bar,
+            )
+            for k, a in zip(shaft_orders, shaft_amps, strict=True)
+        ),
+        shaft_rpm=60.0 * shaft_hz,
         ripple_pp_bar=ripple_pp,
         thd=thd,
         harmonics=tuple(
@@ -381,6 +471,97 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
         reason=None,
         params=params,
     )
+
+
+def _pistons(
+    log: TrialLog,
+    f: np.ndarray,
+    pxx: np.ndarray,
+    f0: float,
+    *,
+    rate_hz: float,
+    resolution_hz: float,
+    params: HarmonicsParams,
+) -> tuple[int, str, set[int]]:
+    """The piston count n (and where it comes from) and the shaft orders k < 2n whose line
+    at k·f0/n stands ``min_line_snr`` above its local floor.
+
+    From the metadata when it says; else the largest n ≤ ``max_pistons`` with a line at
+    f0/n (the lowest line of the family: a two-piston pump's shaft line is at f/2, a
+    three-piston pump's at f/3); else ``pulses_per_rev``, assumed."""
+    declared = log.meta_float("pump_pistons")
+    if declared is not None and declared >= 1 and float(declared).is_integer():
+        n = int(declared)
+        return n, "metadata", _lines_at(f, pxx, f0, n, resolution_hz, params)
+    for n in range(params.max_pistons, 1, -1):
+        if f0 / n < params.min_shaft_hz:
+            continue
+        found = _lines_at(f, pxx, f0, n, resolution_hz, params)
+        if 1 in found:
+            return n, "found", found
+    n = params.pulses_per_rev
+    return n, "assumed", _lines_at(f, pxx, f0, n, resolution_hz, params)
+
+
+def _lines_at(
+    f: np.ndarray,
+    pxx: np.ndarray,
+    f0: float,
+    pistons: int,
+    resolution_hz: float,
+    params: HarmonicsParams,
+) -> set[int]:
+    """The shaft orders k < 2·``pistons`` (not multiples of it) with a significant line at
+    k·f0/pistons (the
+    strongest bin within one resolution of it, against the floor ``_strongest_line``
+    uses)."""
+    df = float(f[1] - f[0])
+    guard = math.ceil(3 * resolution_hz / df)
+    half = max(2 * guard, round(max(2.0, 6 * resolution_hz) / df))
+    stride = max(1, round(resolution_hz / df))
+    out: set[int] = set()
+    for k in (k for k in range(1, 2 * pistons) if k % pistons):
+        target = k * f0 / pistons
+        if target < params.min_shaft_hz or target >= f[-1]:
+            continue
+        near = np.flatnonzero(np.abs(f - target) <= resolution_hz)
+        if near.size == 0:
+            continue
+        i = int(near[np.argmax(pxx[near])])
+        snr = local_floor_ratio(pxx, i, halfwidth_bins=half, guard_bins=guard, stride=stride)
+        if snr >= params.min_line_snr:
+            out.add(k)
+    return out
+
+
+def _shaft_amplitudes(
+    t_s: np.ndarray,
+    hp: np.ndarray,
+    segs: Segments,
+    sos: np.ndarray,
+    rate: float,
+    shaft_hz: float,
+    orders: list[int],
+    steady: bool,
+    tracking: list[TrackPoint],
+    pistons: int,
+    params: HarmonicsParams,
+) -> np.ndarray:
+    """Least-squares amplitudes of the shaft orders (at the shaft frequency, corrected for
+    the high-pass gain; medians of per-window fits when the speed is not steady)."""
+    if not orders:
+        return np.zeros(0)
+    gain = signal.sosfreqz(sos, worN=[k * shaft_hz for k in orders], fs=rate)[1]
+    hp_gain = np.maximum(np.abs(gain) ** 2, 1e-6)
+    if steady:
+        fit_segs = _centre(segs, int(params.fit_span_s * rate))
+        idx = np.concatenate([np.arange(s, e) for s, e in fit_segs])
+        fit = fit_harmonics(t_s[idx], hp[idx], shaft_hz, orders=orders)
+        out: np.ndarray = fit.amplitudes / hp_gain
+        return out
+    shaft_track = [replace(tp, fundamental_hz=tp.fundamental_hz / pistons) for tp in tracking]
+    amps, _ = _window_amplitudes(t_s, hp, shaft_track, rate, orders, params, hp_gain)
+    return amps
 
 
 def _centre(segs: Segments, max_samples: int) -> Segments:
