@@ -1,12 +1,12 @@
 """Run every analysis stage on a loaded log and gather the results into a :class:`Report`.
 
 Data flow, in three waves: steps and pump harmonics first; then delay and settling (both
-removing the pump's line family found, shaft-order lines included) and chattering (pump
-lines excluded); then limit cycle (steps, pump lines, the delay's prediction) and the
-design check (metadata, with the delay the log shows). A stage that
-raises does not kill the report: its error becomes a failed check (``stage NAME``) and
-the stages that need its result say so. ``raise_errors=True`` re-raises instead (tests
-use it, so that a bug in a stage shows).
+removing the pump's line family found, shaft-order lines included), the section changes
+(the same lines removed) and chattering (pump lines excluded); then limit cycle (steps,
+pump lines, the delay's prediction) and the design check (metadata, with the delay the
+log shows). A stage that raises does not kill the report: its error becomes a failed
+check (``stage NAME``) and the stages that need its result say so. ``raise_errors=True``
+re-raises instead (tests use it, so that a bug in a stage shows).
 """
 
 from __future__ import annotations
@@ -26,19 +26,38 @@ from pipeline.report import Report, jsonable, log_summary
 
 # Stages are called through their modules (not bound names), so that a test can make one
 # fail by replacing the module's function.
-from pipeline.stages import chattering, delay, design, harmonics, limit_cycle, settling, steps
+from pipeline.stages import (
+    chattering,
+    delay,
+    design,
+    harmonics,
+    limit_cycle,
+    sections,
+    settling,
+    steps,
+)
 from pipeline.stages.chattering import ChatteringParams
 from pipeline.stages.delay import DelayParams
 from pipeline.stages.design import DesignParams
 from pipeline.stages.harmonics import HarmonicsParams
 from pipeline.stages.limit_cycle import LimitCycleParams
+from pipeline.stages.sections import SectionParams
 from pipeline.stages.settling import SettlingParams
 from pipeline.stages.steps import StepParams
 
 __all__ = ["STAGE_ORDER", "AnalysisParams", "analyse", "analyse_file"]
 
 #: Stage names in the order they run.
-STAGE_ORDER = ("steps", "pump", "delay", "settling", "limit_cycle", "chattering", "design")
+STAGE_ORDER = (
+    "steps",
+    "pump",
+    "delay",
+    "settling",
+    "sections",
+    "limit_cycle",
+    "chattering",
+    "design",
+)
 
 
 @dataclass(frozen=True)
@@ -52,6 +71,7 @@ class AnalysisParams:
     chattering: ChatteringParams = field(default_factory=ChatteringParams)
     limit_cycle: LimitCycleParams = field(default_factory=LimitCycleParams)
     design: DesignParams = field(default_factory=DesignParams)
+    sections: SectionParams = field(default_factory=SectionParams)
 
 
 def analyse(
@@ -111,6 +131,11 @@ def analyse(
                 "chattering",
                 (),
                 lambda: chattering.chattering(log, pump=results.get("pump"), params=p.chattering),
+            ),
+            (
+                "sections",
+                (),
+                lambda: sections.section_changes(log, ripple_hz=lines(), params=p.sections),
             ),
         ),
         (

@@ -28,7 +28,7 @@ __all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary"]
 #: Bumped when a key changes meaning or disappears (adding keys does not bump it).
 REPORT_SCHEMA: Final = "trial-report/1"
 #: Result sections in report order (the stage that fills each is in pipeline.analyse).
-SECTIONS: Final = ("steps", "delay", "pump", "chattering", "limit_cycle", "design")
+SECTIONS: Final = ("steps", "delay", "pump", "sections", "chattering", "limit_cycle", "design")
 
 
 def jsonable(value: Any) -> Any:
@@ -129,7 +129,8 @@ class Report:
     """The analysis of one log.
 
     ``results`` maps a stage name (``steps``, ``settling``, ``pump``, ``delay``,
-    ``chattering``, ``limit_cycle``, ``design``) to its result object; ``errors`` maps a
+    ``sections``, ``chattering``, ``limit_cycle``, ``design``) to its result object;
+    ``errors`` maps a
     stage that raised, or could not run because a stage it needs raised, to one line.
     """
 
@@ -144,7 +145,7 @@ class Report:
     def checks(self) -> list[Check]:
         """Data quality, then every stage's checks, then one failed check per crash."""
         out = _quality_checks(self.log)
-        for name in ("steps", "settling", "delay", "pump", "chattering", "limit_cycle", "design"):
+        for name in ("steps", "settling", "delay", "pump", "sections", *SECTIONS[4:]):
             result = self.results.get(name)
             if result is not None:
                 out.extend(Check(c.name, Status(c.status), c.detail) for c in result.checks())
@@ -218,6 +219,10 @@ class Report:
             for key, value in section.items():
                 if _scalar(value):
                     rows.append(_row(name, None, key, value))
+            for change in section.get("changes", []) if name == "sections" else []:
+                for key, value in change.items():
+                    if key != "number" and _scalar(value):
+                        rows.append(_row("sections.changes", change.get("number"), key, value))
             for h in section.get("harmonics", []) if name == "pump" else []:
                 for key, value in h.items():
                     if key != "order" and _scalar(value):

@@ -75,6 +75,28 @@ def _steps_table(steps: Sequence[Mapping[str, Any]]) -> Table:
     return t
 
 
+def _sections_table(changes: Sequence[Mapping[str, Any]], band_frac: float) -> Table:
+    t = Table(
+        title=f"Section changes (s from the change; band {band_frac:.0%} of the set point)",
+        title_justify="left",
+    )
+    for col in ("#", "at s", "open", "set point bar", "excursion bar", "excursion %", "recovery",
+                "recovered"):  # fmt: skip
+        t.add_column(col, justify="right")
+    for c in changes:
+        t.add_row(
+            str(c.get("number", "")),
+            _fmt(c.get("time_s"), digits=3),
+            f"{c.get('open_before')}→{c.get('open_after')}",
+            _fmt(c.get("setpoint_bar"), digits=3),
+            _fmt(c.get("excursion_bar"), digits=4),
+            _fmt(c.get("excursion_pct"), digits=1),
+            _fmt(c.get("recovery_time_s")),
+            _fmt(c.get("recovered")),
+        )
+    return t
+
+
 #: (label, section, key, unit, digits) of the one-value metrics shown and compared.
 _METRICS: Final = (
     ("loop delay", "delay", "loop_delay_s", " s", 3),
@@ -147,10 +169,14 @@ def _warnings(doc: Mapping[str, Any]) -> list[Text]:
 
 
 def render_report(doc: Mapping[str, Any]) -> RenderableType:
-    """The whole report of one log: header, warnings, steps, metrics, checks."""
+    """The whole report of one log: header, warnings, steps, section changes, metrics,
+    checks."""
     parts: list[RenderableType] = [_header(doc), *_warnings(doc)]
     if doc["steps"]:
         parts.append(_steps_table(doc["steps"]))
+    sections = doc.get("sections") or {}
+    if sections.get("changes"):
+        parts.append(_sections_table(sections["changes"], float(sections.get("band_frac", 0.02))))
     parts.append(_metrics_table(doc))
     parts.append(_checks_table(doc["checks"]))
     return Group(*parts)
