@@ -387,6 +387,30 @@ def settling_band(
     return arr[:, 0], arr[:, 1], arr[:, 2]
 
 
+def section_lane(report: Mapping[str, Any]) -> list[StepPhase]:
+    """The section changes: at each change its excursion, then (when it recovered) from
+    the recovery on "recovered", else what the report says; times from the log start."""
+    sections = dig(report, "sections")
+    if not isinstance(sections, Mapping):
+        return []
+    out: list[StepPhase] = []
+    for c in sections.get("changes") or ():
+        if not isinstance(c, Mapping) or (t0 := _number(c.get("time_s"))) is None:
+            continue
+        head = f"sections {c.get('open_before')}→{c.get('open_after')} open"
+        exc, pct = _number(c.get("excursion_bar")), _number(c.get("excursion_pct"))
+        if exc is None or pct is None:
+            out.append(StepPhase(t0, f"{head}: {c.get('reason') or 'not evaluated'}"))
+            continue
+        out.append(StepPhase(t0, f"{head}: excursion {exc:+.3f} bar ({pct:+.1f} %)"))
+        rec = _number(c.get("recovery_time_s"))
+        if c.get("recovered") is True and rec is not None:
+            out.append(StepPhase(t0 + rec, f"{head}: recovered in {rec:.3f} s"))
+        elif c.get("recovered") is False:
+            out[-1] = StepPhase(t0, out[-1].label + ", did not recover")
+    return out
+
+
 def limit_cycle_lane(report: Mapping[str, Any], *, end_s: float) -> list[StepPhase]:
     """The limit-cycle finding where it was looked for: the steady part of each window.
 

@@ -17,7 +17,9 @@ __all__ = ["report_markdown"]
 _STATUS_MARK = {"pass": "✅ pass", "warn": "⚠️ warn", "fail": "❌ fail", "skip": "➖ skip"}
 
 #: Sections laid out as tables, in order; anything else goes to the JSON block.
-_KNOWN = ("log", "checks", "steps", "delay", "pump", "chattering", "limit_cycle", "design")
+_KNOWN = (
+    "log", "checks", "steps", "delay", "pump", "sections", "chattering", "limit_cycle", "design",
+)  # fmt: skip
 
 
 def _fmt(value: Any) -> str:
@@ -88,6 +90,7 @@ def report_markdown(
         ("steps", "Steps (times in s from the log start)"),
         ("delay", "Loop delay"),
         ("pump", "Pump harmonics"),
+        ("sections", "Section changes (times in s from the change)"),
         ("chattering", "Chattering"),
         ("limit_cycle", "Limit cycle"),
         ("design", "Design check"),

@@ -16,9 +16,9 @@ side by side in one recording), a unit in every name or label:
 - ``pressure/settling_band_bar`` (low, high), ``pressure/at_reaction_bar``,
   ``pressure/at_rise_end_bar``, ``pressure/at_settled_bar``: the steps of the report;
 - ``nozzles/sections`` (a lane per section), ``events`` (text log, with the gaps);
-- ``findings/*``: lanes for the step phases, limit cycle, chattering and data quality,
-  and ``findings/u_switching_hz``; ``pump/*``: the PSD with the report's harmonics, the
-  spectrum at the cursor, a spectrogram, ``pump/fundamental_hz`` over time;
+- ``findings/*``: lanes for the step phases, section changes, limit cycle, chattering and
+  data quality, and ``findings/u_switching_hz``; ``pump/*``: the PSD with the report's
+  harmonics, the spectrum at the cursor, a spectrogram, ``pump/fundamental_hz`` over time;
 - ``report``: the whole report as markdown.
 
 Time: two timelines on the log's own sample times, ``trial_time`` (a duration from the
@@ -120,7 +120,8 @@ PLANT_VIEWS: Final = (
 )  # fmt: skip
 #: What the analysis adds (not in live views).
 FINDINGS_VIEW: Final = ViewSpec("Findings", LANE, (
-    "findings/steps", "findings/limit_cycle", "findings/chattering", "findings/data_quality",
+    "findings/steps", "findings/sections", "findings/limit_cycle", "findings/chattering",
+    "findings/data_quality",
 ))  # fmt: skip
 SWITCHING_VIEW: Final = ViewSpec("Switching rate of u (Hz)", TS, ("findings/u_switching_hz",))
 REPORT_VIEWS: Final = (
@@ -518,6 +519,7 @@ def _send_findings(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> N
     steps = [s for s in vd.dig(report, "steps") or () if isinstance(s, Mapping)]
     ends = vp.rise_ends(log, steps, report)
     w.lane("findings/steps", vd.step_phases({"steps": steps}, end_s=log.duration_s, rise_ends=ends))
+    w.lane("findings/sections", vd.section_lane(report))
     w.lane("findings/limit_cycle", vd.limit_cycle_lane(report, end_s=log.duration_s))
     if (text := vp.chattering_text(report)) is not None:
         w.lane("findings/chattering", [vd.StepPhase(0.0, text)])

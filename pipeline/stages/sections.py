@@ -19,12 +19,13 @@ pressure with the pump lines removed by the same zero-phase comb as settling
 - ``recovery_time_s``: the last time |y − set point| exceeds the band; 0 when it never
   left it. ``recovered`` is true when the pressure then stays in the band for
   ``min_hold_s`` up to the end of the window; false (with the reason) when it is still
-  outside the band when the window ends; None (cannot tell) when it came back less than
-  ``min_hold_s`` before the window's end.
+  outside the band at the next section change or set-point step (however short the
+  window); None (cannot tell) when it is still outside at a gap or the log's end, or
+  came back less than ``min_hold_s`` before the window's end.
 
 The window ends at the next section change, set-point change, gap or the end of the
-log. A change whose window is shorter than ``min_window_s``, or without
-``pre_window_s`` of pressure before it, is null with a reason, never 0.
+log. A window shorter than ``min_window_s`` (and not a failure), or less than
+``min_pre_s`` of pressure before the change, gives null with a reason, never 0.
 """
 
 from __future__ import annotations
@@ -261,7 +262,9 @@ def _one(
     pre = pre[np.isfinite(pre)]
     if pre.shape[0] / ctx.fs_hz < p.min_pre_s:
         return null(f"less than {p.min_pre_s} s of usable pressure before the change")
-    hi = run.stop if end_ns is None else min(run.stop, int(np.searchsorted(t, end_ns)))
+    next_k = None if end_ns is None else int(np.searchsorted(t, end_ns))
+    by_next = next_k is not None and next_k <= run.stop  # not a gap or the log's end
+    hi = run.stop if next_k is None else min(run.stop, next_k)
     y = ctx.filtered[k0:hi]
     ok = np.flatnonzero(np.isfinite(y))
     if ok.size == 0:
@@ -269,11 +272,12 @@ def _one(
     y = y[: int(ok[-1]) + 1]
     ts = (t[k0 : k0 + y.shape[0]] - t0) * 1e-9
     analysed_s = float(ts[-1])
-    if analysed_s < p.min_window_s or np.isnan(y).any():
-        return null(
-            f"only {analysed_s:.3f} s of usable pressure before the next change, set-point"
-            f" step or gap (< {p.min_window_s} s)"
-        )
+    short = (
+        f"only {analysed_s:.3f} s of usable pressure before the next change, set-point"
+        f" step or gap (< {p.min_window_s} s)"
+    )
+    if y.shape[0] < 2 or np.isnan(y).any():
+        return null(short)
     dev = y - sp
     i_pk = int(np.argmax(np.abs(dev)))
     before_bar = float(np.mean(pre))
@@ -289,15 +293,17 @@ def _one(
         analysed_s=analysed_s,
     )
     outside = np.flatnonzero(np.abs(dev) > band)
+    if outside.size and int(outside[-1]) == dev.shape[0] - 1:
+        still = f"still outside the ±{band:.4f} bar band {analysed_s:.3f} s after the change"
+        if by_next:
+            return replace(measured, recovered=False, reason=f"{still}, at the next change")
+        # the log (or its valid data) ends: what came after is unknown
+        return replace(measured, reason=f"{still}, where the data end: cannot tell")
+    if analysed_s < p.min_window_s:  # in the band at its end, but too short to tell
+        return replace(measured, reason=short)
     if outside.size == 0:
         return replace(measured, recovery_time_s=0.0, recovered=True)
     j = int(outside[-1])
-    if j == dev.shape[0] - 1:
-        why = (
-            f"still outside the ±{band:.4f} bar band {analysed_s:.3f} s after the change"
-            " (the end of its window)"
-        )
-        return replace(measured, recovered=False, reason=why)
     a, b = abs(dev[j]), abs(dev[j + 1])
     t_exit = float(ts[j] + (a - band) * (ts[j + 1] - ts[j]) / (a - b)) if a != b else float(ts[j])
     hold = analysed_s - t_exit
