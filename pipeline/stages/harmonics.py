@@ -80,6 +80,9 @@ class HarmonicsParams:
     max_track_windows: int = 240
     #: The speed is steady when the tracked fundamental spans (5–95 %) at most this, Hz.
     steady_tolerance_hz: float = 0.1
+    #: A changing speed is cut into steady segments (neighbouring tracking windows within
+    #: ``steady_tolerance_hz`` of each other) of at least this many windows, and ramps.
+    min_segment_windows: int = 3
     #: Data used for the refined fundamental and the amplitude fit (centre of the log), s.
     fit_span_s: float = 30.0
     #: Data used for spectra and coherence on long logs, s.
@@ -117,6 +120,53 @@ class ShaftLine:
 
 
 @dataclass(frozen=True)
+class SpeedSegment:
+    """A stretch of the log at one pump speed (``steady``) or a ramp between two.
+
+    Times in s from the log start. Steady: ``fundamental_hz`` is the piston line there,
+    ``harmonics`` and ``shaft_lines`` its lines fitted on that stretch alone. Ramp:
+    ``from_hz`` → ``to_hz`` (tracked fundamental at its ends) and the mean rate."""
+
+    kind: str  # "steady" | "ramp"
+    start_s: float
+    end_s: float
+    fundamental_hz: float | None = None
+    shaft_rpm: float | None = None
+    harmonics: tuple[Harmonic, ...] = ()
+    shaft_lines: tuple[ShaftLine, ...] = ()
+    from_hz: float | None = None
+    to_hz: float | None = None
+    rate_hz_per_s: float | None = None
+
+    def describe(self, pistons: int) -> str:
+        span = f"{self.start_s:.1f}–{self.end_s:.1f} s"
+        if self.kind == "ramp" and self.from_hz is not None and self.to_hz is not None:
+            rpm = (60.0 * self.from_hz / pistons, 60.0 * self.to_hz / pistons)
+            return (
+                f"ramp {self.from_hz:.2f}→{self.to_hz:.2f} Hz ({rpm[0]:.0f}→{rpm[1]:.0f} rpm)"
+                f" {span}"
+            )
+        return f"{self.fundamental_hz:.2f} Hz ({self.shaft_rpm:.0f} rpm) {span}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "start_s": _f(self.start_s),
+            "end_s": _f(self.end_s),
+            "fundamental_hz": _f(self.fundamental_hz),
+            "shaft_rpm": _f(self.shaft_rpm),
+            "harmonics": [
+                {"order": h.order, "freq_hz": _f(h.freq_hz), "amplitude_bar": _f(h.amplitude_bar)}
+                for h in self.harmonics
+            ],
+            "shaft_lines": [_shaft_dict(s) for s in self.shaft_lines],
+            "from_hz": _f(self.from_hz),
+            "to_hz": _f(self.to_hz),
+            "rate_hz_per_s": _f(self.rate_hz_per_s),
+        }
+
+
+@dataclass(frozen=True)
 class PumpHarmonics:
     """Result of :func:`pump_harmonics`; ``None`` fields come with ``reason``."""
 
@@ -140,6 +190,8 @@ class PumpHarmonics:
     #: where ``pistons`` comes from: "metadata", "found" or "assumed" (``pulses_per_rev``)
     pistons_from: str | None = None
     shaft_lines: tuple[ShaftLine, ...] = ()
+    #: the log cut into steady pump speeds and ramps (one steady segment when steady)
+    speed_segments: tuple[SpeedSegment, ...] = ()
 
     def line_frequencies_hz(self) -> tuple[float, ...]:
         """The fundamental, its harmonics and the significant shaft-order lines (Hz),
@@ -154,15 +206,8 @@ class PumpHarmonics:
             "shaft_rpm": _f(self.shaft_rpm),
             "pistons": self.pistons,
             "pistons_from": self.pistons_from,
-            "shaft_lines": [
-                {
-                    "order": s.order,
-                    "freq_hz": _f(s.freq_hz),
-                    "amplitude_bar": _f(s.amplitude_bar),
-                    "significant": s.significant,
-                }
-                for s in self.shaft_lines
-            ],
+            "shaft_lines": [_shaft_dict(s) for s in self.shaft_lines],
+            "speed_segments": [seg.to_dict() for seg in self.speed_segments],
             "ripple_pp_bar": _f(self.ripple_pp_bar),
             "thd": _f(self.thd),
             "harmonics": [
@@ -192,10 +237,11 @@ class PumpHarmonics:
     def checks(self) -> list[Check]:
         if self.fundamental_hz is None:
             return [Check("Pump ripple", Status.SKIP, self.reason or "no ripple found")]
-        head = (
-            f"{self.fundamental_hz:.2f} Hz (shaft {self.shaft_rpm:.0f} rpm), "
-            f"{self.ripple_pp_bar:.3f} bar p-p, THD {amount(100 * (self.thd or 0.0), '%', 0)}"
-        )
+        speed = f"{self.fundamental_hz:.2f} Hz (shaft {self.shaft_rpm:.0f} rpm)"
+        if self.speed_steady is False and len(self.speed_segments) > 1:
+            speed = f"median {self.fundamental_hz:.2f} Hz of a changing speed (see Pump speed)"
+        thd = amount(100 * (self.thd or 0.0), "%", 0)
+        head = f"{speed}, {self.ripple_pp_bar:.3f} bar p-p, THD {thd}"
         found = [s for s in self.shaft_lines if s.significant]
         if found and self.pistons:
             names = ", ".join(
@@ -205,7 +251,11 @@ class PumpHarmonics:
             )
             head += f"; shaft-order lines (pump, {self.pistons} pistons): {names}"
         out = [Check("Pump ripple", Status.PASS, head)]
-        if self.speed_steady is False and self.fundamental_range_hz is not None:
+        if self.speed_steady is False and len(self.speed_segments) > 1:
+            # a median describes neither end of a ramp: each segment as what it is
+            parts = "; ".join(seg.describe(self.pistons or 2) for seg in self.speed_segments)
+            out.append(Check("Pump speed", Status.WARN, f"not steady: {parts}"))
+        elif self.speed_steady is False and self.fundamental_range_hz is not None:
             lo, hi = self.fundamental_range_hz
             out.append(Check("Pump speed", Status.WARN, f"varies: {lo:.2f}–{hi:.2f} Hz"))
         status = {"pump": Status.PASS, "control": Status.WARN}.get(self.origin or "", Status.SKIP)
@@ -215,6 +265,15 @@ class PumpHarmonics:
 
 def _f(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _shaft_dict(s: ShaftLine) -> dict[str, Any]:
+    return {
+        "order": s.order,
+        "freq_hz": _f(s.freq_hz),
+        "amplitude_bar": _f(s.amplitude_bar),
+        "significant": s.significant,
+    }
 
 
 def _order_name(order: int, pistons: int) -> str:
@@ -439,27 +498,39 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     shaft_amps = _shaft_amplitudes(
         t_s, hp, segs, sos, rate, shaft_hz, shaft_orders, steady, tracking, pistons, params
     )
+    shaft_lines = tuple(
+        ShaftLine(
+            order=k,
+            freq_hz=k * shaft_hz,
+            amplitude_bar=float(a),
+            significant=k in significant and a >= params.min_amplitude_bar,
+        )
+        for k, a in zip(shaft_orders, shaft_amps, strict=True)
+    )
+    harmonics = tuple(
+        Harmonic(order=k, freq_hz=k * f0, amplitude_bar=float(a))
+        for k, a in zip(orders, amps, strict=True)
+    )
+    if steady:
+        whole = (float(t_s[segs[0][0]]), float(t_s[segs[-1][1] - 1]))
+        speed_segments: tuple[SpeedSegment, ...] = (
+            SpeedSegment("steady", *whole, f0, 60.0 * shaft_hz, harmonics, shaft_lines=shaft_lines),
+        )
+    else:
+        speed_segments = _speed_segments(
+            t_s, hp, segs, sos, rate, tracking, pistons, significant, params
+        )
     return PumpHarmonics(
         fundamental_hz=f0,
+        speed_segments=speed_segments,
         shaft_hz=shaft_hz,
         pistons=pistons,
         pistons_from=pistons_from,
-        shaft_lines=tuple(
-            ShaftLine(
-                order=k,
-                freq_hz=k * shaft_hz,
-                amplitude_bar=float(a),
-                significant=k in significant and a >= params.min_amplitude_bar,
-            )
-            for k, a in zip(shaft_orders, shaft_amps, strict=True)
-        ),
+        shaft_lines=shaft_lines,
         shaft_rpm=60.0 * shaft_hz,
         ripple_pp_bar=ripple_pp,
         thd=thd,
-        harmonics=tuple(
-            Harmonic(order=k, freq_hz=k * f0, amplitude_bar=float(a))
-            for k, a in zip(orders, amps, strict=True)
-        ),
+        harmonics=harmonics,
         tracking=tuple(tracking),
         speed_steady=steady,
         fundamental_range_hz=(lo_q, hi_q) if track_f.size else None,
@@ -562,6 +633,105 @@ def _shaft_amplitudes(
     shaft_track = [replace(tp, fundamental_hz=tp.fundamental_hz / pistons) for tp in tracking]
     amps, _ = _window_amplitudes(t_s, hp, shaft_track, rate, orders, params, hp_gain)
     return amps
+
+
+def _speed_segments(
+    t_s: np.ndarray,
+    hp: np.ndarray,
+    segs: Segments,
+    sos: np.ndarray,
+    rate: float,
+    tracking: list[TrackPoint],
+    pistons: int,
+    significant: set[int],
+    params: HarmonicsParams,
+) -> tuple[SpeedSegment, ...]:
+    """Cut a changing pump speed into steady segments and ramps.
+
+    A tracking window belongs to a steady stretch when its fundamental is within
+    ``steady_tolerance_hz`` of a neighbour's; runs of at least ``min_segment_windows``
+    such windows are steady segments (from the first window's start to the last one's
+    end), their lines fitted on their own samples at their median fundamental; what lies
+    between two steady segments is a ramp from the one's speed to the next's."""
+    if len(tracking) < 2:
+        return ()
+    f = np.array([tp.fundamental_hz for tp in tracking])
+    close = np.abs(np.diff(f)) <= params.steady_tolerance_hz
+    flat = np.zeros(f.size, dtype=bool)
+    flat[:-1] |= close
+    flat[1:] |= close
+    runs: list[tuple[int, int]] = []
+    i = 0
+    while i < f.size:
+        j = i
+        while j + 1 < f.size and flat[j] and flat[j + 1] and close[j]:
+            j += 1
+        if flat[i] and j - i + 1 >= params.min_segment_windows:
+            runs.append((i, j))
+        i = j + 1
+    half_s = 0.5 * params.track_window_s
+    nyq = 0.5 * rate
+    out: list[SpeedSegment] = []
+    for n, (a, b) in enumerate(runs):
+        start_s, end_s = tracking[a].time_s - half_s, tracking[b].time_s + half_s
+        if n > 0:
+            pa = runs[n - 1][1]
+            r0, r1 = tracking[pa].time_s + half_s, start_s
+            if r1 < r0:  # windows overlap the ramp's ends: meet in the middle
+                r0 = r1 = 0.5 * (r0 + r1)
+            f_from, f_to = (
+                float(np.median(f[runs[n - 1][0] : pa + 1])),
+                float(np.median(f[a : b + 1])),
+            )
+            out.append(
+                SpeedSegment(
+                    "ramp",
+                    r0,
+                    r1,
+                    from_hz=f_from,
+                    to_hz=f_to,
+                    rate_hz_per_s=(f_to - f_from) / max(r1 - r0, 1e-9),
+                )
+            )
+        f0 = float(np.median(f[a : b + 1]))
+        shaft = f0 / pistons
+        ks = [k for k in range(1, pistons * params.orders + 1) if k * shaft < 0.95 * nyq]
+        idx = np.concatenate(
+            [np.arange(s, e) for s, e in segs if e > s],
+        )
+        idx = idx[(t_s[idx] >= start_s) & (t_s[idx] <= end_s)]
+        if idx.size < 4 or not ks:
+            amps = np.full(len(ks), np.nan)
+        else:
+            gain = signal.sosfreqz(sos, worN=[k * shaft for k in ks], fs=rate)[1]
+            fit = fit_harmonics(t_s[idx], hp[idx], shaft, orders=ks)
+            amps = fit.amplitudes / np.maximum(np.abs(gain) ** 2, 1e-6)
+        by_k = dict(zip(ks, amps, strict=True))
+        out.append(
+            SpeedSegment(
+                "steady",
+                start_s,
+                end_s,
+                f0,
+                60.0 * shaft,
+                harmonics=tuple(
+                    Harmonic(order=k // pistons, freq_hz=k * shaft, amplitude_bar=float(a))
+                    for k, a in by_k.items()
+                    if k % pistons == 0
+                ),
+                shaft_lines=tuple(
+                    ShaftLine(
+                        order=k,
+                        freq_hz=k * shaft,
+                        amplitude_bar=float(a),
+                        significant=k in significant and a >= params.min_amplitude_bar,
+                    )
+                    for k, a in by_k.items()
+                    if k % pistons and k < 2 * pistons
+                ),
+            )
+        )
+    return tuple(out)
 
 
 def _centre(segs: Segments, max_samples: int) -> Segments:
