@@ -106,6 +106,7 @@ _METRICS: Final = (
     ("delay truth (plant)", "delay", "truth_s", " s", 3),
     ("pump fundamental", "pump", "fundamental_hz", " Hz", 3),
     ("pump shaft speed", "pump", "shaft_rpm", " rpm", 0),
+    ("pump shaft frequency", "pump", "shaft_hz", " Hz", 3),
     ("pump ripple p-p", "pump", "ripple_pp_bar", " bar", 4),
     ("pump THD", "pump", "thd", "", 3),
     ("switching of u", "chattering", "switching_hz", " Hz", 1),
