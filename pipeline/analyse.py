@@ -1,13 +1,14 @@
 """Run every analysis stage on a loaded log and gather the results into a :class:`Report`.
 
-Data flow, in two waves: steps, pump harmonics and delay first; then settling (steps,
-notching the pump lines found), limit cycle (steps, pump lines), chattering (pump lines
-excluded) and the design check (metadata, with the plant's delay: an identified plant
-passed as ``plant``, else what the metadata declares; the closed-loop lag of stage 3 is
-carried along for information only). A stage that
-raises does not kill the report: its error becomes a failed check (``stage NAME``) and
-the stages that need its result say so. ``raise_errors=True`` re-raises instead (tests
-use it, so that a bug in a stage shows).
+Data flow, in three waves: steps and pump harmonics first; then the closed-loop lag and
+settling (both removing the pump's line family found, shaft-order lines included), the
+section changes (the same lines removed) and chattering (pump lines excluded); then limit
+cycle (steps, pump lines, the lag's prediction) and the design check (metadata, with the
+plant's delay: an identified plant passed as ``plant``, else what the metadata declares;
+the closed-loop lag is carried along for information only). A stage that raises does not
+kill the report: its error becomes a failed check (``stage NAME``) and the stages that
+need its result say so. ``raise_errors=True`` re-raises instead (tests use it, so that a
+bug in a stage shows).
 """
 
 from __future__ import annotations
@@ -27,19 +28,38 @@ from pipeline.report import Report, jsonable, log_summary
 
 # Stages are called through their modules (not bound names), so that a test can make one
 # fail by replacing the module's function.
-from pipeline.stages import chattering, delay, design, harmonics, limit_cycle, settling, steps
+from pipeline.stages import (
+    chattering,
+    delay,
+    design,
+    harmonics,
+    limit_cycle,
+    sections,
+    settling,
+    steps,
+)
 from pipeline.stages.chattering import ChatteringParams
 from pipeline.stages.delay import DelayParams
 from pipeline.stages.design import DesignParams, PlantDelay
 from pipeline.stages.harmonics import HarmonicsParams
 from pipeline.stages.limit_cycle import LimitCycleParams
+from pipeline.stages.sections import SectionParams
 from pipeline.stages.settling import SettlingParams
 from pipeline.stages.steps import StepParams
 
 __all__ = ["STAGE_ORDER", "AnalysisParams", "analyse", "analyse_file"]
 
 #: Stage names in the order they run.
-STAGE_ORDER = ("steps", "pump", "delay", "settling", "limit_cycle", "chattering", "design")
+STAGE_ORDER = (
+    "steps",
+    "pump",
+    "delay",
+    "settling",
+    "sections",
+    "limit_cycle",
+    "chattering",
+    "design",
+)
 
 
 @dataclass(frozen=True)
@@ -53,6 +73,7 @@ class AnalysisParams:
     chattering: ChatteringParams = field(default_factory=ChatteringParams)
     limit_cycle: LimitCycleParams = field(default_factory=LimitCycleParams)
     design: DesignParams = field(default_factory=DesignParams)
+    sections: SectionParams = field(default_factory=SectionParams)
 
     def changed(self) -> dict[str, Any]:
         """``stage.field`` -> JSON value of every field that differs from its default."""
@@ -91,6 +112,12 @@ def analyse(
         pump = results.get("pump")
         return tuple(pump.line_frequencies_hz()) if pump is not None else ()
 
+    def delay_params() -> DelayParams:
+        # the pump's whole line family (shaft-order lines too), unless the caller gave lines
+        if p.delay.ripple_hz or not lines():
+            return p.delay
+        return dataclasses.replace(p.delay, ripple_hz=lines())
+
     def loop_lag_s() -> float | None:
         # the closed-loop lag, both directions pooled: what sets the limit cycle's period
         found = results.get("delay")
@@ -101,9 +128,9 @@ def analyse(
         (
             ("steps", (), lambda: steps.find_steps(log, params=p.steps)),
             ("pump", (), lambda: harmonics.pump_harmonics(log, params=p.harmonics)),
-            ("delay", (), lambda: delay.estimate_delay(log, params=p.delay)),
         ),
         (
+            ("delay", (), lambda: delay.estimate_delay(log, params=delay_params())),
             (
                 "settling",
                 ("steps",),
@@ -111,6 +138,18 @@ def analyse(
                     log, results["steps"], ripple_hz=lines(), params=p.settling
                 ),
             ),
+            (
+                "chattering",
+                (),
+                lambda: chattering.chattering(log, pump=results.get("pump"), params=p.chattering),
+            ),
+            (
+                "sections",
+                (),
+                lambda: sections.section_changes(log, ripple_hz=lines(), params=p.sections),
+            ),
+        ),
+        (
             (
                 "limit_cycle",
                 ("steps",),
@@ -121,11 +160,6 @@ def analyse(
                     params=p.limit_cycle,
                     delay_s=loop_lag_s(),
                 ),
-            ),
-            (
-                "chattering",
-                (),
-                lambda: chattering.chattering(log, pump=results.get("pump"), params=p.chattering),
             ),
             (
                 "design",

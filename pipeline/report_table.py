@@ -52,6 +52,8 @@ def _steps_table(steps: Sequence[Mapping[str, Any]], *, band_frac: float | None)
         "rise",
         "settling",
         "settled",
+        "on SP",
+        "SP error bar",
         "overshoot %",
         "ss error bar",
         "IAE bar·s",
@@ -66,9 +68,33 @@ def _steps_table(steps: Sequence[Mapping[str, Any]], *, band_frac: float | None)
             _fmt(s.get("rise_time_s")),
             _fmt(s.get("settling_time_s")),
             _fmt(s.get("settled")),
+            _fmt(s.get("on_setpoint")),
+            _fmt(s.get("setpoint_error_bar"), digits=4),
             _fmt(s.get("overshoot_pct"), digits=1),
             _fmt(s.get("steady_state_error_bar"), digits=4),
             _fmt(s.get("iae_bar_s"), digits=4),
+        )
+    return t
+
+
+def _sections_table(changes: Sequence[Mapping[str, Any]], band_frac: float) -> Table:
+    t = Table(
+        title=f"Section changes (s from the change; band {band_frac:.0%} of the set point)",
+        title_justify="left",
+    )
+    for col in ("#", "at s", "open", "set point bar", "excursion bar", "excursion %", "recovery",
+                "recovered"):  # fmt: skip
+        t.add_column(col, justify="right")
+    for c in changes:
+        t.add_row(
+            str(c.get("number", "")),
+            _fmt(c.get("time_s"), digits=3),
+            f"{c.get('open_before')}→{c.get('open_after')}",
+            _fmt(c.get("setpoint_bar"), digits=3),
+            _fmt(c.get("excursion_bar"), digits=4),
+            _fmt(c.get("excursion_pct"), digits=1),
+            _fmt(c.get("recovery_time_s")),
+            _fmt(c.get("recovered")),
         )
     return t
 
@@ -82,6 +108,7 @@ _METRICS: Final = (
     ("plant delay truth", "delay", "truth_s", " s", 3),
     ("pump fundamental", "pump", "fundamental_hz", " Hz", 3),
     ("pump shaft speed", "pump", "shaft_rpm", " rpm", 0),
+    ("pump shaft frequency", "pump", "shaft_hz", " Hz", 3),
     ("pump ripple p-p", "pump", "ripple_pp_bar", " bar", 4),
     ("pump THD", "pump", "thd", "", 3),
     ("switching of u", "chattering", "switching_hz", " Hz", 1),
@@ -173,11 +200,15 @@ def _warnings(doc: Mapping[str, Any]) -> list[Text]:
 
 
 def render_report(doc: Mapping[str, Any]) -> RenderableType:
-    """The whole report of one log: header, warnings, steps, metrics, checks."""
+    """The whole report of one log: header, warnings, steps, section changes, metrics,
+    checks."""
     parts: list[RenderableType] = [_header(doc), *_warnings(doc)]
     if doc["steps"]:
         settling = doc.get("analysis", {}).get("params", {}).get("settling") or {}
         parts.append(_steps_table(doc["steps"], band_frac=settling.get("settling_frac")))
+    sections = doc.get("sections") or {}
+    if sections.get("changes"):
+        parts.append(_sections_table(sections["changes"], float(sections.get("band_frac", 0.02))))
     parts.append(_metrics_table(doc))
     parts.append(_checks_table(doc["checks"]))
     return Group(*parts)
@@ -244,6 +275,7 @@ def _compare_rows(docs: Sequence[Mapping[str, Any]]) -> list[tuple[str, list[Any
             ("rise_time_s", "rise s", 3),
             ("settling_time_s", "settling s", 3),
             ("settled", "settled", 0),
+            ("on_setpoint", "on set point", 0),
             ("overshoot_pct", "overshoot %", 1),
             ("steady_state_error_bar", "ss error bar", 4),
             ("iae_bar_s", "IAE bar·s", 4),

@@ -27,6 +27,7 @@ __all__ = [
     "MSGDEF",
     "NOT_ALWAYS_LOGGED",
     "NOZZLE_DTYPE",
+    "OPTIONAL_METADATA_KEYS",
     "PLANT_DTYPE",
     "PLANT_FIELDS",
     "PLANT_METADATA_KEYS",
@@ -202,6 +203,11 @@ PLANT_METADATA_KEYS: Final = (
     "transport_delay_down_extra_s",
     "substeps_per_tick",
 )
+#: Keys of ``trial`` the analysis reads when a log has them (a rig log may not):
+#: ``pump_pistons``, the pump's number of pistons (the shaft-order lines of the pump
+#: stage); ``control_rate_hz``, the rate the controller ran at (a log sampled below it
+#: cannot show its switching: the chattering stage says so).
+OPTIONAL_METADATA_KEYS: Final = ("pump_pistons", "control_rate_hz")
 PLAN_ATTACHMENT_MEDIA_TYPE: Final = "application/toml"
 
 

@@ -6,6 +6,15 @@ ripple's fundamental is twice the shaft frequency and its harmonics are multiple
 of each order, the ripple's peak-to-peak and THD, follows the fundamental over time, and
 asks whether the voltage could have made the line (the paper's point: the 23 Hz is the
 pump, not chattering).
+
+The pump's whole line family: pistons that are not quite equal add lines at the orders
+of the *shaft* frequency f/n (n pistons: f/2 for two, f/3 and 2f/3 for three), which a
+later stage would otherwise take for a limit cycle. ``fundamental_hz`` stays the piston
+line f; ``shaft_hz`` = f/n, with n from the log's ``pump_pistons`` metadata when it says,
+else found (the largest n ≤ ``max_pistons`` with a line at f/n), else
+``pulses_per_rev``; the shaft-order lines found are reported in ``shaft_lines`` and
+included in :meth:`PumpHarmonics.line_frequencies_hz`, so that settling, delay and the
+limit-cycle stage remove them with the rest.
 """
 
 from __future__ import annotations
@@ -33,7 +42,30 @@ from pipeline.stages._spectral import (
 )
 from trials.wording import amount
 
-__all__ = ["Harmonic", "HarmonicsParams", "PumpHarmonics", "TrackPoint", "pump_harmonics"]
+from ._pump_family import (
+    Harmonic,
+    ShaftLine,
+    SpeedSegment,
+    TrackPoint,
+    centre_span,
+    finite_or_none,
+    order_name,
+    piston_count,
+    shaft_amplitudes,
+    shaft_dict,
+    speed_segments_of,
+    window_amplitudes,
+)
+
+__all__ = [
+    "Harmonic",
+    "HarmonicsParams",
+    "PumpHarmonics",
+    "ShaftLine",
+    "SpeedSegment",
+    "TrackPoint",
+    "pump_harmonics",
+]
 
 
 @dataclass(frozen=True)
@@ -44,8 +76,13 @@ class HarmonicsParams:
     band_hz: tuple[float, float] = (8.0, 80.0)
     #: Orders fitted (1 = fundamental); orders at or above Nyquist are left out.
     orders: int = 6
-    #: Pressure pulses per shaft revolution: 2 for the paper's two-piston pump.
+    #: Pressure pulses per shaft revolution: 2 for the paper's two-piston pump. Used when
+    #: the log has no ``pump_pistons`` metadata and no shaft-order line is found.
     pulses_per_rev: int = 2
+    #: Largest piston count tried when looking for shaft-order lines at f/n.
+    max_pistons: int = 5
+    #: Shaft-order lines below this are not looked for (slow drift, limit cycles), Hz.
+    min_shaft_hz: float = 3.0
     #: A line counts when its PSD bin exceeds the median of its ±2 Hz neighbourhood by this.
     min_line_snr: float = 20.0
     #: A fundamental smaller than this is not reported as pump ripple (a far harmonic of a
@@ -59,6 +96,9 @@ class HarmonicsParams:
     max_track_windows: int = 240
     #: The speed is steady when the tracked fundamental spans (5–95 %) at most this, Hz.
     steady_tolerance_hz: float = 0.1
+    #: A changing speed is cut into steady segments (neighbouring tracking windows within
+    #: ``steady_tolerance_hz`` of each other) of at least this many windows, and ramps.
+    min_segment_windows: int = 3
     #: Data used for the refined fundamental and the amplitude fit (centre of the log), s.
     fit_span_s: float = 30.0
     #: Data used for spectra and coherence on long logs, s.
@@ -68,20 +108,6 @@ class HarmonicsParams:
     #: ... and the control made it when the bound reaches this with this coherence.
     explained_ratio_control: float = 0.5
     min_coherence_control: float = 0.5
-
-
-@dataclass(frozen=True)
-class Harmonic:
-    order: int
-    freq_hz: float
-    amplitude_bar: float
-
-
-@dataclass(frozen=True)
-class TrackPoint:
-    time_s: float
-    fundamental_hz: float
-    amplitude_bar: float
 
 
 @dataclass(frozen=True)
@@ -103,26 +129,44 @@ class PumpHarmonics:
     origin_reason: str
     reason: str | None
     params: HarmonicsParams = field(default=HarmonicsParams(), repr=False)
+    shaft_hz: float | None = None
+    pistons: int | None = None
+    #: where ``pistons`` comes from: "metadata", "found" or "assumed" (``pulses_per_rev``)
+    pistons_from: str | None = None
+    shaft_lines: tuple[ShaftLine, ...] = ()
+    #: the log cut into steady pump speeds and ramps (one steady segment when steady)
+    speed_segments: tuple[SpeedSegment, ...] = ()
 
     def line_frequencies_hz(self) -> tuple[float, ...]:
-        """The fundamental and its harmonics (Hz), empty when no ripple was found."""
-        return tuple(h.freq_hz for h in self.harmonics)
+        """The fundamental, its harmonics and the significant shaft-order lines (Hz),
+        ascending; empty when no ripple was found."""
+        shaft = [s.freq_hz for s in self.shaft_lines if s.significant]
+        return tuple(sorted([h.freq_hz for h in self.harmonics] + shaft))
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "fundamental_hz": _f(self.fundamental_hz),
-            "shaft_rpm": _f(self.shaft_rpm),
-            "ripple_pp_bar": _f(self.ripple_pp_bar),
-            "thd": _f(self.thd),
+            "fundamental_hz": finite_or_none(self.fundamental_hz),
+            "shaft_hz": finite_or_none(self.shaft_hz),
+            "shaft_rpm": finite_or_none(self.shaft_rpm),
+            "pistons": self.pistons,
+            "pistons_from": self.pistons_from,
+            "shaft_lines": [shaft_dict(s) for s in self.shaft_lines],
+            "speed_segments": [seg.to_dict() for seg in self.speed_segments],
+            "ripple_pp_bar": finite_or_none(self.ripple_pp_bar),
+            "thd": finite_or_none(self.thd),
             "harmonics": [
-                {"order": h.order, "freq_hz": _f(h.freq_hz), "amplitude_bar": _f(h.amplitude_bar)}
+                {
+                    "order": h.order,
+                    "freq_hz": finite_or_none(h.freq_hz),
+                    "amplitude_bar": finite_or_none(h.amplitude_bar),
+                }
                 for h in self.harmonics
             ],
             "tracking": [
                 {
-                    "time_s": _f(p.time_s),
-                    "fundamental_hz": _f(p.fundamental_hz),
-                    "amplitude_bar": _f(p.amplitude_bar),
+                    "time_s": finite_or_none(p.time_s),
+                    "fundamental_hz": finite_or_none(p.fundamental_hz),
+                    "amplitude_bar": finite_or_none(p.amplitude_bar),
                 }
                 for p in self.tracking
             ],
@@ -130,9 +174,9 @@ class PumpHarmonics:
             "fundamental_range_hz": (
                 None if self.fundamental_range_hz is None else list(self.fundamental_range_hz)
             ),
-            "line_snr": _f(self.line_snr),
-            "coherence_with_voltage": _f(self.coherence_with_voltage),
-            "voltage_explained_ratio": _f(self.voltage_explained_ratio),
+            "line_snr": finite_or_none(self.line_snr),
+            "coherence_with_voltage": finite_or_none(self.coherence_with_voltage),
+            "voltage_explained_ratio": finite_or_none(self.voltage_explained_ratio),
             "origin": self.origin,
             "origin_reason": self.origin_reason,
             "reason": self.reason,
@@ -141,21 +185,30 @@ class PumpHarmonics:
     def checks(self) -> list[Check]:
         if self.fundamental_hz is None:
             return [Check("Pump ripple", Status.SKIP, self.reason or "no ripple found")]
-        head = (
-            f"{self.fundamental_hz:.2f} Hz (shaft {self.shaft_rpm:.0f} rpm), "
-            f"{self.ripple_pp_bar:.3f} bar p-p, THD {amount(100 * (self.thd or 0.0), '%', 0)}"
-        )
+        speed = f"{self.fundamental_hz:.2f} Hz (shaft {self.shaft_rpm:.0f} rpm)"
+        if self.speed_steady is False and len(self.speed_segments) > 1:
+            speed = f"median {self.fundamental_hz:.2f} Hz of a changing speed (see Pump speed)"
+        thd = amount(100 * (self.thd or 0.0), "%", 0)
+        head = f"{speed}, {self.ripple_pp_bar:.3f} bar p-p, THD {thd}"
+        found = [s for s in self.shaft_lines if s.significant]
+        if found and self.pistons:
+            names = ", ".join(
+                f"{order_name(s.order, self.pistons)} {s.freq_hz:.2f} Hz"
+                f" ({amount(s.amplitude_bar, 'bar', 4)})"
+                for s in found
+            )
+            head += f"; shaft-order lines (pump, {self.pistons} pistons): {names}"
         out = [Check("Pump ripple", Status.PASS, head)]
-        if self.speed_steady is False and self.fundamental_range_hz is not None:
+        if self.speed_steady is False and len(self.speed_segments) > 1:
+            # a median describes neither end of a ramp: each segment as what it is
+            parts = "; ".join(seg.describe(self.pistons or 2) for seg in self.speed_segments)
+            out.append(Check("Pump speed", Status.WARN, f"not steady: {parts}"))
+        elif self.speed_steady is False and self.fundamental_range_hz is not None:
             lo, hi = self.fundamental_range_hz
             out.append(Check("Pump speed", Status.WARN, f"varies: {lo:.2f}–{hi:.2f} Hz"))
         status = {"pump": Status.PASS, "control": Status.WARN}.get(self.origin or "", Status.SKIP)
         out.append(Check("Ripple comes from the pump", status, self.origin_reason))
         return out
-
-
-def _f(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else float(x)
 
 
 def _none(reason: str, params: HarmonicsParams) -> PumpHarmonics:
@@ -262,7 +315,11 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     the refined fundamental (no FFT scalloping), corrected for the high-pass gain.
     ``ripple_pp_bar`` is the peak-to-peak of the fitted waveform, ``thd`` =
     √(Σ_{k≥2} A_k²)/A_1 (IEEE 1057 / IEC 61000 "THD_F", relative to the fundamental),
-    ``shaft_rpm`` = 60·f0/``pulses_per_rev``. Tracking: the fundamental in sliding windows;
+    ``shaft_hz`` = f0/n and ``shaft_rpm`` = 60·``shaft_hz`` with n pistons (module
+    docstring: from ``pump_pistons``, else found, else ``pulses_per_rev``); the shaft-order
+    lines k·f0/n (k < 2n, not a multiple of n) get least-squares amplitudes at the shaft
+    frequency and are ``significant`` when their PSD bin stands ``min_line_snr`` above the
+    local floor and they reach ``min_amplitude_bar``. Tracking: the fundamental in sliding windows;
     when it is not steady the amplitudes are the medians of per-window fits.
     ``coherence_with_voltage`` is the magnitude-squared coherence of pressure and voltage
     at f0; ``voltage_explained_ratio`` bounds the valve motion the voltage's own line can
@@ -339,7 +396,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     gain = signal.sosfreqz(sos, worN=[k * guess for k in orders], fs=rate)[1]
     hp_gain = np.abs(gain) ** 2  # filtfilt applies the filter twice
     if steady:
-        fit_segs = _centre(segs, int(params.fit_span_s * rate))
+        fit_segs = centre_span(segs, int(params.fit_span_s * rate))
         idx = np.concatenate([np.arange(s, e) for s, e in fit_segs])
         span_s = float(t_s[idx[-1]] - t_s[idx[0]])
         # Search a few main-lobe widths around the tracked median (or the PSD peak).
@@ -350,7 +407,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
         ripple_pp = harmonic_waveform_pp(replace(fit, amplitudes=amps))
     else:
         f0 = guess
-        amps, ripple_pp = _window_amplitudes(t_s, hp, tracking, rate, orders, params, hp_gain)
+        amps, ripple_pp = window_amplitudes(t_s, hp, tracking, rate, orders, params, hp_gain)
     if not amps[0] >= params.min_amplitude_bar:
         return _none(
             f"the strongest line ({f0:.2f} Hz) is {amps[0]:.2g} bar, below "
@@ -361,15 +418,47 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
 
     snr = line[1] if line else None
     coh, explained, origin, why = _origin(log, v, hp, spec_segs, f0, t_s, segs, rate, params)
+    pistons, pistons_from, significant = piston_count(
+        log, f, pxx, f0, rate_hz=rate, resolution_hz=rate / nperseg, params=params
+    )
+    shaft_hz = f0 / pistons
+    shaft_orders = [k for k in range(1, 2 * pistons) if k % pistons and k * shaft_hz < 0.95 * nyq]
+    shaft_amps = shaft_amplitudes(
+        t_s, hp, segs, sos, rate, shaft_hz, shaft_orders, steady, tracking, pistons, params
+    )
+    shaft_lines = tuple(
+        ShaftLine(
+            order=k,
+            freq_hz=k * shaft_hz,
+            amplitude_bar=float(a),
+            significant=k in significant and a >= params.min_amplitude_bar,
+        )
+        for k, a in zip(shaft_orders, shaft_amps, strict=True)
+    )
+    harmonics = tuple(
+        Harmonic(order=k, freq_hz=k * f0, amplitude_bar=float(a))
+        for k, a in zip(orders, amps, strict=True)
+    )
+    if steady:
+        whole = (float(t_s[segs[0][0]]), float(t_s[segs[-1][1] - 1]))
+        speed_segments: tuple[SpeedSegment, ...] = (
+            SpeedSegment("steady", *whole, f0, 60.0 * shaft_hz, harmonics, shaft_lines=shaft_lines),
+        )
+    else:
+        speed_segments = speed_segments_of(
+            t_s, hp, segs, sos, rate, tracking, pistons, significant, params
+        )
     return PumpHarmonics(
         fundamental_hz=f0,
-        shaft_rpm=60.0 * f0 / params.pulses_per_rev,
+        speed_segments=speed_segments,
+        shaft_hz=shaft_hz,
+        pistons=pistons,
+        pistons_from=pistons_from,
+        shaft_lines=shaft_lines,
+        shaft_rpm=60.0 * shaft_hz,
         ripple_pp_bar=ripple_pp,
         thd=thd,
-        harmonics=tuple(
-            Harmonic(order=k, freq_hz=k * f0, amplitude_bar=float(a))
-            for k, a in zip(orders, amps, strict=True)
-        ),
+        harmonics=harmonics,
         tracking=tuple(tracking),
         speed_steady=steady,
         fundamental_range_hz=(lo_q, hi_q) if track_f.size else None,
@@ -381,51 +470,6 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
         reason=None,
         params=params,
     )
-
-
-def _centre(segs: Segments, max_samples: int) -> Segments:
-    """The samples within ``max_samples`` around the middle of the data."""
-    total = sum(e - s for s, e in segs)
-    if total <= max_samples:
-        return list(segs)
-    skip = (total - max_samples) // 2
-    out: Segments = []
-    seen = 0
-    for s, e in segs:
-        lo = max(s, s + skip - seen)
-        hi = min(e, s + skip + max_samples - seen)
-        if hi > lo:
-            out.append((lo, hi))
-        seen += e - s
-    return out
-
-
-def _window_amplitudes(
-    t_s: np.ndarray,
-    hp: np.ndarray,
-    tracking: list[TrackPoint],
-    rate: float,
-    orders: list[int],
-    params: HarmonicsParams,
-    hp_gain: np.ndarray,
-) -> tuple[np.ndarray, float]:
-    """Medians over tracking windows of the amplitudes (and of the waveform p-p) fitted
-    at each window's own fundamental."""
-    half = round(params.track_window_s * rate) // 2
-    rows = []
-    pps = []
-    for tp in tracking:
-        c = int(np.searchsorted(t_s, tp.time_s))
-        sl = slice(max(0, c - half), c + half)
-        if any(k * tp.fundamental_hz >= 0.475 * rate for k in orders):
-            continue
-        fit = fit_harmonics(t_s[sl], hp[sl], tp.fundamental_hz, orders=orders)
-        amps = fit.amplitudes / hp_gain
-        rows.append(amps)
-        pps.append(harmonic_waveform_pp(replace(fit, amplitudes=amps)))
-    if not rows:
-        return np.full(len(orders), np.nan), float("nan")
-    return np.median(np.array(rows), axis=0), float(np.median(pps))
 
 
 def _origin(
@@ -458,7 +502,7 @@ def _origin(
     km = log.meta_float("Km_deg_per_vs")
     explained: float | None = None
     if km is not None and km > 0 and "angle_meas_deg" in st and "voltage_v" in st:
-        fit_segs = _centre(segs, int(params.fit_span_s * rate))
+        fit_segs = centre_span(segs, int(params.fit_span_s * rate))
         idx = np.concatenate([np.arange(s, e) for s, e in fit_segs])
         ang = np.asarray(st["angle_meas_deg"], dtype=float)[idx]
         volt = np.asarray(st["voltage_v"], dtype=float)[idx]
