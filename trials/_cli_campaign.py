@@ -47,9 +47,9 @@ def _store_errors(func: Callable[P, R]) -> Callable[P, R]:
 
 
 class _Bar:
-    """Logs done, logs/s and time left on stderr (a terminal only), at most 10 Hz."""
+    """Logs (points) done, logs/s and time left on stderr (a terminal only), at most 10 Hz."""
 
-    def __init__(self, label: str) -> None:
+    def __init__(self, label: str, *, unit: str = "logs") -> None:
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -62,7 +62,7 @@ class _Bar:
             TextColumn(f"[bold]{label}"),
             BarColumn(),
             MofNCompleteColumn(),
-            TextColumn("logs  {task.fields[rate]} logs/s"),
+            TextColumn(f"{unit}  {{task.fields[rate]}} {unit}/s"),
             TimeRemainingColumn(),
             transient=True,
         )

@@ -41,6 +41,7 @@ _COMMAND_MODULES = (
     "trials._cli_repair",  # repair
     "trials._cli_export",  # export
     "trials._cli_campaign",  # batch, query, campaign
+    "trials._cli_sweep",  # sweep, stability
 )
 
 for _name in _COMMAND_MODULES:

@@ -12,12 +12,11 @@ the batch with what was done kept.
 from __future__ import annotations
 
 import re
+import uuid
 from collections.abc import Generator, Sequence
 from typing import Any, Final
 
-from trials.campaign._local import EngineFault
-from trials.campaign._rows import FileKey, LogRows, error_rows
-from trials.campaign._work import analyse_log, warm
+from trials.campaign._local import LOG_TASK, EngineFault, Task
 from trials.errors import TrialError
 
 __all__ = ["DaskEngine"]
@@ -29,12 +28,14 @@ WORKER_TIMEOUT_S: Final = 60.0
 
 
 class DaskEngine:
-    """Analyse logs on the workers of the dask scheduler at ``address``."""
+    """Run ``task`` (default: analyse a log) on the workers of the dask scheduler at
+    ``address``."""
 
-    def __init__(self, address: str) -> None:
+    def __init__(self, address: str, *, task: Task = LOG_TASK) -> None:
         if not _ADDRESS.match(address):
             raise TrialError(f"--dask {address}: not a scheduler address (tcp://host:8786)")
         self.address = address
+        self.task = task
         self._client: Any = None
         self._threads = 0
 
@@ -61,7 +62,7 @@ class DaskEngine:
             raise TrialError(
                 f"--dask {self.address}: no worker joined in {WORKER_TIMEOUT_S:g} s"
             ) from None
-        self._client.run(warm)
+        self._client.run(self.task.warm)
         info = self._client.scheduler_info(n_workers=-1)
         self._threads = sum(w.get("nthreads", 1) for w in info["workers"].values())
 
@@ -73,9 +74,7 @@ class DaskEngine:
     def describe(self) -> str:
         return f"dask {self.address}, {self._threads} worker threads"
 
-    def run(
-        self, keys: Sequence[FileKey], provenance: dict[str, Any]
-    ) -> Generator[LogRows, None, None]:
+    def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
         if not keys:
             return
         if self._client is None:
@@ -85,17 +84,14 @@ class DaskEngine:
         from distributed.scheduler import KilledWorker
 
         client = self._client
-        by_future: dict[Any, FileKey] = {}
+        task = self.task
+        by_future: dict[Any, Any] = {}
         todo = list(reversed(keys))
 
         def submit() -> Any:
             key = todo.pop()
             fut = client.submit(
-                analyse_log,
-                key,
-                provenance,
-                pure=False,
-                key=f"trial-analyse-{len(todo)}-{key.content_hash[:16]}",
+                task.work, key, provenance, pure=False, key=f"trial-{task.noun}-{uuid.uuid4().hex}"
             )
             by_future[fut] = key
             return fut
@@ -111,15 +107,13 @@ class DaskEngine:
                 try:
                     yield fut.result()
                 except KilledWorker:
-                    yield error_rows(
-                        key,
-                        f"{key.path}: killed its dask worker on every try (out of memory?)",
-                        provenance=provenance,
-                    )
+                    why = "killed its dask worker on every try (out of memory?)"
+                    yield task.killed(key, why, provenance)
                 except (OSError, TimeoutError, FutureCancelledError) as exc:
                     raise EngineFault(
                         f"--dask {self.address}: lost the scheduler ({exc}); "
-                        f"{len(todo) + len(by_future) + 1} logs not analysed: run again to resume"
+                        f"{len(todo) + len(by_future) + 1} {task.noun}s not done: "
+                        "run again to resume"
                     ) from None
                 if todo:
                     pending.add(submit())  # type: ignore[no-untyped-call]

@@ -1,40 +1,65 @@
 """The local engine: a process pool on this machine (``--workers N``), or the calling
-process itself for one worker (no pool to start, the same rows)."""
+process itself for one worker (no pool to start, the same rows).
+
+An engine runs a :class:`Task`: analyse a log (``trial batch``, the default) or simulate
+and analyse a point of a sweep (``trial sweep``); both engines take either."""
 
 from __future__ import annotations
 
 import multiprocessing
 import signal
-from collections.abc import Generator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any
+from typing import Any, Final, NamedTuple
 
-from trials.campaign._rows import FileKey, LogRows
+from trials.campaign._rows import FileKey, LogRows, error_rows
 from trials.campaign._work import analyse_log, warm
 from trials.errors import TrialError
 
-__all__ = ["EngineFault", "LocalEngine"]
+__all__ = ["LOG_TASK", "EngineFault", "LocalEngine", "Task"]
+
+
+class Task(NamedTuple):
+    """What an engine runs: ``work(key, provenance)`` per key (module-level functions, so
+    that they pickle by name), ``warm()`` once per worker before its first key, and
+    ``killed(key, message, provenance)``: the result of a key whose task killed its
+    worker on every retry. ``noun`` names a key in messages (``log``, ``point``)."""
+
+    work: Callable[[Any, dict[str, Any]], Any]
+    warm: Callable[[], None]
+    killed: Callable[[Any, str, dict[str, Any]], Any]
+    noun: str
+
+
+def _killed_log(key: FileKey, message: str, provenance: dict[str, Any]) -> LogRows:
+    return error_rows(key, f"{key.path}: {message}", provenance=provenance)
+
+
+#: ``trial batch``'s task: one log analysed into its rows.
+LOG_TASK: Final = Task(analyse_log, warm, _killed_log, "log")
 
 
 class EngineFault(TrialError, RuntimeError):
     """A worker died or the cluster went away mid-batch (exit 3; what was done is kept)."""
 
 
-def _init_worker() -> None:
+def _init_worker(warm_up: Callable[[], None]) -> None:
     # Ctrl-C reaches the whole process group: only the parent acts on it (it keeps what
     # is done and stops the pool); a worker interrupted mid-log would break the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    warm()
+    warm_up()
 
 
 class LocalEngine:
-    """Analyse logs on ``workers`` processes, yielding rows as each log is done."""
+    """Run ``task`` (default: analyse a log) on ``workers`` processes, yielding each
+    key's result as it is done."""
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, *, task: Task = LOG_TASK) -> None:
         if workers < 1:
             raise TrialError(f"--workers {workers}: must be at least 1")
         self.workers = workers
+        self.task = task
 
     def close(self) -> None:
         """Nothing to release: the pool lives only while :meth:`run` runs."""
@@ -42,27 +67,29 @@ class LocalEngine:
     def describe(self) -> str:
         return f"{self.workers} local worker{'s' if self.workers != 1 else ''}"
 
-    def run(
-        self, keys: Sequence[FileKey], provenance: dict[str, Any]
-    ) -> Generator[LogRows, None, None]:
+    def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
         if not keys:
             return
+        task = self.task
         if self.workers == 1 or len(keys) == 1:
-            warm()
+            task.warm()
             for key in keys:
-                yield analyse_log(key, provenance)
+                yield task.work(key, provenance)
             return
         context = multiprocessing.get_context("spawn")  # no fork of a threaded parent
         pool = ProcessPoolExecutor(
-            max_workers=min(self.workers, len(keys)), mp_context=context, initializer=_init_worker
+            max_workers=min(self.workers, len(keys)),
+            mp_context=context,
+            initializer=_init_worker,
+            initargs=(task.warm,),
         )
         try:
             # At most two tasks a worker in flight: an interrupt has little to cancel.
             todo = list(reversed(keys))
-            running: set[Future[LogRows]] = set()
+            running: set[Future[Any]] = set()
             while todo or running:
                 while todo and len(running) < 2 * self.workers:
-                    running.add(pool.submit(analyse_log, todo.pop(), provenance))
+                    running.add(pool.submit(task.work, todo.pop(), provenance))
                 done, running = wait(running, return_when=FIRST_COMPLETED)
                 for fut in done:
                     try:
@@ -70,8 +97,8 @@ class LocalEngine:
                     except BrokenProcessPool:
                         left = len(todo) + len(running) + 1
                         raise EngineFault(
-                            f"a worker process died (killed, or out of memory); {left} logs "
-                            "not analysed: run the batch again to resume"
+                            f"a worker process died (killed, or out of memory); {left} "
+                            f"{task.noun}s not done: run it again to resume"
                         ) from None
         finally:
             pool.shutdown(wait=False, cancel_futures=True)

@@ -8,7 +8,9 @@ never 0.
 
 from __future__ import annotations
 
-from typing import Final
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Final
 
 import pyarrow as pa
 
@@ -20,12 +22,20 @@ __all__ = [
     "STEP_COLUMNS",
     "STORE_FORMAT",
     "STORE_SCHEMA_VERSION",
+    "SWEEP_FORMAT",
     "TABLES",
+    "Columns",
+    "StoreKind",
+    "campaign_kind",
+    "point_columns",
     "schema_of",
+    "sweep_kind",
 ]
 
 #: The manifest's ``format``: what tells a store from any other folder.
 STORE_FORMAT: Final = "trial-campaign-store"
+#: The manifest's ``format`` of a sweep's store (``trial sweep``: ``points.parquet``).
+SWEEP_FORMAT: Final = "trial-sweep-store"
 #: Bumped when a column changes meaning or disappears (adding one does not bump it).
 STORE_SCHEMA_VERSION: Final = 1
 
@@ -136,5 +146,76 @@ CHECK_COLUMNS: Final = (
 TABLES: Final = {"steps": STEP_COLUMNS, "checks": CHECK_COLUMNS, "runs": RUN_COLUMNS}
 
 
+Columns = Sequence[tuple[str, pa.DataType]]
+
+
 def schema_of(table: str) -> pa.Schema:
     return pa.schema([pa.field(name, kind) for name, kind in TABLES[table]])
+
+
+@dataclass(frozen=True)
+class StoreKind:
+    """What kind of store a folder is, told apart by its manifest's ``format``: its
+    tables (name → columns, the last one marks a fragment complete), the column that
+    keys a result (a result's newest rows win at compaction) and each table's sort."""
+
+    format: str
+    tables: Mapping[str, Columns]
+    key: str
+    sort: Mapping[str, Sequence[str]]
+    #: Written into the manifest, and what an existing store's must equal (a sweep's axes).
+    extra: Mapping[str, Any]
+    #: One result (of an engine's task) → its rows, by table.
+    parts: Callable[[Any], Mapping[str, Sequence[Mapping[str, Any]]]]
+
+    def schema(self, table: str) -> pa.Schema:
+        return pa.schema([pa.field(name, kind) for name, kind in self.tables[table]])
+
+
+def _log_parts(rows: Any) -> Mapping[str, Sequence[Mapping[str, Any]]]:
+    return {"steps": rows.steps, "checks": rows.checks, "runs": [rows.run]}
+
+
+def campaign_kind() -> StoreKind:
+    """The store of ``trial batch``: runs, steps, checks of logs keyed by ``path``."""
+    return StoreKind(
+        format=STORE_FORMAT,
+        tables=TABLES,
+        key="path",
+        sort={"steps": ("path", "number"), "checks": ("path", "number"), "runs": ("path",)},
+        extra={},
+        parts=_log_parts,
+    )
+
+
+#: The columns of ``runs`` a point does not have: it is no file, and its plan is the key.
+_NOT_A_POINT: Final = {"path", "content_hash", "size_bytes", "mtime_ns", "seed", "metadata_json"}
+
+#: The column of ``points`` before the swept keys: the point's identity.
+POINT_KEY_COLUMNS: Final = (("point", _S),)
+
+
+def point_columns(axes: Sequence[tuple[str, pa.DataType]]) -> Columns:
+    """``points``: the point's key (blake2b of its plan, overrides and seed), one
+    column per swept key (named by the key, ``controller.E``), the seed, then the columns
+    of ``runs`` that a simulated trial fills (status, metrics, verdicts, provenance)."""
+    taken = {name for name, _ in axes}
+    rest = [(n, k) for n, k in RUN_COLUMNS if n not in _NOT_A_POINT and n not in taken]
+    return (*POINT_KEY_COLUMNS, *axes, ("seed", _I), *rest, ("simulation_s", _F))
+
+
+def _point_parts(row: Any) -> Mapping[str, Sequence[Mapping[str, Any]]]:
+    return {"points": [row]}
+
+
+def sweep_kind(axes: Sequence[tuple[str, pa.DataType]], *, plan: str) -> StoreKind:
+    """The store of ``trial sweep`` over ``axes`` (key, type) of ``plan``: one table,
+    ``points``, keyed by ``point`` and sorted by the axes then the seed."""
+    return StoreKind(
+        format=SWEEP_FORMAT,
+        tables={"points": point_columns(axes)},
+        key="point",
+        sort={"points": (*(name for name, _ in axes), "seed", "point")},
+        extra={"plan": plan, "axes": [[name, str(kind)] for name, kind in axes]},
+        parts=_point_parts,
+    )

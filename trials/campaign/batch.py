@@ -22,12 +22,12 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import trials
-from trials.campaign._rows import FileKey, LogRows
+from trials.campaign._rows import FileKey
 from trials.campaign._work import code_fingerprint, params_hash
 from trials.campaign.store import Store
 from trials.errors import TrialError
 
-__all__ = ["BatchSummary", "Engine", "find_logs", "hash_file", "run_batch"]
+__all__ = ["BatchSummary", "Engine", "drain", "find_logs", "hash_file", "run_batch"]
 
 #: Results buffered before they are written as a fragment (and after at most this long).
 FLUSH_EVERY = 32
@@ -41,11 +41,9 @@ class Engine(Protocol):
         """Release the engine (a cluster connection); :meth:`run` also does at its end."""
         ...
 
-    def run(
-        self, keys: Sequence[FileKey], provenance: dict[str, Any]
-    ) -> Generator[LogRows, None, None]:
-        """The rows of every log of ``keys``, in any order, each as it is done; closing
-        the generator stops the work not yet started."""
+    def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
+        """The result of every key (a log's rows, a point's row), in any order, each as
+        it is done; closing the generator stops the work not yet started."""
         ...
 
 
@@ -131,6 +129,49 @@ def _on_sigterm(handler: Any) -> Any:
         return None
 
 
+def drain(
+    store: Store,
+    engine: Engine,
+    todo: Sequence[Any],
+    provenance: dict[str, Any],
+    *,
+    progress: Callable[[int, int], None] | None = None,
+    flush_every: int = FLUSH_EVERY,
+) -> tuple[int, bool]:
+    """Run ``todo`` on ``engine`` into ``store``: results go to a fragment every
+    ``flush_every`` (or :data:`FLUSH_AFTER_S`), and whatever ends the run (the end,
+    Ctrl-C, SIGTERM, an engine's fault) the last fragment is written and the store
+    compacted. Returns (results, interrupted by a signal); an engine's fault propagates
+    after that. ``trial batch`` and ``trial sweep`` both run through here."""
+    buffer: list[Any] = []
+    count = 0
+    interrupted = False
+    last_flush = time.monotonic()
+    previous = _on_sigterm(_raise_interrupt)
+    done = engine.run(todo, provenance)
+    try:
+        if progress is not None:
+            progress(0, len(todo))
+        for result in done:
+            buffer.append(result)
+            count += 1
+            if len(buffer) >= flush_every or time.monotonic() - last_flush > FLUSH_AFTER_S:
+                store.write_fragment(buffer)
+                buffer.clear()
+                last_flush = time.monotonic()
+            if progress is not None:
+                progress(count, len(todo))
+    except (KeyboardInterrupt, _Interrupted):
+        interrupted = True
+    finally:
+        done.close()  # stops the pool: what is not started is cancelled
+        if previous is not None:
+            _on_sigterm(previous)
+        store.write_fragment(buffer)  # whatever happened, what is done is kept
+        store.compact()
+    return count, interrupted
+
+
 def run_batch(
     paths: Sequence[Path],
     store: Store,
@@ -178,32 +219,9 @@ def run_batch(
         or by_path[k.path]["params_hash"] != current
     ]
     provenance = {"software_version": trials.__version__, "params_hash": current}
-    buffer: list[LogRows] = []
-    results: dict[str, LogRows] = {}
-    interrupted = False
-    last_flush = time.monotonic()
-    previous = _on_sigterm(_raise_interrupt)
-    done = engine.run(todo, provenance)
-    try:
-        if progress is not None:
-            progress(0, len(todo))
-        for rows in done:
-            buffer.append(rows)
-            results[rows.run["path"]] = rows
-            if len(buffer) >= flush_every or time.monotonic() - last_flush > FLUSH_AFTER_S:
-                store.write_fragment(buffer)
-                buffer.clear()
-                last_flush = time.monotonic()
-            if progress is not None:
-                progress(len(results), len(todo))
-    except (KeyboardInterrupt, _Interrupted):
-        interrupted = True
-    finally:
-        done.close()  # stops the pool: what is not started is cancelled
-        if previous is not None:
-            _on_sigterm(previous)
-        store.write_fragment(buffer)  # whatever happened, what is done is kept
-        store.compact()
+    analysed, interrupted = drain(
+        store, engine, todo, provenance, progress=progress, flush_every=flush_every
+    )
     final = {
         r["path"]: r
         for r in store.read("runs").select(["path", "status", "checks_failed"]).to_pylist()
@@ -211,7 +229,7 @@ def run_batch(
     named = [final[k.path] for k in keys if k.path in final]
     return BatchSummary(
         found=len(logs),
-        analysed=len(results),
+        analysed=analysed,
         unchanged=len(keys) - len(todo),
         errors=sum(1 for r in named if r["status"] == "error"),
         logs_with_failed_checks=sum(1 for r in named if (r["checks_failed"] or 0) > 0),

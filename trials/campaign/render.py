@@ -8,9 +8,10 @@ from typing import Any
 from rich.table import Table
 
 from trials.campaign.query import QueryResult
+from trials.campaign.stability import StabilityMap
 from trials.campaign.summary import CampaignSummary
 
-__all__ = ["campaign_table", "outlier_table", "query_table"]
+__all__ = ["boundary_table", "campaign_table", "outlier_table", "query_table"]
 
 
 def _cell(value: Any) -> str:
@@ -81,4 +82,15 @@ def outlier_table(summary: CampaignSummary) -> Table | None:
             f"{o.robust_z:+.1f}",
             o.path,
         )
+    return table
+
+
+def boundary_table(result: StabilityMap) -> Table:
+    """The empirical boundary per x: largest stable y, smallest unstable y, and π/(2x)."""
+    table = Table(show_edge=False, header_style="bold")
+    for name in (result.x, f"{result.y} max stable", f"{result.y} min unstable", "π/(2x)"):
+        table.add_column(name, justify="right")
+    for row in result.boundary:
+        cells = (row.x, row.y_max_stable, row.y_min_unstable, row.theorem2_y)
+        table.add_row(*(_cell(v) for v in cells))
     return table

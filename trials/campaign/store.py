@@ -1,5 +1,11 @@
 """The campaign store: a folder of plain Parquet tables and a manifest.
 
+Two kinds share this code, told apart by the manifest's ``format``
+(:class:`~trials.campaign._schema.StoreKind`): the store of ``trial batch`` (below) and
+the store of ``trial sweep`` (``points.parquet`` only, keyed by ``point``; its manifest
+also names the plan and the swept keys). Everything below holds for both, with the
+kind's tables and key column in place of runs/steps/checks and ``path``.
+
 Layout::
 
     STORE/store.json         {"format": "trial-campaign-store", "schema_version": 1, ...}
@@ -29,8 +35,8 @@ import contextlib
 import json
 import os
 import re
-from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Final
@@ -38,8 +44,13 @@ from typing import Any, Final
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from trials.campaign._rows import LogRows
-from trials.campaign._schema import STORE_FORMAT, STORE_SCHEMA_VERSION, TABLES, schema_of
+from trials.campaign._schema import (
+    STORE_FORMAT,
+    STORE_SCHEMA_VERSION,
+    SWEEP_FORMAT,
+    StoreKind,
+    campaign_kind,
+)
 from trials.errors import TrialError
 
 __all__ = ["MANIFEST", "Store", "StoreError", "StoreWriteError"]
@@ -47,7 +58,9 @@ __all__ = ["MANIFEST", "Store", "StoreError", "StoreWriteError"]
 MANIFEST: Final = "store.json"
 _FRAGMENTS: Final = "fragments"
 _LOCK: Final = ".lock"
-_FRAGMENT_NAME: Final = re.compile(r"^(\d{6})\.(runs|steps|checks)\.parquet$")
+_FRAGMENT_NAME: Final = re.compile(r"^(\d{6})\.(\w+)\.parquet$")
+#: What each known ``format`` is called in an error (a store of the wrong kind).
+_KIND_NAMES: Final = {STORE_FORMAT: "a campaign store", SWEEP_FORMAT: "a sweep store"}
 #: A source's rank while compacting: the tables are older than any fragment.
 _SOURCE: Final = "__source"
 
@@ -81,8 +94,7 @@ def _write_atomic(table: pa.Table, target: Path) -> None:
         raise StoreWriteError(msg) from None
 
 
-def _table(name: str, rows: Sequence[dict[str, Any]]) -> pa.Table:
-    schema = schema_of(name)
+def _table(schema: pa.Schema, rows: Sequence[Mapping[str, Any]]) -> pa.Table:
     return pa.Table.from_pylist(list(rows), schema=schema)
 
 
@@ -91,48 +103,75 @@ class Store:
     """An open store at ``root`` (see the module docstring)."""
 
     root: Path
+    kind: StoreKind = field(default_factory=campaign_kind)
 
     # -- opening ------------------------------------------------------------------------
 
     @classmethod
-    def open(cls, root: str | os.PathLike[str], *, create: bool = False) -> Store:
-        """Open the store at ``root``; with ``create``, make one in a missing or empty
-        folder. Raises :class:`StoreError` for a folder that is not a store (files but no
-        manifest, another format) or one of a newer schema."""
+    def open(
+        cls, root: str | os.PathLike[str], *, create: bool = False, kind: StoreKind | None = None
+    ) -> Store:
+        """Open the store of ``kind`` (default: a campaign store) at ``root``; with
+        ``create``, make one in a missing or empty folder. Raises :class:`StoreError` for
+        a folder that is not a store (files but no manifest), a store of another kind or
+        (for a sweep) of other swept keys, or one of a newer schema."""
+        kind = kind or campaign_kind()
+        what = _KIND_NAMES.get(kind.format, kind.format)
         path = Path(root)
         manifest = path / MANIFEST
         if path.exists() and not path.is_dir():
-            raise StoreError(f"{path}: is a file, not a campaign store folder")
+            raise StoreError(f"{path}: is a file, not {what} folder")
         if manifest.is_file():
-            cls._check_manifest(manifest)
-            return cls(path)
+            doc = cls.read_manifest(path)
+            cls._check_manifest(manifest, doc, kind)
+            return cls(path, kind)
         if path.is_dir() and any(path.iterdir()):
             raise StoreError(
-                f"{path}: not a campaign store (no {MANIFEST}) and not empty; "
-                "give a new or empty folder"
+                f"{path}: not {what} (no {MANIFEST}) and not empty; give a new or empty folder"
             )
         if not create:
-            raise StoreError(f"{path}: no campaign store here (run 'trial batch' first)")
+            run = "trial sweep" if kind.format == SWEEP_FORMAT else "trial batch"
+            raise StoreError(f"{path}: no {what[2:]} here (run '{run}' first)")
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise StoreWriteError(f"{path}: cannot create it ({exc.strerror or exc})") from None
-        store = cls(path)
+        store = cls(path, kind)
         store._write_manifest()
         return store
 
     @staticmethod
-    def _check_manifest(manifest: Path) -> None:
+    def read_manifest(root: Path) -> dict[str, Any]:
+        """The manifest of the store at ``root`` (:class:`StoreError` if unreadable)."""
+        manifest = root / MANIFEST
+        if not manifest.is_file():
+            raise StoreError(f"{root}: not a store (no {MANIFEST})")
         try:
             doc = json.loads(manifest.read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise StoreError(f"{manifest}: unreadable store manifest ({exc})") from None
-        if not isinstance(doc, dict) or doc.get("format") != STORE_FORMAT:
-            raise StoreError(f"{manifest}: not a campaign store manifest")
+        if not isinstance(doc, dict):
+            raise StoreError(f"{manifest}: not a store manifest")
+        return doc
+
+    @staticmethod
+    def _check_manifest(manifest: Path, doc: Mapping[str, Any], kind: StoreKind) -> None:
+        found = doc.get("format")
+        want = _KIND_NAMES.get(kind.format, kind.format)
+        if found != kind.format:
+            if isinstance(found, str) and found in _KIND_NAMES:
+                raise StoreError(f"{manifest.parent}: {_KIND_NAMES[found]}, not {want}")
+            raise StoreError(f"{manifest}: not {want} manifest")
         version = doc.get("schema_version")
         if not isinstance(version, int) or version > STORE_SCHEMA_VERSION:
             msg = f"{manifest}: store schema {version} is newer than this version reads"
             raise StoreError(f"{msg} ({STORE_SCHEMA_VERSION})")
+        for key, value in kind.extra.items():
+            if doc.get(key) != value:
+                raise StoreError(
+                    f"{manifest.parent}: holds a sweep of {key} {doc.get(key)!r}, not "
+                    f"{value!r}; give another store"
+                )
 
     def _manifest(self) -> dict[str, Any]:
         try:
@@ -144,9 +183,10 @@ class Store:
     def _write_manifest(self, **extra: Any) -> None:
         doc = {
             **self._manifest(),  # keeps what earlier writes recorded (the params cache)
-            "format": STORE_FORMAT,
+            "format": self.kind.format,
             "schema_version": STORE_SCHEMA_VERSION,
-            "tables": {name: f"{name}.parquet" for name in TABLES},
+            "tables": {name: f"{name}.parquet" for name in self.kind.tables},
+            **self.kind.extra,
             "updated_at": datetime.now(UTC).isoformat(timespec="seconds"),
             **extra,
         }
@@ -179,7 +219,7 @@ class Store:
                 fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 raise StoreError(
-                    f"{self.root}: another trial batch is writing this store; wait for it"
+                    f"{self.root}: another trial batch or sweep is writing this store; wait for it"
                 ) from None
             try:
                 yield
@@ -211,7 +251,7 @@ class Store:
         """Table ``name`` as compacted (empty, with its columns, before the first batch)."""
         path = self.table_path(name)
         if not path.exists():
-            return schema_of(name).empty_table()
+            return self.kind.schema(name).empty_table()
         if not path.is_file():
             raise StoreError(f"{path}: not a table file; the store is damaged")
         try:
@@ -225,18 +265,19 @@ class Store:
         return self.root / _FRAGMENTS
 
     def _fragments(self) -> list[int]:
-        """Numbers of the complete fragments (their ``runs`` part exists), in order."""
+        """Numbers of the complete fragments (their last table's part exists), in order."""
         folder = self._fragment_dir()
         if not folder.is_dir():
             return []
+        last = list(self.kind.tables)[-1]
         found = (_FRAGMENT_NAME.match(p.name) for p in folder.iterdir())
-        return sorted({int(m[1]) for m in found if m is not None and m[2] == "runs"})
+        return sorted({int(m[1]) for m in found if m is not None and m[2] == last})
 
     def pending(self) -> int:
         """How many fragments wait for compaction (a batch was interrupted)."""
         return len(self._fragments())
 
-    def write_fragment(self, results: Iterable[LogRows]) -> None:
+    def write_fragment(self, results: Iterable[Any]) -> None:
         """Add ``results`` as one fragment (durable on return; not yet in the tables)."""
         done = list(results)
         if not done:
@@ -248,13 +289,11 @@ class Store:
             raise StoreWriteError(f"{folder}: cannot create it ({exc.strerror or exc})") from None
         taken = [int(m[1]) for p in folder.iterdir() if (m := _FRAGMENT_NAME.match(p.name))]
         number = max(taken, default=0) + 1
-        parts = {
-            "steps": [row for r in done for row in r.steps],
-            "checks": [row for r in done for row in r.checks],
-            "runs": [r.run for r in done],
-        }
-        for name, rows in parts.items():  # runs last: it marks the fragment complete
-            _write_atomic(_table(name, rows), folder / f"{number:06d}.{name}.parquet")
+        split = [self.kind.parts(r) for r in done]
+        for name in self.kind.tables:  # the last table (runs) marks the fragment complete
+            rows = [row for parts in split for row in parts[name]]
+            target = folder / f"{number:06d}.{name}.parquet"
+            _write_atomic(_table(self.kind.schema(name), rows), target)
         _fsync_dir(folder)
 
     def compact(self) -> int:
@@ -263,37 +302,39 @@ class Store:
         if not numbers:
             return 0
         folder = self._fragment_dir()
-        sources: dict[str, list[pa.Table]] = {name: [] for name in TABLES}
+        sources: dict[str, list[pa.Table]] = {name: [] for name in self.kind.tables}
         for rank, number in enumerate([0, *numbers]):
-            for name in TABLES:
+            for name in self.kind.tables:
                 if number == 0:
                     table = self.read(name)
                 else:
                     table = pq.read_table(folder / f"{number:06d}.{name}.parquet")
-                table = table.select([n for n, _k in TABLES[name]]).cast(schema_of(name))
+                schema = self.kind.schema(name)
+                table = table.select(schema.names).cast(schema)
                 rank_col = pa.array([rank] * table.num_rows, type=pa.int64())
                 sources[name].append(table.append_column(_SOURCE, rank_col))
-        runs = pa.concat_tables(sources["runs"])
+        last = list(self.kind.tables)[-1]
+        runs = pa.concat_tables(sources[last])
         newest: dict[str, int] = {}  # a log's rows come from its newest source only
+        key = self.kind.key
         for path, rank in zip(
-            runs.column("path").to_pylist(), runs.column(_SOURCE).to_pylist(), strict=True
+            runs.column(key).to_pylist(), runs.column(_SOURCE).to_pylist(), strict=True
         ):
             newest[path] = max(rank, newest.get(path, -1))
         chosen = set(newest.items())
         merged: dict[str, pa.Table] = {}
-        for name in TABLES:
+        for name in self.kind.tables:
             whole = pa.concat_tables(sources[name])
-            paths, ranks = whole.column("path").to_pylist(), whole.column(_SOURCE).to_pylist()
+            paths, ranks = whole.column(key).to_pylist(), whole.column(_SOURCE).to_pylist()
             keys = zip(paths, ranks, strict=True)
             mask = pa.array([k in chosen for k in keys], type=pa.bool_())
             kept = whole.filter(mask).drop_columns([_SOURCE])
-            sort = [("path", "ascending")] + ([("number", "ascending")] if name != "runs" else [])
-            merged[name] = kept.sort_by(sort)
-        for name in TABLES:  # steps, checks, then runs (the table readers start from)
+            merged[name] = kept.sort_by([(c, "ascending") for c in self.kind.sort[name]])
+        for name in self.kind.tables:  # steps, checks, then runs (the table readers start from)
             _write_atomic(merged[name], self.table_path(name))
         _fsync_dir(self.root)
-        self._write_manifest(runs=merged["runs"].num_rows)
+        self._write_manifest(**{last: merged[last].num_rows})
         for number in numbers:
-            for name in TABLES:
+            for name in self.kind.tables:
                 (folder / f"{number:06d}.{name}.parquet").unlink(missing_ok=True)
         return len(numbers)

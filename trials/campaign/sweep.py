@@ -1,0 +1,122 @@
+"""``trial sweep``: a plan simulated and analysed at every point of a grid, into a store.
+
+The points (:mod:`trials.campaign.grid`) go to the same engines as ``trial batch``'s
+logs (:class:`~trials.campaign.LocalEngine`, :class:`~trials.campaign.DaskEngine`, with
+the point task of :mod:`trials.campaign._sweepwork`), and their rows to a store of the
+same mechanism (fragments, atomic compaction), of the kind ``trial-sweep-store``: one
+table, ``points.parquet``, one row per point, keyed by the point's hash. The rules of
+``trial batch`` hold: a point already in the store with the same analysis parameters
+(and software version) is not run again, so an interrupted sweep resumes; a point that
+fails is a row with its error.
+
+Same plan, grid, samples and seeds give the same rows bit for bit whatever the engine or
+the number of workers, but for the provenance columns that say when and how long
+(``analysed_at``, ``analysis_s``, ``simulation_s``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+import trials
+from trials.campaign._schema import StoreKind, sweep_kind
+from trials.campaign._sweepwork import KEEP_LOGS
+from trials.campaign._work import code_fingerprint, params_hash
+from trials.campaign.batch import FLUSH_EVERY, Engine, drain
+from trials.campaign.grid import Sweep
+from trials.campaign.store import Store, StoreError, StoreWriteError
+
+__all__ = ["SweepSummary", "kind_of", "open_sweep_store", "run_sweep"]
+
+_TYPES = {"double": pa.float64(), "string": pa.string()}
+
+
+def kind_of(sweep: Sweep) -> StoreKind:
+    """The kind of store ``sweep`` writes: its swept keys are the columns."""
+    axes = [(key, _TYPES[kind]) for key, kind in sweep.column_types()]
+    return sweep_kind(axes, plan=sweep.plan_name)
+
+
+def open_sweep_store(root: Path) -> Store:
+    """An existing sweep store, for reading (its kind from its manifest)."""
+    doc = Store.read_manifest(root)
+    axes = doc.get("axes")
+    if doc.get("format") != "trial-sweep-store" or not isinstance(axes, list):
+        Store.open(root, kind=sweep_kind([], plan=""))  # raises the right one-line error
+        raise StoreError(f"{root}: not a sweep store")
+    try:
+        columns = [(str(k), _TYPES[str(t)]) for k, t in axes]
+    except (KeyError, ValueError, TypeError):
+        raise StoreError(f"{root}: a sweep store manifest with bad axes {axes!r}") from None
+    return Store.open(root, kind=sweep_kind(columns, plan=str(doc.get("plan"))))
+
+
+@dataclass(frozen=True)
+class SweepSummary:
+    points: int
+    simulated: int
+    unchanged: int
+    errors: int
+    store_points: int
+    elapsed_s: float
+    interrupted: bool = False
+
+    def line(self, store: Path) -> str:
+        stop = " (interrupted: run it again to resume)" if self.interrupted else ""
+        rate = f", {self.simulated / self.elapsed_s:.1f} points/s" if self.simulated else ""
+        return (
+            f"sweep: {self.points} points, {self.simulated} simulated, {self.unchanged} "
+            f"unchanged, {self.errors} errors; {store}: {self.store_points} points; "
+            f"{self.elapsed_s:.1f} s{rate}{stop}"
+        )
+
+
+def run_sweep(
+    sweep: Sweep,
+    store: Store,
+    engine: Engine,
+    *,
+    keep_logs: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    flush_every: int = FLUSH_EVERY,
+) -> SweepSummary:
+    """Simulate and analyse every point of ``sweep`` not yet in ``store`` (module
+    docstring). ``keep_logs`` also writes each point's MCAP to ``STORE/logs/POINT.mcap``.
+    Raises an engine's fault after keeping what is done."""
+    t0 = time.perf_counter()
+    store.compact()  # an interrupted sweep's fragments first: they count as done
+    fingerprint = code_fingerprint()
+    current = store.known_params_hash(fingerprint) or params_hash()
+    store.remember_params_hash(fingerprint, current)
+    held = store.read("points").select(["point", "params_hash"]).to_pylist()
+    done = {r["point"] for r in held if r["params_hash"] == current}
+    points = list(sweep.points())
+    todo = [p for p in points if p.point not in done]
+    provenance: dict[str, Any] = {"software_version": trials.__version__, "params_hash": current}
+    if keep_logs:
+        logs = store.root / "logs"
+        try:
+            logs.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise StoreWriteError(f"{logs}: cannot create it ({exc.strerror or exc})") from None
+        provenance[KEEP_LOGS] = str(logs.resolve())
+    simulated, interrupted = drain(
+        store, engine, todo, provenance, progress=progress, flush_every=flush_every
+    )
+    wanted = {p.point for p in points}
+    final = store.read("points").select(["point", "status"]).to_pylist()
+    return SweepSummary(
+        points=len(points),
+        simulated=simulated,
+        unchanged=len(points) - len(todo),
+        errors=sum(1 for r in final if r["point"] in wanted and r["status"] == "error"),
+        store_points=len(final),
+        elapsed_s=time.perf_counter() - t0,
+        interrupted=interrupted,
+    )
