@@ -17,6 +17,7 @@ import numpy as np
 
 from pipeline.log import LoggedEvent, Series, TrialLog
 from pipeline.quality import assess
+from trials import __version__
 from trials.contract import PLANT_FIELDS, STATE_FIELDS
 from trials.source import Block
 
@@ -43,7 +44,10 @@ def log_of_blocks(
     """The trial ``blocks`` hold, as the loader returns the finished log of them: the
     state's ``tick`` as int64 and every other field as float64, the plant truth, the
     nozzle changes and the events; a complete recording (``ended_by = complete``).
-    ``name`` stands where a loaded log has its path."""
+    ``name`` stands where a loaded log has its path. The metadata gets the
+    ``software_version`` the writer adds, not its ``started_at``: a simulated point has
+    no wall-clock start, and its row must not depend on when it ran."""
+    metadata = {**metadata, "software_version": metadata.get("software_version", __version__)}
     state = _series([b.state for b in blocks if len(b.state)], STATE_FIELDS)
     if state is None:
         state = Series(time_ns=np.zeros(0, dtype=np.int64), columns={})
