@@ -43,3 +43,15 @@ def test_docs_name_every_column() -> None:
         assert f"### `{table}`" in doc
         for name, _kind in columns:
             assert f"`{name}`" in doc, f"docs/campaigns.md does not describe {table}.{name}"
+
+
+def test_only_the_sweep_task_imports_the_simulator() -> None:
+    """The sweep simulates through ``recorder.sim``'s public API, in one module; the
+    in-memory log (``_memlog``) takes the contract's blocks, not the simulator."""
+    users = []
+    for path in sorted((ROOT / "trials" / "campaign").rglob("*.py")):
+        found = {m for m in _imports(path) if m.startswith("recorder")}
+        if found:
+            users.append(path.name)
+            assert found <= {"recorder.sim", "recorder.writer"}, f"{path.name} imports {found}"
+    assert users == ["_sweepwork.py"]

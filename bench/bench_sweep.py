@@ -1,0 +1,98 @@
+"""Benchmark: ``trial sweep`` of a ``theorem2`` plan on 1 and 2 local workers (points/s,
+simulation and analysis in memory), the first-point latency of a worker (imports and the
+numba kernel loaded from its cache), and optionally a big sweep on a dask LocalCluster.
+
+    /work/venv/bin/python bench/bench_sweep.py [--points 20] [--duration-s 20] [--dask 0]
+
+Each sweep runs in a fresh subprocess, as a user runs it, into a fresh store; the figures
+come from the sweep's own summary line (wall time of the whole command, start-up
+included) and from the store (each point's ``simulation_s`` and ``analysis_s``). Prints
+the figures; not a timed test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def sweep(store: Path, points: int, duration_s: float, *engine: str) -> tuple[float, str]:
+    cmd = [sys.executable, "-m", "trials", "sweep", "theorem2", "--set", f"duration_s={duration_s}"]
+    cmd += ["--grid", f"controller.E=2:9:{points}", "--store", str(store), *engine]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    return time.perf_counter() - t0, done.stderr.strip().splitlines()[-1]
+
+
+def first_point_s(duration_s: float) -> tuple[float, float]:
+    """A fresh process: warm-up (imports, numba kernel), then the first point."""
+    code = (
+        "import time; t0 = time.perf_counter();"
+        "from trials.campaign._sweepwork import warm_sweep, simulate_point;"
+        "from trials.campaign.grid import Sweep, parse_grid;"
+        "from trials.plans import load_plan;"
+        f"p = load_plan('theorem2', ['duration_s={duration_s}']);"
+        "s = Sweep(p.name, p.to_toml(), p.seed, (parse_grid('controller.E=5'),));"
+        "warm_sweep(); t1 = time.perf_counter();"
+        "simulate_point(next(s.points()), {}); t2 = time.perf_counter();"
+        "print(t1 - t0, t2 - t1)"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    warm_s, point_s = (float(v) for v in out.stdout.split())
+    return warm_s, point_s
+
+
+def per_point(store: Path) -> tuple[float, float]:
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(store / "points.parquet").to_pydict()
+    n = len(t["point"])
+    return sum(t["simulation_s"]) / n, sum(t["analysis_s"]) / n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=int, default=20)
+    ap.add_argument("--duration-s", type=float, default=20.0)
+    ap.add_argument("--dask", type=int, default=0, help="points of a LocalCluster sweep (0: none)")
+    args = ap.parse_args()
+    print(f"load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    warm_s, point_s = first_point_s(args.duration_s)
+    print(f"first point of a fresh worker: warm-up {warm_s:.2f} s, then the point {point_s:.2f} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, 2):
+            store = Path(tmp) / f"w{workers}"
+            wall_s, line = sweep(store, args.points, args.duration_s, "--workers", str(workers))
+            sim_s, an_s = per_point(store)
+            rate = args.points / wall_s
+            print(
+                f"{workers} worker(s): {args.points} points of {args.duration_s:g} s in "
+                f"{wall_s:.1f} s wall (start-up included): {rate:.2f} points/s; per point "
+                f"simulation {sim_s * 1e3:.0f} ms, analysis {an_s * 1e3:.0f} ms"
+            )
+            print(f"  {line}")
+        if args.dask:
+            from distributed import LocalCluster
+
+            with LocalCluster(
+                n_workers=2, threads_per_worker=1, dashboard_address=None, host="127.0.0.1"
+            ) as cluster:
+                store = Path(tmp) / "dask"
+                wall_s, line = sweep(
+                    store, args.dask, args.duration_s, "--dask", cluster.scheduler_address
+                )
+            print(f"dask LocalCluster, 2 workers: {args.dask} points in {wall_s:.1f} s; {line}")
+
+
+if __name__ == "__main__":
+    main()
