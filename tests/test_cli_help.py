@@ -17,7 +17,7 @@ runner = CliRunner()
 
 COMMANDS = (
     "record", "plans", "demo", "analyse", "compare", "info", "view", "replay", "emulate",
-    "regress", "repair",
+    "regress", "repair", "export", "batch", "query", "campaign", "sweep", "stability",
 )  # fmt: skip
 
 
