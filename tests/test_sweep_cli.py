@@ -240,3 +240,19 @@ def test_stability_finds_the_theorem2_boundary_on_a_coarse_grid(tmp_path: Path) 
         "stability", str(store), "--x", "controller.a", "--y", "controller.E", "-o", "x.png"
     )
     assert code == 2 and "not a swept key" in err and len(err.strip().splitlines()) == 1
+
+
+def test_keep_logs_writes_each_point_as_trial_record_would(tmp_path: Path) -> None:
+    from pipeline.analyse import analyse_file
+
+    store = tmp_path / "s"
+    args = ["theorem2", "--set", "duration_s=4", "--grid", "controller.E=5"]
+    code, _out, err = invoke("sweep", *args, "--store", str(store), "--workers", "1", "--keep-logs")
+    assert code == 0, err
+    (row,) = pq.read_table(store / "points.parquet").to_pylist()
+    (log,) = (store / "logs").glob("*.mcap")
+    assert log.name == f"{row['point']}.mcap"
+    _log, report = analyse_file(log, workers=1)
+    doc = report.to_dict()
+    assert doc["metadata"]["E"] == "5" and doc["log"]["ticks"] == row["ticks"] == 4000
+    assert doc["steps"][0]["settling_time_s"] == row["settling_time_s"]
