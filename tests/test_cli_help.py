@@ -16,8 +16,9 @@ from trials.cli import app
 runner = CliRunner()
 
 COMMANDS = (
-    "record", "plans", "demo", "analyse", "compare", "info", "identify", "view", "replay",
-    "emulate", "regress", "repair", "export", "batch", "query", "campaign",
+    "record", "plans", "demo", "analyse", "compare", "info", "report", "identify", "view",
+    "replay", "emulate", "regress", "repair", "export", "batch", "query", "campaign", "sweep",
+    "stability",
 )  # fmt: skip
 
 
