@@ -83,22 +83,22 @@ class LocalEngine:
             initializer=_init_worker,
             initargs=(task.warm,),
         )
+        todo = list(reversed(keys))
+        running: set[Future[Any]] = set()
         try:
             # At most two tasks a worker in flight: an interrupt has little to cancel.
-            todo = list(reversed(keys))
-            running: set[Future[Any]] = set()
             while todo or running:
                 while todo and len(running) < 2 * self.workers:
+                    # submit() raises too once a worker has died since the last result
                     running.add(pool.submit(task.work, todo.pop(), provenance))
                 done, running = wait(running, return_when=FIRST_COMPLETED)
                 for fut in done:
-                    try:
-                        yield fut.result()
-                    except BrokenProcessPool:
-                        left = len(todo) + len(running) + 1
-                        raise EngineFault(
-                            f"a worker process died (killed, or out of memory); {left} "
-                            f"{task.noun}s not done: run it again to resume"
-                        ) from None
+                    yield fut.result()
+        except BrokenProcessPool:
+            left = len(todo) + len(running) + 1
+            raise EngineFault(
+                f"a worker process died (killed, or out of memory); {left} "
+                f"{task.noun}s not done: run it again to resume"
+            ) from None
         finally:
             pool.shutdown(wait=False, cancel_futures=True)
