@@ -115,7 +115,7 @@ def _complete(line: str) -> set[str]:
 
 
 def test_shell_completion_completes_commands_options_and_plans() -> None:
-    assert _complete("trial re") == {"record", "replay", "regress", "repair"}
+    assert _complete("trial re") == {"record", "replay", "regress", "repair", "report"}
     assert _complete("trial record --sou") == {"--source"}
     assert _complete("trial record --source ") == {"sim", "can"}
     assert _complete("trial record --plan paper-fig4") == {"paper-fig4"}
