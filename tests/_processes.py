@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import subprocess
+import sys
+from pathlib import Path
 
 
 def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
@@ -13,3 +15,24 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def run_trial(*args: str, cwd: Path, timeout_s: float = 300.0) -> subprocess.CompletedProcess[str]:
+    """``python -m trials ARGS`` in ``cwd``, run to its end; its output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "trials", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=timeout_s,
+    )
+
+
+def one_error_line(res: subprocess.CompletedProcess[str], code: int, *parts: str) -> str:
+    """The one ``error:`` line of a command that failed with ``code``, holding ``parts``."""
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == code, res.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    for part in parts:
+        assert part in lines[0], lines[0]
+    return lines[0]

@@ -13,25 +13,8 @@ import pytest
 
 from recorder.record import record
 from recorder.sim import SimSource
+from tests._processes import one_error_line, run_trial
 from trials.plans import load_plan
-
-
-def _trial(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "trials", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-    )
-
-
-def _one_error_line(res: subprocess.CompletedProcess[str], code: int, *parts: str) -> None:
-    lines = res.stderr.strip().splitlines()
-    assert res.returncode == code, res.stderr
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    for part in parts:
-        assert part in lines[0], lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +38,8 @@ def test_an_output_that_is_the_input_log_is_refused_even_with_force(
     log: Path, args: list[str]
 ) -> None:
     before = log.read_bytes()
-    res = _trial(*(a.format(log=log) for a in args), cwd=log.parent)
-    _one_error_line(res, 2, "is the log being read")
+    res = run_trial(*(a.format(log=log) for a in args), cwd=log.parent)
+    one_error_line(res, 2, "is the log being read")
     assert log.read_bytes() == before
     assert res.stdout == ""  # refused before the analysis ran
 
@@ -64,20 +47,22 @@ def test_an_output_that_is_the_input_log_is_refused_even_with_force(
 def test_existing_outputs_need_force_and_bad_folders_are_one_line(log: Path) -> None:
     report = log.parent / "report.json"
     report.write_text("{}")
-    _one_error_line(_trial("analyse", str(log), "--json", str(report), cwd=log.parent), 2, "exists")
+    one_error_line(
+        run_trial("analyse", str(log), "--json", str(report), cwd=log.parent), 2, "exists"
+    )
     assert report.read_text() == "{}"
-    res = _trial("analyse", str(log), "--json", str(report), "--force", cwd=log.parent)
+    res = run_trial("analyse", str(log), "--json", str(report), "--force", cwd=log.parent)
     assert res.returncode == 0, res.stderr
     assert report.read_text().startswith("{\n")
     rrd = log.parent / "a.rrd"
     rrd.write_bytes(b"x")
-    _one_error_line(_trial("analyse", str(log), "--rrd", str(rrd), cwd=log.parent), 2, "exists")
+    one_error_line(run_trial("analyse", str(log), "--rrd", str(rrd), cwd=log.parent), 2, "exists")
     for bad, says in (
         ("/proc/trial-cannot.rrd", "cannot write it"),
         (str(log.parent / "no-such-folder" / "a.rrd"), "cannot create it"),
     ):
-        res = _trial("analyse", str(log), "--rrd", bad, cwd=log.parent)
-        _one_error_line(res, 2, says)
+        res = run_trial("analyse", str(log), "--rrd", bad, cwd=log.parent)
+        one_error_line(res, 2, says)
         assert res.stdout == ""
 
 
@@ -97,13 +82,13 @@ def test_existing_outputs_need_force_and_bad_folders_are_one_line(log: Path) -> 
 )
 def test_replay_arguments(log: Path, extra: list[str], says: str | None) -> None:
     out = log.parent / "replay.rrd"
-    res = _trial("replay", str(log), "--rrd", str(out), "--force", "--speed", "1000", *extra,
+    res = run_trial("replay", str(log), "--rrd", str(out), "--force", "--speed", "1000", *extra,
                  cwd=log.parent)  # fmt: skip
     if says is None:
         assert res.returncode == 0, res.stderr
         assert "replayed 1.999 s of log" in res.stdout
     else:
-        _one_error_line(res, 2, says)
+        one_error_line(res, 2, says)
 
 
 # A full disk, for real, is in test_full_disk.py (a small tmpfs).
@@ -125,14 +110,14 @@ def test_replay_arguments(log: Path, extra: list[str], says: str | None) -> None
 def test_outputs_that_would_lose_or_hide_a_file_are_refused(
     log: Path, tmp_path: Path, args: list[str], says: str
 ) -> None:
-    res = _trial(*(a.format(log=log) for a in args), cwd=tmp_path)
-    _one_error_line(res, 2, says)
+    res = run_trial(*(a.format(log=log) for a in args), cwd=tmp_path)
+    one_error_line(res, 2, says)
     assert res.stdout == ""  # refused before any work
     assert list(tmp_path.iterdir()) == []  # no "-", no out.json, no run.txt
 
 
 def test_json_to_stdout_still_goes_to_stdout_beside_an_rrd(log: Path, tmp_path: Path) -> None:
-    res = _trial("analyse", str(log), "--json", "-", "--rrd", "out.rrd", cwd=tmp_path)
+    res = run_trial("analyse", str(log), "--json", "-", "--rrd", "out.rrd", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("{")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.rrd"]  # no temporary file
@@ -140,9 +125,9 @@ def test_json_to_stdout_still_goes_to_stdout_beside_an_rrd(log: Path, tmp_path: 
 
 def test_a_bus_recorder_checks_its_output_before_it_listens(tmp_path: Path) -> None:
     out = tmp_path / "no-such-folder" / "bus.mcap"
-    res = _trial("record", "--source", "can", "--interface", "udp_multicast", "--channel",
+    res = run_trial("record", "--source", "can", "--interface", "udp_multicast", "--channel",
                  "239.255.1.1", "-o", str(out), cwd=tmp_path)  # fmt: skip
-    _one_error_line(res, 2, "does not exist")
+    one_error_line(res, 2, "does not exist")
     assert "listening" not in res.stderr
 
 
@@ -167,8 +152,8 @@ def test_a_log_without_samples_says_how_its_recording_ended(tmp_path: Path) -> N
     out = tmp_path / "silent.mcap"
     with pytest.raises(BusError):
         record(src, out)
-    res = _trial("info", str(out), cwd=tmp_path)
-    _one_error_line(res, 2, "no /sprayer/state", "the recording ended: BusFault: no traffic")
+    res = run_trial("info", str(out), cwd=tmp_path)
+    one_error_line(res, 2, "no /sprayer/state", "the recording ended: BusFault: no traffic")
 
 
 @pytest.mark.parametrize(
@@ -181,15 +166,15 @@ def test_a_log_without_samples_says_how_its_recording_ended(tmp_path: Path) -> N
 def test_bus_record_arguments_that_would_be_ignored_are_refused(
     tmp_path: Path, args: list[str], says: str
 ) -> None:
-    res = _trial("record", "--source", "can", "--interface", "virtual", "--channel", "x",
+    res = run_trial("record", "--source", "can", "--interface", "virtual", "--channel", "x",
                  "-o", str(tmp_path / "x.mcap"), *args, cwd=tmp_path)  # fmt: skip
-    _one_error_line(res, 2, says)
+    one_error_line(res, 2, says)
     assert not (tmp_path / "x.mcap").exists()
 
 
 def test_emulate_without_its_bus_is_one_line(tmp_path: Path) -> None:
     for args in (["--interface", "udp_multicast"], ["--channel", "can0"], []):
-        _one_error_line(_trial("emulate", *args, cwd=tmp_path), 2, "--interface and --channel")
+        one_error_line(run_trial("emulate", *args, cwd=tmp_path), 2, "--interface and --channel")
 
 
 @pytest.mark.parametrize(
@@ -208,15 +193,15 @@ def test_emulate_without_its_bus_is_one_line(tmp_path: Path) -> None:
     ],
 )
 def test_usage_and_plan_errors_are_one_line(tmp_path: Path, args: list[str], says: str) -> None:
-    _one_error_line(_trial(*args, cwd=tmp_path), 2, says)
+    one_error_line(run_trial(*args, cwd=tmp_path), 2, says)
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
 
 
 def test_a_plan_file_that_is_not_text_is_one_line(tmp_path: Path) -> None:
     plan = tmp_path / "binary.toml"
     plan.write_bytes(b"\xff\xfe\x00garbage")
-    res = _trial("record", "--plan", str(plan), "--duration", "1", cwd=tmp_path)
-    _one_error_line(res, 2, "not UTF-8 text")
+    res = run_trial("record", "--plan", str(plan), "--duration", "1", cwd=tmp_path)
+    one_error_line(res, 2, "not UTF-8 text")
 
 
 def _wait_for_first_chunk(path: Path, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
@@ -255,7 +240,7 @@ def test_a_planned_trial_stopped_by_a_signal_says_how_much_is_missing(tmp_path: 
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, stderr
-    res = _trial("analyse", str(out), "--json", "-", cwd=tmp_path)
+    res = run_trial("analyse", str(out), "--json", "-", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     import json
 
@@ -270,7 +255,7 @@ def test_compare_shows_a_damaged_log_and_tells_same_names_apart(log: Path) -> No
     damaged = log.parent / "cut" / log.name
     damaged.parent.mkdir(exist_ok=True)
     damaged.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
-    res = _trial("compare", log.name, f"cut/{log.name}", cwd=log.parent)
+    res = run_trial("compare", log.name, f"cut/{log.name}", cwd=log.parent)
     assert res.returncode == 0, res.stderr
     assert f"cut/{log.name}" in res.stdout  # the column titles differ
     assert f"warning: cut/{log.name}: unfinished file" in res.stderr
@@ -279,26 +264,26 @@ def test_compare_shows_a_damaged_log_and_tells_same_names_apart(log: Path) -> No
 def test_a_dangling_link_is_an_existing_output(tmp_path: Path) -> None:
     link = tmp_path / "link.mcap"
     link.symlink_to(tmp_path / "nowhere.mcap")
-    res = _trial("record", "--plan", "paper-fig2", "--duration", "1", "-o", str(link),
+    res = run_trial("record", "--plan", "paper-fig2", "--duration", "1", "-o", str(link),
                  cwd=tmp_path)  # fmt: skip
-    _one_error_line(res, 2, "exists")
+    one_error_line(res, 2, "exists")
 
 
 def test_trial_alone_shows_its_help_and_exits_0(tmp_path: Path) -> None:
-    res = _trial(cwd=tmp_path)
+    res = run_trial(cwd=tmp_path)
     assert res.returncode == 0 and "Usage" in res.stdout
 
 
 def test_emulate_checks_its_bus_before_it_says_it_emulates(tmp_path: Path) -> None:
-    res = _trial("emulate", "--interface", "nosuchif", "--channel", "x", cwd=tmp_path)
-    _one_error_line(res, 2, "unknown CAN interface 'nosuchif'")
+    res = run_trial("emulate", "--interface", "nosuchif", "--channel", "x", cwd=tmp_path)
+    one_error_line(res, 2, "unknown CAN interface 'nosuchif'")
 
 
 def test_demo_checks_all_its_outputs_before_it_records(tmp_path: Path) -> None:
     earlier = tmp_path / "trial-demo" / "paper-fig2.report.json"
     earlier.parent.mkdir()
     earlier.write_text("{}")
-    res = _trial("demo", cwd=tmp_path)
-    _one_error_line(res, 2, f"{earlier.relative_to(tmp_path)}: exists", "--force")
+    res = run_trial("demo", cwd=tmp_path)
+    one_error_line(res, 2, f"{earlier.relative_to(tmp_path)}: exists", "--force")
     assert earlier.read_text() == "{}"
     assert sorted(p.name for p in earlier.parent.iterdir()) == ["paper-fig2.report.json"]

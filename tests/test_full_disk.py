@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,26 +19,8 @@ import pytest
 from pipeline.loader import load
 from recorder.record import record
 from recorder.sim import SimSource
+from tests._processes import one_error_line, run_trial
 from trials.plans import load_plan
-
-
-def _trial(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "trials", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=300,
-    )
-
-
-def _one_error_line(res: subprocess.CompletedProcess[str], code: int, *parts: str) -> str:
-    lines = res.stderr.strip().splitlines()
-    assert res.returncode == code, res.stderr
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    for part in parts:
-        assert part in lines[0], lines[0]
-    return lines[0]
 
 
 class SmallDisk:
@@ -98,11 +79,11 @@ def test_repair_on_a_full_disk_is_one_line_exit_3_and_leaves_no_file(
 ) -> None:
     disk.leave(64 * 1024)
     out = disk.path / "fixed.mcap"
-    res = _trial("repair", str(log), "-o", str(out), cwd=log.parent)
-    _one_error_line(res, 3, f"writing {out} failed", "No space left on device")
+    res = run_trial("repair", str(log), "-o", str(out), cwd=log.parent)
+    one_error_line(res, 3, f"writing {out} failed", "No space left on device")
     assert disk.files() == []  # neither the output nor its temporary file
     disk.filler.unlink()  # room again: the retry needs no --force
-    res = _trial("repair", str(log), "-o", str(out), cwd=log.parent)
+    res = run_trial("repair", str(log), "-o", str(out), cwd=log.parent)
     assert res.returncode == 0, res.stderr
     assert len(load(out).state) == len(load(log).state)
     assert disk.files() == ["fixed.mcap"]
@@ -121,17 +102,17 @@ def test_a_json_report_on_a_full_disk_is_exit_3_and_leaves_no_file(
 ) -> None:
     disk.leave(0)
     out = disk.path / "report.json"
-    res = _trial(*(a.format(log=log, out=out) for a in args), cwd=log.parent)
-    _one_error_line(res, 3, f"writing {out} failed", "No space left on device")
+    res = run_trial(*(a.format(log=log, out=out) for a in args), cwd=log.parent)
+    one_error_line(res, 3, f"writing {out} failed", "No space left on device")
     assert disk.files() == []
 
 
 def test_a_recording_that_gets_no_chunk_onto_the_disk_leaves_no_file(disk: SmallDisk) -> None:
     disk.leave(0)
     out = disk.path / "run.mcap"
-    res = _trial("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(out),
+    res = run_trial("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(out),
                  cwd=disk.path)  # fmt: skip
-    line = _one_error_line(res, 3, "No space left on device", "nothing was recorded")
+    line = one_error_line(res, 3, "No space left on device", "nothing was recorded")
     assert "readable" not in line
     assert disk.files() == []
 
@@ -139,9 +120,9 @@ def test_a_recording_that_gets_no_chunk_onto_the_disk_leaves_no_file(disk: Small
 def test_a_recording_that_fills_the_disk_keeps_what_reached_it(disk: SmallDisk) -> None:
     disk.leave(200 * 1024)
     out = disk.path / "run.mcap"
-    res = _trial("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(out),
+    res = run_trial("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(out),
                  cwd=disk.path)  # fmt: skip
-    _one_error_line(res, 3, "No space left on device", f"trial info {out}")
+    one_error_line(res, 3, "No space left on device", f"trial info {out}")
     kept = load(out)  # readable up to its last whole chunk
     assert 0 < len(kept.state) < 3000
     assert kept.quality.warnings  # an unfinished file, and it says so
@@ -154,7 +135,7 @@ def test_regress_update_on_a_full_disk_writes_no_golden_cut_short(
     folder.mkdir()
     shutil.copy(log, folder / "run.mcap")
     disk.leave(0)
-    res = _trial("regress", str(folder), "--update", cwd=disk.path)
+    res = run_trial("regress", str(folder), "--update", cwd=disk.path)
     assert res.returncode == 3, res.stdout + res.stderr
     assert "error: writing" in res.stderr and "No space left on device" in res.stderr
     assert sorted(p.name for p in folder.iterdir()) == ["run.mcap"]  # no golden, no temp
