@@ -15,7 +15,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
@@ -30,6 +30,16 @@ from pipeline.quality import (
 from pipeline.stages._check import Check, Status
 from trials.contract import PLANT_METADATA_KEYS
 from trials.wording import count
+
+if TYPE_CHECKING:
+    from pipeline.stages.chattering import Chattering
+    from pipeline.stages.delay import DelayResult
+    from pipeline.stages.design import DesignCheck
+    from pipeline.stages.harmonics import PumpHarmonics
+    from pipeline.stages.limit_cycle import LimitCycle
+    from pipeline.stages.sections import SectionChanges
+    from pipeline.stages.settling import SettlingResults
+    from pipeline.stages.steps import StepWindows
 
 __all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary", "plant_summary"]
 
@@ -186,6 +196,40 @@ class Report:
     results: Mapping[str, Any]
     errors: Mapping[str, str] = field(default_factory=dict)
     analysis: Mapping[str, Any] = field(default_factory=dict)
+
+    # -- typed access to the stage results (None: the stage failed or did not run) ----
+
+    @property
+    def steps(self) -> StepWindows | None:
+        return self.results.get("steps")
+
+    @property
+    def settling(self) -> SettlingResults | None:
+        return self.results.get("settling")
+
+    @property
+    def pump(self) -> PumpHarmonics | None:
+        return self.results.get("pump")
+
+    @property
+    def delay(self) -> DelayResult | None:
+        return self.results.get("delay")
+
+    @property
+    def sections(self) -> SectionChanges | None:
+        return self.results.get("sections")
+
+    @property
+    def chattering(self) -> Chattering | None:
+        return self.results.get("chattering")
+
+    @property
+    def limit_cycle(self) -> LimitCycle | None:
+        return self.results.get("limit_cycle")
+
+    @property
+    def design(self) -> DesignCheck | None:
+        return self.results.get("design")
 
     # -- checks -----------------------------------------------------------------------
 
