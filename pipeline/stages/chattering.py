@@ -5,6 +5,10 @@ Switching in u alone is not chattering: the paper's rig switched u at every samp
 dynamics filter the switching (a higher-order sliding mode, the paper's ref. [33]). So
 this stage measures the switching in u, then asks what it leaves in the valve angle (when
 the simulator logged it) and in the pressure, and gives a verdict with its reason.
+
+For a renderer the result also carries the switching rate over time
+(``switching_rate``: the same sign changes as ``switching_hz``, counted per
+``rate_window_s`` window), not in the JSON.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from pipeline.stages._spectral import (
 from pipeline.stages.harmonics import PumpHarmonics
 from trials.wording import amount
 
-__all__ = ["Chattering", "ChatteringParams", "chattering"]
+__all__ = ["Chattering", "ChatteringParams", "SwitchingRate", "chattering"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,22 @@ class ChatteringParams:
     #: Welch segment, samples; at most this much data goes into the spectra, s.
     nperseg: int = 1024
     max_spectral_s: float = 120.0
+    #: Window of the switching rate over time (``Chattering.switching_rate``), s.
+    rate_window_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (self.cutoff_hz > 0.0 and self.window_s > 0.0 and self.rate_window_s > 0.0):
+            msg = "ChatteringParams: need cutoff_hz > 0, window_s > 0 and rate_window_s > 0"
+            raise ValueError(msg)
+
+
+@dataclass(frozen=True, eq=False)
+class SwitchingRate:
+    """Sign changes of u / 2 per window: ``rate_hz[j]`` over the window starting at
+    ``time_s[j]`` (s from the log start), windows without gap-free data left out."""
+
+    time_s: np.ndarray
+    rate_hz: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -74,6 +94,7 @@ class Chattering:
     visible_in_pressure: bool | None
     reason: str
     params: ChatteringParams = field(default=ChatteringParams(), repr=False)
+    switching_rate: SwitchingRate | None = field(default=None, compare=False, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -103,14 +124,34 @@ def _f(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _sign_changes(u: np.ndarray, segs: Segments, hysteresis_v: float) -> int:
-    """Crossings from > +h to < −h or back, within segments (samples inside ±h skipped)."""
-    n = 0
+def _sign_changes(u: np.ndarray, segs: Segments, hysteresis_v: float) -> np.ndarray:
+    """Indices of the crossings from > +h to < −h or back, within segments (samples
+    inside ±h skipped): the sample where u arrived on the other side."""
+    out = []
     for s, e in segs:
         sg = np.where(u[s:e] > hysteresis_v, 1, np.where(u[s:e] < -hysteresis_v, -1, 0))
-        sg = sg[sg != 0]
-        n += int(np.count_nonzero(sg[1:] != sg[:-1]))
-    return n
+        nz = np.flatnonzero(sg)
+        flips = nz[1:][sg[nz[1:]] != sg[nz[:-1]]]
+        out.append(s + flips)
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
+
+
+def _switching_rate(
+    log: TrialLog, changes: np.ndarray, segs: Segments, rate: float, window_s: float
+) -> SwitchingRate:
+    """The sign changes per window over the gap-free time covered in it, / 2."""
+    t = log.state.time_ns
+    window_ns = round(window_s * 1e9)
+    bins_of = (t - log.start_ns) // window_ns
+    n_bins = int(bins_of[-1]) + 1
+    covered = np.zeros(n_bins)
+    for s, e in segs:
+        covered += np.bincount(bins_of[s:e], minlength=n_bins)
+    counts = np.bincount(bins_of[changes], minlength=n_bins).astype(np.float64)
+    present = covered > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hz = 0.5 * counts / (covered / rate)
+    return SwitchingRate(np.flatnonzero(present) * window_s, hz[present])
 
 
 def _windowed_pp(x: np.ndarray, segs: Segments, win: int) -> float | None:
@@ -168,7 +209,9 @@ def chattering(
     covered_s = sum(e - s - 1 for s, e in segs) / rate
     if covered_s <= 0:
         return _none("no gap-free voltage data", params)
-    changes = _sign_changes(u, segs, params.hysteresis_v)
+    flips = _sign_changes(u, segs, params.hysteresis_v)
+    changes = int(flips.shape[0])
+    over_time = _switching_rate(log, flips, segs, rate, params.rate_window_s)
     tv = sum(float(np.sum(np.abs(np.diff(u[s:e])))) for s, e in segs) / covered_s
     sign_rate = changes / covered_s
     switching_hz = 0.5 * sign_rate
@@ -183,10 +226,12 @@ def chattering(
         "sign_changes_per_s": sign_rate,
         "total_variation_v_per_s": tv,
     }
+    found = {"switching_rate": over_time}
     if w is None:
         return _none(
             f"no gap-free stretch of {params.nperseg / rate:.2f} s for a spectrum of u",
             params,
+            found,
             **base,
         )
     f, puu, *_ = w
@@ -249,6 +294,7 @@ def chattering(
         visible_in_pressure=visible,
         reason=reason,
         params=params,
+        switching_rate=over_time,
     )
 
 
@@ -337,7 +383,12 @@ def _verdict(
     )
 
 
-def _none(reason: str, params: ChatteringParams, **known: float) -> Chattering:
+def _none(
+    reason: str,
+    params: ChatteringParams,
+    series: dict[str, SwitchingRate] | None = None,
+    **known: float,
+) -> Chattering:
     return Chattering(
         switching_hz=known.get("switching_hz"),
         sign_changes_per_s=known.get("sign_changes_per_s"),
@@ -352,4 +403,5 @@ def _none(reason: str, params: ChatteringParams, **known: float) -> Chattering:
         visible_in_pressure=None,
         reason=reason,
         params=params,
+        switching_rate=(series or {}).get("switching_rate"),
     )

@@ -15,6 +15,11 @@ else found (the largest n ≤ ``max_pistons`` with a line at f/n), else
 ``pulses_per_rev``; the shaft-order lines found are reported in ``shaft_lines`` and
 included in :meth:`PumpHarmonics.line_frequencies_hz`, so that settling, delay and the
 limit-cycle stage remove them with the rest.
+
+For a renderer the result also carries the PSD the lines were found in (``psd``) and a
+spectrogram of the pressure (``spectrogram``, computed on first access; windows of
+``spectrogram_window_s``, at most ``spectrogram_max_windows``, up to
+``spectrogram_max_hz``): a viewer or a page draws these and computes none of its own.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from scipy import signal
 
 from pipeline.log import TrialLog
 from pipeline.stages._check import Check, Status
+from pipeline.stages._pressure_spectra import LazySpectrogram, PressurePsd, Spectrogram
 from pipeline.stages._spectral import (
     Segments,
     excerpt,
@@ -60,6 +66,7 @@ from ._pump_family import (
 __all__ = [
     "Harmonic",
     "HarmonicsParams",
+    "PressurePsd",
     "PumpHarmonics",
     "ShaftLine",
     "SpeedSegment",
@@ -108,6 +115,26 @@ class HarmonicsParams:
     #: ... and the control made it when the bound reaches this with this coherence.
     explained_ratio_control: float = 0.5
     min_coherence_control: float = 0.5
+    #: The spectrogram a renderer draws: window, most windows (evenly spread), top, Hz.
+    spectrogram_window_s: float = 1.0
+    spectrogram_max_windows: int = 4000
+    spectrogram_max_hz: float = 200.0
+
+    def __post_init__(self) -> None:
+        lo, hi = self.band_hz
+        if not (
+            0.0 < lo < hi
+            and self.orders >= 1
+            and self.psd_resolution_hz > 0.0
+            and self.spectrogram_window_s > 0.0
+            and self.spectrogram_max_windows >= 1
+            and self.spectrogram_max_hz > 0.0
+        ):
+            msg = (
+                "HarmonicsParams: need 0 < band low < high, orders >= 1, psd_resolution_hz > 0,"
+                " spectrogram_window_s > 0, spectrogram_max_windows >= 1, spectrogram_max_hz > 0"
+            )
+            raise ValueError(msg)
 
 
 @dataclass(frozen=True)
@@ -136,6 +163,14 @@ class PumpHarmonics:
     shaft_lines: tuple[ShaftLine, ...] = ()
     #: the log cut into steady pump speeds and ramps (one steady segment when steady)
     speed_segments: tuple[SpeedSegment, ...] = ()
+    #: the Welch PSD of the high-passed pressure the lines were searched in (not in JSON)
+    psd: PressurePsd | None = field(default=None, compare=False, repr=False)
+    spectrogram_source: LazySpectrogram | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def spectrogram(self) -> Spectrogram | None:
+        """The pressure's spectrogram (module docstring), computed on first access."""
+        return None if self.spectrogram_source is None else self.spectrogram_source.get()
 
     def line_frequencies_hz(self) -> tuple[float, ...]:
         """The fundamental, its harmonics and the significant shaft-order lines (Hz),
@@ -211,7 +246,11 @@ class PumpHarmonics:
         return out
 
 
-def _none(reason: str, params: HarmonicsParams) -> PumpHarmonics:
+def _none(
+    reason: str,
+    params: HarmonicsParams,
+    spectra: tuple[PressurePsd | None, LazySpectrogram | None] = (None, None),
+) -> PumpHarmonics:
     return PumpHarmonics(
         fundamental_hz=None,
         shaft_rpm=None,
@@ -228,6 +267,8 @@ def _none(reason: str, params: HarmonicsParams) -> PumpHarmonics:
         origin_reason=reason,
         reason=reason,
         params=params,
+        psd=spectra[0],
+        spectrogram_source=spectra[1],
     )
 
 
@@ -358,12 +399,26 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     if w is None:
         return _none("no gap-free stretch long enough for a spectrum", params)
     f, pxx, _, _, _ = w
+    spectra = (
+        PressurePsd(f, pxx),
+        LazySpectrogram(
+            st.time_ns,
+            p,
+            segs,
+            origin_ns=log.start_ns,
+            rate_hz=rate,
+            window_s=params.spectrogram_window_s,
+            max_windows=params.spectrogram_max_windows,
+            max_hz=params.spectrogram_max_hz,
+        ),
+    )
     hp_rms = math.sqrt(float(np.sum(pxx[1:])) * float(f[1] - f[0]))
     if math.sqrt(2) * hp_rms < params.min_amplitude_bar:
         return _none(
             f"the pressure above {0.5 * lo_hz:g} Hz holds {hp_rms:.2g} bar rms, less than a "
             f"{params.min_amplitude_bar:g} bar line: no pump ripple",
             params,
+            spectra,
         )
     line = _strongest_line(
         f, pxx, (lo_hz, hi_hz), params.min_line_snr, resolution_hz=rate / nperseg
@@ -376,6 +431,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
             f"no line {params.min_line_snr:g}× above the noise floor in "
             f"{lo_hz:g}–{hi_hz:g} Hz: no pump ripple",
             params,
+            spectra,
         )
     track_f = np.array([tp.fundamental_hz for tp in tracking])
     if track_f.size >= 3:
@@ -390,7 +446,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     elif line is not None:
         guess = line[0]
     else:  # unreachable: returned above when neither a line nor tracking was found
-        return _none("no pump line", params)
+        return _none("no pump line", params, spectra)
     orders = [k for k in orders if k * guess < 0.95 * nyq]
 
     gain = signal.sosfreqz(sos, worN=[k * guess for k in orders], fs=rate)[1]
@@ -413,6 +469,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
             f"the strongest line ({f0:.2f} Hz) is {amps[0]:.2g} bar, below "
             f"{params.min_amplitude_bar:g} bar: no pump ripple",
             params,
+            spectra,
         )
     thd = float(np.sqrt(np.sum(amps[1:] ** 2)) / amps[0])
 
@@ -469,6 +526,8 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
         origin_reason=why,
         reason=None,
         params=params,
+        psd=spectra[0],
+        spectrogram_source=spectra[1],
     )
 
 

@@ -16,11 +16,14 @@ filtered on its own. For a step with onset ``t = 0``:
   sample), which cannot move before the true onset; it is late by at most one ripple
   period (about 43 ms at 23 Hz); 8–10 ms on the tests' first-order responses.
 - ``rise_time_s``: from the first crossing of y0 + 10 % Δ to the first of y0 + 90 % Δ
-  (``rise_limits``), linearly interpolated between samples.
+  (``rise_limits``), linearly interpolated between samples. ``rise_start_s`` and
+  ``rise_end_s`` are those two crossings (s from the onset; None exactly when
+  ``rise_time_s`` is), so ``rise_end_s − rise_start_s`` is the rise time.
 - ``settling_time_s``: the last time |y − y∞| exceeds ``settling_frac``·|Δ| (stepinfo
   R2021b and later; ``band_about="setpoint"`` uses the set point and the set-point
   change instead). ``settled`` is true only if the pressure then stays in the band to the
-  end of the window for at least ``min_hold_s``.
+  end of the window for at least ``min_hold_s``. ``band_bar`` is the band's half-width
+  and ``band_centre_bar`` its centre (y∞, or the set point).
 - ``transient_time_s``: the pre-R2021b stepinfo "SettlingTime": the last time
   |y − y∞| exceeds ``settling_frac`` times its own peak max|y − y∞|.
 - ``overshoot_pct`` / ``undershoot_pct``: the largest excursion beyond y∞ in the
@@ -37,6 +40,10 @@ filtered on its own. For a step with onset ``t = 0``:
 - ``iae_bar_s``: ∫ |set point − y| dt over the analysed window (filtered pressure).
 
 A metric that cannot be trusted is None with a reason in ``reasons``, never 0.
+
+What a renderer marks is read from these same numbers: :attr:`SettlingMetrics.reaction_at_s`,
+``rise_start_at_s``, ``rise_end_at_s`` and ``settled_at_s`` are the absolute times (s from
+the log start) of the reaction, the two rise crossings and the settling.
 """
 
 from __future__ import annotations
@@ -152,6 +159,9 @@ class SettlingMetrics:
     steady_state_error_bar: float | None = None
     iae_bar_s: float | None = None
     band_bar: float | None = None
+    band_centre_bar: float | None = None
+    rise_start_s: float | None = None
+    rise_end_s: float | None = None
     on_setpoint: bool | None = None
     setpoint_error_bar: float | None = None
     #: the half-width of the band about the set point ``on_setpoint`` is judged by, bar
@@ -164,6 +174,29 @@ class SettlingMetrics:
     def reason(self) -> str | None:
         """The first reason (the one that matters most), or None when all is there."""
         return next(iter(self.reasons.values()), None)
+
+    def _at(self, duration_s: float | None) -> float | None:
+        return None if duration_s is None else self.time_s + duration_s
+
+    @property
+    def reaction_at_s(self) -> float | None:
+        """When the pressure reacted, s from the log start."""
+        return self._at(self.reaction_time_s)
+
+    @property
+    def rise_start_at_s(self) -> float | None:
+        """The rise's low crossing (10 %), s from the log start."""
+        return self._at(self.rise_start_s)
+
+    @property
+    def rise_end_at_s(self) -> float | None:
+        """The rise's high crossing (90 %), s from the log start."""
+        return self._at(self.rise_end_s)
+
+    @property
+    def settled_at_s(self) -> float | None:
+        """When the step settled (None unless ``settled``), s from the log start."""
+        return self._at(self.settling_time_s) if self.settled else None
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -178,6 +211,9 @@ class SettlingMetrics:
         out.update({name: getattr(self, name) for name in _METRICS})
         out.update(
             band_bar=self.band_bar,
+            band_centre_bar=self.band_centre_bar,
+            rise_start_s=self.rise_start_s,
+            rise_end_s=self.rise_end_s,
             on_setpoint=self.on_setpoint,
             setpoint_error_bar=self.setpoint_error_bar,
             setpoint_band_bar=self.setpoint_band_bar,
@@ -211,7 +247,8 @@ class SettlingMetrics:
 #: The columns of the data frame: the keys of ``SettlingMetrics.to_dict`` but ``reasons``.
 SETTLING_COLUMNS: Final = (
     "number", "time_s", "from_bar", "to_bar", "initial_bar", "final_bar", "settled",
-    *_METRICS, "band_bar", "on_setpoint", "setpoint_error_bar", "setpoint_band_bar",
+    *_METRICS, "band_bar", "band_centre_bar", "rise_start_s", "rise_end_s", "on_setpoint",
+    "setpoint_error_bar", "setpoint_band_bar",
     "analysed_s", "ripple_removal", "reason",
 )  # fmt: skip
 
@@ -435,11 +472,14 @@ def _settle_one(ctx: _Context, step: StepWindow, *, not_before: int) -> Settling
         setpoint_band_bar=sp_band,
         reaction_time_s=reaction,
         rise_time_s=rise,
+        rise_start_s=None if rise is None else t_lo,
+        rise_end_s=None if rise is None else t_hi,
         settling_time_s=settle,
         transient_time_s=transient,
         overshoot_pct=None if settle is None else max(0.0, float(rel.max()) - 1.0) * 100.0,
         undershoot_pct=None if settle is None else max(0.0, -float(rel.min())) * 100.0,
         band_bar=band,
+        band_centre_bar=centre,
         reasons=_ordered(notes),
     )
 
