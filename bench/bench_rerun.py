@@ -70,7 +70,7 @@ def hour_to_rrd(tmp: Path, duration_s: float) -> dict[str, float]:
     log = load(mcap)
     load_s = time.perf_counter() - t
     t = time.perf_counter()
-    report = analyse(log).to_dict()
+    report = analyse(log)
     analyse_s = time.perf_counter() - t
     rrd = tmp / "hour.rrd"
     t = time.perf_counter()

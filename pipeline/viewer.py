@@ -60,6 +60,7 @@ from pipeline._viewer_layout import (
 from pipeline._viewer_markdown import report_markdown
 from pipeline._viewer_spawn import DEFAULT_VIEWER_PORT, check_startable, start_viewer
 from pipeline.log import LoggedEvent, TrialLog
+from pipeline.report import Report
 from trials.errors import OutputWriteError, TrialError
 from trials.source import Block
 from trials.wording import count
@@ -432,7 +433,7 @@ class _RunWriter:
 # ---------------------------------------------------------------------------------------
 def show_analysis(
     log: TrialLog,
-    report: Mapping[str, Any],
+    report: Report | None,
     *,
     rrd: str | Path | None = None,
     spawn: bool = False,
@@ -441,8 +442,8 @@ def show_analysis(
 ) -> None:
     """Send a log with its analysis report to an .rrd file and/or a viewer.
 
-    ``report`` is the analysis report as a JSON dict (issue 3's keys); missing keys and
-    ``None`` values are tolerated. ``spawn`` shows it in the viewer on ``viewer_port``
+    ``report`` is the analysis of ``log`` (``None``: the log alone); the viewer draws the
+    stages' own results and computes none. ``spawn`` shows it in the viewer on ``viewer_port``
     (started when none answers there). Raises :class:`TrialError` when no output is
     given or one cannot be opened.
     """
@@ -450,7 +451,7 @@ def show_analysis(
 
 
 def show_runs(
-    runs: Sequence[tuple[TrialLog, Mapping[str, Any] | None]],
+    runs: Sequence[tuple[TrialLog, Report | None]],
     *,
     labels: Sequence[str] | None = None,
     rrd: str | Path | None = None,
@@ -476,13 +477,13 @@ def show_runs(
     )  # fmt: skip
     try:
         for (log, report), prefix, label in zip(runs, prefixes, labels, strict=True):
-            _send_run(rec, log, report or {}, prefix=prefix, label=label)
+            _send_run(rec, log, report, prefix=prefix, label=label)
     finally:
         _close_stream(rec)
 
 
 def _send_run(
-    rec: rr.RecordingStream, log: TrialLog, report: Mapping[str, Any], *, prefix: str, label: str
+    rec: rr.RecordingStream, log: TrialLog, report: Report | None, *, prefix: str, label: str
 ) -> None:
     w = _RunWriter(rec, prefix=prefix, origin_ns=log.start_ns)
     w.topic("state", log.state.time_ns, log.state.columns)
@@ -505,35 +506,33 @@ def _send_run(
         ],
     )
     doc = report_markdown(
-        report,
+        None if report is None else report.to_dict(),
         title=f"{label}: {Path(log.path).name}",
         metadata=log.metadata,
         warnings=log.quality.warnings,
     )
     rec.log(f"{prefix}report", rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
     _send_findings(w, log, report)
-    _send_pump(w, log, report)
+    _send_pump(w, report)
 
 
-def _send_findings(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> None:
-    steps = [s for s in vd.dig(report, "steps") or () if isinstance(s, Mapping)]
-    ends = vp.rise_ends(log, steps, report)
-    w.lane("findings/steps", vd.step_phases({"steps": steps}, end_s=log.duration_s, rise_ends=ends))
+def _send_findings(w: _RunWriter, log: TrialLog, report: Report | None) -> None:
+    w.lane("findings/steps", vd.step_phases(report, end_s=log.duration_s))
     w.lane("findings/sections", vd.section_lane(report))
     w.lane("findings/limit_cycle", vd.limit_cycle_lane(report, end_s=log.duration_s))
     if (text := vp.chattering_text(report)) is not None:
         w.lane("findings/chattering", [vd.StepPhase(0.0, text)])
     w.lane("findings/data_quality", vp.quality_lane(log))
     state = log.state
-    if "voltage_v" in state and len(state) > 1:
-        t, hz = vd.switching_rate(state.time_ns, state["voltage_v"])
+    rate = None if report is None or report.chattering is None else report.chattering.switching_rate
+    if rate is not None and rate.time_s.shape[0]:
         w.scalars(
-            "findings/u_switching_hz", t, [hz], labels=["switching rate of u (Hz)"],
-            colors=[COLORS["u_switching_hz"]], steps=True,
+            "findings/u_switching_hz", w.ns(rate.time_s), [rate.rate_hz],
+            labels=["switching rate of u (Hz)"], colors=[COLORS["u_switching_hz"]], steps=True,
         )  # fmt: skip
     if "pressure_bar" not in state or len(state) < 2:
         return
-    band_t, lower, upper = vd.settling_band({"steps": steps}, end_s=log.duration_s)
+    band_t, lower, upper = vd.settling_band(report, end_s=log.duration_s)
     if band_t.shape[0]:
         w.scalars(
             "pressure/settling_band_bar", w.ns(band_t), [lower, upper],
@@ -541,9 +540,8 @@ def _send_findings(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> N
             colors=[COLORS["settling_band"]] * 2, steps=True,
         )  # fmt: skip
     markers = vd.step_markers(
-        {"steps": steps}, time_s=log.seconds(state.time_ns), pressure_bar=state["pressure_bar"],
-        rise_ends=ends,
-    )  # fmt: skip
+        report, time_s=log.seconds(state.time_ns), pressure_bar=state["pressure_bar"]
+    )
     for kind, entity, name, shape in MARKERS:
         pts = [m for m in markers if m.kind == kind]
         if not pts:
@@ -559,14 +557,14 @@ def _send_findings(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> N
         )
 
 
-def _send_pump(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> None:
+def _send_pump(w: _RunWriter, report: Report | None) -> None:
     t_s, f_hz = vp.pump_tracking(report)
     if t_s.shape[0]:
         w.scalars(
             "pump/fundamental_hz", w.ns(t_s), [f_hz], labels=["pump fundamental (Hz)"],
             colors=[COLORS["psd"]],
         )  # fmt: skip
-    pv = vp.pump_view(log.state, report)
+    pv = vp.pump_view(report)
     if pv is None:
         return
     rec, width = w.rec, [pv.bin_width_hz]
@@ -581,7 +579,7 @@ def _send_pump(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> None:
             widths=[2 * pv.bin_width_hz],
         )
         rec.log(w.path(f"pump/psd/{mark.entity}"), chart, static=True)
-    if pv.sg_time_ns.shape[0] == 0:
+    if pv.sg_time_s.shape[0] == 0:
         return
     top_hz = float(pv.sg_freq_hz[-1])
     rec.log(
@@ -590,8 +588,9 @@ def _send_pump(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> None:
         static=True,
     )
     # BarChart has no column form that send_columns takes: one rr.log per spectrum.
+    sg_time_ns = w.ns(pv.sg_time_s)
     for j in pv.cursor_columns.tolist():
-        t = int(pv.sg_time_ns[j])
+        t = int(sg_time_ns[j])
         rec.set_time(TRIAL_TIME, duration=np.timedelta64(t - w.origin_ns, "ns"))
         rec.set_time(LOG_TIME, timestamp=np.datetime64(t, "ns"))
         chart = rr.BarChart(pv.sg_db[:, j], abscissa=pv.sg_freq_hz, color=COLORS["psd"])

@@ -150,3 +150,22 @@ def test_a_log_sampled_below_the_control_rate_cannot_tell(tmp_path) -> None:
     assert judged.switches is False and "does not switch" in judged.reason
     assert [c.status for c in judged.checks()] == [Status.PASS]
     assert chattering(full, pump=pump_harmonics(full)).visible_in_pressure is not None
+
+
+def test_the_switching_rate_over_time_counts_the_stages_own_sign_changes() -> None:
+    # 50 Hz square wave for 4 s, then u rests at 0: 0.5 s windows of 50 Hz, then of 0 Hz
+    square = np.where(T < 4.0, 4.0 * np.sign(np.sin(2 * np.pi * 50.0 * T + 0.3)), 0.0)
+    c = chattering(_log(square, plant=False), pump=None)
+    rate = c.switching_rate
+    assert rate is not None
+    np.testing.assert_allclose(rate.time_s, np.arange(20) * 0.5)
+    np.testing.assert_allclose(rate.rate_hz[:8], 50.0, atol=2.0)
+    assert np.all(rate.rate_hz[8:] == 0.0)
+    # one definition: its mean over the log is the stage's switching_hz
+    assert float(np.mean(rate.rate_hz)) == pytest.approx(c.switching_hz, rel=0.01)
+    wide = chattering(
+        _log(square, plant=False), pump=None, params=ChatteringParams(rate_window_s=2.0)
+    )
+    assert wide.switching_rate is not None and wide.switching_rate.time_s.shape == (5,)
+    with pytest.raises(ValueError, match="rate_window_s"):
+        ChatteringParams(rate_window_s=0.0)

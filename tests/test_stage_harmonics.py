@@ -228,3 +228,29 @@ def test_property_lines_scale_and_do_not_move(
         scale * r1.harmonics[0].amplitude_bar, rel=1e-3
     )
     assert r2.ripple_pp_bar == pytest.approx(scale * (r1.ripple_pp_bar or 0), rel=0.01)
+
+
+def test_the_psd_and_spectrogram_a_renderer_draws_hold_the_line_across_a_gap() -> None:
+    rng = np.random.default_rng(5)
+    t = np.arange(0, 20, 1e-3)
+    t = t[(t < 7.0) | (t > 7.5)]  # a 0.5 s gap
+    p = 2.5 + ripple(t, 31.0, [0.03, 0.005]) + rng.normal(0, 0.001, t.size)
+    params = HarmonicsParams(spectrogram_window_s=1.0, spectrogram_max_hz=100.0)
+    r = pump_harmonics(make_log(t, p), params=params)
+    assert r.fundamental_hz == pytest.approx(31.0, abs=0.01) and r.psd is not None
+    band = r.psd.freq_hz > 5.0
+    peak = r.psd.freq_hz[band][np.argmax(r.psd.psd_bar2_per_hz[band])]
+    assert peak == pytest.approx(31.0, abs=0.3)
+    sg = r.spectrogram
+    assert sg is not None and sg is r.spectrogram  # computed once, then kept
+    assert sg.freq_hz[-1] <= 100.0
+    assert sg.psd_bar2_per_hz.shape == (sg.freq_hz.shape[0], sg.time_s.shape[0])
+    # 1.024 s windows inside each gap-free stretch (7 s and 12.5 s): 6 + 12, none across it
+    assert sg.time_s.shape[0] == 18 and not np.any((sg.time_s > 6.5) & (sg.time_s < 8.0))
+    peak_hz = sg.freq_hz[np.argmax(sg.psd_bar2_per_hz, axis=0)]
+    np.testing.assert_allclose(peak_hz, 31.0, atol=1.0)
+    few = pump_harmonics(make_log(t, p), params=HarmonicsParams(spectrogram_max_windows=5))
+    assert few.spectrogram is not None and few.spectrogram.time_s.shape[0] == 5
+    assert "psd" not in r.to_dict() and "spectrogram" not in r.to_dict()
+    with pytest.raises(ValueError, match="spectrogram_max_windows"):
+        HarmonicsParams(spectrogram_max_windows=0)

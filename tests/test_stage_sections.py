@@ -91,7 +91,7 @@ def test_report_json_table_and_rerun(tmp_path: Path) -> None:
     text = console.export_text()
     assert "Section changes" in text and "7→5" in text
     rrd = tmp_path / "site.rrd"
-    show_analysis(log, doc, rrd=rrd)
+    show_analysis(log, report, rrd=rrd)
     rec = Recording(rrd)
     lane = [s[0] for s in rec.lists("/findings/sections", "StateChange:state")]
     assert len(lane) == 8  # a change and its recovery, four times

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -9,54 +10,24 @@ import numpy as np
 import pytest
 from _viewer_rrd import Recording, synthetic_log
 
+from pipeline.analyse import analyse
+from pipeline.report import Report
 from pipeline.viewer import LOG_TIME, PLANT_VIEWS, TIME_VIEWS, show_analysis, show_runs
 from trials.contract import PLANT_FIELDS, STATE_FIELDS
 from trials.errors import TrialError
 
-STEP = {
-    "time_s": 5.0,
-    "end_s": 12.0,
-    "from_bar": 2.0,
-    "to_bar": 3.0,
-    "reaction_time_s": 0.2,
-    "rise_time_s": 0.66,
-    "settling_time_s": 1.4,
-    "settled": True,
-    "band_bar": 0.02,
-}
-REPORT: dict[str, Any] = {
-    "log": {"duration_s": 12.0, "ticks": 11900, "gaps": [{"time_s": 8.0, "duration_s": 0.1}]},
-    "steps": [STEP],
-    "delay": {"loop_delay_s": 0.2, "opening_s": None, "closing_s": 0.19, "quality": 0.9},
-    "pump": {
-        "fundamental_hz": 17.3,
-        "harmonics": [
-            {"order": 1, "freq_hz": 17.3, "amplitude_bar": 0.04},
-            {"order": 2, "freq_hz": 34.6, "amplitude_bar": None},
-        ],
-        "tracking": [{"time_s": 1.0, "fundamental_hz": 17.31}, {"time_s": 2.0}],
-    },
-    "chattering": {"switching_hz": 125.0, "visible_in_pressure": False, "reason": "pump only"},
-    "limit_cycle": {
-        "detected": False,
-        "windows": [{"time_s": 5.0, "steady_s": 3.5, "sustained": False, "reason": "decays"}],
-    },
-    "design": {"E": 7.0, "bound_theorem2": 7.85},
-    "checks": [{"name": "Theorem 2: E < π/(2·h_max)", "status": "pass", "detail": "7 < 7.85"}],
-    "novel_section": {"answer": 42},
-}
-
 
 @pytest.fixture(scope="module")
-def log_and_rrd(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Recording]:
+def log_and_rrd(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Report, Recording]:
     log = synthetic_log()
+    report = analyse(log, raise_errors=True)
     path = tmp_path_factory.mktemp("viewer") / "run.rrd"
-    show_analysis(log, REPORT, rrd=path)
-    return log, Recording(path)
+    show_analysis(log, report, rrd=path)
+    return log, report, Recording(path)
 
 
 def test_topic_entities_hold_the_logs_values_on_its_own_times(log_and_rrd: Any) -> None:
-    log, rec = log_and_rrd
+    log, _, rec = log_and_rrd
     n = len(log.state)
     assert rec.rows("/sprayer/state") == n
     assert rec.rows("/sprayer/plant") == n
@@ -75,7 +46,7 @@ def test_topic_entities_hold_the_logs_values_on_its_own_times(log_and_rrd: Any) 
 
 
 def test_the_default_blueprint_ships_with_the_recording(log_and_rrd: Any) -> None:
-    _, rec = log_and_rrd
+    *_, rec = log_and_rrd
     assert len(rec.blueprints) == 1
     assert rec.blueprints[0].application_id == rec.recordings[0].application_id
     text = set(rec.blueprint_text)
@@ -89,7 +60,7 @@ def test_the_default_blueprint_ships_with_the_recording(log_and_rrd: Any) -> Non
 
 def test_a_rig_log_without_plant_truth_has_no_plant_views(tmp_path: Path) -> None:
     log = synthetic_log(with_plant=False, gap_at_s=None)
-    show_analysis(log, {}, rrd=tmp_path / "rig.rrd")
+    show_analysis(log, None, rrd=tmp_path / "rig.rrd")
     rec = Recording(tmp_path / "rig.rrd")
     assert "/sprayer/plant" not in rec.temporal
     assert not [s for s in rec.blueprint_text if s.startswith("plant:")]
@@ -98,43 +69,61 @@ def test_a_rig_log_without_plant_truth_has_no_plant_views(tmp_path: Path) -> Non
 
 
 def test_steps_get_their_band_and_markers_on_the_trace(log_and_rrd: Any) -> None:
-    log, rec = log_and_rrd
+    log, report, rec = log_and_rrd
+    (m,) = report.settling
     band_t = rec.times_ns("/pressure/settling_band_bar")
     np.testing.assert_array_equal(band_t, [5_000_000_000, round(log.duration_s * 1e9)])
     b = rec.temporal["/pressure/settling_band_bar"][0]
     band = b.column(b.schema.get_field_index("Scalars:scalars")).to_pylist()
-    np.testing.assert_allclose(band, [[2.98, 3.02]] * 2)
+    low, high = m.band_centre_bar - m.band_bar, m.band_centre_bar + m.band_bar
+    np.testing.assert_allclose(band, [[low, high]] * 2)
     t_s = log.seconds(log.state.time_ns)
-    for entity, expected_s in (("at_reaction_bar", 5.2), ("at_settled_bar", 6.4)):
+    for entity, expected_s in (
+        ("at_reaction_bar", m.reaction_at_s),
+        ("at_rise_end_bar", m.rise_end_at_s),
+        ("at_settled_bar", m.settled_at_s),
+    ):
         got = rec.times_ns(f"/pressure/{entity}") * 1e-9
         np.testing.assert_allclose(got, [expected_s], atol=1e-9)
         value = rec.values(f"/pressure/{entity}", "Scalars:scalars")
         np.testing.assert_allclose(value, np.interp(got, t_s, log.state["pressure_bar"]))
-    # The report gives no end of rise: the 90 % crossing of the ripple-free response,
-    # 2 + (1 − exp(−x/0.3)) = 2.9 at x = 0.3·ln 10 after the 0.2 s dead time.
-    rise = rec.times_ns("/pressure/at_rise_end_bar") * 1e-9
-    np.testing.assert_allclose(rise, [5.2 + 0.3 * np.log(10)], atol=0.01)
+    # the log's response, 2 + (1 − exp(−x/0.3)) after a 0.2 s dead time, reaches 90 % of
+    # its change at x = 0.3·ln 10
+    assert m.rise_end_at_s == pytest.approx(5.2 + 0.3 * np.log(10), abs=0.01)
     phases = [s[0] for s in rec.lists("/findings/steps", "StateChange:state")]
     assert phases == [f"2.00→3.00 bar: {p}" for p in ("reacting", "rising", "settling", "settled")]
+    np.testing.assert_allclose(
+        rec.times_ns("/findings/steps") * 1e-9,
+        [m.time_s, m.reaction_at_s, m.rise_end_at_s, m.settled_at_s],
+        atol=1e-9,
+    )
 
 
 def test_findings_lanes_sit_where_they_occur(log_and_rrd: Any) -> None:
-    _, rec = log_and_rrd
+    log, report, rec = log_and_rrd
+    (window,) = report.limit_cycle.windows
     lc = rec.lists("/findings/limit_cycle", "StateChange:state")
-    assert lc == [["no limit cycle (decays)"], [""]]
-    np.testing.assert_array_equal(rec.times_ns("/findings/limit_cycle"), [8_500_000_000, 12e9])
+    assert lc == [[f"no limit cycle ({window.reason})"], [""]]
+    end_ns = report.steps[0].end_ns - log.start_ns  # the steady part ends with its step
+    start_ns = end_ns - round(window.steady_s * 1e9)
+    np.testing.assert_array_equal(rec.times_ns("/findings/limit_cycle"), [start_ns, end_ns])
     quality = [s[0] for s in rec.lists("/findings/data_quality", "StateChange:state")]
     assert quality == ["data ok", "gap: 100 ticks lost", "data ok"]
     assert rec.times_ns("/findings/data_quality")[1] == 7_999_000_000
     chat = rec.lists("/findings/chattering", "StateChange:state")
-    assert chat == [["switching, not in pressure: pump only"]]
-    # u switches at 125 Hz in the synthetic log: every window but those with the gap.
+    assert chat == [[f"switching, not in pressure: {report.chattering.reason}"]]
+    # the chattering stage's switching rate as it gives it: 125 Hz in the synthetic log
+    rate = report.chattering.switching_rate
     hz = rec.values("/findings/u_switching_hz", "Scalars:scalars")
+    np.testing.assert_array_equal(hz, rate.rate_hz)
+    np.testing.assert_allclose(rec.times_ns("/findings/u_switching_hz") * 1e-9, rate.time_s)
     assert np.median(hz) == pytest.approx(125.0, abs=2.0)
+    lane = [s[0] for s in rec.lists("/findings/sections", "StateChange:state")]
+    assert lane[0].startswith("sections 7→4 open: excursion +0.000 bar")
 
 
 def test_events_nozzles_and_the_markdown_report(log_and_rrd: Any) -> None:
-    _, rec = log_and_rrd
+    _, report, rec = log_and_rrd
     texts = [s[0] if isinstance(s, list) else s for s in rec.lists("/events", "TextLog:text")]
     assert "fault: pretend" in texts
     assert any(t.startswith("gap: 100 ticks lost") for t in texts)
@@ -142,12 +131,12 @@ def test_events_nozzles_and_the_markdown_report(log_and_rrd: Any) -> None:
     assert lanes[1] == ["open", "open", "closed", "closed", "open", "open", "closed"]
     doc = rec.lists("/report", "TextDocument:text", static=True)[0]
     doc = doc[0] if isinstance(doc, list) else doc
-    for needle in ("Theorem 2: E < π/(2·h_max)", "## Steps", "## Pump harmonics", '"answer": 42'):
+    for needle in ("## Steps", "## Pump harmonics", *(c.name for c in report.checks())):
         assert needle in doc
 
 
 def test_pump_psd_peaks_at_the_logs_pump_line_with_harmonics_marked(log_and_rrd: Any) -> None:
-    _, rec = log_and_rrd
+    _, report, rec = log_and_rrd
     psd = rec.static["/pump/psd/pressure_psd_db"][0]
     values = np.array(
         psd.column(psd.schema.get_field_index("BarChart:values"))[0][0]["buffer"].as_py()
@@ -155,47 +144,50 @@ def test_pump_psd_peaks_at_the_logs_pump_line_with_harmonics_marked(log_and_rrd:
     freqs = np.array(
         psd.column(psd.schema.get_field_index("BarChart:abscissa"))[0][0]["buffer"].as_py()
     )
+    # the pump stage's own PSD, cut to the band shown (6.5 × its fundamental)
+    shown = report.pump.psd.freq_hz <= 6.5 * report.pump.fundamental_hz
+    np.testing.assert_allclose(freqs, report.pump.psd.freq_hz[shown], rtol=1e-6)
     band = freqs > 5  # above the step's own low-frequency content
     peak_hz = freqs[band][np.argmax(values[band])]
     assert peak_hz == pytest.approx(17.3, abs=freqs[1] - freqs[0])
-    marks = [e for e in rec.static if e.startswith("/pump/psd/harmonic_")]
-    assert sorted(marks) == [
-        "/pump/psd/harmonic_1_at_17.30_Hz_0.0400_bar",
-        "/pump/psd/harmonic_2_at_34.60_Hz",
-    ]
+    marks = {e: rec.static[e][0] for e in rec.static if e.startswith("/pump/psd/harmonic_")}
+    assert "/pump/psd/harmonic_1_at_17.30_Hz_0.0400_bar" in marks
+    at_hz = []
+    for chart in marks.values():
+        col = chart.column(chart.schema.get_field_index("BarChart:abscissa"))
+        at_hz += col[0][0]["buffer"].as_py()
+    expected = [h.freq_hz for h in report.pump.harmonics if h.freq_hz <= freqs[-1]]
+    np.testing.assert_allclose(sorted(at_hz), sorted(expected), rtol=1e-6)
     assert "/pump/spectrogram_db" in rec.static
     assert 0 < rec.rows("/pump/psd_at_cursor_db") <= 12
-    np.testing.assert_array_equal(rec.times_ns("/pump/fundamental_hz"), [1_000_000_000])
+    np.testing.assert_allclose(
+        rec.times_ns("/pump/fundamental_hz") * 1e-9, [p.time_s for p in report.pump.tracking]
+    )
 
 
-@pytest.mark.parametrize(
-    "report",
-    [
-        {},
-        {
-            "steps": [{"time_s": None, "from_bar": 2.0}, {"time_s": 5.0, "to_bar": None}, "junk"],
-            "pump": None,
-            "chattering": {"visible_in_pressure": None},
-            "limit_cycle": {"detected": None, "windows": None},
-            "checks": None,
-            "design": None,
-        },
-    ],
-    ids=["empty", "nulls"],
-)
-def test_missing_keys_and_nulls_show_less_not_fail(tmp_path: Path, report: dict) -> None:
+def _failed_everywhere(log: Any) -> Report:
+    """The report of an analysis in which every stage failed: the log's part only."""
+    report = analyse(log, raise_errors=True)
+    errors = {name: "RuntimeError: failed" for name in report.results}
+    return dataclasses.replace(report, results={}, errors=errors)
+
+
+@pytest.mark.parametrize("failed", [False, True], ids=["no report", "every stage failed"])
+def test_missing_results_show_less_not_fail(tmp_path: Path, failed: bool) -> None:
     log = synthetic_log(duration_s=3.0, gap_at_s=None)
-    show_analysis(log, report, rrd=tmp_path / "x.rrd")
+    show_analysis(log, _failed_everywhere(log) if failed else None, rrd=tmp_path / "x.rrd")
     rec = Recording(tmp_path / "x.rrd")
     assert rec.rows("/sprayer/state") == len(log.state)
     assert "/pressure/settling_band_bar" not in rec.temporal
-    assert not [e for e in rec.static if e.startswith("/pump/psd/harmonic_")]
+    assert "/findings/u_switching_hz" not in rec.temporal
+    assert not [e for e in rec.static if e.startswith("/pump/psd")]
+    assert "/report" in rec.static
 
 
 def test_several_runs_side_by_side_in_one_recording(tmp_path: Path) -> None:
     smc = synthetic_log(duration_s=3.0, gap_at_s=None, path="/a/run.mcap")
     pid = synthetic_log(duration_s=2.0, gap_at_s=None, pump_hz=21.0, path="/b/run.mcap")
-    show_runs([(smc, REPORT), (pid, None)], rrd=tmp_path / "both.rrd")
+    show_runs([(smc, analyse(smc)), (pid, None)], rrd=tmp_path / "both.rrd")
     rec = Recording(tmp_path / "both.rrd")
     assert len(rec.recordings) == 1
     assert rec.rows("/runs/run/sprayer/state") == len(smc.state)
@@ -209,10 +201,10 @@ def test_several_runs_side_by_side_in_one_recording(tmp_path: Path) -> None:
 def test_outputs_that_cannot_be_opened_are_one_clear_error(tmp_path: Path) -> None:
     log = synthetic_log(duration_s=1.0, gap_at_s=None)
     with pytest.raises(TrialError, match="nothing to show"):
-        show_analysis(log, {})
+        show_analysis(log, None)
     with pytest.raises(TrialError, match="not a Rerun viewer URL"):
-        show_analysis(log, {}, connect="http://localhost:9876")
+        show_analysis(log, None, connect="http://localhost:9876")
     with pytest.raises(TrialError, match="is not a folder"):
-        show_analysis(log, {}, rrd=tmp_path / "missing" / "x.rrd")
+        show_analysis(log, None, rrd=tmp_path / "missing" / "x.rrd")
     with pytest.raises(TrialError, match="no log"):
         show_runs([], rrd=tmp_path / "x.rrd")

@@ -111,7 +111,7 @@ def analyse(
         with status("sending to Rerun"):
             _show(
                 loaded,
-                doc,
+                report,
                 rrd=rrd,
                 spawn=view,
                 connect=connect,
@@ -137,7 +137,7 @@ def _check_viewer(*, rrd: Path | None, spawn: bool, connect: str | None, viewer_
 
 def _show(
     log: Any,
-    doc: Any,
+    report: Any,
     *,
     rrd: Path | None,
     spawn: bool,
@@ -150,10 +150,10 @@ def _show(
     except ImportError as exc:
         raise TrialError(f"the Rerun viewer is not available in this build ({exc})") from None
     if rrd is None:
-        show_analysis(log, doc, spawn=spawn, connect=connect, viewer_port=viewer_port)
+        show_analysis(log, report, spawn=spawn, connect=connect, viewer_port=viewer_port)
         return
     with replacing(rrd, force=force) as tmp:
-        show_analysis(log, doc, rrd=tmp, spawn=spawn, connect=connect, viewer_port=viewer_port)
+        show_analysis(log, report, rrd=tmp, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
 @handles_errors

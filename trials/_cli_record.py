@@ -362,12 +362,13 @@ def analyse_demo(log_path: Path, out_dir: Path, *, force: bool = False) -> DemoA
     from pipeline import analyse, loader, viewer
 
     log = loader.load(log_path)
-    report = analyse.analyse(log).to_dict()
+    analysis = analyse.analyse(log)
+    report = analysis.to_dict()
     json_path, rrd_path = _demo_outputs(log_path, out_dir)
     text = json.dumps(report, indent=2, allow_nan=False) + "\n"
     write_bytes(json_path, text.encode("utf-8"), force=force)
     with replacing(rrd_path, force=force) as tmp:
-        viewer.show_analysis(log, report, rrd=tmp)
+        viewer.show_analysis(log, analysis, rrd=tmp)
     files = [json_path, rrd_path]
     counts = Counter(str(c.get("status")) for c in report.get("checks", ()))
     return DemoAnalysis(files=tuple(files), check_counts=dict(counts))

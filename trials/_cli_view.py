@@ -199,7 +199,7 @@ def view(
         for n, path in enumerate(logs, 1):
             say(f"analysing {path} ({n}/{len(logs)})")
             log = _load(path)
-            runs.append((log, analyse(log, params=params).to_dict()))
+            runs.append((log, analyse(log, params=params)))
         say("sending to Rerun")
         if rrd is None:
             show_runs(runs, labels=labels, spawn=spawn, connect=connect, viewer_port=viewer_port)

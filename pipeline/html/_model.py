@@ -1,21 +1,13 @@
 """What the HTML report draws, read from a :class:`Report` and its :class:`TrialLog`.
 
-This is the ONE module of the renderer that reads the report's content (today
-``Report.results``, a mapping of stage result objects): the typed ``Report`` redesign
-changes this file and nothing else in ``pipeline/html``. Everything below it
+This is the ONE module of the renderer that reads the report's content (the typed
+stage results, ``report.settling``, ``report.pump``, …). Everything below it
 (``_plots``, ``_page``) draws the plain records built here and computes nothing.
 
-Numbers are never recomputed: metrics come from the stage result objects, series from
-the log's columns. Three series the report does not carry are derived here, each with
-the function that already computes it elsewhere (for the redesign: the report should
-carry them):
-
-- the pressure PSD: :func:`pipeline.stages._spectral.welch_segments` with the pump
-  stage's own resolution and excerpt length (``PumpHarmonics.params``);
-- the spectrogram and the switching rate over time: the viewer's
-  :func:`pipeline._viewer_data.pressure_spectrogram` and ``switching_rate``;
-- the end of each step's rise (the report has the rise *duration*):
-  :func:`pipeline._viewer_data.rise_end`, as the viewer marks it.
+Nothing is computed here either: metrics and the series drawn come from the stage
+results (the step markers from the settling stage's own crossing times, the PSD and the
+spectrogram from the harmonics stage, the switching rate from the chattering stage), the
+traces from the log's columns. Long series are only thinned for the page.
 """
 
 from __future__ import annotations
@@ -27,12 +19,10 @@ from typing import Any, Final
 
 import numpy as np
 
-from pipeline._viewer_data import pressure_spectrogram, rise_end, switching_rate
 from pipeline.log import TrialLog
 from pipeline.report import Report
 from pipeline.report_table import compare_rows
 from pipeline.stages._check import Check
-from pipeline.stages._spectral import excerpt, nominal_rate_hz, segments_of, welch_segments
 from trials.wording import amount
 
 __all__ = [
@@ -56,6 +46,9 @@ MAX_STEP_PLOTS: Final = 12
 PRE_STEP_S: Final = 0.5
 #: Longest stretch after an onset the zoomed step and compare plots show.
 MAX_STEP_VIEW_S: Final = 8.0
+#: The spectrogram on the page: at most this many windows, up to this frequency.
+SPECTROGRAM_WINDOWS: Final = 1200
+SPECTROGRAM_MAX_HZ: Final = 100.0
 
 
 @dataclass(frozen=True)
@@ -98,6 +91,7 @@ class StepView:
     from_bar: float
     to_bar: float
     band_bar: float | None
+    band_centre_bar: float | None
     reaction_s: float | None
     rise_end_s: float | None
     settled_s: float | None
@@ -205,23 +199,13 @@ def _identity(log: TrialLog, report: Report) -> tuple[tuple[str, str], ...]:
 
 
 def _steps(log: TrialLog, report: Report) -> tuple[StepView, ...]:
-    windows = report.results.get("steps") or ()
-    settling = {m.number: m for m in report.results.get("settling") or ()}
-    time_s = log.seconds(log.state.time_ns)
-    pressure = np.asarray(log.state["pressure_bar"], dtype=np.float64)
+    windows = report.steps or ()
+    settling = {m.number: m for m in report.settling or ()}
     out: list[StepView] = []
     for w in windows:
         t0 = (w.start_ns - log.start_ns) * 1e-9
         end = (w.end_ns - log.start_ns) * 1e-9
         m = settling.get(w.number)
-
-        def at(duration: float | None, t0: float = t0) -> float | None:
-            return None if duration is None else t0 + duration
-
-        rise = None
-        if m is not None:
-            step = {**m.to_dict(), "end_s": end}
-            rise = rise_end(step, time_s=time_s, pressure_bar=pressure, smooth_s=0.02)
         out.append(
             StepView(
                 number=w.number,
@@ -230,9 +214,10 @@ def _steps(log: TrialLog, report: Report) -> tuple[StepView, ...]:
                 from_bar=w.from_bar,
                 to_bar=w.to_bar,
                 band_bar=None if m is None else m.band_bar,
-                reaction_s=None if m is None else at(m.reaction_time_s),
-                rise_end_s=rise,
-                settled_s=None if m is None or not m.settled else at(m.settling_time_s),
+                band_centre_bar=None if m is None else m.band_centre_bar,
+                reaction_s=None if m is None else m.reaction_at_s,
+                rise_end_s=None if m is None else m.rise_end_at_s,
+                settled_s=None if m is None else m.settled_at_s,
                 settled=None if m is None else m.settled,
             )
         )
@@ -240,9 +225,8 @@ def _steps(log: TrialLog, report: Report) -> tuple[StepView, ...]:
 
 
 def _sections(report: Report) -> tuple[Section, ...]:
-    r = report.results
     out: list[Section] = []
-    settling = r.get("settling")
+    settling = report.settling
     if settling is not None:
         rows = []
         for m in settling:
@@ -270,7 +254,7 @@ def _sections(report: Report) -> tuple[Section, ...]:
                 "pressure| dt.",
             )
         )
-    if (d := r.get("delay")) is not None:
+    if (d := report.delay) is not None:
         out.append(
             Section(
                 "delay",
@@ -291,7 +275,7 @@ def _sections(report: Report) -> tuple[Section, ...]:
                 d.reason or "",
             )
         )
-    if (p := r.get("pump")) is not None:
+    if (p := report.pump) is not None:
         out.append(
             Section(
                 "pump",
@@ -308,7 +292,7 @@ def _sections(report: Report) -> tuple[Section, ...]:
                 p.reason or "",
             )
         )
-    if (c := r.get("chattering")) is not None:
+    if (c := report.chattering) is not None:
         out.append(
             Section(
                 "chattering",
@@ -324,7 +308,7 @@ def _sections(report: Report) -> tuple[Section, ...]:
                 c.reason,
             )
         )
-    if (lc := r.get("limit_cycle")) is not None:
+    if (lc := report.limit_cycle) is not None:
         out.append(
             Section(
                 "limit_cycle",
@@ -340,7 +324,7 @@ def _sections(report: Report) -> tuple[Section, ...]:
                 lc.reason,
             )
         )
-    if (dc := r.get("design")) is not None:
+    if (dc := report.design) is not None:
         out.append(
             Section(
                 "design",
@@ -377,32 +361,28 @@ def _sections(report: Report) -> tuple[Section, ...]:
     return tuple(out)
 
 
-def _spectrum(log: TrialLog, report: Report) -> Spectrum | None:
-    pump = report.results.get("pump")
-    if pump is None:
+def _spectrum(report: Report) -> Spectrum | None:
+    pump = report.pump
+    if pump is None or pump.psd is None:
         return None
-    t = log.state.time_ns
-    x = np.asarray(log.state["pressure_bar"], dtype=np.float64)
-    rate = nominal_rate_hz(t, log.quality.declared_rate_hz)
-    if rate <= 0:
-        return None
-    nper = round(rate / pump.params.psd_resolution_hz)
-    segs = excerpt(
-        segments_of(t, x, rate_hz=rate, min_samples=nper),
-        max_samples=int(pump.params.max_spectral_s * rate),
-        piece_samples=nper * 4,
-    )
-    found = welch_segments(x, segs, rate_hz=rate, nperseg=nper)
-    if found is None:
-        return None
-    f, pxx = found[0], found[1]
-    keep = f <= min(rate / 2, 4 * pump.params.band_hz[1])
+    f, pxx = pump.psd.freq_hz, pump.psd.psd_bar2_per_hz
+    keep = f <= 4 * pump.params.band_hz[1]
     lines = tuple((h.order, h.freq_hz, h.amplitude_bar) for h in pump.harmonics)
     return Spectrum(f[keep], pxx[keep], lines)
 
 
+def _spectrogram(report: Report) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The pump stage's spectrogram, every k-th window and the low band (a page's size)."""
+    sg = None if report.pump is None else report.pump.spectrogram
+    if sg is None:
+        return None
+    k = max(1, -(-sg.time_s.shape[0] // SPECTROGRAM_WINDOWS))
+    rows = sg.freq_hz <= SPECTROGRAM_MAX_HZ
+    return sg.time_s[::k], sg.freq_hz[rows], sg.psd_bar2_per_hz[rows][:, ::k]
+
+
 def _cycles(report: Report, steps: Sequence[StepView]) -> tuple[CycleBox, ...]:
-    lc = report.results.get("limit_cycle")
+    lc = report.limit_cycle
     if lc is None:
         return ()
     ends = {round(s.time_s, 6): s.end_s for s in steps}
@@ -418,7 +398,7 @@ def _cycles(report: Report, steps: Sequence[StepView]) -> tuple[CycleBox, ...]:
 
 
 def _design(report: Report) -> tuple[tuple[tuple[str, float], ...], float | None]:
-    dc = report.results.get("design")
+    dc = report.design
     if dc is None or not dc.applies:
         return (), None
     named = (
@@ -444,16 +424,12 @@ def trial_page(log: TrialLog, report: Report) -> TrialPage:
         raise LogFormatError(f"{log.path}: no pressure or set point to draw")
     voltage = _trace(log, "voltage_v", "V")
     switching = None
-    if voltage is not None:
-        t_ns, hz = switching_rate(log.state.time_ns, voltage.values)
-        switching = Trace("switching_hz", "Hz", log.seconds(t_ns), hz)
-    spectrogram = None
-    sg = pressure_spectrogram(log.state.time_ns, pressure.values, max_hz=100.0, max_windows=1200)
-    if sg is not None:
-        spectrogram = (log.seconds(sg.time_ns), sg.freq_hz, sg.psd_bar2_per_hz)
+    rate = None if report.chattering is None else report.chattering.switching_rate
+    if voltage is not None and rate is not None:
+        switching = Trace("switching_hz", "Hz", rate.time_s, rate.rate_hz)
     steps = _steps(log, report)
     bars, e = _design(report)
-    found = report.results.get("delay")
+    found = report.delay
     return TrialPage(
         title=f"Trial report: {report.metadata.get('plan', log.path)}",
         identity=_identity(log, report),
@@ -466,8 +442,8 @@ def trial_page(log: TrialLog, report: Report) -> TrialPage:
         angle_meas=_trace(log, "angle_meas_deg", "deg"),
         switching=switching,
         steps=steps,
-        spectrum=_spectrum(log, report),
-        spectrogram=spectrogram,
+        spectrum=_spectrum(report),
+        spectrogram=_spectrogram(report),
         cycles=_cycles(report, steps),
         design=bars,
         design_e=e,
@@ -487,7 +463,7 @@ class ComparePage:
 
 
 def _from_onset(log: TrialLog, report: Report, number: int) -> tuple[np.ndarray, np.ndarray] | None:
-    windows = {w.number: w for w in report.results.get("steps") or ()}
+    windows = {w.number: w for w in report.steps or ()}
     w = windows.get(number)
     if w is None:
         return None
@@ -502,13 +478,13 @@ def _from_onset(log: TrialLog, report: Report, number: int) -> tuple[np.ndarray,
 def compare_page(runs: Sequence[tuple[TrialLog, Report]], names: Sequence[str]) -> ComparePage:
     """The comparison of ``runs`` (each a log and its report), titled by ``names``."""
     docs: list[Mapping[str, Any]] = [rep.to_dict() for _log, rep in runs]
-    n_steps = max((len(rep.results.get("steps") or ()) for _log, rep in runs), default=0)
+    n_steps = max((len(rep.steps or ()) for _log, rep in runs), default=0)
     steps = []
     for number in range(1, min(n_steps, MAX_STEP_PLOTS) + 1):
         labels = {
             f"{w.from_bar:g} → {w.to_bar:g} bar"
             for _log, rep in runs
-            for w in rep.results.get("steps") or ()
+            for w in rep.steps or ()
             if w.number == number
         }
         per_log = tuple(_from_onset(log, rep, number) for log, rep in runs)

@@ -168,14 +168,19 @@ def _pressure_axes(
     p.step("x", "y", source=setpoint, mode="after", color=SETPOINT_COLOUR, line_dash="dashed",
            **label)  # fmt: skip
     _hover(p, line, [("t", "@x{0.000} s"), ("pressure", "@y{0.0000} bar")])
-    banded = [s for s in page.steps if s.band_bar is not None]
+    # the settling stage's band: band_bar about its centre (y∞, or the set point)
+    banded = [
+        (s, s.band_centre_bar, s.band_bar)
+        for s in page.steps
+        if s.band_bar is not None and s.band_centre_bar is not None
+    ]
     if banded:
         bands = ColumnDataSource(
             {
-                "left": [s.time_s for s in banded],
-                "right": [s.end_s for s in banded],
-                "bottom": [s.to_bar - (s.band_bar or 0.0) for s in banded],
-                "top": [s.to_bar + (s.band_bar or 0.0) for s in banded],
+                "left": [s.time_s for s, _c, _b in banded],
+                "right": [s.end_s for s, _c, _b in banded],
+                "bottom": [c - b for _s, c, b in banded],
+                "top": [c + b for _s, c, b in banded],
             }
         )
         p.quad(source=bands, fill_color="green", fill_alpha=0.15, line_alpha=0)
