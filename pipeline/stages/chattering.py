@@ -144,9 +144,10 @@ def _switching_rate(
     window_ns = round(window_s * 1e9)
     bins_of = (t - log.start_ns) // window_ns
     n_bins = int(bins_of[-1]) + 1
-    covered = np.zeros(n_bins)
+    inside = np.zeros(t.shape[0], dtype=bool)
     for s, e in segs:
-        covered += np.bincount(bins_of[s:e], minlength=n_bins)
+        inside[s:e] = True
+    covered = np.bincount(bins_of[inside], minlength=n_bins)
     counts = np.bincount(bins_of[changes], minlength=n_bins).astype(np.float64)
     present = covered > 0
     with np.errstate(divide="ignore", invalid="ignore"):
