@@ -1,14 +1,14 @@
 """``trial report``, and the HTML that ``trial analyse --html`` and ``trial compare --html``
 write: one self-contained file (scripts, styles and data inside; see docs/report.md).
 
-The campaign report (``trial report STORE``, issue 16 item 2) is not here yet: ``report``
-is to tell a store from a log by what it is given, read the store with
-``trials.campaign`` and hand its plain summary to a renderer in ``pipeline/html`` (which
-may not import ``trials.campaign``: tests/test_campaign_layers.py).
+``trial report`` tells a store from a log by what it is given: a folder is a campaign or
+sweep store (``trials.campaign.report_page`` reads it and hands plain records to
+``pipeline.html``), a file is a log.
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -16,6 +16,7 @@ import typer
 
 from trials._cli_common import ForceOption, check_outputs, handles_errors
 from trials._cli_feedback import interruptible, status, wrote
+from trials.errors import TrialError
 from trials.output import write_bytes
 
 __all__ = ["HtmlOption", "register", "write_compare_html", "write_trial_html"]
@@ -46,26 +47,59 @@ def write_compare_html(
 @handles_errors
 @interruptible
 def report(
-    log: Annotated[Path, typer.Argument(help="The trial log (.mcap).")],
+    log: Annotated[
+        Path,
+        typer.Argument(
+            metavar="PATH", help="A trial log (.mcap), or a campaign or sweep store (folder)."
+        ),
+    ],
     output: Annotated[
         Path, typer.Option("-o", "--output", metavar="PATH", help="The HTML file to write.")
     ],
     force: ForceOption = False,
+    run_reports: Annotated[
+        bool,
+        typer.Option(
+            "--run-reports", help="A store: also write the outliers' reports to STORE/reports/."
+        ),
+    ] = False,
 ) -> None:
-    """Write one self-contained HTML report of a log, for any browser, offline.
+    """Write one self-contained HTML report of a log or a store, for any browser, offline.
 
-    The trial's identity, the verdicts and every check on top, then a section
-    per stage with its numbers and plots (pan, zoom, hover; full resolution
-    when zoomed in). Exit 0 written, 2 bad input or an existing output
-    without --force.
+    A log: the trial's identity, the verdicts and every check on top, then a
+    section per stage with its numbers and plots (pan, zoom, hover; full
+    resolution when zoomed in). A campaign store (trial batch): the summary by
+    group, the outliers (linked to their own reports), the error runs and trend
+    plots; a sweep store (trial sweep): the stability map and the points. Exit 0
+    written, 2 bad input or an existing output without --force.
     """
     from pipeline.analyse import analyse_file
 
     check_outputs([output], inputs=[log], force=force)
+    if log.is_dir():
+        _report_store(log, output, force=force, run_reports=run_reports)
+        return
+    if run_reports:
+        raise TrialError(f"{log}: --run-reports is for a store (a folder), not a log")
+    if not log.exists():
+        raise TrialError(f"{log}: no such log or store")
     with status(f"analysing {log}"):
         loaded, analysed = analyse_file(log)
     with status(f"writing {output}"):
         write_trial_html(loaded, analysed, output, force=force)
+    wrote(output)
+
+
+def _report_store(root: Path, output: Path, *, force: bool, run_reports: bool) -> None:
+    from trials.campaign.report_page import render_store, write_run_reports
+    from trials.campaign.store import Store
+
+    if run_reports:
+        with status(f"writing the outliers' reports into {root}"):
+            for line in write_run_reports(Store.open(root), force=force):
+                print(f"warning: {line}", file=sys.stderr)
+    with status(f"writing {output}"):
+        write_bytes(output, render_store(root, output).encode("utf-8"), force=force)
     wrote(output)
 
 
