@@ -13,7 +13,8 @@ from typing import Any, Final
 from urllib.parse import quote
 
 import numpy as np
-from bokeh.models import ColorBar, ColumnDataSource, HoverTool, LinearColorMapper, Range1d
+from bokeh.models import ColumnDataSource, HoverTool, LinearColorMapper, Range1d
+from bokeh.models.annotations import ColorBar
 from bokeh.palettes import Category10_10, OrRd9, Viridis256
 from bokeh.plotting import figure
 from bokeh.transform import factor_cmap
@@ -81,23 +82,33 @@ def _trend_figures(scatter: Scatter, prefix: str) -> dict[str, Any]:
                 size=6,
                 alpha=0.7,
             )
-            x_fmt = "@{%s}{%%F %%T}" % x.key if x.is_date else "@{%s}{0.[000]}" % x.key
+            field = f"@{{{x.key}}}"
+            x_fmt = field + ("{%F %T}" if x.is_date else "{0.[000]}")
             p.add_tools(
                 HoverTool(
                     renderers=[dot],
                     tooltips=[
                         ("run", "@path"),
-                        (scatter.colour_by, "@{%s}" % scatter.colour_by),
+                        (scatter.colour_by, f"@{{{scatter.colour_by}}}"),
                         (x.label, x_fmt),
-                        (metric.label, "@{%s}{0.[0000]}" % metric.key),
+                        (metric.label, f"@{{{metric.key}}}" + "{0.[0000]}"),
                     ],
-                    formatters={f"@{{{x.key}}}": "datetime"} if x.is_date else {},
+                    formatters={field: "datetime"} if x.is_date else {},
                 )
             )
             p.legend.location = "top_right"
             p.legend.label_text_font_size = "8pt"
             out[f"{prefix}-{metric.key}-{x.key}"] = p
     return out
+
+
+def _padded(values: np.ndarray) -> Range1d:
+    finite = values[np.isfinite(values)]
+    if not finite.size:
+        return Range1d(start=0.0, end=1.0)
+    lo, hi = float(finite.min()), float(finite.max())
+    pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi) * 0.05, 1e-3)
+    return Range1d(start=lo - pad, end=hi + pad)
 
 
 def _map_figure(m: SweepMap, name: str) -> Any:
@@ -108,11 +119,8 @@ def _map_figure(m: SweepMap, name: str) -> Any:
         else f"stability map: {len(m.verdict)} points"
     )
     p = _figure(title, m.x_key, m.y_key, height=520)
-    finite_y = m.y[np.isfinite(m.y)]
-    if finite_y.size:
-        lo, hi = float(finite_y.min()), float(finite_y.max())
-        pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi) * 0.05, 1e-3)
-        p.y_range = Range1d(lo - pad, hi + pad)
+    # padded ranges of the points alone: the bound curves go to infinity at h = 0
+    p.x_range, p.y_range = _padded(m.x), _padded(m.y)
     verdicts = np.asarray(m.verdict, dtype=object)
     for kind, (marker, colour, legend) in _VERDICTS.items():
         idx = np.flatnonzero(verdicts == kind)
@@ -135,13 +143,11 @@ def _map_figure(m: SweepMap, name: str) -> Any:
             values = np.asarray(src.data[column], dtype=float)
             values = values[np.isfinite(values)]
             palette = Viridis256 if kind == "stable" else tuple(reversed(OrRd9))
-            mapper = LinearColorMapper(
-                palette=palette,
-                low=float(values.min()),
-                high=float(values.max()) if values.max() > values.min() else float(values.min())
-                + 1e-9,
-                nan_color=colour,
-            )
+            span = _padded(values)
+            low, high = float(values.min()), float(values.max())
+            if high - low < 1e-6 * max(abs(high), 1.0):  # one value: a readable scale
+                low, high = float(span.start), float(span.end)  # type: ignore[arg-type]
+            mapper = LinearColorMapper(palette=palette, low=low, high=high, nan_color=colour)
             fill = {"field": column, "transform": mapper}
             bar_title = "settling time (s)" if kind == "stable" else "limit cycle (bar p-p)"
             p.add_layout(ColorBar(color_mapper=mapper, title=bar_title, width=10), "right")
@@ -254,9 +260,11 @@ def campaign_html(page: CampaignPage) -> str:
             body.append(f'<p class="note">{_e(trend.note)}</p>\n')
         prefix = f"trend{i}-"
         body.append(
-            lambda d, prefix=prefix: '<div class="trends">'
-            + "".join(_plot(d, k) for k in d if k.startswith(prefix))
-            + "</div>\n"
+            lambda d, prefix=prefix: (
+                '<div class="trends">'
+                + "".join(_plot(d, k) for k in d if k.startswith(prefix))
+                + "</div>\n"
+            )
         )
     return _document(page.title, body, models, Binder())
 
@@ -270,8 +278,10 @@ def sweep_html(page: SweepPage) -> str:
         '<h2 id="points">Points</h2>\n',
         _table([(_e(k), _e(t), _e(v)) for k, t, v in page.axes], ("swept key", "type", "values")),
         _table([(_e(v), str(n)) for v, n in page.counts], ("verdict", "points")),
-        _table([tuple(_e(c) for c in row) for row in page.metrics],
-               ("metric", "points", "median", "p90")),  # fmt: skip
+        _table(
+            [tuple(_e(c) for c in row) for row in page.metrics],
+            ("metric", "points", "median", "p90"),
+        ),
     ]
     if page.note:
         body.append(f'<p class="note">{_e(page.note)}</p>\n')

@@ -121,7 +121,10 @@ def _run_trend(ok: pd.DataFrame) -> Scatter:
     return Scatter(
         title="Trends over the runs",
         columns=columns,
-        text={"path": ok["path"].astype(str).tolist(), "controller": _controllers(ok["controller"])},
+        text={
+            "path": ok["path"].astype(str).tolist(),
+            "controller": _controllers(ok["controller"]),
+        },
         xs=(
             Axis("pump_rpm", _LABELS["pump_rpm"]),
             Axis("E", _LABELS["E"]),
@@ -265,9 +268,17 @@ def map_axes(keys: Sequence[str], points: pd.DataFrame) -> tuple[str, str | None
     gain = next((k for k in keys if _last(k) == "E"), None)
     if delay is not None and gain is not None:
         return delay, gain, True
-    x = keys[0]
-    others = [k for k in keys[1:] if not np.array_equal(points[k].to_numpy(), points[x].to_numpy())]
-    return x, (others[0] if others else None), False
+    distinct = _distinct_axes(keys, points)
+    return distinct[0], (distinct[1] if len(distinct) > 1 else None), False
+
+
+def _distinct_axes(keys: Sequence[str], points: pd.DataFrame) -> list[str]:
+    """``keys`` less those that move with an earlier one (a joined ``--grid a,b=``)."""
+    out: list[str] = []
+    for k in keys:
+        if not any(np.array_equal(points[k].to_numpy(), points[o].to_numpy()) for o in out):
+            out.append(k)
+    return out
 
 
 def _label(row: dict[str, Any], keys: Sequence[str]) -> str:
@@ -327,7 +338,7 @@ def sweep_page(store: Store) -> SweepPage:
         metrics.append((_LABELS[m], str(v.size), _cell(med), _cell(p90)))
     failed = [(r, keys) for r in records if r["status"] != "ok"]
     note = ""
-    if len(numeric) > 2:
+    if len(_distinct_axes(numeric, points)) > 2:
         note = "Other pairs of swept keys: trial stability STORE --x KEY --y KEY -o map.png."
     elif not numeric:
         note = "No numeric swept key: no map."
