@@ -107,8 +107,8 @@ def _floats(series: Any) -> np.ndarray:
 
 def _dates_ms(series: Any) -> np.ndarray:
     when = pd.to_datetime(series, utc=True, errors="coerce", format="ISO8601")
-    ms = when.astype("int64", copy=False).to_numpy(dtype=np.float64) / 1e6
-    return np.where(when.isna().to_numpy(), np.nan, ms)
+    ms = (when - pd.Timestamp(0, tz="UTC")) / pd.Timedelta(milliseconds=1)  # NaT: nan
+    return np.asarray(ms, dtype=np.float64)
 
 
 def _controllers(series: Any) -> list[str]:
