@@ -184,7 +184,7 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(
         str(logs): "not a campaign or sweep store",
         str(tmp_path / "empty"): "not a campaign or sweep store",
         str(tmp_path / "new"): "no runs yet",
-        str(tmp_path / "missing"): "no such log or store",
+        str(tmp_path / "missing"): "no such file",
         str(notes): "notes.txt",
     }
     for path, words in cases.items():

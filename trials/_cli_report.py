@@ -81,8 +81,6 @@ def report(
         return
     if run_reports:
         raise TrialError(f"{log}: --run-reports is for a store (a folder), not a log")
-    if not log.exists():
-        raise TrialError(f"{log}: no such log or store")
     with status(f"analysing {log}"):
         loaded, analysed = analyse_file(log)
     with status(f"writing {output}"):
