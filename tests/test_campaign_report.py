@@ -23,6 +23,7 @@ from typer.testing import CliRunner
 from tests import _campaign_logs as C
 from tests._chromium import CHROMIUM, Browser
 from trials.campaign import Store
+from trials.campaign._rows import LogRows
 from trials.campaign.report_page import map_axes, run_report_path
 from trials.campaign.summary import summarise
 from trials.cli import app
@@ -131,6 +132,42 @@ def test_outliers_link_to_the_run_report_beside_the_log_or_in_the_store(
     assert 'href="store/reports/' in (moved / "again.html").read_text(encoding="utf-8")
 
 
+def test_run_reports_warns_of_a_log_changed_or_gone_and_still_writes_the_page(
+    campaign: Path, tmp_path: Path
+) -> None:
+    """The store's rows, copied to name copies of the logs (the project's own store
+    writer); then the outlier's copy changes, and then it is gone."""
+    source = Store.open(campaign)
+    runs, steps = source.read("runs").to_pylist(), source.read("steps").to_pylist()
+    checks = source.read("checks").to_pylist()
+    copied = Store.open(tmp_path / "store", create=True)
+    rows = []
+    for run in (r for r in runs if r["status"] == "ok"):
+        log = tmp_path / "logs" / Path(run["path"]).name
+        log.parent.mkdir(exist_ok=True)
+        shutil.copy(run["path"], log)
+        mine = [{**x, "path": str(log)} for x in steps if x["path"] == run["path"]]
+        theirs = [{**x, "path": str(log)} for x in checks if x["path"] == run["path"]]
+        rows.append(LogRows({**run, "path": str(log)}, mine, theirs))
+    copied.write_fragment(rows)
+    copied.compact()
+    outlier = tmp_path / "logs" / "e2.5.mcap"
+    with outlier.open("ab") as fh:
+        fh.write(b"\0")
+    page = tmp_path / "page.html"
+    code, _out, err = invoke("report", str(copied.root), "-o", str(page), "--run-reports")
+    assert code == 0, err
+    assert f"warning: {outlier}: changed since the batch; no report written" in err
+    assert not (copied.root / "reports").exists() and _links(page) == []
+    outlier.unlink()
+    code, _out, err = invoke(
+        "report", str(copied.root), "-o", str(page), "--run-reports", "--force"
+    )
+    assert code == 0, err
+    assert f"warning: {outlier}: no report written" in err and "No such file" in err
+    assert page.read_text(encoding="utf-8").count(str(outlier)) >= 1
+
+
 def test_the_sweep_page_holds_the_map_and_the_boundary(sweep: Path, tmp_path: Path) -> None:
     page = tmp_path / "sweep.html"
     code, _out, err = invoke("report", str(sweep), "-o", str(page))
@@ -142,6 +179,21 @@ def test_the_sweep_page_holds_the_map_and_the_boundary(sweep: Path, tmp_path: Pa
     # h = 0.1: stable at 6, unstable at 17.5 (π/0.2 = 15.71 lies between); h = 0.2: none stable
     assert re.search(r"<td>0\.1</td>\s*<td>6</td>\s*<td>17\.5</td>\s*<td>15\.71</td>", boundary)
     assert re.search(r"<td>0\.2</td>\s*<td>–</td>\s*<td>6</td>", boundary)
+
+
+def test_a_sweep_of_one_key_plots_the_settling_time_against_it(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    code, _out, err = invoke(
+        "sweep", "theorem2", "--set", "duration_s=3", "--store", str(store), "--workers", "1",
+        "--grid", "controller.E=6,17.5",
+    )  # fmt: skip
+    assert code == 0, err
+    page = tmp_path / "one.html"
+    code, _out, err = invoke("report", str(store), "-o", str(page))
+    assert code == 0, err
+    text = page.read_text(encoding="utf-8")
+    assert "Stability: settling_time_s against controller.E" in text
+    assert "max stable" not in text  # no boundary without a second key
 
 
 def test_the_map_axes_are_the_delay_and_the_gain_else_the_first_two_keys() -> None:
