@@ -89,15 +89,12 @@ def report(
 
 
 def _report_store(root: Path, output: Path, *, force: bool, run_reports: bool) -> None:
-    from trials.campaign.report_page import render_store, write_run_reports
-    from trials.campaign.store import Store
+    from trials.campaign.report_page import write_store_report
 
-    if run_reports:
-        with status(f"writing the outliers' reports into {root}"):
-            for line in write_run_reports(Store.open(root), force=force):
-                print(f"warning: {line}", file=sys.stderr)
     with status(f"writing {output}"):
-        write_bytes(output, render_store(root, output).encode("utf-8"), force=force)
+        warnings = write_store_report(root, output, force=force, run_reports=run_reports)
+    for line in warnings:
+        print(f"warning: {line}", file=sys.stderr)
     wrote(output)
 
 

@@ -52,6 +52,7 @@ __all__ = [
     "run_report_path",
     "sweep_page",
     "write_run_reports",
+    "write_store_report",
 ]
 
 REPORTS_DIR: Final = "reports"
@@ -373,3 +374,14 @@ def render_store(root: Path, output: Path) -> str:
     if found == STORE_FORMAT:
         return render_campaign(campaign_page(Store.open(root), output=output))
     raise StoreError(f"{root / MANIFEST}: not a campaign or sweep store manifest")
+
+
+def write_store_report(root: Path, output: Path, *, force: bool, run_reports: bool) -> list[str]:
+    """Write the page of the store at ``root`` to ``output`` (whole or not at all:
+    trials.output); with ``run_reports``, first the outliers' own reports
+    (:func:`write_run_reports`, whose warnings it returns)."""
+    from trials.output import write_bytes
+
+    warnings = write_run_reports(Store.open(root), force=force) if run_reports else []
+    write_bytes(output, render_store(root, output).encode("utf-8"), force=force)
+    return warnings
