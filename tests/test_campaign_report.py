@@ -192,7 +192,7 @@ def test_a_sweep_of_one_key_plots_the_settling_time_against_it(tmp_path: Path) -
     code, _out, err = invoke("report", str(store), "-o", str(page))
     assert code == 0, err
     text = page.read_text(encoding="utf-8")
-    assert "Stability: settling_time_s against controller.E" in text
+    assert "Verdicts: settling_time_s against controller.E" in text
     assert "max stable" not in text  # no boundary without a second key
 
 

@@ -286,7 +286,8 @@ def sweep_html(page: SweepPage) -> str:
     if page.note:
         body.append(f'<p class="note">{_e(page.note)}</p>\n')
     for i, m in enumerate(page.maps):
-        body.append(f'<h2 id="map{i}">Stability: {_e(m.y_key)} against {_e(m.x_key)}</h2>\n')
+        what = "Verdicts" if m.y_key == "settling_time_s" else "Stability"  # one key: no map
+        body.append(f'<h2 id="map{i}">{what}: {_e(m.y_key)} against {_e(m.x_key)}</h2>\n')
         body.append(
             '<p class="note">Stable: every step settled within the 2 % band and no limit '
             "cycle; limit cycle: the limit-cycle stage found a sustained oscillation; not "
