@@ -7,6 +7,7 @@ and analyse a point of a sweep (``trial sweep``); both engines take either."""
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -18,6 +19,9 @@ from trials.campaign._work import analyse_log, warm
 from trials.errors import TrialError
 
 __all__ = ["LOG_TASK", "EngineFault", "LocalEngine", "Task"]
+
+#: The variables that size the BLAS/OpenMP thread pools of numpy and scipy.
+_BLAS_THREADS: Final = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class Task(NamedTuple):
@@ -76,6 +80,11 @@ class LocalEngine:
             for key in keys:
                 yield task.work(key, provenance)
             return
+        # One BLAS thread a worker, set before the workers start: a spawned worker loads
+        # numpy (and OpenBLAS, which reads these once) while it unpickles its first call,
+        # before warm() runs; two workers of two BLAS threads each oversubscribe the cores.
+        for var in _BLAS_THREADS:
+            os.environ.setdefault(var, "1")
         context = multiprocessing.get_context("spawn")  # no fork of a threaded parent
         pool = ProcessPoolExecutor(
             max_workers=min(self.workers, len(keys)),

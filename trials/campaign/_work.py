@@ -1,9 +1,14 @@
 """One task of a batch: analyse one log into its rows. Runs in a worker process (local
 pool or dask worker), so it takes and returns only small picklable values: a path in,
-a few hundred rows out, never the log's arrays."""
+a few hundred rows out, never the log's arrays.
+
+A log new to the store arrives without its content hash: the worker hashes it, just
+before it loads it (the file is then in the page cache), so that hashing a folder is
+spread over the workers instead of holding up the batch in the parent."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import time
 from datetime import UTC, datetime
@@ -12,7 +17,13 @@ from typing import Any
 
 from trials.campaign._rows import FileKey, LogRows, error_rows, rows_of
 
-__all__ = ["analyse_log", "code_fingerprint", "params_hash", "warm"]
+__all__ = ["analyse_log", "code_fingerprint", "hash_file", "params_hash", "warm"]
+
+
+def hash_file(path: Path) -> str:
+    """blake2b (16-byte digest, hex) of the file's content, read in blocks."""
+    with path.open("rb") as fh:
+        return hashlib.file_digest(fh, lambda: hashlib.blake2b(digest_size=16)).hexdigest()
 
 
 def warm() -> None:
@@ -66,9 +77,11 @@ def analyse_log(key: FileKey, provenance: dict[str, Any]) -> LogRows:
     is data about the log, not a failure of the command."""
     from pipeline.analyse import analyse_file
 
-    t0 = time.perf_counter()
     stamp = {**provenance, "analysed_at": datetime.now(UTC).isoformat(timespec="seconds")}
     try:
+        if not key.content_hash:  # new to the store: the parent left the hashing to us
+            key = key._replace(content_hash=hash_file(Path(key.path)))
+        t0 = time.perf_counter()
         # one stage thread: the pool's processes already use every core
         _log, report = analyse_file(key.path, workers=1)
     except FileNotFoundError:

@@ -8,12 +8,14 @@ the end. An interrupt (Ctrl-C, SIGTERM) or a dead worker still writes and compac
 was done; the next batch analyses only the rest.
 
 Hashing is skipped for a log whose path, size and modification time (ns) equal the
-store's: an edit that keeps both is not noticed without ``--force``.
+store's: an edit that keeps both is not noticed without ``--force``. A log the store
+does not hold yet is hashed by the worker that analyses it (``_work``), not here: the
+parent only hashes a known log whose size or time changed, to tell an edit from a touch.
+A batch with nothing to analyse reads a few columns of ``runs`` and starts no worker.
 """
 
 from __future__ import annotations
 
-import hashlib
 import signal
 import time
 from collections.abc import Callable, Generator, Sequence
@@ -23,7 +25,7 @@ from typing import Any, Protocol
 
 import trials
 from trials.campaign._rows import FileKey
-from trials.campaign._work import code_fingerprint, params_hash
+from trials.campaign._work import code_fingerprint, hash_file, params_hash
 from trials.campaign.store import Store
 from trials.errors import TrialError
 
@@ -87,22 +89,17 @@ def find_logs(paths: Sequence[Path], *, skip: Path | None = None) -> list[Path]:
     return sorted(found)
 
 
-def hash_file(path: Path, *, block_bytes: int = 1 << 20) -> str:
-    """blake2b (16-byte digest, hex) of the file's content, read in blocks."""
-    digest = hashlib.blake2b(digest_size=16)
-    with path.open("rb") as fh:
-        while chunk := fh.read(block_bytes):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def _keys(logs: Sequence[Path], known: dict[str, tuple[str, int, int]]) -> list[FileKey]:
+    """Each log's key; an empty ``content_hash`` for a log new to the store (its worker
+    hashes it)."""
     keys = []
     for path in logs:
         try:
             st = path.stat()
             old = known.get(str(path))
-            if old is not None and (old[1], old[2]) == (st.st_size, st.st_mtime_ns):
+            if old is None or not old[0]:
+                digest = ""
+            elif (old[1], old[2]) == (st.st_size, st.st_mtime_ns):
                 digest = old[0]
             else:
                 digest = hash_file(path)
@@ -189,21 +186,8 @@ def run_batch(
     t0 = time.perf_counter()
     logs = find_logs(paths, skip=store.root)
     store.compact()  # an interrupted batch's fragments first: they count as done
-    runs = (
-        store.read("runs")
-        .select(
-            [
-                "path",
-                "content_hash",
-                "size_bytes",
-                "mtime_ns",
-                "params_hash",
-                "status",
-                "checks_failed",
-            ]
-        )
-        .to_pylist()
-    )
+    columns = ("path", "content_hash", "size_bytes", "mtime_ns", "params_hash")
+    runs = store.read("runs", [*columns, "status", "checks_failed"]).to_pylist()
     by_path = {r["path"]: r for r in runs}
     known = {p: (r["content_hash"], r["size_bytes"], r["mtime_ns"]) for p, r in by_path.items()}
     keys = _keys(logs, known)
@@ -219,13 +203,16 @@ def run_batch(
         or by_path[k.path]["params_hash"] != current
     ]
     provenance = {"software_version": trials.__version__, "params_hash": current}
-    analysed, interrupted = drain(
-        store, engine, todo, provenance, progress=progress, flush_every=flush_every
-    )
-    final = {
-        r["path"]: r
-        for r in store.read("runs").select(["path", "status", "checks_failed"]).to_pylist()
-    }
+    analysed, interrupted = 0, False
+    final = by_path
+    if todo:  # nothing to do: no engine started, no table rewritten or read again
+        analysed, interrupted = drain(
+            store, engine, todo, provenance, progress=progress, flush_every=flush_every
+        )
+        final = {
+            r["path"]: r
+            for r in store.read("runs", ["path", "status", "checks_failed"]).to_pylist()
+        }
     named = [final[k.path] for k in keys if k.path in final]
     return BatchSummary(
         found=len(logs),

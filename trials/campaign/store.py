@@ -98,6 +98,13 @@ def _table(schema: pa.Schema, rows: Sequence[Mapping[str, Any]]) -> pa.Table:
     return pa.Table.from_pylist(list(rows), schema=schema)
 
 
+def _read_parquet(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
+    # Not pq.read_table: it goes through pyarrow.dataset, which imports pandas (about a
+    # second of CPU), and a batch with nothing new to analyse only reads a few columns.
+    with pq.ParquetFile(path) as fh:
+        return fh.read(columns=list(columns) if columns is not None else None)
+
+
 @dataclass(frozen=True)
 class Store:
     """An open store at ``root`` (see the module docstring)."""
@@ -247,17 +254,23 @@ class Store:
     def table_path(self, name: str) -> Path:
         return self.root / f"{name}.parquet"
 
-    def read(self, name: str) -> pa.Table:
-        """Table ``name`` as compacted (empty, with its columns, before the first batch)."""
+    def read(self, name: str, columns: Sequence[str] | None = None) -> pa.Table:
+        """Table ``name`` as compacted (empty, with its columns, before the first batch);
+        only ``columns`` if given."""
         path = self.table_path(name)
         if not path.exists():
-            return self.kind.schema(name).empty_table()
+            empty = self.kind.schema(name).empty_table()
+            return empty if columns is None else empty.select(list(columns))
         if not path.is_file():
             raise StoreError(f"{path}: not a table file; the store is damaged")
         try:
-            return pq.read_table(path)
+            table = _read_parquet(path, columns)
         except (OSError, pa.ArrowInvalid) as exc:
             raise StoreError(f"{path}: unreadable table ({exc})") from None
+        missing = [c for c in columns or () if c not in table.column_names]
+        if missing:  # ParquetFile.read leaves out a column it does not find
+            raise StoreError(f"{path}: no column {', '.join(missing)}; the store is damaged")
+        return table
 
     # -- writing ------------------------------------------------------------------------
 
@@ -308,7 +321,7 @@ class Store:
                 if number == 0:
                     table = self.read(name)
                 else:
-                    table = pq.read_table(folder / f"{number:06d}.{name}.parquet")
+                    table = _read_parquet(folder / f"{number:06d}.{name}.parquet")
                 schema = self.kind.schema(name)
                 table = table.select(schema.names).cast(schema)
                 rank_col = pa.array([rank] * table.num_rows, type=pa.int64())
