@@ -1,9 +1,10 @@
-"""What a batch spends besides analysing: a second run over an unchanged folder imports
-no pandas and reads no table twice, a log new to the store is hashed by its worker,
+"""What a batch spends besides analysing: a second run over an unchanged folder and
+``trial campaign`` import no pandas, a log new to the store is hashed by its worker,
 and a pool worker runs one BLAS thread (``docs/campaigns.md``, "Costs")."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -27,9 +28,10 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return d
 
 
-def _batch(*args: str) -> subprocess.CompletedProcess[str]:
+def _trial(*args: str) -> subprocess.CompletedProcess[str]:
+    """``trial ARGS`` as a process, with ``-X importtime`` (what it imported, on stderr)."""
     return subprocess.run(
-        [sys.executable, "-X", "importtime", "-m", "trials", "batch", *args],
+        [sys.executable, "-X", "importtime", "-m", "trials", *args],
         capture_output=True,
         text=True,
         timeout=600,
@@ -46,17 +48,35 @@ def _imported(stderr: str) -> set[str]:
     }
 
 
-def test_a_second_run_over_unchanged_logs_imports_no_pandas(logs: Path, tmp_path: Path) -> None:
-    store = tmp_path / "store"
-    first = _batch(str(logs), "--store", str(store), "--workers", "1")
+#: Seconds of CPU to import, and not needed to read a store (pq.read_table imports
+#: pyarrow.dataset and with it pandas).
+_HEAVY = {"pandas", "pyarrow.dataset", "pipeline.analyse"}
+
+
+@pytest.fixture(scope="module")
+def store(logs: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("costs") / "store"
+    first = _trial("batch", str(logs), "--store", str(root), "--workers", "1")
     assert first.returncode == 0, first.stderr[-2000:]
-    again = _batch(str(logs), "--store", str(store), "--workers", "2")
+    return root
+
+
+def test_a_second_run_over_unchanged_logs_imports_no_pandas(logs: Path, store: Path) -> None:
+    again = _trial("batch", str(logs), "--store", str(store), "--workers", "2")
     assert again.returncode == 0, again.stderr[-2000:]
     assert "0 analysed, 2 unchanged" in again.stderr
     imported = _imported(again.stderr)
     assert "trials.campaign.batch" in imported  # the parse holds: the batch ran here
-    # pq.read_table imports pyarrow.dataset and with it pandas: seconds of CPU
-    assert not {"pandas", "pyarrow.dataset", "pipeline.analyse"} & imported
+    assert not _HEAVY & imported
+
+
+def test_trial_campaign_imports_no_pandas(store: Path) -> None:
+    done = _trial("campaign", str(store), "--json")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(done.stdout)["runs"] == 2
+    imported = _imported(done.stderr)
+    assert "trials.campaign.summary" in imported
+    assert not _HEAVY & imported
 
 
 def test_a_log_new_to_the_store_is_hashed_by_its_worker(logs: Path) -> None:

@@ -115,7 +115,16 @@ def _outliers(paths: list[str], values: np.ndarray, metric: str) -> list[Outlier
 def _key_value(value: Any) -> Any:
     if isinstance(value, float) and math.isnan(value):
         return None
-    return value.item() if isinstance(value, np.generic) else value
+    return value
+
+
+def _key_order(key: tuple[Any, ...]) -> tuple[tuple[bool, Any], ...]:
+    """Groups in key order, a null after every value of its column."""
+    return tuple((v is None, 0 if v is None else v) for v in key)
+
+
+def _total(values: list[Any]) -> int:
+    return int(sum(v for v in values if v is not None))
 
 
 def summarise(store: Store) -> CampaignSummary:
@@ -129,37 +138,46 @@ def summarise(store: Store) -> CampaignSummary:
         "checks_warned",
         "checks_failed",
     ]
-    runs = store.read("runs").select(columns).to_pandas()
+    # Plain lists, not pandas: importing pandas alone takes longer than the summary of
+    # thousands of runs, and this is a command a lead runs often.
+    table = store.read("runs", columns).to_pydict()
+    rows_of_group: dict[tuple[Any, ...], list[int]] = {}
+    keys = zip(*(table[k] for k in GROUP_BY), strict=True)
+    for row, key in enumerate(keys):
+        rows_of_group.setdefault(tuple(_key_value(v) for v in key), []).append(row)
     groups: list[GroupSummary] = []
-    if len(runs):
-        for key, part in runs.groupby(list(GROUP_BY), dropna=False, sort=True):
-            paths = part["path"].tolist()
-            metrics, outliers = [], []
-            for metric in METRICS:
-                values = part[metric].to_numpy(dtype=np.float64, na_value=np.nan)
-                found = _finite(values)
-                metrics.append(
-                    MetricSummary(
-                        metric,
-                        int(found.size),
-                        float(np.median(found)) if found.size else None,
-                        float(np.percentile(found, 90)) if found.size else None,
-                    )
-                )
-                outliers.extend(_outliers(paths, values, metric))
-            groups.append(
-                GroupSummary(
-                    key={k: _key_value(v) for k, v in zip(GROUP_BY, key, strict=True)},
-                    runs=len(part),
-                    errors=int((part["status"] == "error").sum()),
-                    runs_with_failed_checks=int((part["checks_failed"].fillna(0) > 0).sum()),
-                    checks_passed=int(part["checks_passed"].fillna(0).sum()),
-                    checks_warned=int(part["checks_warned"].fillna(0).sum()),
-                    checks_failed=int(part["checks_failed"].fillna(0).sum()),
-                    metrics=tuple(metrics),
-                    outliers=tuple(sorted(outliers, key=lambda o: -abs(o.robust_z))),
+    for key in sorted(rows_of_group, key=_key_order):
+        rows = rows_of_group[key]
+        part = {c: [table[c][i] for i in rows] for c in columns}
+        paths = part["path"]
+        metrics, outliers = [], []
+        for metric in METRICS:
+            values = np.array([np.nan if v is None else v for v in part[metric]], dtype=np.float64)
+            found = _finite(values)
+            metrics.append(
+                MetricSummary(
+                    metric,
+                    int(found.size),
+                    float(np.median(found)) if found.size else None,
+                    float(np.percentile(found, 90)) if found.size else None,
                 )
             )
+            outliers.extend(_outliers(paths, values, metric))
+        groups.append(
+            GroupSummary(
+                key=dict(zip(GROUP_BY, key, strict=True)),
+                runs=len(rows),
+                errors=sum(1 for s in part["status"] if s == "error"),
+                runs_with_failed_checks=sum(1 for v in part["checks_failed"] if (v or 0) > 0),
+                checks_passed=_total(part["checks_passed"]),
+                checks_warned=_total(part["checks_warned"]),
+                checks_failed=_total(part["checks_failed"]),
+                metrics=tuple(metrics),
+                outliers=tuple(sorted(outliers, key=lambda o: -abs(o.robust_z))),
+            )
+        )
     return CampaignSummary(
-        runs=len(runs), errors=int((runs["status"] == "error").sum()), groups=tuple(groups)
+        runs=len(table["path"]),
+        errors=sum(1 for s in table["status"] if s == "error"),
+        groups=tuple(groups),
     )
