@@ -1,61 +1,171 @@
-"""Benchmark: ``trial batch`` over simulated logs, the second (unchanged) run, ``trial
-query`` and ``trial campaign`` on a store of 5,000 runs, the dask engine.
+"""Benchmark: issue 14's speed and scale figures for ``trial batch``, ``trial query``,
+``trial campaign`` and the dask engine, in wall time and in CPU time.
 
-    /work/venv/bin/python bench/bench_campaign.py [--logs 200] [--duration-s 30] [--keep DIR]
+    python bench/bench_campaign.py [--logs 200] [--duration-s 30] [--keep DIR]
+                                   [--overhead-logs 20] [--skip-dask] [--skip-hour]
 
 Makes ``--logs`` logs of ``--duration-s`` with the simulator (paper-fig2: several gains,
-pump speeds and seeds, a step every 5 s), then in fresh subprocesses, as a user runs
-them: the batch on 1 and on 2 local workers, the second run over the unchanged folder,
-and the batch on a dask LocalCluster of 2 workers; in this process: a query and the
-campaign summary over a store of 5,000 synthesised runs (copies of real rows). The
-per-log overhead is the one-worker batch's wall time less its start (imports, the store)
-and less the load + analysis time the store records for each log, over the logs. Prints
-the figures; not a timed test.
+pump speeds and seeds, a step every 5 s; on every core; ``--keep DIR`` keeps and reuses
+them), then:
+
+- the overhead per log (everything but load and analysis): a one-worker batch of the
+  first ``--overhead-logs`` logs run in this process, its wall and CPU time less the
+  wall and CPU time spent inside ``analyse_file`` (load + stages), over the logs;
+- in fresh ``trial batch`` subprocesses, as a user runs them: 1 and 2 local workers,
+  the second run over the unchanged folder, a dask LocalCluster of 2 workers; for each
+  the wall time and the CPU seconds of the whole process tree (the batch and its
+  workers: ``RUSAGE_CHILDREN`` of a wrapper process), so that CPU time per log for 1
+  and 2 workers can be compared on a busy machine where wall times cannot;
+- a store of 5,000 runs (copies of real rows): the query alone on an open connection,
+  the connection with its views, ``trial query`` and ``trial campaign`` as processes;
+- a worker's peak memory (``ru_maxrss``) for a one-hour log (written as
+  ``bench_analyse.py`` writes it), on a pool of 2 workers.
+
+Prints the figures with the load average; not a timed test.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+#: Runs a command and prints its wall time, CPU seconds (user + system, the command and
+#: every descendant it waited for) and the largest peak RSS among them, as JSON.
+_WRAPPER = """
+import json, resource, subprocess, sys, time
+t0 = time.perf_counter()
+done = subprocess.run(sys.argv[1:], capture_output=True, text=True)
+wall = time.perf_counter() - t0
+use = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(json.dumps({"wall_s": wall, "cpu_s": use.ru_utime + use.ru_stime,
+                  "peak_rss_mb": use.ru_maxrss / 1024, "code": done.returncode,
+                  "stderr": done.stderr[-3000:], "stdout_lines": len(done.stdout.splitlines())}))
+"""
 
-def make_logs(folder: Path, n: int, duration_s: float) -> None:
+#: Starts a LocalCluster of 2 single-thread workers, runs ``trial batch --dask`` on it.
+_DASK = """
+import json, resource, subprocess, sys, time
+from distributed import LocalCluster
+with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+    t0 = time.perf_counter()
+    done = subprocess.run([*sys.argv[1:], "--dask", cluster.scheduler_address],
+                          capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+use = resource.getrusage(resource.RUSAGE_CHILDREN)
+self = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"wall_s": wall, "cpu_s": use.ru_utime + use.ru_stime + self.ru_utime
+                  + self.ru_stime, "peak_rss_mb": use.ru_maxrss / 1024,
+                  "code": done.returncode, "stderr": done.stderr[-3000:]}))
+"""
+
+
+def _make_one(folder: Path, i: int, duration_s: float) -> None:
     from recorder.record import record
     from recorder.sim import SimSource
     from trials.plans import load_plan
 
+    path = folder / f"run{i:04d}.mcap"
+    if path.exists():
+        return
+    steps = [[t, 2.0 + (k % 2)] for k, t in enumerate(range(0, int(duration_s), 5))]
+    overrides = [
+        f"duration_s={duration_s}",
+        f"setpoint.schedule={steps}",
+        f"seed={i}",
+        f"controller.E={(5, 6, 7)[i % 3]}",
+        f"pump.schedule=[[0.0, {(500, 690)[i % 2]}.0]]",
+    ]
+    plan = load_plan("paper-fig2", overrides)
+    tmp = path.with_name(f".{path.name}.tmp")  # a killed bench leaves no half log
+    record(SimSource(plan), tmp, plan_text=plan.to_toml())
+    tmp.rename(path)
+
+
+def make_logs(folder: Path, n: int, duration_s: float) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    steps = [[t, 2.0 + (i % 2)] for i, t in enumerate(range(0, int(duration_s), 5))]
-    for i in range(n):
-        path = folder / f"run{i:04d}.mcap"
-        if path.exists():
-            continue
-        overrides = [
-            f"duration_s={duration_s}",
-            f"setpoint.schedule={steps}",
-            f"seed={i}",
-            f"controller.E={(5, 6, 7)[i % 3]}",
-            f"pump.schedule=[[0.0, {(500, 690)[i % 2]}.0]]",
-        ]
-        plan = load_plan("paper-fig2", overrides)
-        record(SimSource(plan), path, plan_text=plan.to_toml())
+    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        list(pool.map(_make_one, [folder] * n, range(n), [duration_s] * n))
 
 
-def timed_batch(logs: Path, store: Path, *extra: str) -> tuple[float, str]:
-    cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store", str(store), *extra]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    t0 = time.perf_counter()
-    done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
-    return time.perf_counter() - t0, done.stderr.strip().splitlines()[-1]
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def wrapped(*cmd: str) -> dict[str, Any]:
+    """``cmd`` in a wrapper process: its wall, CPU seconds and peak RSS (see _WRAPPER)."""
+    out = subprocess.run(
+        [sys.executable, "-c", _WRAPPER, *cmd], capture_output=True, text=True, env=_env()
+    )
+    result: dict[str, Any] = json.loads(out.stdout)
+    if result["code"] != 0:
+        sys.exit(f"{' '.join(cmd)} failed:\n{result['stderr']}")
+    return result
+
+
+def batch(logs: Path, store: Path, *extra: str) -> dict[str, Any]:
+    return wrapped(
+        sys.executable, "-m", "trials", "batch", str(logs), "--store", str(store), *extra
+    )
+
+
+def _last_line(result: dict[str, Any]) -> str:
+    return str(result["stderr"]).strip().splitlines()[-1]
+
+
+def overhead(logs: list[Path], store: Path) -> dict[str, float]:
+    """A one-worker batch of ``logs`` in this process (pipeline imported first, as a
+    worker does before its first log): time inside and outside ``analyse_file``."""
+    import pipeline.analyse
+    from trials.campaign import LocalEngine, Store, run_batch
+    from trials.campaign._work import warm
+
+    warm()
+    inside = {"wall_s": 0.0, "cpu_s": 0.0}
+    real = pipeline.analyse.analyse_file
+
+    def timed(path: Any, **kwargs: Any) -> Any:
+        w, c = time.perf_counter(), time.process_time()
+        try:
+            return real(path, **kwargs)
+        finally:
+            inside["wall_s"] += time.perf_counter() - w
+            inside["cpu_s"] += time.process_time() - c
+
+    folder = store.parent / "overhead_logs"
+    folder.mkdir(parents=True)
+    for p in logs:
+        os.link(p, folder / p.name)
+    # One log first, into another store: what a batch imports once (pyarrow's writer,
+    # pandas at the first table) is start-up, not a cost per log.
+    run_batch([logs[0]], Store.open(store.parent / "warm", create=True), LocalEngine(1))
+    pipeline.analyse.analyse_file = timed
+    try:
+        w, c = time.perf_counter(), time.process_time()
+        summary = run_batch([folder], Store.open(store, create=True), LocalEngine(1))
+        wall, cpu = time.perf_counter() - w, time.process_time() - c
+    finally:
+        pipeline.analyse.analyse_file = real
+    assert summary.analysed == len(logs), summary
+    n = len(logs)
+    return {
+        "wall_ms": (wall - inside["wall_s"]) / n * 1000,
+        "cpu_ms": (cpu - inside["cpu_s"]) / n * 1000,
+        "analysis_wall_s": inside["wall_s"] / n,
+        "analysis_cpu_s": inside["cpu_s"] / n,
+    }
 
 
 def synthetic_store(source: Path, target: Path, runs: int) -> None:
@@ -67,83 +177,176 @@ def synthetic_store(source: Path, target: Path, runs: int) -> None:
     steps = real.read("steps").to_pylist()
     checks = real.read("checks").to_pylist()
     out = Store.open(target, create=True)
-    batch: list[LogRows] = []
+    batch_rows: list[LogRows] = []
     for i in range(runs):
         template = run_rows[i % len(run_rows)]
         path = f"/synthetic/run{i:05d}.mcap"
         mine = [{**s, "path": path} for s in steps if s["path"] == template["path"]]
         checked = [{**c, "path": path} for c in checks if c["path"] == template["path"]]
-        batch.append(LogRows({**template, "path": path}, mine, checked))
-    out.write_fragment(batch)
+        batch_rows.append(LogRows({**template, "path": path}, mine, checked))
+    out.write_fragment(batch_rows)
     out.compact()
 
 
+SQL = (
+    "SELECT plan, controller, pump_rpm, count(*) n, median(settling_time_s) med, "
+    "quantile_cont(loop_delay_s, 0.9) p90 FROM runs GROUP BY ALL ORDER BY ALL"
+)
+
+
+def query_figures(big: Path) -> None:
+    from trials.campaign import Store
+    from trials.campaign.query import connect
+    from trials.campaign.summary import summarise
+
+    store = Store.open(big)
+    w = time.perf_counter()
+    con = connect(store)  # duckdb's import, one database and the three views
+    first_connect = time.perf_counter() - w
+    con.execute(SQL).fetchall()  # the first query loads DuckDB's Parquet reader code
+    times, cpus = [], []
+    for _ in range(7):
+        w, c = time.perf_counter(), time.process_time()
+        con.execute(SQL).fetchall()
+        times.append(time.perf_counter() - w)
+        cpus.append(time.process_time() - c)
+    con.close()
+    w = time.perf_counter()
+    connect(store).close()
+    connect_s = time.perf_counter() - w
+    w, c = time.perf_counter(), time.process_time()
+    summary = summarise(store)
+    summ_wall, summ_cpu = time.perf_counter() - w, time.process_time() - c
+    print(
+        f"query on 5,000 runs (after compaction; floor < 100 ms): the query "
+        f"{statistics.median(times) * 1000:.1f} ms (CPU {statistics.median(cpus) * 1000:.1f} "
+        f"ms), median of 7 on an open connection; opening the connection and its views "
+        f"{connect_s * 1000:.0f} ms ({first_connect * 1000:.0f} ms the first time, with "
+        f"duckdb's import)"
+    )
+    trial = (sys.executable, "-m", "trials")
+    q = wrapped(*trial, "query", str(big), SQL)
+    print(
+        f"  `trial query` as a process: {q['wall_s'] * 1000:.0f} ms wall, CPU "
+        f"{q['cpu_s'] * 1000:.0f} ms (interpreter, CLI and duckdb imports included)"
+    )
+    cq = wrapped(*trial, "campaign", str(big))
+    print(
+        f"campaign summary on 5,000 runs (floor < 1 s): summarise() {summ_wall * 1000:.0f} ms "
+        f"(CPU {summ_cpu * 1000:.0f} ms), {len(summary.groups)} groups; `trial campaign` as "
+        f"a process {cq['wall_s'] * 1000:.0f} ms wall, CPU {cq['cpu_s'] * 1000:.0f} ms"
+    )
+
+
+def hour_memory(work: Path, short: Path) -> None:
+    from bench.bench_analyse import _blocks, _metadata
+    from recorder.writer import write_log
+
+    folder = work / "hour"
+    folder.mkdir()
+    blocks: Any = _blocks()  # bench_analyse types its generator loosely
+    write_log(folder / "hour.mcap", blocks, metadata=_metadata(), plan_text="duration_s = 3600\n")
+    os.link(short, folder / short.name)  # two logs, so that the pool (not the parent) runs
+    size_mb = (folder / "hour.mcap").stat().st_size / 1e6
+    r = batch(folder, work / "hour_store", "--workers", "2")
+    print(
+        f"one-hour log ({size_mb:.0f} MB) on a pool of 2: largest peak RSS of the batch's "
+        f"processes {r['peak_rss_mb']:.0f} MB (floor < 2 GB); {r['wall_s']:.1f} s  "
+        f"({_last_line(r)})"
+    )
+
+
+def _cpu_line(label: str, r: dict[str, Any], n: int) -> str:
+    return (
+        f"{label}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} CPU s in all, "
+        f"{r['cpu_s'] / n * 1000:.0f} CPU ms a log"
+    )
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=200)
     ap.add_argument("--duration-s", type=float, default=30.0)
     ap.add_argument("--keep", type=Path, default=None, help="Keep (and reuse) logs here.")
+    ap.add_argument("--overhead-logs", type=int, default=20)
     ap.add_argument("--skip-dask", action="store_true")
+    ap.add_argument("--skip-hour", action="store_true")
     args = ap.parse_args()
+    t_start = time.perf_counter()
     work = Path(tempfile.mkdtemp(prefix="bench_campaign_"))
     logs = args.keep or work / "logs"
+    print(f"{os.cpu_count()} cores; load average at start {os.getloadavg()[0]:.1f}")
     t0 = time.perf_counter()
     make_logs(logs, args.logs, args.duration_s)
-    print(f"made {args.logs} logs of {args.duration_s:g} s in {time.perf_counter() - t0:.1f} s")
-    print(f"load average at start: {os.getloadavg()[0]:.1f}")
+    found = sorted((args.keep or work / "logs").glob("run*.mcap"))[: args.logs]
+    n = len(found)
+    logs = work / "batch_logs"  # exactly these logs, when --keep holds more
+    logs.mkdir()
+    for p in found:
+        os.link(p, logs / p.name)
+    print(f"{n} logs of {args.duration_s:g} s ready in {time.perf_counter() - t0:.1f} s")
 
-    import pyarrow.parquet as pq
-
-    wall1, line1 = timed_batch(logs, work / "one", "--workers", "1")
-    print(f"batch, 1 worker: {wall1:.1f} s  ({line1})")
-    runs = pq.read_table(work / "one" / "runs.parquet").to_pandas()
-    analysis = float(runs["analysis_s"].sum())
-    empty_wall, _ = timed_batch(logs / "run0000.mcap", work / "start", "--workers", "1")
-    start = empty_wall - float(runs["analysis_s"].iloc[0])
-    overhead = (wall1 - start - analysis) / len(runs)
+    o = overhead(found[: args.overhead_logs], work / "overhead" / "store")
     print(
-        f"  load + analysis per log {analysis / len(runs) * 1000:.0f} ms; start (imports, "
-        f"store) {start:.1f} s; overhead per log {overhead * 1000:.0f} ms (floor < 50 ms)"
+        f"overhead per log (all but load + analysis; floor < 50 ms), {args.overhead_logs} "
+        f"logs in-process: {o['wall_ms']:.1f} ms wall, {o['cpu_ms']:.1f} ms CPU; load + "
+        f"analysis {o['analysis_wall_s'] * 1000:.0f} ms wall, "
+        f"{o['analysis_cpu_s'] * 1000:.0f} ms CPU a log"
     )
-    wall2, _line2 = timed_batch(logs, work / "two", "--workers", "2")
-    print(f"batch, 2 workers: {wall2:.1f} s, speed-up {wall1 / wall2:.2f}x (floor >= 1.8x)")
-    again, line3 = timed_batch(logs, work / "one", "--workers", "1")
-    print(f"second run, unchanged: {again:.2f} s (floor < 2 s)  ({line3})")
-    print(f"load average now: {os.getloadavg()[0]:.1f}")
 
-    synthetic_store(work / "one", work / "big", 5000)
-    from trials.campaign import Store
-    from trials.campaign.query import run_query
-    from trials.campaign.summary import summarise
-
-    big = Store.open(work / "big")
-    sql = (
-        "SELECT plan, controller, pump_rpm, count(*) n, median(settling_time_s) med, "
-        "quantile_cont(loop_delay_s, 0.9) p90 FROM runs GROUP BY ALL ORDER BY ALL"
-    )
-    run_query(big, sql)  # DuckDB's first query loads its extension code
-    t = time.perf_counter()
-    for _ in range(5):
-        run_query(big, sql)
-    q = (time.perf_counter() - t) / 5
-    t = time.perf_counter()
-    summary = summarise(big)
-    c = time.perf_counter() - t
-    print(
-        f"query on 5,000 runs: {q * 1000:.0f} ms (floor < 100 ms); "
-        f"campaign summary: {c * 1000:.0f} ms (floor < 1 s), {len(summary.groups)} groups"
-    )
-    if not args.skip_dask:
-        from distributed import LocalCluster
-
-        with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cl:
-            wall_d, _line = timed_batch(logs, work / "dask", "--dask", cl.scheduler_address)
+    pair = work / "pair"  # two logs: the start of a batch (with a pool of 2: its workers)
+    pair.mkdir()
+    for p in found[:2]:
+        os.link(p, pair / p.name)
+    marginal, whole_of = {}, {}
+    for workers in ("1", "2"):
+        start = batch(pair, work / f"pair{workers}", "--workers", workers)
+        whole = batch(logs, work / f"batch{workers}", "--workers", workers)
+        marginal[workers] = (whole["cpu_s"] - start["cpu_s"]) / (n - 2)
         print(
-            f"batch, dask LocalCluster of 2: {wall_d:.1f} s, {wall_d / wall2:.2f}x the local "
-            "pool of 2 (floor within 1.2x)"
+            _cpu_line(f"batch of {n}, {workers} local worker(s)", whole, n)
+            + f"; {marginal[workers] * 1000:.0f} CPU ms a log past the start (the batch "
+            f"of 2 logs: {start['wall_s']:.1f} s wall, {start['cpu_s']:.1f} CPU s)"
         )
-    if args.keep is None:
-        shutil.rmtree(work, ignore_errors=True)
+        whole_of[workers] = whole
+    one, two = whole_of["1"], whole_of["2"]
+    print(
+        f"  speed-up {one['wall_s'] / two['wall_s']:.2f}x (floor >= 1.8x); CPU a log past the "
+        f"start, 2 workers / 1 worker: {marginal['2'] / marginal['1']:.2f} (1.00: nothing is "
+        f"serialised or spent twice, so the wall floor holds where two cores are free)"
+    )
+    again = batch(logs, work / "batch2", "--workers", "2")
+    start = wrapped(sys.executable, "-c", "import trials.cli")
+    print(
+        f"second run, unchanged (floor < 2 s in all): {again['wall_s']:.2f} s wall, CPU "
+        f"{again['cpu_s']:.2f} s, of which the interpreter and `import trials.cli` "
+        f"{start['wall_s']:.2f} s wall, CPU {start['cpu_s']:.2f} s  ({_last_line(again)})"
+    )
+    print(f"load average now {os.getloadavg()[0]:.1f}")
+
+    synthetic_store(work / "batch1", work / "big", 5000)
+    query_figures(work / "big")
+
+    if not args.skip_dask:
+        cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store", str(work / "dask")]
+        out = subprocess.run(
+            [sys.executable, "-c", _DASK, *cmd], capture_output=True, text=True, env=_env()
+        )
+        d = json.loads(out.stdout.strip().splitlines()[-1])
+        if d["code"] != 0:
+            sys.exit(f"dask batch failed:\n{d['stderr']}")
+        print(
+            _cpu_line("batch, dask LocalCluster of 2", d, n)
+            + f" (with the cluster's own); {d['wall_s'] / two['wall_s']:.2f}x the local "
+            "pool of 2's wall (floor <= 1.2x)"
+        )
+    if not args.skip_hour:
+        hour_memory(work, found[0])
+    print(
+        f"load average at the end {os.getloadavg()[0]:.1f}; bench took "
+        f"{time.perf_counter() - t_start:.0f} s"
+    )
+    shutil.rmtree(work, ignore_errors=True)  # with --keep, the logs are not in here
 
 
 if __name__ == "__main__":
