@@ -132,7 +132,10 @@ def overhead(logs: list[Path], store: Path) -> dict[str, float]:
     from trials.campaign import LocalEngine, Store, run_batch
     from trials.campaign._work import warm
 
-    warm()
+    saved = dict(os.environ)
+    warm()  # as a worker is; it also sets BLAS variables the batches below must not inherit
+    os.environ.clear()
+    os.environ.update(saved)
     inside = {"wall_s": 0.0, "cpu_s": 0.0}
     real = pipeline.analyse.analyse_file
 

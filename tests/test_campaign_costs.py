@@ -125,3 +125,22 @@ def test_a_pool_worker_runs_one_blas_thread(monkeypatch: pytest.MonkeyPatch) -> 
     engine = LocalEngine(2, task=Task(_threads, _nothing, _never, "probe"))
     counts = list(engine.run(list(range(4)), {}))
     assert counts == [(1, "1")] * 4
+
+
+def test_warming_a_worker_leaves_blas_one_thread() -> None:
+    # --workers 1 and dask workers warm the process they run in, where numpy (and its
+    # OpenBLAS of one thread a core) is loaded already.
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from trials.campaign._work import warm
+
+    before = {i["filepath"]: i["num_threads"] for i in threadpool_info()}
+    assert before, "numpy is loaded, and with it a BLAS pool"
+    try:
+        threadpool_limits(2)  # as numpy starts on two cores when nothing limits it
+        warm()
+        after = [i["num_threads"] for i in threadpool_info()]  # numpy's, scipy's
+        assert after and set(after) == {1}
+    finally:
+        for info in threadpool_info():
+            threadpool_limits(before.get(info["filepath"], info["num_threads"]))

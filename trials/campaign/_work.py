@@ -28,11 +28,18 @@ def hash_file(path: Path) -> str:
 
 def warm() -> None:
     """Import the pipeline once per worker (a couple of seconds), before its first log,
-    and keep BLAS to one thread: the pool already uses every core."""
+    and keep BLAS to one thread: the pool already uses every core, and a second OpenBLAS
+    thread spinning beside one worker nearly doubled its CPU time per log. numpy is
+    loaded by now (importing this package loads it), so the variables OpenBLAS reads at
+    load come too late here: threadpoolctl sets the running pools' size."""
+    from threadpoolctl import threadpool_limits
+
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     import pipeline.analyse
     import pipeline.loader  # noqa: F401
+
+    threadpool_limits(1)  # for the rest of the process: it is a worker now
 
 
 def params_hash() -> str:
