@@ -144,3 +144,27 @@ def test_warming_a_worker_leaves_blas_one_thread() -> None:
     finally:
         for info in threadpool_info():
             threadpool_limits(before.get(info["filepath"], info["num_threads"]))
+
+
+def test_a_log_its_worker_could_not_hash_is_analysed_when_it_is_back(
+    logs: Path, tmp_path: Path
+) -> None:
+    from trials.campaign import LocalEngine, Store, run_batch
+    from trials.campaign._rows import error_rows
+    from trials.campaign._work import params_hash
+
+    path = (logs / "b.mcap").resolve()
+    st = path.stat()
+    store = Store.open(tmp_path / "store", create=True)
+    # the row a batch keeps for a log that vanished before its worker hashed it, and
+    # that is back now with the size and time it had when the batch found it
+    gone = error_rows(
+        FileKey(str(path), "", st.st_size, st.st_mtime_ns),
+        f"{path}: vanished before it was analysed",
+        provenance={"params_hash": params_hash()},
+    )
+    store.write_fragment([gone])
+    summary = run_batch([path], store, LocalEngine(1))
+    assert (summary.analysed, summary.unchanged) == (1, 0)
+    (run,) = store.read("runs").to_pylist()
+    assert run["status"] == "ok" and run["content_hash"] == hash_file(path)

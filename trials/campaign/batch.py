@@ -198,6 +198,7 @@ def run_batch(
         k
         for k in keys
         if force
+        or not k.content_hash  # new, or one its worker could not hash: its worker hashes it
         or k.path not in by_path
         or by_path[k.path]["content_hash"] != k.content_hash
         or by_path[k.path]["params_hash"] != current
