@@ -26,8 +26,8 @@ from recorder.can.emulator import run_emulation
 from recorder.record import record
 from recorder.sim import SimSource
 from tests._can_waits import wait_for_ticks
-from trials._cli_can import frames_from_series
 from trials.cli import app
+from trials.cli.can import frames_from_series
 from trials.contract import STATE_FIELDS
 from trials.plans import Plan, load_plan
 from trials.source import CanFrame

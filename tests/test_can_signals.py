@@ -37,7 +37,7 @@ from recorder.record import record
 from recorder.sim import SimSource
 from tests._can_waits import wait_for_ticks
 from tests._processes import finish
-from trials._cli_can import frames_from_series
+from trials.cli.can import frames_from_series
 from trials.contract import STATE_FIELDS
 from trials.plans import load_plan
 from trials.source import CanFrame

@@ -20,7 +20,7 @@ import pytest
 
 from pipeline.loader import load, load_topic
 from tests._processes import finish
-from trials._cli_can import frames_from_series
+from trials.cli.can import frames_from_series
 
 pytestmark = pytest.mark.slow
 

@@ -1,4 +1,4 @@
-"""The feedback convention of trials/_cli_feedback.py: progress only on a terminal, a
+"""The feedback convention of trials/cli/_feedback.py: progress only on a terminal, a
 ``wrote PATH`` / ``sent to ADDRESS`` line for every output, and one way Ctrl-C ends a
 command. Progress and Ctrl-C are tested on real processes whose stderr is a real
 pseudo-terminal; every wait is for a line to appear, within a generous timeout."""

@@ -257,7 +257,7 @@ def test_cli_view_two_logs_side_by_side(mcap_path: Path, tmp_path: Path) -> None
 
 
 def test_cli_replay_dispatches_to_a_registered_target(mcap_path: Path, tmp_path: Path) -> None:
-    from trials._cli_view import REPLAY_TARGETS, ReplayRequest
+    from trials.cli.view import REPLAY_TARGETS, ReplayRequest
 
     seen: list[ReplayRequest] = []
     REPLAY_TARGETS["probe"] = lambda log, request: seen.append(request)

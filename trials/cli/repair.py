@@ -18,8 +18,8 @@ from typing import Annotated, Any, Final
 
 import typer
 
-from trials._cli_common import ForceOption, check_log_output, check_outputs, handles_errors
-from trials._cli_feedback import interruptible
+from trials.cli._common import ForceOption, check_log_output, check_outputs, handles_errors
+from trials.cli._feedback import interruptible
 from trials.contract import (
     PLAN_ATTACHMENT_MEDIA_TYPE,
     TOPIC_CAN_FRAMES,
@@ -117,7 +117,7 @@ def repair(
         topics,
     )
     from recorder.writer import LogWriter
-    from trials._cli_can import frames_from_series
+    from trials.cli.can import frames_from_series
 
     check_log_output(output)
     check_outputs([output], inputs=[log_path], force=force)

@@ -15,7 +15,7 @@ from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
-from trials._cli_common import EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, EXIT_FAULT
+from trials.cli._common import EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, EXIT_FAULT
 from trials.errors import TrialError
 
 __all__ = ["register"]

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from trials._cli_common import (
+from trials.cli._common import (
     EXIT_BAD_INPUT,
     EXIT_CHECKS_FAILED,
     AnalysisSetOption,
@@ -18,7 +18,7 @@ from trials._cli_common import (
     analysis_params,
     handles_errors,
 )
-from trials._cli_feedback import interruptible, status
+from trials.cli._feedback import interruptible, status
 from trials.errors import TrialError
 from trials.wording import count
 

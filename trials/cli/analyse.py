@@ -13,7 +13,7 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from trials._cli_common import (
+from trials.cli._common import (
     EXIT_CHECKS_FAILED,
     STDOUT,
     VIEWER_PORT,
@@ -25,8 +25,8 @@ from trials._cli_common import (
     check_outputs,
     handles_errors,
 )
-from trials._cli_feedback import interruptible, sent_to_viewers, status, wrote
-from trials._cli_report import HtmlOption, write_compare_html, write_trial_html
+from trials.cli._feedback import interruptible, sent_to_viewers, status, wrote
+from trials.cli.report import HtmlOption, write_compare_html, write_trial_html
 from trials.errors import TrialError
 from trials.output import replacing, write_bytes
 

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from trials._cli_common import (
+from trials.cli._common import (
     EXIT_FAULT,
     BitrateOption,
     DurationOption,
@@ -21,8 +21,8 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
-from trials._cli_feedback import ProgressBar, interruptible
-from trials._cli_plans import complete_plan, resolve_plan
+from trials.cli._feedback import ProgressBar, interruptible
+from trials.cli._plans import complete_plan, resolve_plan
 from trials.errors import BusError, TrialError
 from trials.source import CanFrame
 from trials.wording import count
@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
 
     from pipeline.log import Series, TrialLog
-    from trials._cli_view import ReplayRequest
+    from trials.cli.view import ReplayRequest
 
 __all__ = ["frames_from_series", "register", "replay_log_to_can"]
 
@@ -229,7 +229,7 @@ def register(app: typer.Typer) -> None:
     """Add ``emulate``, and the ``can`` target of ``replay`` (``--to can``)."""
     app.command("emulate")(emulate_command)
     try:
-        from trials._cli_view import REPLAY_TARGETS
+        from trials.cli.view import REPLAY_TARGETS
     except ModuleNotFoundError:  # the viewer area is not installed
         return
     REPLAY_TARGETS["can"] = _replay_to_can

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from trials._cli_common import ForceOption, check_outputs, handles_errors
+from trials.cli._common import ForceOption, check_outputs, handles_errors
 
 __all__ = ["register"]
 

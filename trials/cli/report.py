@@ -14,8 +14,8 @@ from typing import Annotated, Any
 
 import typer
 
-from trials._cli_common import ForceOption, check_outputs, handles_errors
-from trials._cli_feedback import interruptible, status, wrote
+from trials.cli._common import ForceOption, check_outputs, handles_errors
+from trials.cli._feedback import interruptible, status, wrote
 from trials.output import write_bytes
 
 __all__ = ["HtmlOption", "register", "write_compare_html", "write_trial_html"]

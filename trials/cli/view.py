@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from trials._cli_common import (
+from trials.cli._common import (
     VIEWER_PORT,
     AnalysisSetOption,
     ParamsFileOption,
@@ -26,7 +26,7 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
-from trials._cli_feedback import ProgressBar, interruptible, sent_to_viewers, status, wrote
+from trials.cli._feedback import ProgressBar, interruptible, sent_to_viewers, status, wrote
 from trials.errors import TrialError
 from trials.output import replacing
 

@@ -19,7 +19,7 @@ from typing import Annotated, Any
 
 import typer
 
-from trials._cli_common import (
+from trials.cli._common import (
     EXIT_FAULT,
     VIEWER_PORT,
     BitrateOption,
@@ -32,8 +32,8 @@ from trials._cli_common import (
     check_speed,
     handles_errors,
 )
-from trials._cli_feedback import ProgressBar, interruptible, note_written, sent_to_viewers, wrote
-from trials._cli_plans import complete_plan, describe_plan, resolve_plan
+from trials.cli._feedback import ProgressBar, interruptible, note_written, sent_to_viewers, wrote
+from trials.cli._plans import complete_plan, describe_plan, resolve_plan
 from trials.errors import BusError, OutputExistsError, PlanError, SimulationError, TrialError
 from trials.output import replacing, write_bytes
 from trials.plans import Plan, bundled_plan_names, load_plan

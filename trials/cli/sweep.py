@@ -12,9 +12,9 @@ from typing import Annotated, Any
 
 import typer
 
-from trials._cli_campaign import _Bar, _store_errors
-from trials._cli_common import SetOption
-from trials._cli_plans import complete_plan
+from trials.cli._common import SetOption
+from trials.cli._plans import complete_plan
+from trials.cli.campaign import _Bar, _store_errors
 from trials.errors import OutputExistsError, TrialError
 
 __all__ = ["register"]
@@ -76,11 +76,11 @@ def sweep(
     the sweep ran, 2 bad input, 3 the store could not be written or a worker died (what
     was done is kept), 130 interrupted.
     """
-    from trials._cli_plans import resolve_plan
     from trials.campaign import DaskEngine, Engine, LocalEngine, Store
     from trials.campaign._sweepwork import POINT_TASK
     from trials.campaign.grid import Sweep, check_size, parse_grid, parse_random
     from trials.campaign.sweep import kind_of, run_sweep
+    from trials.cli._plans import resolve_plan
 
     if dask is not None and workers is not None:
         raise TrialError("give --workers or --dask, not both (dask workers are the cluster's)")

@@ -13,8 +13,8 @@ from typing import Annotated
 import typer
 from typer.core import TyperCommand
 
-from trials._cli_feedback import EXIT_INTERRUPTED, interrupted_line
-from trials._cli_help import TrialCommand, TrialGroup
+from trials.cli._feedback import EXIT_INTERRUPTED, interrupted_line
+from trials.cli._help import TrialCommand, TrialGroup
 
 try:  # typer 0.2x carries its own click
     from typer._click.exceptions import ClickException, NoArgsIsHelpError
@@ -33,22 +33,22 @@ app = typer.Typer(
 
 #: Modules that each define ``register(app)``; order is the order in ``--help``.
 _COMMAND_MODULES = (
-    "trials._cli_record",  # record, plans, demo
-    "trials._cli_analyse",  # analyse, compare, info
-    "trials._cli_report",  # report
-    "trials._cli_identify",  # identify
-    "trials._cli_view",  # view, replay
-    "trials._cli_can",  # emulate (and the CAN options of record/replay)
-    "trials._cli_regress",  # regress
-    "trials._cli_repair",  # repair
-    "trials._cli_export",  # export
-    "trials._cli_campaign",  # batch, query, campaign
-    "trials._cli_sweep",  # sweep, stability
+    "trials.cli.record",  # record, plans, demo
+    "trials.cli.analyse",  # analyse, compare, info
+    "trials.cli.report",  # report
+    "trials.cli.identify",  # identify
+    "trials.cli.view",  # view, replay
+    "trials.cli.can",  # emulate (and the CAN options of record/replay)
+    "trials.cli.regress",  # regress
+    "trials.cli.repair",  # repair
+    "trials.cli.export",  # export
+    "trials.cli.campaign",  # batch, query, campaign
+    "trials.cli.sweep",  # sweep, stability
 )
 
 for _name in _COMMAND_MODULES:
     importlib.import_module(_name).register(app)
-for _info in app.registered_commands:  # one help style for all (trials._cli_help)
+for _info in app.registered_commands:  # one help style for all (trials.cli._help)
     if _info.cls in (None, TyperCommand):  # typer's default, not a command's own class
         _info.cls = TrialCommand
 
@@ -89,7 +89,7 @@ def main() -> None:
     as every other bad input is, not click's usage box."""
     try:
         code = app(prog_name="trial", standalone_mode=False)  # `python -m trials` too
-    except KeyboardInterrupt:  # before a command took over (see trials._cli_feedback)
+    except KeyboardInterrupt:  # before a command took over (see trials.cli._feedback)
         print(interrupted_line(), file=sys.stderr)
         raise SystemExit(EXIT_INTERRUPTED) from None
     except NoArgsIsHelpError as exc:  # `trial` alone: its help, as `trial --help` gives
