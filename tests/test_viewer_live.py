@@ -11,8 +11,8 @@ import pytest
 from _viewer_rrd import Recording, synthetic_log
 from typer.testing import CliRunner
 
-from pipeline._viewer_replay import log_blocks, play, replay_window
 from pipeline.loader import load
+from pipeline.replay import log_blocks, play, replay_window
 from pipeline.viewer import LiveSink
 from recorder.writer import write_log
 from trials.cli import app
