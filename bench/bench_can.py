@@ -158,7 +158,7 @@ def bench_replay(seconds: float, tmp: Path) -> dict[str, Any]:
         raise SystemExit(f"recorder failed: {line}{rec.stderr.read()[-3000:]}")
     code = (
         "import sys, recorder.can as r; from pipeline.loader import load_topic; "
-        "from trials.cli.can import frames_from_series as f; "
+        "from pipeline.log import frames_from_series as f; "
         f"s = r.replay_frames(f(load_topic({str(first)!r}, '/can/frames')), "
         f"interface='slcan', channel={port0!r}, "
         "bus_options={'sleep_after_open': 0}); print(s.max_late_s)"
@@ -192,7 +192,7 @@ def _timing(first: Path, again: Path) -> dict[str, Any]:
     """The frames of ``again`` against ``first``'s: same frames, and the timing errors
     against the median latency (``err_ms_*``) and against the least-late frame."""
     from pipeline.loader import load_topic
-    from trials.cli.can import frames_from_series
+    from pipeline.log import frames_from_series
 
     a = list(frames_from_series(load_topic(first, "/can/frames")))
     b = list(frames_from_series(load_topic(again, "/can/frames")))

@@ -10,15 +10,16 @@ topics that a log lacks (``/sprayer/plant`` on rig logs) are ``None``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
 from trials.contract import log_duration_s
+from trials.source import CanFrame
 
-__all__ = ["DataQuality", "Gap", "LoggedEvent", "Series", "TrialLog"]
+__all__ = ["DataQuality", "Gap", "LoggedEvent", "Series", "TrialLog", "frames_from_series"]
 
 
 @dataclass(frozen=True)
@@ -123,3 +124,28 @@ class TrialLog:
             return float(self.metadata[key])
         except (KeyError, ValueError):
             return None
+
+
+def frames_from_series(
+    frames: Series, *, start_ns: int | None = None, end_ns: int | None = None
+) -> Iterator[CanFrame]:
+    """The ``/can/frames`` topic (as ``pipeline.loader.load_topic`` gives it) as frames,
+    in log order, within [start_ns, end_ns)."""
+    cols = frames.columns
+    t = frames.time_ns
+    for i in range(len(t)):
+        time_ns = int(t[i])
+        if start_ns is not None and time_ns < start_ns:
+            continue
+        if end_ns is not None and time_ns >= end_ns:
+            break
+        yield CanFrame(
+            time_ns=time_ns,
+            arbitration_id=int(cols["arbitration_id"][i]),
+            is_extended_id=bool(cols["is_extended_id"][i]),
+            is_error_frame=bool(cols["is_error_frame"][i]),
+            is_remote_frame=bool(cols["is_remote_frame"][i]),
+            dlc=int(cols["dlc"][i]),
+            data=bytes(cols["data"][i]),
+            channel=str(cols["channel"][i]),
+        )

@@ -1,4 +1,5 @@
-"""Replay a loaded log into any block sink on a wall-clock schedule (no rerun here).
+"""Replay a loaded log into any block sink on a wall-clock schedule (no rerun here), and
+the CAN frames of a log for a bus (``trial replay --to can``; the bus is the recorder's).
 
 ``trial replay`` cuts a :class:`~pipeline.log.TrialLog` back into the
 :class:`~trials.source.Block` objects a live source would have produced and hands them
@@ -12,15 +13,17 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from pipeline.log import Series, TrialLog
-from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
+from pipeline.loader import load_topic
+from pipeline.log import Series, TrialLog, frames_from_series
+from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE, TOPIC_CAN_FRAMES
 from trials.errors import TrialError
-from trials.source import Block, BlockSink, TrialEvent
+from trials.source import Block, BlockSink, CanFrame, TrialEvent
 
-__all__ = ["ReplayStats", "log_blocks", "play", "replay_window"]
+__all__ = ["ReplayStats", "can_frame_window", "log_blocks", "play", "replay_window"]
 
 
 def replay_window(log: TrialLog, *, from_s: float | None, to_s: float | None) -> tuple[int, int]:
@@ -148,3 +151,19 @@ def play(
     finally:
         sink.close()
     return ReplayStats(count, clock() - wall0, (last_ns - start_ns) * 1e-9, late, stopped_by)
+
+
+def can_frame_window(
+    log_path: str | Path, *, start_ns: int | None = None, end_ns: int | None = None
+) -> tuple[Iterator[CanFrame], int]:
+    """The log's ``/can/frames`` in [start_ns, end_ns) (``None``: unbounded), in log order,
+    and how many of them a bus can carry (error frames cannot be sent: a replay skips
+    them). Raises ``LogFormatError`` when the log has no frames (a simulator log)."""
+    series = load_topic(log_path, TOPIC_CAN_FRAMES)
+    t = series.time_ns
+    sent = ~np.asarray(series.columns["is_error_frame"], dtype=bool)
+    if start_ns is not None:
+        sent &= t >= start_ns
+    if end_ns is not None:
+        sent &= t < end_ns
+    return frames_from_series(series, start_ns=start_ns, end_ns=end_ns), int(sent.sum())

@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 
 import recorder.can as rcan
 from pipeline.loader import load, load_topic
+from pipeline.log import frames_from_series
 from recorder.can._bus import frame_from_message, message_from_frame
 from recorder.can.decoder import RigDecoder
 from recorder.can.emulator import run_emulation
@@ -27,7 +28,6 @@ from recorder.record import record
 from recorder.sim import SimSource
 from tests._can_waits import wait_for_ticks
 from trials.cli import app
-from trials.cli.can import frames_from_series
 from trials.contract import STATE_FIELDS
 from trials.plans import Plan, load_plan
 from trials.source import CanFrame

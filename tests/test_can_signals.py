@@ -29,6 +29,7 @@ import pytest
 
 import recorder.can as rcan
 from pipeline.loader import load, load_topic
+from pipeline.log import frames_from_series
 from recorder.can._bus import message_from_frame
 from recorder.can._timebase import SampleClock
 from recorder.can.codec import RigCodec, RigEncoder
@@ -37,7 +38,6 @@ from recorder.record import record
 from recorder.sim import SimSource
 from tests._can_waits import wait_for_ticks
 from tests._processes import finish
-from trials.cli.can import frames_from_series
 from trials.contract import STATE_FIELDS
 from trials.plans import load_plan
 from trials.source import CanFrame

@@ -19,8 +19,8 @@ from typing import Any
 import pytest
 
 from pipeline.loader import load, load_topic
+from pipeline.log import frames_from_series
 from tests._processes import finish
-from trials.cli.can import frames_from_series
 
 pytestmark = pytest.mark.slow
 

@@ -256,19 +256,14 @@ def test_cli_view_two_logs_side_by_side(mcap_path: Path, tmp_path: Path) -> None
     assert "/runs/synthetic/findings/data_quality" in rec.temporal
 
 
-def test_cli_replay_dispatches_to_a_registered_target(mcap_path: Path, tmp_path: Path) -> None:
-    from trials.cli.view import REPLAY_TARGETS, ReplayRequest
+def test_replay_targets_are_one_read_only_table(mcap_path: Path) -> None:
+    """The targets are named in one place (trials/cli/view.py), not added by another
+    module at import time; ``--to`` with another name lists them."""
+    from trials.cli.view import REPLAY_TARGETS
 
-    seen: list[ReplayRequest] = []
-    REPLAY_TARGETS["probe"] = lambda log, request: seen.append(request)
-    try:
-        args = ["replay", str(mcap_path), "--to", "probe", "--to", "2.5", "--from", "1"]
-        result = runner.invoke(app, [*args, "--interface", "virtual", "--channel", "vcan9"])
-    finally:
-        del REPLAY_TARGETS["probe"]
-    assert result.exit_code == 0, result.output
-    (request,) = seen
-    log = load(mcap_path)
-    assert request.start_ns - log.start_ns == 1_000_000_000
-    assert request.end_ns - log.start_ns == 2_500_000_000
-    assert (request.interface, request.channel, request.bitrate) == ("virtual", "vcan9", 500_000)
+    assert sorted(REPLAY_TARGETS) == ["can", "viewer"]
+    with pytest.raises(TypeError):
+        REPLAY_TARGETS["probe"] = lambda log, request: None  # type: ignore[index]
+    result = runner.invoke(app, ["replay", str(mcap_path), "--to", "probe"])
+    assert result.exit_code == 2
+    assert "neither a time in seconds nor a replay target (can, viewer)" in result.stderr

@@ -23,7 +23,6 @@ from recorder.can.emulator import EmulateSummary, EmulatorThread, run_emulation
 from recorder.can.replay import ReplaySummary, replay_frames, replay_onto
 from recorder.can.source import BusFault, CanSource, _Reader
 from trials.contract import SCHEMA_VERSION
-from trials.errors import BusError
 from trials.plans import Plan
 from trials.source import Source
 
@@ -136,15 +135,16 @@ def open_source(
     and an empty ``channel`` give a private virtual channel). ``bus_options`` go to
     python-can (e.g. ``{"sleep_after_open": 0}`` for slcan). ``on_listening`` is called
     once the bus is open and its frames are being read (before the wait for the
-    heartbeat), so a caller can tell the rig's operator to start. Raises :class:`BusError`
-    (cannot open), :class:`BusFault` (no frame within ``wait_s``, or the adapter failed
-    before one), :class:`DbcError` (bad DBC), ``PlanError``/``SimulationError``.
+    heartbeat), so a caller can tell the rig's operator to start. Raises
+    :class:`BusOpenError` (cannot open, or a timeout that is not > 0), :class:`BusFault`
+    (no frame within ``wait_s``, or the adapter failed before one), :class:`DbcError`
+    (bad DBC), ``PlanError``/``SimulationError``.
     """
     codec = RigCodec(dbc)
     if idle_timeout_s <= 0:
-        raise BusError(f"idle timeout must be > 0 s, got {idle_timeout_s:g}")
+        raise BusOpenError(f"idle timeout must be > 0 s, got {idle_timeout_s:g}")
     if wait_s is not None and not wait_s > 0:
-        raise BusError(f"--wait: must be > 0 s, got {wait_s:g}")
+        raise BusOpenError(f"--wait: must be > 0 s, got {wait_s:g}")
     if emulate_plan is not None and interface == "virtual" and not channel:
         channel = f"trial-emulate-{uuid.uuid4().hex[:8]}"
     options = dict(bus_options or {})
@@ -203,7 +203,8 @@ def emulate(
     Blocks until the trial ends; Ctrl-C ends it early with a ``stop`` event on the bus.
     ``on_open`` is called once the DBC, the simulator and the bus are ready;
     ``progress`` after each block with (ticks sent, ticks the plan has).
-    Raises :class:`BusError` if the bus cannot be opened or refuses frames.
+    Raises :class:`BusOpenError` (exit 2) if the bus cannot be opened,
+    :class:`BusError` (exit 3) if it refuses frames.
     """
     codec = RigCodec(dbc)
     source = _sim_source(plan)

@@ -12,7 +12,7 @@ from typing import Any
 import can
 
 from recorder.can._slcan import FastSlcanBus
-from trials.errors import BusError
+from trials.errors import EXIT_BAD_INPUT, BusError
 from trials.source import CanFrame
 
 __all__ = [
@@ -25,7 +25,10 @@ __all__ = [
 
 
 class BusOpenError(BusError):
-    """The bus could not be opened (bad interface or channel, adapter missing)."""
+    """The bus could not be opened (bad interface or channel, adapter missing), or was
+    asked for settings it cannot take (a speed or timeout that is not > 0): bad input."""
+
+    exit_code = EXIT_BAD_INPUT
 
 
 def time_ns_from_timestamp(timestamp: float) -> int:

@@ -22,7 +22,7 @@ from typing import Any, Final, Protocol
 
 import can
 
-from recorder.can._bus import message_from_frame
+from recorder.can._bus import BusOpenError, message_from_frame
 from recorder.can.codec import RigCodec, RigEncoder
 from trials.errors import BusError
 from trials.source import Block, CanFrame, Source
@@ -227,7 +227,7 @@ def run_emulation(
     Raises :class:`BusError` if the bus refuses frames.
     """
     if not speed > 0:
-        raise BusError(f"speed must be > 0, got {speed!r}")
+        raise BusOpenError(f"speed must be > 0, got {speed!r}")
     encoder = RigEncoder(
         codec, metadata=source.metadata, sample_rate_hz=_rate(source.metadata, sample_rate_hz)
     )

@@ -24,9 +24,8 @@ from typing import Any, Final
 
 import can
 
-from recorder.can._bus import open_bus
+from recorder.can._bus import BusOpenError, open_bus
 from recorder.can.emulator import StopFlag, StopRequest, send_frame
-from trials.errors import BusError
 from trials.source import CanFrame
 
 __all__ = ["LATE_S", "ReplaySummary", "replay_frames", "replay_onto"]
@@ -87,7 +86,7 @@ def replay_onto(
     until the last one, ``stop`` is set, or (in the main thread) SIGINT or SIGTERM comes.
     ``progress`` is called after each frame sent with the count so far."""
     if not speed > 0:
-        raise BusError(f"speed must be > 0, got {speed!r}")
+        raise BusOpenError(f"speed must be > 0, got {speed!r}")
     sent = skipped = late = 0
     stopped_by: str | None = None
     max_late_s = 0.0
@@ -139,7 +138,8 @@ def replay_frames(
 
     ``frames`` are :class:`~trials.source.CanFrame` in log order (``/can/frames``);
     ``bus_options`` go to python-can; ``stop`` (and SIGINT/SIGTERM) end it early. Raises
-    :class:`BusError` if the bus cannot be opened or refuses frames.
+    :class:`BusOpenError` (exit 2) if the bus cannot be opened, :class:`BusError` (exit 3)
+    if it refuses frames.
     """
     bus = open_bus(interface=interface, channel=channel, bitrate=bitrate, **dict(bus_options or {}))
     try:

@@ -15,7 +15,7 @@ from typing import Any, Final, NamedTuple
 
 from trials.campaign._rows import FileKey, LogRows, error_rows
 from trials.campaign._work import analyse_log, warm
-from trials.errors import TrialError
+from trials.errors import EXIT_FAULT, TrialError
 
 __all__ = ["LOG_TASK", "EngineFault", "LocalEngine", "Task"]
 
@@ -42,6 +42,8 @@ LOG_TASK: Final = Task(analyse_log, warm, _killed_log, "log")
 
 class EngineFault(TrialError, RuntimeError):
     """A worker died or the cluster went away mid-batch (exit 3; what was done is kept)."""
+
+    exit_code = EXIT_FAULT
 
 
 def _init_worker(warm_up: Callable[[], None]) -> None:

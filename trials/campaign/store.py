@@ -51,7 +51,7 @@ from trials.campaign._schema import (
     StoreKind,
     campaign_kind,
 )
-from trials.errors import TrialError
+from trials.errors import EXIT_FAULT, TrialError
 
 __all__ = ["MANIFEST", "Store", "StoreError", "StoreWriteError"]
 
@@ -71,6 +71,8 @@ class StoreError(TrialError, ValueError):
 
 class StoreWriteError(TrialError, OSError):
     """The store could not be written (a full disk, no permission); it is unchanged."""
+
+    exit_code = EXIT_FAULT
 
 
 def _fsync_dir(folder: Path) -> None:

@@ -1,18 +1,24 @@
-"""The ``trial`` command line. Each area registers its subcommands from its own module.
+"""The ``trial`` command line: the top layer, a thin shell over the library.
 
-This package is the only place that imports both ``recorder`` and ``pipeline``.
+One module a group of commands (``record``, ``analyse``, ``view``, ...), each a function
+whose docstring is its help; :func:`_commands` below registers them all, in one place,
+behind one error boundary (``trials.cli._common.handles_errors``: a
+:class:`~trials.errors.TrialError` is one line on stderr and its ``exit_code``). This
+package is the only one that imports both ``recorder`` and ``pipeline``, and nothing but
+the entry point (``trial``, ``python -m trials``) and the tests imports it
+(tests/test_layers.py).
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
+from collections.abc import Callable
 from importlib import metadata
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
-from typer.core import TyperCommand
 
+from trials.cli._common import handles_errors
 from trials.cli._feedback import EXIT_INTERRUPTED, interrupted_line
 from trials.cli._help import TrialCommand, TrialGroup
 
@@ -31,26 +37,51 @@ app = typer.Typer(
     cls=TrialGroup,
 )
 
-#: Modules that each define ``register(app)``; order is the order in ``--help``.
-_COMMAND_MODULES = (
-    "trials.cli.record",  # record, plans, demo
-    "trials.cli.analyse",  # analyse, compare, info
-    "trials.cli.report",  # report
-    "trials.cli.identify",  # identify
-    "trials.cli.view",  # view, replay
-    "trials.cli.can",  # emulate (and the CAN options of record/replay)
-    "trials.cli.regress",  # regress
-    "trials.cli.repair",  # repair
-    "trials.cli.export",  # export
-    "trials.cli.campaign",  # batch, query, campaign
-    "trials.cli.sweep",  # sweep, stability
-)
 
-for _name in _COMMAND_MODULES:
-    importlib.import_module(_name).register(app)
-for _info in app.registered_commands:  # one help style for all (trials.cli._help)
-    if _info.cls in (None, TyperCommand):  # typer's default, not a command's own class
-        _info.cls = TrialCommand
+def _commands() -> tuple[tuple[str, Callable[..., Any]], ...]:
+    """Every subcommand, by name, in the order of ``--help``: the one place they are
+    registered."""
+    from trials.cli import (
+        analyse,
+        campaign,
+        can,
+        export,
+        identify,
+        record,
+        regress,
+        repair,
+        report,
+        sweep,
+        view,
+    )
+
+    return (
+        ("record", record.record_command),
+        ("plans", record.plans_command),
+        ("demo", record.demo_command),
+        ("analyse", analyse.analyse),
+        ("compare", analyse.compare),
+        ("info", analyse.info),
+        ("report", report.report),
+        ("identify", identify.identify),
+        ("view", view.view),
+        ("replay", view.replay),
+        ("emulate", can.emulate_command),
+        ("regress", regress.regress),
+        ("repair", repair.repair),
+        ("export", export.export),
+        ("batch", campaign.batch),
+        ("query", campaign.query),
+        ("campaign", campaign.campaign),
+        ("sweep", sweep.sweep),
+        ("stability", sweep.stability),
+    )
+
+
+# Every command behind the one error boundary (a TrialError: one line, its exit code),
+# in one help style (trials.cli._help).
+for _name, _command in _commands():
+    app.command(_name, cls=TrialCommand)(handles_errors(_command))
 
 
 def _version() -> str:

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Annotated, Final, ParamSpec, TypeVar
 
 import typer
 
-from trials.errors import OutputExistsError, OutputWriteError, TrialError
+from trials.errors import EXIT_BAD_INPUT, EXIT_FAULT, OutputExistsError, TrialError
 from trials.output import temporary_name
 
 if TYPE_CHECKING:
@@ -43,11 +43,7 @@ __all__ = [
 EXIT_OK = 0
 #: Analysed, but a check failed and ``--strict`` was given (or a regression was found).
 EXIT_CHECKS_FAILED = 1
-#: Bad input: an unknown plan, a malformed file, an existing output without --force.
-EXIT_BAD_INPUT = 2
-#: The recording ended on a fault (bus off, adapter gone, silence); the log is finished.
-#: Also: an output could not be written (a full disk); no half-written file is left.
-EXIT_FAULT = 3
+# EXIT_BAD_INPUT (2) and EXIT_FAULT (3) are the errors' own (trials.errors).
 
 #: Options that several commands share, declared once.
 SetOption = Annotated[
@@ -188,16 +184,19 @@ R = TypeVar("R")
 
 
 def handles_errors(func: Callable[P, R]) -> Callable[P, R]:
-    """Turn a :class:`TrialError` into one line on stderr and exit code 2 (3 for an output
-    that could not be written)."""
+    """The one error boundary of the CLI (``trials.cli`` puts every command behind it): a
+    :class:`TrialError` is its notes (what a recording kept), one ``error:`` line on
+    stderr, and the error's ``exit_code`` (2 bad input, 3 a fault while recording or
+    writing)."""
 
     @functools.wraps(func)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return func(*args, **kwargs)
         except TrialError as exc:
+            for note in getattr(exc, "__notes__", ()):
+                print(note, file=sys.stderr)
             print(f"error: {exc}", file=sys.stderr)
-            code = EXIT_FAULT if isinstance(exc, OutputWriteError) else EXIT_BAD_INPUT
-            raise typer.Exit(code) from None
+            raise typer.Exit(exc.exit_code) from None
 
     return wrapper

@@ -23,14 +23,13 @@ from trials.cli._common import (
     ViewerPortOption,
     analysis_params,
     check_outputs,
-    handles_errors,
 )
 from trials.cli._feedback import interruptible, sent_to_viewers, status, wrote
 from trials.cli.report import HtmlOption, write_compare_html, write_trial_html
 from trials.errors import TrialError
 from trials.output import replacing, write_bytes
 
-__all__ = ["register"]
+__all__ = ["analyse", "compare", "info"]
 
 _JSON_HELP = "Write the JSON report to PATH ('-': stdout, and the table goes to stderr)."
 
@@ -49,7 +48,6 @@ def _console(json_target: str | None) -> Console:
     return Console(stderr=json_target == "-", soft_wrap=False, width=120)
 
 
-@handles_errors
 @interruptible
 def analyse(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap).")],
@@ -156,7 +154,6 @@ def _show(
         show_analysis(log, doc, rrd=tmp, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
-@handles_errors
 @interruptible
 def compare(
     logs: Annotated[list[Path], typer.Argument(help="Two or more trial logs (.mcap).")],
@@ -208,7 +205,6 @@ def _labels(logs: list[Path]) -> list[str]:
     return [str(p) for p in logs]
 
 
-@handles_errors
 @interruptible
 def info(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap); may be unfinished.")],
@@ -225,10 +221,3 @@ def info(
     _console(json_out).print(render_info(doc))
     if json_out is not None:
         _write_json(doc, json_out, force=force)
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``analyse``, ``compare`` and ``info`` to ``app``."""
-    app.command("analyse")(analyse)
-    app.command("compare")(compare)
-    app.command("info")(info)

@@ -4,46 +4,22 @@
 from __future__ import annotations
 
 import csv
-import functools
 import json
 import os
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import Annotated, Any
 
 import typer
 
-from trials.cli._common import EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, EXIT_FAULT
+from trials.cli._common import EXIT_CHECKS_FAILED
 from trials.errors import TrialError
 
-__all__ = ["register"]
-
-P = ParamSpec("P")
-R = TypeVar("R")
+__all__ = ["batch", "campaign", "query"]
 
 StoreArgument = Annotated[Path, typer.Argument(metavar="STORE", help="The campaign store.")]
-
-
-def _store_errors(func: Callable[P, R]) -> Callable[P, R]:
-    """One line on stderr: exit 3 when the store could not be written or the engine
-    failed mid-batch (what was done is kept), 2 for any other bad input."""
-
-    @functools.wraps(func)
-    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        from trials.campaign import EngineFault, StoreWriteError
-
-        try:
-            return func(*args, **kwargs)
-        except (EngineFault, StoreWriteError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            raise typer.Exit(EXIT_FAULT) from None
-        except TrialError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            raise typer.Exit(EXIT_BAD_INPUT) from None
-
-    return wrapper
 
 
 class _Bar:
@@ -94,7 +70,6 @@ def _run(paths: list[Path], store: Any, engine: Any, *, force: bool, flush_every
         return run_batch(paths, store, engine, force=force, progress=bar, flush_every=flush_every)
 
 
-@_store_errors
 def batch(
     paths: Annotated[list[Path], typer.Argument(help="Logs (.mcap) and folders of logs.")],
     store_dir: Annotated[Path, typer.Option("--store", metavar="DIR", help="The store.")],
@@ -149,7 +124,6 @@ def _console() -> Any:
     return Console(soft_wrap=False, width=160)
 
 
-@_store_errors
 def query(
     store_dir: StoreArgument,
     sql: Annotated[str, typer.Argument(metavar="SQL", help="DuckDB SQL on runs, steps, checks.")],
@@ -179,7 +153,6 @@ def query(
         _console().print(query_table(result))
 
 
-@_store_errors
 def campaign(
     store_dir: StoreArgument,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
@@ -202,10 +175,3 @@ def campaign(
     console.print(campaign_table(summary))
     outliers = outlier_table(summary)
     console.print(outliers if outliers is not None else "no outliers")
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``batch``, ``query`` and ``campaign`` to ``app``."""
-    app.command("batch")(batch)
-    app.command("query")(query)
-    app.command("campaign")(campaign)

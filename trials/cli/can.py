@@ -1,4 +1,4 @@
-"""``trial emulate`` and the ``can`` target of ``trial replay``.
+"""``trial emulate`` and the ``can`` target of ``trial replay`` (``replay_to_can``).
 
 ``recorder.can`` (python-can, cantools) is imported only when a command runs, so that
 ``trial --help`` stays fast.
@@ -8,35 +8,29 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from trials.cli._common import (
-    EXIT_FAULT,
     BitrateOption,
     DurationOption,
     SetOption,
     check_bitrate,
     check_speed,
-    handles_errors,
 )
 from trials.cli._feedback import ProgressBar, interruptible
 from trials.cli._plans import complete_plan, resolve_plan
-from trials.errors import BusError, TrialError
-from trials.source import CanFrame
+from trials.errors import TrialError
 from trials.wording import count
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Iterator
-
-    from pipeline.log import Series, TrialLog
+    from pipeline.log import TrialLog
     from trials.cli.view import ReplayRequest
 
-__all__ = ["frames_from_series", "register", "replay_log_to_can"]
+__all__ = ["emulate_command", "replay_to_can"]
 
 
-@handles_errors
 @interruptible
 def emulate_command(
     interface: Annotated[
@@ -76,7 +70,7 @@ def emulate_command(
     check_speed(speed)
     check_bitrate(bitrate)
     the_plan = resolve_plan(plan, overrides)
-    from recorder.can import BusOpenError, emulate
+    from recorder.can import emulate
 
     def opened() -> None:
         print(
@@ -84,23 +78,19 @@ def emulate_command(
             file=sys.stderr,
         )
 
-    try:
-        with ProgressBar(f"emulating {the_plan.name}") as progress:
-            summary = emulate(
-                the_plan,
-                interface=interface,
-                channel=channel,
-                bitrate=bitrate,
-                speed=speed,
-                dbc=str(dbc) if dbc is not None else None,
-                on_open=opened,
-                progress=progress,
-            )
-    except BusOpenError:
-        raise  # bad input: one line, exit 2
-    except BusError as exc:  # the bus failed while emulating
-        print(f"error: {exc}", file=sys.stderr)
-        raise typer.Exit(EXIT_FAULT) from None
+    # A bus that cannot be opened is bad input (exit 2), one that fails while emulating
+    # a fault (exit 3): BusOpenError and BusError say so themselves.
+    with ProgressBar(f"emulating {the_plan.name}") as progress:
+        summary = emulate(
+            the_plan,
+            interface=interface,
+            channel=channel,
+            bitrate=bitrate,
+            speed=speed,
+            dbc=str(dbc) if dbc is not None else None,
+            on_open=opened,
+            progress=progress,
+        )
     how = _stopped(summary.stopped_by) if summary.stopped_early else ""
     clipped = (
         f", {count(summary.clipped_values, 'value')} clamped to the DBC range"
@@ -119,99 +109,32 @@ def _stopped(signal_name: str | None) -> str:
     return f", stopped by {signal_name}" if signal_name else ", stopped early"
 
 
-def frames_from_series(
-    frames: Series, *, start_ns: int | None = None, end_ns: int | None = None
-) -> Iterator[CanFrame]:
-    """The ``/can/frames`` topic (as ``pipeline.loader.load_topic`` gives it) as frames,
-    in log order, within [start_ns, end_ns)."""
-    cols = frames.columns
-    t = frames.time_ns
-    for i in range(len(t)):
-        time_ns = int(t[i])
-        if start_ns is not None and time_ns < start_ns:
-            continue
-        if end_ns is not None and time_ns >= end_ns:
-            break
-        yield CanFrame(
-            time_ns=time_ns,
-            arbitration_id=int(cols["arbitration_id"][i]),
-            is_extended_id=bool(cols["is_extended_id"][i]),
-            is_error_frame=bool(cols["is_error_frame"][i]),
-            is_remote_frame=bool(cols["is_remote_frame"][i]),
-            dlc=int(cols["dlc"][i]),
-            data=bytes(cols["data"][i]),
-            channel=str(cols["channel"][i]),
-        )
-
-
-def replay_log_to_can(
-    log_path: str | Path,
-    *,
-    interface: str,
-    channel: str,
-    bitrate: int = 500_000,
-    speed: float = 1.0,
-    start_ns: int | None = None,
-    end_ns: int | None = None,
-    progress: Callable[[int, int | None], None] | None = None,
-) -> Any:
-    """Put the log's ``/can/frames`` back on a bus with their original timing.
-
-    ``progress`` is called with (frames sent, frames in the window). Returns
-    :class:`recorder.can.ReplaySummary`. Raises ``LogFormatError`` when the log has no
-    frames (a simulator log), :class:`BusError` when the bus fails.
-    """
-    import numpy as np
-
-    from pipeline.loader import load_topic
+def replay_to_can(log: TrialLog, request: ReplayRequest) -> None:
+    """``trial replay --to can``: the log's frames back on a bus, with their timing."""
+    from pipeline.replay import can_frame_window
     from recorder.can import replay_frames
 
-    series = load_topic(log_path, "/can/frames")
-    t = series.time_ns
-    sent = ~np.asarray(series.columns["is_error_frame"], dtype=bool)  # errors are skipped
-    if start_ns is not None:
-        sent &= t >= start_ns
-    if end_ns is not None:
-        sent &= t < end_ns
-    total = int(sent.sum())
-    return replay_frames(
-        frames_from_series(series, start_ns=start_ns, end_ns=end_ns),
-        interface=interface,
-        channel=channel,
-        bitrate=bitrate,
-        speed=speed,
-        progress=(lambda sent: progress(sent, total)) if progress is not None else None,
-    )
-
-
-def _replay_to_can(log: TrialLog, request: ReplayRequest) -> None:
-    interface = getattr(request, "interface", None)
-    channel = getattr(request, "channel", None)
-    if not interface or not channel:
-        raise BusError("replay --to can needs --interface and --channel (e.g. socketcan can0)")
-    bitrate = int(getattr(request, "bitrate", 500_000))
+    if not request.interface or not request.channel:
+        raise TrialError("replay --to can needs --interface and --channel (e.g. socketcan can0)")
     # The window comes from the state; without --from/--to every frame goes out (the
     # heartbeat before the first tick, the stop event after the last).
     times = log.state.time_ns
     whole_start = len(times) and request.start_ns <= int(times[0])
     whole_end = len(times) and request.end_ns > int(times[-1])
-    try:
-        with ProgressBar(f"replaying {Path(log.path).name}", unit="frames") as progress:
-            summary = replay_log_to_can(
-                log.path,
-                interface=interface,
-                channel=channel,
-                bitrate=bitrate,
-                speed=request.speed,
-                start_ns=None if whole_start else request.start_ns,
-                end_ns=None if whole_end else request.end_ns,
-                progress=progress,
-            )
-    except BusError as exc:
-        if type(exc).__name__ == "BusOpenError":
-            raise
-        print(f"error: {exc}", file=sys.stderr)
-        raise typer.Exit(EXIT_FAULT) from None
+    frames, total = can_frame_window(
+        log.path,
+        start_ns=None if whole_start else request.start_ns,
+        end_ns=None if whole_end else request.end_ns,
+    )
+    with ProgressBar(f"replaying {Path(log.path).name}", unit="frames") as progress:
+        summary = replay_frames(
+            frames,
+            interface=request.interface,
+            channel=request.channel,
+            bitrate=request.bitrate,
+            speed=request.speed,
+            progress=lambda sent: progress(sent, total),
+        )
     skipped = (
         f", {count(summary.error_frames_skipped, 'error frame')} skipped"
         if summary.error_frames_skipped
@@ -223,13 +146,3 @@ def _replay_to_can(log: TrialLog, request: ReplayRequest) -> None:
         f"replayed {count(summary.frames_sent, 'frame')} in {summary.duration_s:.2f} s "
         f"(×{request.speed:g}, at most {summary.max_late_s * 1e3:.2f} ms late{late}{skipped}{how})"
     )
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``emulate``, and the ``can`` target of ``replay`` (``--to can``)."""
-    app.command("emulate")(emulate_command)
-    try:
-        from trials.cli.view import REPLAY_TARGETS
-    except ModuleNotFoundError:  # the viewer area is not installed
-        return
-    REPLAY_TARGETS["can"] = _replay_to_can

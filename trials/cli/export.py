@@ -7,12 +7,11 @@ from typing import Annotated
 
 import typer
 
-from trials.cli._common import ForceOption, check_outputs, handles_errors
+from trials.cli._common import ForceOption, check_outputs
 
-__all__ = ["register"]
+__all__ = ["export"]
 
 
-@handles_errors
 def export(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap); may be unfinished.")],
     fmt: Annotated[
@@ -51,8 +50,3 @@ def export(
             f"({', '.join(result.topics)})",
             err=True,
         )
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``export`` to ``app``."""
-    app.command("export")(export)

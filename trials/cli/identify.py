@@ -8,13 +8,12 @@ from typing import Annotated
 
 import typer
 
-from trials.cli._common import ForceOption, check_outputs, handles_errors
+from trials.cli._common import ForceOption, check_outputs
 from trials.errors import TrialError
 
-__all__ = ["register"]
+__all__ = ["identify"]
 
 
-@handles_errors
 def identify(
     log: Annotated[
         Path, typer.Argument(help="An open-loop pulse log (record the plan 'identify').")
@@ -52,8 +51,3 @@ def identify(
     for check in plant.checks():
         print(f"{check.status.value}: {check.name}: {check.detail}")
     print(f"wrote {output}")
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``identify`` to ``app``."""
-    app.command("identify")(identify)

@@ -9,18 +9,14 @@ from __future__ import annotations
 
 import datetime as _dt
 import enum
-import json
 import sys
-from collections import Counter
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from trials.cli._common import (
-    EXIT_FAULT,
     VIEWER_PORT,
     BitrateOption,
     DurationOption,
@@ -30,17 +26,14 @@ from trials.cli._common import (
     check_log_output,
     check_outputs,
     check_speed,
-    handles_errors,
 )
 from trials.cli._feedback import ProgressBar, interruptible, note_written, sent_to_viewers, wrote
 from trials.cli._plans import complete_plan, describe_plan, resolve_plan
-from trials.errors import BusError, OutputExistsError, PlanError, SimulationError, TrialError
-from trials.output import replacing, write_bytes
+from trials.demo import DEMO_PLAN
+from trials.errors import PlanError, RecordingFault, TrialError
 from trials.plans import Plan, bundled_plan_names, load_plan
 
-__all__ = ["DemoAnalysis", "analyse_demo", "register"]
-
-DEMO_PLAN = "paper-fig2"
+__all__ = ["demo_command", "plans_command", "record_command"]
 
 
 class SourceKind(enum.StrEnum):
@@ -114,15 +107,15 @@ def _record_to(
                 summary = record(source, output, progress=progress, **kwargs)
         else:
             summary = record(source, output, **kwargs)
-    except OutputExistsError:
-        raise  # another process took the name after the check: bad input, exit 2
-    except (SimulationError, BusError, OSError) as exc:
-        # OSError: a full disk is the recorder's OutputWriteError, which says what the
-        # file it created holds; any other is a source's, after the file was finished.
+    except OSError as exc:
+        # A full disk is the recorder's OutputWriteError (a TrialError, exit 3); any other
+        # OSError is the source's own, raised after the file was finished: a fault too.
+        if isinstance(exc, TrialError):
+            raise
+        fault = RecordingFault(f"{type(exc).__name__}: {exc}")
         for note in getattr(exc, "__notes__", ()):
-            print(note, file=sys.stderr)
-        print(f"error: {exc}", file=sys.stderr)
-        raise typer.Exit(EXIT_FAULT) from None
+            fault.add_note(note)
+        raise fault from exc
     note_written(summary.path)  # its summary line names it
     for problem in summary.sink_errors:
         print(f"warning: live view dropped ({problem}); the recording went on", file=sys.stderr)
@@ -144,28 +137,24 @@ def _open_source(
         assert plan is not None  # checked by the caller
         return _sim_source(plan)
     if interface is None:
-        raise BusError("--source can needs --interface (and --channel), e.g. socketcan can0")
+        raise TrialError("--source can needs --interface (and --channel), e.g. socketcan can0")
     if channel is None and not (emulate and interface == "virtual"):
-        raise BusError(f"--source can --interface {interface} needs --channel")
+        raise TrialError(f"--source can --interface {interface} needs --channel")
     import recorder.can as can
 
     def listening() -> None:
         if not emulate:  # an operator (or a script) may now start the rig
             print(f"listening on {interface} {channel}", file=sys.stderr, flush=True)
 
-    try:
-        return can.open_source(
-            interface=interface,
-            channel=channel or "",  # virtual + emulate: a private channel of its own
-            bitrate=bitrate,
-            dbc=str(dbc) if dbc is not None else None,
-            emulate_plan=plan if emulate else None,
-            wait_s=wait_s,
-            on_listening=listening,
-        )
-    except can.BusFault as exc:  # no frame came (--wait) or the adapter failed first: no log
-        print(f"error: {exc}", file=sys.stderr)
-        raise typer.Exit(EXIT_FAULT) from None
+    return can.open_source(
+        interface=interface,
+        channel=channel or "",  # virtual + emulate: a private channel of its own
+        bitrate=bitrate,
+        dbc=str(dbc) if dbc is not None else None,
+        emulate_plan=plan if emulate else None,
+        wait_s=wait_s,
+        on_listening=listening,
+    )  # BusFault (exit 3): no frame came (--wait) or the adapter failed first: no log
 
 
 def _live_sinks(src: Any, *, view: bool, connect: str | None, viewer_port: int) -> list[Any]:
@@ -186,7 +175,6 @@ def _live_sinks(src: Any, *, view: bool, connect: str | None, viewer_port: int) 
     return [sink]
 
 
-@handles_errors
 @interruptible
 def record_command(
     plan: Annotated[
@@ -303,7 +291,6 @@ def _names() -> str:
     return ", ".join(bundled_plan_names())
 
 
-@handles_errors
 @interruptible
 def plans_command(
     name: Annotated[
@@ -339,41 +326,6 @@ def plans_command(
         )
 
 
-@dataclass(frozen=True)
-class DemoAnalysis:
-    """What :func:`analyse_demo` wrote, and how many checks passed, warned, failed."""
-
-    files: tuple[Path, ...]
-    check_counts: Mapping[str, int]
-
-    def line(self) -> str:
-        counts = ", ".join(f"{self.check_counts.get(s, 0)} {s}" for s in ("pass", "warn", "fail"))
-        return f"analysis: {counts}"
-
-
-def _demo_outputs(log_path: Path, out_dir: Path) -> tuple[Path, Path]:
-    """The JSON report and the .rrd the demo writes beside its log."""
-    return out_dir / f"{log_path.stem}.report.json", out_dir / f"{log_path.stem}.rrd"
-
-
-def analyse_demo(log_path: Path, out_dir: Path, *, force: bool = False) -> DemoAnalysis:
-    """Analyse the demo log: the JSON report and a Rerun .rrd beside it (each written
-    whole or not at all; an existing one is replaced only with ``force``)."""
-    from pipeline import analyse, loader, viewer
-
-    log = loader.load(log_path)
-    report = analyse.analyse(log).to_dict()
-    json_path, rrd_path = _demo_outputs(log_path, out_dir)
-    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
-    write_bytes(json_path, text.encode("utf-8"), force=force)
-    with replacing(rrd_path, force=force) as tmp:
-        viewer.show_analysis(log, report, rrd=tmp)
-    files = [json_path, rrd_path]
-    counts = Counter(str(c.get("status")) for c in report.get("checks", ()))
-    return DemoAnalysis(files=tuple(files), check_counts=dict(counts))
-
-
-@handles_errors
 @interruptible
 def demo_command(
     output_dir: Annotated[
@@ -384,10 +336,12 @@ def demo_command(
     ] = False,
 ) -> None:
     """Record the paper's Fig. 2 trial (2 -> 3 -> 2 bar, SMC E = 7) and analyse it."""
+    from trials.demo import analyse_demo, demo_outputs
+
     plan = load_plan(DEMO_PLAN)
     log_path = output_dir / f"{DEMO_PLAN}.mcap"
     _check_output(log_path, force=force, make_folder=True)
-    check_outputs(_demo_outputs(log_path, output_dir), inputs=[], force=force)
+    check_outputs(demo_outputs(log_path, output_dir), inputs=[], force=force)
     src = _sim_source(plan)
     summary = _record_to(src, log_path, force=force, plan=plan, show_progress=sys.stderr.isatty())
     print(summary.line())
@@ -395,10 +349,3 @@ def demo_command(
     for path in analysis.files:
         wrote(path)
     print(f"{analysis.line()} (trial analyse {log_path} shows the table)")
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``record``, ``plans`` and ``demo`` to the ``trial`` app."""
-    app.command("record")(record_command)
-    app.command("plans")(plans_command)
-    app.command("demo")(demo_command)

@@ -16,7 +16,6 @@ from trials.cli._common import (
     AnalysisSetOption,
     ParamsFileOption,
     analysis_params,
-    handles_errors,
 )
 from trials.cli._feedback import interruptible, status
 from trials.errors import TrialError
@@ -25,7 +24,7 @@ from trials.wording import count
 if TYPE_CHECKING:
     from pipeline.analyse import AnalysisParams
 
-__all__ = ["register"]
+__all__ = ["regress"]
 
 #: How many differing parameters the one line about a golden names before "and N more".
 _SHOWN_PARAMS = 3
@@ -69,7 +68,6 @@ def _sample_logs() -> Path:
     return folder
 
 
-@handles_errors
 @interruptible
 def regress(
     folder: Annotated[
@@ -141,8 +139,3 @@ def regress(
         raise typer.Exit(EXIT_BAD_INPUT)
     if moved:
         raise typer.Exit(EXIT_CHECKS_FAILED)
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``regress`` to ``app``."""
-    app.command()(regress)

@@ -18,7 +18,7 @@ from typing import Annotated, Any, Final
 
 import typer
 
-from trials.cli._common import ForceOption, check_log_output, check_outputs, handles_errors
+from trials.cli._common import ForceOption, check_log_output, check_outputs
 from trials.cli._feedback import interruptible
 from trials.contract import (
     PLAN_ATTACHMENT_MEDIA_TYPE,
@@ -33,7 +33,7 @@ from trials.output import replacing
 from trials.source import Block
 from trials.wording import count
 
-__all__ = ["register"]
+__all__ = ["repair"]
 
 #: The topics a repair writes again (the log contract's).
 _CARRIED: Final = frozenset(
@@ -96,7 +96,6 @@ def _ending(
     }
 
 
-@handles_errors
 @interruptible
 def repair(
     log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The unfinished log (.mcap).")],
@@ -116,8 +115,8 @@ def repair(
         metadata_records,
         topics,
     )
+    from pipeline.log import frames_from_series
     from recorder.writer import LogWriter
-    from trials.cli.can import frames_from_series
 
     check_log_output(output)
     check_outputs([output], inputs=[log_path], force=force)
@@ -159,8 +158,3 @@ def repair(
     kept = "" if not log.quality.warnings else f"; {log.quality.warnings[0]}"
     ticks, messages = count(len(log.state), "tick"), count(writer.message_count, "message")
     typer.echo(f"wrote {output}: {ticks}, {messages}{kept}")
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``repair`` to ``app``."""
-    app.command("repair")(repair)

@@ -14,11 +14,11 @@ from typing import Annotated, Any
 
 import typer
 
-from trials.cli._common import ForceOption, check_outputs, handles_errors
+from trials.cli._common import ForceOption, check_outputs
 from trials.cli._feedback import interruptible, status, wrote
 from trials.output import write_bytes
 
-__all__ = ["HtmlOption", "register", "write_compare_html", "write_trial_html"]
+__all__ = ["HtmlOption", "write_compare_html", "write_trial_html"]
 
 HtmlOption = Annotated[
     Path | None,
@@ -43,7 +43,6 @@ def write_compare_html(
     write_bytes(target, render_compare(runs, names).encode("utf-8"), force=force)
 
 
-@handles_errors
 @interruptible
 def report(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap).")],
@@ -67,8 +66,3 @@ def report(
     with status(f"writing {output}"):
         write_trial_html(loaded, analysed, output, force=force)
     wrote(output)
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``report`` to ``app``."""
-    app.command("report")(report)

@@ -14,10 +14,10 @@ import typer
 
 from trials.cli._common import SetOption
 from trials.cli._plans import complete_plan
-from trials.cli.campaign import _Bar, _store_errors
+from trials.cli.campaign import _Bar
 from trials.errors import OutputExistsError, TrialError
 
-__all__ = ["register"]
+__all__ = ["stability", "sweep"]
 
 
 def _validate(sweep: Any) -> None:
@@ -31,7 +31,6 @@ def _validate(sweep: Any) -> None:
     SimSource(plan)
 
 
-@_store_errors
 def sweep(
     plan: Annotated[
         str,
@@ -123,7 +122,6 @@ def sweep(
         raise typer.Exit(130)
 
 
-@_store_errors
 def stability(
     store_dir: Annotated[Path, typer.Argument(metavar="STORE", help="A sweep store.")],
     x: Annotated[str, typer.Option("--x", metavar="KEY", help="Swept key on the x axis.")],
@@ -167,9 +165,3 @@ def _write_text(path: Path, text: str) -> None:
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise TrialError(f"{path}: cannot write it ({exc.strerror or exc})") from None
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``sweep`` and ``stability`` to ``app``."""
-    app.command("sweep")(sweep)
-    app.command("stability")(stability)

@@ -2,16 +2,17 @@
 
 Both commands import the pipeline (and so ``rerun``) only when they run, so that
 ``trial --help`` stays fast. ``replay`` dispatches on its target (``--to viewer``, the
-default); another area adds a target by putting a function in :data:`REPLAY_TARGETS`.
+default, or ``--to can``), named once in :data:`REPLAY_TARGETS`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Annotated, Final
 
 import typer
 
@@ -24,16 +25,16 @@ from trials.cli._common import (
     check_bitrate,
     check_outputs,
     check_speed,
-    handles_errors,
 )
 from trials.cli._feedback import ProgressBar, interruptible, sent_to_viewers, status, wrote
+from trials.cli.can import replay_to_can
 from trials.errors import TrialError
 from trials.output import replacing
 
 if TYPE_CHECKING:
     from pipeline.log import TrialLog
 
-__all__ = ["REPLAY_TARGETS", "ReplayRequest", "register"]
+__all__ = ["REPLAY_TARGETS", "ReplayRequest", "replay", "view"]
 
 
 @dataclass(frozen=True)
@@ -97,10 +98,11 @@ def _play_to_viewer(log: TrialLog, request: ReplayRequest, *, rrd: Path | None) 
     sent_to_viewers(spawn=spawn, connect=request.connect)
 
 
-#: Replay targets by name: ``trial replay LOG --to NAME``.
-REPLAY_TARGETS: dict[str, Callable[[TrialLog, ReplayRequest], None]] = {
-    "viewer": _replay_to_viewer,
-}
+#: Replay targets by name: ``trial replay LOG --to NAME``. Read-only: a target is added
+#: here, not by another module at import time.
+REPLAY_TARGETS: Final[Mapping[str, Callable[[TrialLog, ReplayRequest], None]]] = MappingProxyType(
+    {"viewer": _replay_to_viewer, "can": replay_to_can}
+)
 
 
 def _split_to(values: list[str]) -> tuple[float | None, str]:
@@ -158,7 +160,6 @@ def _check_viewer(*, rrd: Path | None, connect: str | None, viewer_port: int) ->
     check_viewer_outputs(rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
-@handles_errors
 @interruptible
 def view(
     logs: Annotated[
@@ -214,7 +215,6 @@ def view(
     sent_to_viewers(spawn=spawn, connect=connect)
 
 
-@handles_errors
 @interruptible
 def replay(
     log_path: Annotated[Path, typer.Argument(metavar="LOG", help="The trial log (.mcap).")],
@@ -272,9 +272,3 @@ def replay(
         force=force, interface=interface, channel=channel, bitrate=bitrate,
     )  # fmt: skip
     REPLAY_TARGETS[target](log, request)
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``view`` and ``replay`` to the ``trial`` app."""
-    app.command("view")(view)
-    app.command("replay")(replay)
