@@ -1,29 +1,13 @@
-"""Where the campaign code sits: above ``pipeline`` (which never imports it, nor
-``recorder``), and only ``trials/campaign/_rows.py`` reads a report."""
+"""Inside the campaign code: only ``trials/campaign/_rows.py`` reads a report, and the docs
+name every column. Where it sits (above ``pipeline``, which never imports it, and the one
+module that simulates) is tests/test_layers.py's."""
 
 from __future__ import annotations
 
-import ast
 import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _imports(path: Path) -> set[str]:
-    found: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            found.add(node.module)
-    return found
-
-
-def test_pipeline_imports_neither_campaign_nor_recorder() -> None:
-    for path in sorted((ROOT / "pipeline").rglob("*.py")):
-        bad = {m for m in _imports(path) if m.startswith(("trials.campaign", "recorder"))}
-        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
 
 
 def test_only_rows_reads_a_report() -> None:
@@ -43,15 +27,3 @@ def test_docs_name_every_column() -> None:
         assert f"### `{table}`" in doc
         for name, _kind in columns:
             assert f"`{name}`" in doc, f"docs/campaigns.md does not describe {table}.{name}"
-
-
-def test_only_the_sweep_task_imports_the_simulator() -> None:
-    """The sweep simulates through ``recorder.sim``'s public API, in one module; the
-    in-memory log (``_memlog``) takes the contract's blocks, not the simulator."""
-    users = []
-    for path in sorted((ROOT / "trials" / "campaign").rglob("*.py")):
-        found = {m for m in _imports(path) if m.startswith("recorder")}
-        if found:
-            users.append(path.name)
-            assert found <= {"recorder.sim", "recorder.writer"}, f"{path.name} imports {found}"
-    assert users == ["_sweepwork.py"]
