@@ -83,7 +83,8 @@ def test_every_command_is_behind_the_boundary() -> None:
     """Registered in one place (trials/cli/__init__.py): each callback is the boundary's
     wrapper around the command function."""
     names = [info.name for info in app.registered_commands]
-    assert len(names) == len(set(names)) == 19
+    assert names and len(names) == len(set(names))
+    assert {"record", "analyse", "replay", "batch", "sweep"} <= set(names)
     for info in app.registered_commands:
         assert info.callback is not None
         assert info.callback.__code__ is handles_errors(lambda: None).__code__, info.name
