@@ -59,7 +59,9 @@ def _sample_logs() -> Path:
     """The ``sample_logs/`` of the clone this package runs from. They are not package
     data: 28 MB of MCAP that check the analysis against its goldens, which is a
     developer's and CI's job, not something an installation needs."""
-    folder = Path(__file__).resolve().parent.parent / "sample_logs"
+    import trials  # the clone's root is the folder that holds the package trials/
+
+    folder = Path(trials.__file__).resolve().parent.parent / "sample_logs"
     if not folder.is_dir():
         raise TrialError(
             "no sample logs in this installation (they ship with the source repository, not "
