@@ -42,7 +42,6 @@ from trials.campaign.stability import Verdict, stability_map, verdict
 from trials.campaign.store import MANIFEST, Store, StoreError
 from trials.campaign.summary import GROUP_BY, METRICS, MIN_RUNS_FOR_OUTLIERS, Z_LIMIT, summarise
 from trials.campaign.sweep import open_sweep_store
-from trials.errors import TrialError
 
 __all__ = [
     "REPORTS_DIR",
@@ -247,7 +246,7 @@ def write_run_reports(store: Store, *, force: bool) -> list[str]:
             loaded, analysed = analyse_file(path)
             target.parent.mkdir(exist_ok=True)
             write_bytes(target, render_trial(loaded, analysed).encode("utf-8"), force=True)
-        except (OSError, TrialError) as exc:
+        except Exception as exc:  # as a batch's error row: this run's page is skipped, not all
             warnings.append(f"{path}: no report written ({exc})")
     return warnings
 

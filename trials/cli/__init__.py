@@ -1,20 +1,26 @@
-"""The ``trial`` command line. Each area registers its subcommands from its own module.
+"""The ``trial`` command line: the top layer, a thin shell over the library.
 
-This package is the only place that imports both ``recorder`` and ``pipeline``.
+One module a group of commands (``record``, ``analyse``, ``view``, ...), each a function
+whose docstring is its help; :func:`_commands` below registers them all, in one place,
+behind one error boundary (``trials.cli._common.handles_errors``: a
+:class:`~trials.errors.TrialError` is one line on stderr and its ``exit_code``). This
+package is the only one that imports both ``recorder`` and ``pipeline``, and nothing but
+the entry point (``trial``, ``python -m trials``) and the tests imports it
+(tests/test_layers.py).
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
+from collections.abc import Callable
 from importlib import metadata
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
-from typer.core import TyperCommand
 
-from trials._cli_feedback import EXIT_INTERRUPTED, interrupted_line
-from trials._cli_help import TrialCommand, TrialGroup
+from trials.cli._common import handles_errors
+from trials.cli._feedback import EXIT_INTERRUPTED, interrupted_line
+from trials.cli._help import TrialCommand, TrialGroup
 
 try:  # typer 0.2x carries its own click
     from typer._click.exceptions import ClickException, NoArgsIsHelpError
@@ -31,26 +37,51 @@ app = typer.Typer(
     cls=TrialGroup,
 )
 
-#: Modules that each define ``register(app)``; order is the order in ``--help``.
-_COMMAND_MODULES = (
-    "trials._cli_record",  # record, plans, demo
-    "trials._cli_analyse",  # analyse, compare, info
-    "trials._cli_report",  # report
-    "trials._cli_identify",  # identify
-    "trials._cli_view",  # view, replay
-    "trials._cli_can",  # emulate (and the CAN options of record/replay)
-    "trials._cli_regress",  # regress
-    "trials._cli_repair",  # repair
-    "trials._cli_export",  # export
-    "trials._cli_campaign",  # batch, query, campaign
-    "trials._cli_sweep",  # sweep, stability
-)
 
-for _name in _COMMAND_MODULES:
-    importlib.import_module(_name).register(app)
-for _info in app.registered_commands:  # one help style for all (trials._cli_help)
-    if _info.cls in (None, TyperCommand):  # typer's default, not a command's own class
-        _info.cls = TrialCommand
+def _commands() -> tuple[tuple[str, Callable[..., Any]], ...]:
+    """Every subcommand, by name, in the order of ``--help``: the one place they are
+    registered."""
+    from trials.cli import (
+        analyse,
+        campaign,
+        can,
+        export,
+        identify,
+        record,
+        regress,
+        repair,
+        report,
+        sweep,
+        view,
+    )
+
+    return (
+        ("record", record.record_command),
+        ("plans", record.plans_command),
+        ("demo", record.demo_command),
+        ("analyse", analyse.analyse),
+        ("compare", analyse.compare),
+        ("info", analyse.info),
+        ("report", report.report),
+        ("identify", identify.identify),
+        ("view", view.view),
+        ("replay", view.replay),
+        ("emulate", can.emulate_command),
+        ("regress", regress.regress),
+        ("repair", repair.repair),
+        ("export", export.export),
+        ("batch", campaign.batch),
+        ("query", campaign.query),
+        ("campaign", campaign.campaign),
+        ("sweep", sweep.sweep),
+        ("stability", sweep.stability),
+    )
+
+
+# Every command behind the one error boundary (a TrialError: one line, its exit code),
+# in one help style (trials.cli._help).
+for _name, _command in _commands():
+    app.command(_name, cls=TrialCommand)(handles_errors(_command))
 
 
 def _version() -> str:
@@ -89,7 +120,7 @@ def main() -> None:
     as every other bad input is, not click's usage box."""
     try:
         code = app(prog_name="trial", standalone_mode=False)  # `python -m trials` too
-    except KeyboardInterrupt:  # before a command took over (see trials._cli_feedback)
+    except KeyboardInterrupt:  # before a command took over (see trials.cli._feedback)
         print(interrupted_line(), file=sys.stderr)
         raise SystemExit(EXIT_INTERRUPTED) from None
     except NoArgsIsHelpError as exc:  # `trial` alone: its help, as `trial --help` gives

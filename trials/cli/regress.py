@@ -10,22 +10,21 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from trials._cli_common import (
+from trials.cli._common import (
     EXIT_BAD_INPUT,
     EXIT_CHECKS_FAILED,
     AnalysisSetOption,
     ParamsFileOption,
     analysis_params,
-    handles_errors,
 )
-from trials._cli_feedback import interruptible, status
+from trials.cli._feedback import interruptible, status
 from trials.errors import TrialError
 from trials.wording import count
 
 if TYPE_CHECKING:
     from pipeline.analyse import AnalysisParams
 
-__all__ = ["register"]
+__all__ = ["regress"]
 
 #: How many differing parameters the one line about a golden names before "and N more".
 _SHOWN_PARAMS = 3
@@ -60,7 +59,9 @@ def _sample_logs() -> Path:
     """The ``sample_logs/`` of the clone this package runs from. They are not package
     data: 28 MB of MCAP that check the analysis against its goldens, which is a
     developer's and CI's job, not something an installation needs."""
-    folder = Path(__file__).resolve().parent.parent / "sample_logs"
+    import trials  # the clone's root is the folder that holds the package trials/
+
+    folder = Path(trials.__file__).resolve().parent.parent / "sample_logs"
     if not folder.is_dir():
         raise TrialError(
             "no sample logs in this installation (they ship with the source repository, not "
@@ -69,7 +70,6 @@ def _sample_logs() -> Path:
     return folder
 
 
-@handles_errors
 @interruptible
 def regress(
     folder: Annotated[
@@ -141,8 +141,3 @@ def regress(
         raise typer.Exit(EXIT_BAD_INPUT)
     if moved:
         raise typer.Exit(EXIT_CHECKS_FAILED)
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``regress`` to ``app``."""
-    app.command()(regress)

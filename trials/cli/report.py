@@ -14,12 +14,12 @@ from typing import Annotated, Any
 
 import typer
 
-from trials._cli_common import ForceOption, check_outputs, handles_errors
-from trials._cli_feedback import interruptible, status, wrote
+from trials.cli._common import ForceOption, check_outputs
+from trials.cli._feedback import interruptible, status, wrote
 from trials.errors import TrialError
 from trials.output import write_bytes
 
-__all__ = ["HtmlOption", "register", "write_compare_html", "write_trial_html"]
+__all__ = ["HtmlOption", "write_compare_html", "write_trial_html"]
 
 HtmlOption = Annotated[
     Path | None,
@@ -44,7 +44,6 @@ def write_compare_html(
     write_bytes(target, render_compare(runs, names).encode("utf-8"), force=force)
 
 
-@handles_errors
 @interruptible
 def report(
     log: Annotated[
@@ -96,8 +95,3 @@ def _report_store(root: Path, output: Path, *, force: bool, run_reports: bool) -
     for line in warnings:
         print(f"warning: {line}", file=sys.stderr)
     wrote(output)
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``report`` to ``app``."""
-    app.command("report")(report)
