@@ -24,7 +24,7 @@ from typing import Any
 
 import trials
 from pipeline.log import TrialLog
-from pipeline.report import Report, jsonable, log_summary
+from pipeline.report import AnalysisInfo, Report, jsonable, log_summary
 
 # Stages are called through their modules (not bound names), so that a test can make one
 # fail by replacing the module's function.
@@ -198,26 +198,34 @@ def analyse(
                 else:
                     errors[name] = f"{type(exc).__name__}: {exc}"
     timings = {k: timings[k] for k in STAGE_ORDER if k in timings}
-    analysis = {
-        "software_version": trials.__version__,
-        "stage_seconds": timings,
-        "params": {f.name: _params_dict(getattr(p, f.name)) for f in dataclasses.fields(p)},
+    analysis = AnalysisInfo(
+        software_version=trials.__version__,
+        stage_seconds=timings,
+        params={f.name: _params_dict(getattr(p, f.name)) for f in dataclasses.fields(p)},
         # What a reader of the report needs first: which parameters were not the defaults.
-        "params_changed": p.changed(),
-    }
+        params_changed=p.changed(),
+    )
     return Report(
         log=log_summary(log, file_size_bytes=file_size_bytes),
         metadata=dict(log.metadata),
-        results=results,
+        steps=results.get("steps"),
+        settling=results.get("settling"),
+        pump=results.get("pump"),
+        delay=results.get("delay"),
+        sections=results.get("sections"),
+        chattering=results.get("chattering"),
+        limit_cycle=results.get("limit_cycle"),
+        design=results.get("design"),
         errors=errors,
         analysis=analysis,
     )
 
 
-def _params_dict(value: Any) -> Any:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return jsonable({f.name: getattr(value, f.name) for f in dataclasses.fields(value)})
-    return None
+def _params_dict(value: Any) -> dict[str, Any]:
+    out: dict[str, Any] = jsonable(
+        {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+    )
+    return out
 
 
 def analyse_file(path: str | os.PathLike[str], **kwargs: Any) -> tuple[TrialLog, Report]:
@@ -228,5 +236,6 @@ def analyse_file(path: str | os.PathLike[str], **kwargs: Any) -> tuple[TrialLog,
     log = load(Path(path))
     load_s = time.perf_counter() - t0
     report = analyse(log, file_size_bytes=Path(path).stat().st_size, **kwargs)
-    analysis = {**report.analysis, "load_seconds": load_s}
+    assert report.analysis is not None  # analyse() always records how it ran
+    analysis = dataclasses.replace(report.analysis, load_seconds=load_s)
     return log, dataclasses.replace(report, analysis=analysis)

@@ -76,7 +76,7 @@ class LogInfo:
             "log": (
                 None
                 if self.log is None
-                else log_summary(self.log, file_size_bytes=self.file_size_bytes)
+                else log_summary(self.log, file_size_bytes=self.file_size_bytes).to_dict()
             ),
             "file_size_bytes": self.file_size_bytes,
             "start_time_ns": span[0] if span else None,

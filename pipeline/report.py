@@ -1,7 +1,14 @@
-"""The analysis report: every stage's result, the checks, JSON, a DataFrame, a table.
+"""The analysis report: every stage's result, the checks, JSON, a DataFrame.
 
-:meth:`Report.to_dict` is the JSON document of ``trial analyse --json`` (schema in
-``docs/analysis.md``, section "The report and its JSON schema"). Times are seconds from
+:class:`Report` holds each stage's typed result under the stage's name
+(``report.steps``, ``report.settling``, ``report.pump``, ...; None when the stage failed
+or did not run, with the reason in ``errors``), the log's summary (:class:`LogSummary`)
+and how the analysis ran (:class:`AnalysisInfo`). Renderers (the terminal table, the
+markdown, the campaign rows) read these fields and compute nothing.
+
+JSON is the edge format: :meth:`Report.to_dict` is the document of ``trial analyse
+--json`` and of the goldens (schema in ``docs/analysis.md``, section "The report and its
+JSON schema"), :meth:`Report.from_dict` rebuilds a Report from it. Times are seconds from
 the first ``/sprayer/state`` message. A metric that cannot be trusted is ``null`` with a
 ``reason``; non-finite numbers never reach the JSON (they become ``null``).
 """
@@ -9,17 +16,20 @@ the first ``/sprayer/state`` message. A metric that cannot be trusted is ``null`
 from __future__ import annotations
 
 import dataclasses
-import enum
 import json
-import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Final
+from typing import Any, Final, Self, TypeVar
 
-import numpy as np
-
-from pipeline.log import TrialLog
+from pipeline._json import jsonable
+from pipeline._report_log import (
+    AnalysisInfo,
+    GapSummary,
+    LogSummary,
+    PlantSummary,
+    log_summary,
+    plant_summary,
+)
 from pipeline.quality import (
     ENDED_ON_ERROR,
     RATE_MISMATCH,
@@ -28,138 +38,69 @@ from pipeline.quality import (
     STOPPED_SHORT,
 )
 from pipeline.stages._check import Check, Status
-from trials.contract import PLANT_METADATA_KEYS
+from pipeline.stages.chattering import Chattering
+from pipeline.stages.delay import DelayParams, DelayResult
+from pipeline.stages.design import DesignCheck, DesignParams
+from pipeline.stages.harmonics import PumpHarmonics
+from pipeline.stages.limit_cycle import LimitCycle
+from pipeline.stages.sections import SectionChanges
+from pipeline.stages.settling import SettlingResults
+from pipeline.stages.steps import StepWindows
+from trials.errors import LogFormatError
 from trials.wording import count
 
-__all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary", "plant_summary"]
+__all__ = [
+    "REPORT_SCHEMA",
+    "RESULT_NAMES",
+    "SECTIONS",
+    "AnalysisInfo",
+    "GapSummary",
+    "LogSummary",
+    "PlantSummary",
+    "Report",
+    "jsonable",
+    "log_summary",
+    "plant_summary",
+]
 
 #: Bumped when a key changes meaning or disappears (adding keys does not bump it).
 REPORT_SCHEMA: Final = "trial-report/1"
-#: Result sections in report order (the stage that fills each is in pipeline.analyse).
+#: Result sections of the JSON in report order (``steps`` holds steps and settling).
 SECTIONS: Final = ("steps", "delay", "pump", "sections", "chattering", "limit_cycle", "design")
+#: The stage results of a :class:`Report`, in the order their checks are listed.
+RESULT_NAMES: Final = (
+    "steps", "settling", "delay", "pump", "sections", "chattering", "limit_cycle", "design",
+)  # fmt: skip
 
 
-def jsonable(value: Any) -> Any:
-    """``value`` with numpy scalars, tuples, enums and non-finite floats made JSON-safe."""
-    if isinstance(value, Mapping):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return [jsonable(v) for v in value.tolist()]
-    if isinstance(value, enum.Enum):
-        return jsonable(value.value)
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    if isinstance(value, int | np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return jsonable(dataclasses.asdict(value))
-    return value
-
-
-def log_summary(log: TrialLog, *, file_size_bytes: int | None = None) -> dict[str, Any]:
-    """The ``log`` section: duration, ticks, gaps and the data quality of ``log``."""
-    q = log.quality
-    origin = log.start_ns
-    return {
-        "path": log.path,
-        "file_size_bytes": file_size_bytes,
-        "duration_s": log.duration_s,
-        "ticks": len(log.state),
-        "start_time_ns": origin,
-        "finished": q.finished,
-        "has_plant_truth": log.plant is not None and len(log.plant) > 0,
-        "gaps": [
-            {
-                "time_s": (g.time_ns - origin) * 1e-9,
-                "duration_s": g.duration_ns * 1e-9,
-                "missing_ticks": g.missing_ticks,
-            }
-            for g in q.gaps
-        ],
-        "lost_ticks": sum(g.missing_ticks for g in q.gaps),
-        "duplicate_times": q.duplicate_times,
-        "backward_times": q.backward_times,
-        "nan_counts": dict(q.nan_counts),
-        "columns_not_logged": list(q.not_logged),
-        "declared_rate_hz": q.declared_rate_hz,
-        "observed_rate_hz": q.observed_rate_hz,
-        "warnings": list(q.warnings),
-        "plant": plant_summary(log),
-    }
-
-
-def plant_summary(log: TrialLog) -> dict[str, Any]:
-    """Which plant made ``log``: its model and delay model and their parameters as the
-    metadata gives them (:data:`~trials.contract.PLANT_METADATA_KEYS`, numbers as
-    numbers), and the ``[plant]`` table of the plan attached to the log, which names every
-    simulator parameter the plan set (the others were the simulator's defaults of the
-    software version in the metadata). A log from the rig has neither: ``None`` / ``{}``.
-    """
-    meta = log.metadata
-    parameters = {k: _number(meta[k]) for k in PLANT_METADATA_KEYS[1:] if k in meta}
-    return {
-        "source": meta.get("source"),
-        "model": meta.get("plant"),
-        "delay_model": meta.get("delay_model"),
-        "parameters": parameters,
-        "plan_plant": _plan_plant(log.plan_text),
-    }
-
-
-def _number(text: str) -> float | str:
-    try:
-        return float(text)
-    except ValueError:
-        return text
-
-
-def _plan_plant(plan_text: str | None) -> dict[str, Any]:
-    """The plan's ``[plant]`` keys but ``model`` (a damaged plan: none; ``trial info``
-    reports it)."""
-    if plan_text is None:
-        return {}
-    try:
-        table = tomllib.loads(plan_text).get("plant", {})
-    except tomllib.TOMLDecodeError:
-        return {}
-    if not isinstance(table, dict):
-        return {}
-    return {str(k): jsonable(v) for k, v in table.items() if k != "model"}
-
-
-def _quality_checks(log: Mapping[str, Any]) -> list[Check]:
+def _quality_checks(log: LogSummary) -> list[Check]:
     out = []
-    cut = [w for w in log["warnings"] if w.startswith((ENDED_ON_ERROR, STOPPED_SHORT, REPAIRED))]
-    if log["finished"] and cut:
+    cut = [w for w in log.warnings if w.startswith((ENDED_ON_ERROR, STOPPED_SHORT, REPAIRED))]
+    if log.finished and cut:
         out.append(Check("Log complete", Status.WARN, cut[0]))
-    elif log["finished"]:
+    elif log.finished:
         out.append(Check("Log complete", Status.PASS, "finished file"))
     else:
         out.append(Check("Log complete", Status.WARN, "unfinished file: see warnings"))
-    if log["gaps"]:
-        detail = f"{count(len(log['gaps']), 'gap')}, {count(log['lost_ticks'], 'tick')} lost"
+    if log.gaps:
+        detail = f"{count(len(log.gaps), 'gap')}, {count(log.lost_ticks, 'tick')} lost"
         out.append(Check("No lost samples", Status.WARN, detail))
     else:
-        out.append(Check("No lost samples", Status.PASS, f"{count(log['ticks'], 'tick')}, no gaps"))
-    odd = {"duplicate": log["duplicate_times"], "backward": log["backward_times"]}
+        out.append(Check("No lost samples", Status.PASS, f"{count(log.ticks, 'tick')}, no gaps"))
+    odd = {"duplicate": log.duplicate_times, "backward": log.backward_times}
     if any(odd.values()):
         detail = ", ".join(count(n, f"{kind} time") for kind, n in odd.items() if n)
         out.append(Check("Times increase", Status.WARN, detail))
-    if log["nan_counts"]:
-        listed = ", ".join(f"{k}: {v}" for k, v in sorted(log["nan_counts"].items()))
+    if log.nan_counts:
+        listed = ", ".join(f"{k}: {v}" for k, v in sorted(log.nan_counts.items()))
         out.append(Check("No NaN values", Status.WARN, listed))
     # a column NaN throughout that this controller or plant does not have (the PID has no
     # observer, the reduced plant no motor current): not a data problem (pipeline.quality)
-    not_logged = log.get("columns_not_logged") or []
+    not_logged = log.columns_not_logged
     if not_logged:
         detail = f"NaN throughout (not logged by this controller or plant): {', '.join(not_logged)}"
         out.append(Check("Columns not logged", Status.PASS, detail))
-    seen, declared = log["observed_rate_hz"], log["declared_rate_hz"]
+    seen, declared = log.observed_rate_hz, log.declared_rate_hz
     if seen is not None and declared:
         off = abs(seen / declared - 1.0)
         detail = f"{seen:.2f} Hz seen, {declared:g} Hz declared"
@@ -175,25 +116,38 @@ def _quality_checks(log: Mapping[str, Any]) -> list[Check]:
 class Report:
     """The analysis of one log.
 
-    ``results`` maps a stage name (``steps``, ``settling``, ``pump``, ``delay``,
-    ``sections``, ``chattering``, ``limit_cycle``, ``design``) to its result object;
-    ``errors`` maps a
-    stage that raised, or could not run because a stage it needs raised, to one line.
+    One field a stage result (its type, or None when the stage raised or could not run);
+    ``errors`` maps a stage that raised, or could not run because a stage it needs
+    raised, to one line. ``analysis`` is None for a report not made by
+    :func:`pipeline.analyse.analyse` (a test's).
     """
 
-    log: Mapping[str, Any]
+    log: LogSummary
     metadata: Mapping[str, str]
-    results: Mapping[str, Any]
+    steps: StepWindows | None = None
+    settling: SettlingResults | None = None
+    pump: PumpHarmonics | None = None
+    delay: DelayResult | None = None
+    sections: SectionChanges | None = None
+    chattering: Chattering | None = None
+    limit_cycle: LimitCycle | None = None
+    design: DesignCheck | None = None
     errors: Mapping[str, str] = field(default_factory=dict)
-    analysis: Mapping[str, Any] = field(default_factory=dict)
+    analysis: AnalysisInfo | None = None
+
+    @property
+    def results(self) -> Mapping[str, Any]:
+        """Deprecated: stage name -> result, the results there are (read the fields)."""
+        found = ((name, getattr(self, name)) for name in RESULT_NAMES)
+        return {name: result for name, result in found if result is not None}
 
     # -- checks -----------------------------------------------------------------------
 
     def checks(self) -> list[Check]:
         """Data quality, then every stage's checks, then one failed check per crash."""
         out = _quality_checks(self.log)
-        for name in ("steps", "settling", "delay", "pump", "sections", *SECTIONS[4:]):
-            result = self.results.get(name)
+        for name in RESULT_NAMES:
+            result = getattr(self, name)
             if result is not None:
                 out.extend(Check(c.name, Status(c.status), c.detail) for c in result.checks())
         for name, message in self.errors.items():
@@ -205,17 +159,23 @@ class Report:
         """True when any check failed (``--strict`` exits 1 then)."""
         return any(c.status is Status.FAIL for c in self.checks())
 
+    @property
+    def check_counts(self) -> dict[Status, int]:
+        """How many checks came out each way (every status, 0 included)."""
+        counts = dict.fromkeys(Status, 0)
+        for c in self.checks():
+            counts[c.status] += 1
+        return counts
+
     # -- JSON -------------------------------------------------------------------------
 
     def steps_dicts(self) -> list[dict[str, Any]]:
         """One dict a step: the window (time_s, from_bar, to_bar, …) and its settling."""
-        windows = self.results.get("steps")
-        settling = self.results.get("settling")
         rows: list[dict[str, Any]] = []
-        if windows is not None:
-            rows = [dict(w) for w in windows.to_dicts()]
-        if settling is not None:
-            by_number = {d["number"]: d for d in settling.to_dicts()}
+        if self.steps is not None:
+            rows = [dict(w) for w in self.steps.to_dicts()]
+        if self.settling is not None:
+            by_number = {d["number"]: d for d in self.settling.to_dicts()}
             if rows:
                 for row in rows:
                     row.update(by_number.get(row["number"], {}))
@@ -227,23 +187,83 @@ class Report:
         """The JSON document (see the module docstring; JSON-safe, no NaN)."""
         doc: dict[str, Any] = {
             "schema": REPORT_SCHEMA,
-            "log": dict(self.log),
+            "log": self.log.to_dict(),
             "metadata": dict(self.metadata),
             "steps": self.steps_dicts(),
         }
         for name in SECTIONS[1:]:
-            result = self.results.get(name)
+            result = getattr(self, name)
             doc[name] = None if result is None else result.to_dict()
         doc["checks"] = [
             {"name": c.name, "status": c.status.value, "detail": c.detail} for c in self.checks()
         ]
         doc["errors"] = dict(self.errors)
-        doc["analysis"] = dict(self.analysis)
+        doc["analysis"] = {} if self.analysis is None else self.analysis.to_dict()
         clean: dict[str, Any] = jsonable(doc)
         return clean
 
     def to_json(self, *, indent: int | None = 2) -> str:
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> Self:
+        """The Report of :meth:`to_dict` (a saved report, a golden).
+
+        The checks are not read: they follow from the results. What the JSON does not
+        hold (arrays, a step's sample indices, most stage parameters but those in
+        ``analysis.params``) is left at its default. Raises :class:`LogFormatError` (one
+        line) on a document of another schema or one that lacks a key.
+        """
+        schema = doc.get("schema") if isinstance(doc, Mapping) else None
+        if schema != REPORT_SCHEMA:
+            msg = f"not a {REPORT_SCHEMA} report (found schema {schema!r})"
+            raise LogFormatError(msg)
+        try:
+            return cls._from_dict(doc)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            what = f"no key {exc}" if isinstance(exc, KeyError) else str(exc)
+            msg = f"a {REPORT_SCHEMA} report that this version cannot read ({what})"
+            raise LogFormatError(msg) from None
+
+    @classmethod
+    def _from_dict(cls, doc: Mapping[str, Any]) -> Self:
+        log = LogSummary.from_dict(doc["log"])
+        errors = dict(doc["errors"])
+        analysis = AnalysisInfo.from_dict(doc["analysis"]) if doc["analysis"] else None
+        params = {} if analysis is None else analysis.params
+
+        steps = None
+        if "steps" not in errors:
+            rows = {"origin_ns": log.start_time_ns, "steps": doc["steps"]}
+            steps = StepWindows.from_dict(rows, log_gaps=log.log_gaps())
+        settling = None
+        if "settling" not in errors:
+            settling = SettlingResults.from_dict({"steps": doc["steps"]})
+        delay = design = None
+        if (d := doc["delay"]) is not None:
+            p = _params(DelayParams, params.get("delay"))
+            tolerance = (p.truth_tolerance_s, p.truth_tolerance_frac)
+            delay = DelayResult.from_dict(d, truth_tolerance=tolerance)
+        if (d := doc["design"]) is not None:
+            design = DesignCheck.from_dict(d, params=_params(DesignParams, params.get("design")))
+        pump = None if (d := doc["pump"]) is None else PumpHarmonics.from_dict(d)
+        sections = None if (d := doc["sections"]) is None else SectionChanges.from_dict(d)
+        chattering = None if (d := doc["chattering"]) is None else Chattering.from_dict(d)
+        limit_cycle = None if (d := doc["limit_cycle"]) is None else LimitCycle.from_dict(d)
+        return cls(
+            log=log,
+            metadata=dict(doc["metadata"]),
+            steps=steps,
+            settling=settling,
+            pump=pump,
+            delay=delay,
+            sections=sections,
+            chattering=chattering,
+            limit_cycle=limit_cycle,
+            design=design,
+            errors=errors,
+            analysis=analysis,
+        )
 
     # -- tables -----------------------------------------------------------------------
 
@@ -277,6 +297,19 @@ class Report:
         for key in ("duration_s", "ticks", "lost_ticks", "observed_rate_hz"):
             rows.append(_row("log", None, key, doc["log"][key]))
         return pd.DataFrame(rows, columns=["section", "item", "metric", "value"])
+
+
+_P = TypeVar("_P")
+
+
+def _params(kind: type[_P], table: Mapping[str, Any] | None) -> _P:
+    """A stage's parameters from the report's ``analysis.params`` table (JSON arrays
+    back to tuples; a field the table lacks keeps its default)."""
+    names = {f.name for f in dataclasses.fields(kind)}  # type: ignore[arg-type]
+    given = {
+        k: tuple(v) if isinstance(v, list) else v for k, v in (table or {}).items() if k in names
+    }
+    return kind(**given)
 
 
 def _scalar(value: Any) -> bool:

@@ -187,18 +187,18 @@ def _identity(log: TrialLog, report: Report) -> tuple[tuple[str, str], ...]:
     summary = report.log
     software = (
         f"recorded with {meta.get('software_version', '?')}, analysed with "
-        f"{report.analysis.get('software_version', '?')}"
+        f"{'?' if report.analysis is None else report.analysis.software_version}"
     )
     rows = [
-        ("log", str(summary.get("path", log.path))),
+        ("log", summary.path),
         ("plan", meta.get("plan", "—")),
         ("source", meta.get("source", "—")),
         ("controller", meta.get("controller", "—")),
         ("gains", gains or "—"),
         ("plant", f"{plant} ({', '.join(extra)})" if extra else plant),
         ("date", meta.get("started_at", "—")),
-        ("duration", _fmt(float(summary.get("duration_s") or 0.0), "s")),
-        ("finished", _fmt(summary.get("finished"))),
+        ("duration", _fmt(summary.duration_s, "s")),
+        ("finished", _fmt(summary.finished)),
         ("software", software),
     ]
     return tuple(rows)
@@ -472,7 +472,7 @@ def trial_page(log: TrialLog, report: Report) -> TrialPage:
         design=bars,
         design_e=e,
         delay_s=None if found is None else found.loop_delay_s,
-        warnings=tuple(str(w) for w in report.log.get("warnings", ())),
+        warnings=report.log.warnings,
     )
 
 

@@ -5,8 +5,9 @@ spectrum, and the cutting of a changing speed into steady segments and ramps."""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 from scipy import signal
@@ -97,6 +98,21 @@ class SpeedSegment:
             "to_hz": finite_or_none(self.to_hz),
             "rate_hz_per_s": finite_or_none(self.rate_hz_per_s),
         }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        return cls(
+            kind=d["kind"],
+            start_s=d["start_s"],
+            end_s=d["end_s"],
+            fundamental_hz=d["fundamental_hz"],
+            shaft_rpm=d["shaft_rpm"],
+            harmonics=tuple(Harmonic(**h) for h in d["harmonics"]),
+            shaft_lines=tuple(ShaftLine(**s) for s in d["shaft_lines"]),
+            from_hz=d["from_hz"],
+            to_hz=d["to_hz"],
+            rate_hz_per_s=d["rate_hz_per_s"],
+        )
 
 
 def finite_or_none(x: float | None) -> float | None:

@@ -10,14 +10,16 @@ the simulator logged it) and in the pressure, and gives a verdict with its reaso
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any, Self
 
 import numpy as np
 from scipy import signal
 
 from pipeline.log import TrialLog
 from pipeline.stages._check import Check, Status
+from pipeline.stages._result import build, one_row_frame
 from pipeline.stages._spectral import (
     Segments,
     excerpt,
@@ -91,6 +93,14 @@ class Chattering:
             "cutoff_hz": self.params.cutoff_hz,
             "reason": self.reason,
         }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        """The result of :meth:`to_dict` (of the parameters, only ``cutoff_hz`` is in it)."""
+        return build(cls, d, params=replace(ChatteringParams(), cutoff_hz=d["cutoff_hz"]))
+
+    def to_dataframe(self) -> Any:
+        return one_row_frame(self.to_dict())
 
     def checks(self) -> list[Check]:
         if self.visible_in_pressure is None:

@@ -50,7 +50,7 @@ import bisect
 import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Self
 
 import numpy as np
 from scipy import signal
@@ -68,6 +68,7 @@ from ._filters import (
     sample_rate_hz,
     segments,
 )
+from ._result import build
 
 __all__ = ["DelayParams", "DelayResult", "DirectionDelay", "estimate_delay"]
 
@@ -132,6 +133,10 @@ class DirectionDelay:
             "reason": self.reason,
         }
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        return build(cls, d)
+
 
 @dataclass(frozen=True)
 class DelayResult:
@@ -187,6 +192,25 @@ class DelayResult:
             },
             "notes": dict(self.notes),
         }
+
+    @classmethod
+    def from_dict(
+        cls, d: Mapping[str, Any], *, truth_tolerance: tuple[float, float] | None = None
+    ) -> Self:
+        """The result of :meth:`to_dict`; ``truth_tolerance`` (not in the JSON: the
+        report's parameters hold it) defaults to the class default."""
+        directions = d["directions"]
+        extra = {} if truth_tolerance is None else {"truth_tolerance": truth_tolerance}
+        return cls(
+            pooled=DirectionDelay.from_dict(directions["pooled"]),
+            opening=DirectionDelay.from_dict(directions["opening"]),
+            closing=DirectionDelay.from_dict(directions["closing"]),
+            reference=d["reference"],
+            ripple_removal=d["ripple_removal"],
+            truth_s=d["truth_s"],
+            notes=dict(d["notes"]),
+            **extra,
+        )
 
     def to_dataframe(self) -> Any:
         import pandas as pd

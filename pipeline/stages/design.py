@@ -31,11 +31,12 @@ import importlib.util
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Self
 
 import numpy as np
 
 from pipeline.stages._check import Check, Status
+from pipeline.stages._result import build, one_row_frame
 
 __all__ = [
     "DesignCheck",
@@ -213,6 +214,17 @@ class DesignCheck:
             "lmi31_reason": self.lmi31_reason,
             "reason": self.reason,
         }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], *, params: DesignParams | None = None) -> Self:
+        """The result of :meth:`to_dict`; ``params`` (not in the JSON: the report's
+        parameters hold them) default to the defaults."""
+        up, down = d["plant_delay_up_s"], d["plant_delay_down_s"]
+        plant = None if up is None else PlantDelay(up, down, d["plant_delay_source"])
+        return build(cls, d, plant_delay=plant, params=params or DesignParams())
+
+    def to_dataframe(self) -> Any:
+        return one_row_frame(self.to_dict())
 
     def checks(self) -> list[Check]:
         if not self.applies or self.E is None:

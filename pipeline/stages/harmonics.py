@@ -20,14 +20,16 @@ limit-cycle stage remove them with the rest.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 from scipy import signal
 
 from pipeline.log import TrialLog
 from pipeline.stages._check import Check, Status
+from pipeline.stages._result import build
 from pipeline.stages._spectral import (
     Segments,
     excerpt,
@@ -181,6 +183,28 @@ class PumpHarmonics:
             "origin_reason": self.origin_reason,
             "reason": self.reason,
         }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        """The result of :meth:`to_dict` (the parameters are not in it: the defaults)."""
+        span = d["fundamental_range_hz"]
+        return build(
+            cls,
+            d,
+            harmonics=tuple(Harmonic(**h) for h in d["harmonics"]),
+            tracking=tuple(TrackPoint(**p) for p in d["tracking"]),
+            fundamental_range_hz=None if span is None else (span[0], span[1]),
+            shaft_lines=tuple(ShaftLine(**s) for s in d["shaft_lines"]),
+            speed_segments=tuple(SpeedSegment.from_dict(s) for s in d["speed_segments"]),
+        )
+
+    def to_dataframe(self) -> Any:
+        """One row a harmonic of the fitted ripple: order, freq_hz, amplitude_bar."""
+        import pandas as pd
+
+        rows = [{"order": h.order, "freq_hz": h.freq_hz, "amplitude_bar": h.amplitude_bar}
+                for h in self.harmonics]  # fmt: skip
+        return pd.DataFrame(rows, columns=["order", "freq_hz", "amplitude_bar"])
 
     def checks(self) -> list[Check]:
         if self.fundamental_hz is None:

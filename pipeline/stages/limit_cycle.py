@@ -9,17 +9,19 @@ pressure near that frequency; this stage finds it and compares it with the predi
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, Self
 
 import numpy as np
 from scipy import signal
 
 from pipeline.log import TrialLog
 from pipeline.stages._check import Check, Status
+from pipeline.stages._result import build
 from pipeline.stages._spectral import (
     fit_harmonics,
     harmonic_waveform_pp,
@@ -124,6 +126,18 @@ class LimitCycle:
             "windows": [w.to_dict() for w in self.windows],
             "reason": self.reason,
         }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        """The result of :meth:`to_dict` (the parameters are not in it: the defaults)."""
+        return build(cls, d, windows=tuple(build(CycleWindow, w) for w in d["windows"]))
+
+    def to_dataframe(self) -> Any:
+        """One row a step window judged (time_s, steady_s, frequency_hz, …)."""
+        import pandas as pd
+
+        columns = [f.name for f in dataclasses.fields(CycleWindow)]
+        return pd.DataFrame([w.to_dict() for w in self.windows], columns=columns)
 
     def checks(self) -> list[Check]:
         if self.detected is None:

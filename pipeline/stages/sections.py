@@ -31,9 +31,9 @@ log. A window shorter than ``min_window_s`` (and not a failure), or less than
 from __future__ import annotations
 
 import bisect
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Final
+from typing import Any, Final, Self
 
 import numpy as np
 
@@ -41,6 +41,7 @@ from pipeline.log import TrialLog
 
 from ._check import Check, Status
 from ._filters import apply_removal, fill_short_invalid, plan_removal, sample_rate_hz, segments
+from ._result import build
 
 __all__ = ["SectionChange", "SectionChanges", "SectionParams", "section_changes"]
 
@@ -147,6 +148,13 @@ class SectionChanges(tuple[SectionChange, ...]):
             "min_hold_s": self.params.min_hold_s,
             "ripple_removal": self.ripple_removal,
         }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        """The changes of :meth:`to_dict` (of the parameters, the two it holds)."""
+        params = replace(SectionParams(), band_frac=d["band_frac"], min_hold_s=d["min_hold_s"])
+        changes = (build(SectionChange, c) for c in d["changes"])
+        return cls(changes, ripple_removal=d["ripple_removal"], params=params)
 
     def to_dataframe(self) -> Any:
         import pandas as pd

@@ -44,7 +44,7 @@ from __future__ import annotations
 import bisect
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Final, Literal
+from typing import Any, Final, Literal, Self
 
 import numpy as np
 
@@ -59,6 +59,7 @@ from ._filters import (
     sample_rate_hz,
     segments,
 )
+from ._result import build
 from .steps import StepWindow
 
 __all__ = ["SettlingMetrics", "SettlingParams", "SettlingResults", "settle_all"]
@@ -188,6 +189,16 @@ class SettlingMetrics:
         )
         return out
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        """The metrics of :meth:`to_dict` (a step row of the report: extra keys ignored)."""
+        # ``reason`` is the first of ``reasons``, and a JSON written with sorted keys (the
+        # goldens) lost that order: the one ``reason`` names goes first again
+        reasons = dict(d["reasons"])
+        first = [k for k, v in reasons.items() if v == d["reason"]][:1]
+        reasons = {k: reasons[k] for k in [*first, *reasons] if k in reasons}
+        return build(cls, d, reasons=reasons)
+
     def checks(self) -> list[Check]:
         name = f"step {self.number} settling ({self.from_bar:g} → {self.to_bar:g} bar)"
         if self.settled is None:
@@ -237,6 +248,17 @@ class SettlingResults(tuple[SettlingMetrics, ...]):
 
     def to_dicts(self) -> list[dict[str, Any]]:
         return [m.to_dict() for m in self]
+
+    def to_dict(self) -> dict[str, Any]:
+        """One dict a step (the report merges these rows with the steps' own)."""
+        return {"steps": self.to_dicts()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        """The metrics of :meth:`to_dict`, or of the report's step rows: a row without
+        ``settled`` is a step the stage gave no metrics for. The ripple removal and the
+        filled-sample count are not in the JSON: None and 0."""
+        return cls(SettlingMetrics.from_dict(r) for r in d["steps"] if "settled" in r)
 
     def to_dataframe(self) -> Any:
         import pandas as pd

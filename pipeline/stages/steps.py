@@ -9,9 +9,9 @@ not a step (it has no level to step from).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, Self
 
 import numpy as np
 
@@ -86,6 +86,36 @@ class StepWindow:
             ],
         }
 
+    @classmethod
+    def from_dict(
+        cls, d: Mapping[str, Any], *, origin_ns: int, log_gaps: Sequence[Gap] = ()
+    ) -> StepWindow:
+        """The window of :meth:`to_dict` (a step row of the report: extra keys are
+        ignored). The JSON does not carry the sample indices: they are -1, a rebuilt
+        window is for reading, not for the stages. A gap's ``missing_ticks`` is taken from
+        ``log_gaps`` (the log's gaps), 0 when none starts there."""
+        ticks = {g.time_ns: g.missing_ticks for g in log_gaps}
+
+        def ns(seconds: float) -> int:
+            return origin_ns + round(seconds * 1e9)
+
+        gaps = tuple(
+            Gap(ns(g["time_s"]), round(g["duration_s"] * 1e9), ticks.get(ns(g["time_s"]), 0))
+            for g in d["gaps"]
+        )
+        return cls(
+            number=d["number"],
+            start_ns=ns(d["time_s"]),
+            end_ns=ns(d["end_s"]),
+            start_index=-1,
+            end_index=-1,
+            from_bar=d["from_bar"],
+            to_bar=d["to_bar"],
+            ends_at_log_end=d["ends_at_log_end"],
+            onset_in_gap=d["onset_in_gap"],
+            gaps=gaps,
+        )
+
 
 #: The keys of :meth:`StepWindow.to_dict`, in order (the data frame's columns).
 STEP_COLUMNS: Final = (
@@ -106,6 +136,21 @@ class StepWindows(tuple[StepWindow, ...]):
 
     def to_dicts(self) -> list[dict[str, Any]]:
         return [w.to_dict(origin_ns=self.origin_ns) for w in self]
+
+    def to_dict(self) -> dict[str, Any]:
+        """``origin_ns`` and one dict a step (the report merges these rows with the
+        settling's into its ``steps`` list)."""
+        return {"origin_ns": self.origin_ns, "steps": self.to_dicts()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], *, log_gaps: Sequence[Gap] = ()) -> Self:
+        """The steps of :meth:`to_dict` (see :meth:`StepWindow.from_dict`)."""
+        origin = int(d["origin_ns"])
+        rows = d["steps"]
+        return cls(
+            (StepWindow.from_dict(r, origin_ns=origin, log_gaps=log_gaps) for r in rows),
+            origin_ns=origin,
+        )
 
     def to_dataframe(self) -> Any:
         """One row a step; the columns are there even when there is no step."""
