@@ -1,8 +1,9 @@
 """The analysis report as one markdown document for the viewer (no rerun here).
 
-The known sections of the report (issue 3's key list) become tables; every other key is
-kept in a JSON block at the end, so the document always holds the whole report.
-Missing keys and ``null`` values show as "—" with the reason when the report gives one.
+It takes the typed :class:`~pipeline.report.Report`: the checks first (the verdict),
+then each section as a table of the section's JSON (:meth:`Report.to_dict`, so the
+document always holds the whole report); the metadata, errors and analysis parameters go
+to a JSON block at the end. ``null`` values show as "—".
 """
 
 from __future__ import annotations
@@ -12,14 +13,24 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from pipeline.report import Report
+
 __all__ = ["report_markdown"]
 
 _STATUS_MARK = {"pass": "✅ pass", "warn": "⚠️ warn", "fail": "❌ fail", "skip": "➖ skip"}
 
-#: Sections laid out as tables, in order; anything else goes to the JSON block.
-_KNOWN = (
-    "log", "checks", "steps", "delay", "pump", "sections", "chattering", "limit_cycle", "design",
-)  # fmt: skip
+#: Sections laid out as tables, in order, with their headings; the rest of the JSON
+#: (schema, metadata, errors, analysis) goes to the JSON block.
+_SECTIONS = (
+    ("log", "Log"),
+    ("steps", "Steps (times in s from the log start)"),
+    ("delay", "Closed-loop lag"),
+    ("pump", "Pump harmonics"),
+    ("sections", "Section changes (times in s from the change)"),
+    ("chattering", "Chattering"),
+    ("limit_cycle", "Limit cycle"),
+    ("design", "Design check"),
+)
 
 
 def _fmt(value: Any) -> str:
@@ -57,60 +68,45 @@ def _key_values(section: Mapping[str, Any], skip: Sequence[str] = ()) -> str:
 
 
 def report_markdown(
-    report: Mapping[str, Any] | None,
+    report: Report | None,
     *,
     title: str,
     metadata: Mapping[str, str] | None = None,
     warnings: Sequence[str] = (),
 ) -> str:
-    """The whole report as markdown: checks first (the verdict), then each section."""
-    report = report or {}
+    """The whole report as markdown: checks first (the verdict), then each section;
+    ``None`` (no analysis): the title, the metadata and the warnings only."""
     parts = [f"# {title}\n"]
     meta = metadata or {}
     if meta:
         brief = {k: meta[k] for k in ("plan", "source", "controller", "started_at") if k in meta}
         parts.append(" · ".join(f"**{k}** {v}" for k, v in brief.items()) + "\n")
-    checks = report.get("checks")
-    if isinstance(checks, list) and checks:
+    checks = [] if report is None else report.checks()
+    if checks:
         parts.append("## Checks\n")
         rows = [
-            {
-                "check": c.get("name"),
-                "status": _STATUS_MARK.get(str(c.get("status")), c.get("status")),
-                "detail": c.get("detail"),
-            }
-            for c in checks
-            if isinstance(c, Mapping)
+            {"check": c.name, "status": _STATUS_MARK[c.status], "detail": c.detail} for c in checks
         ]
         parts.append(_table(rows, ("check", "status", "detail")))
     if warnings:
         parts.append("## Data quality\n" + "".join(f"- {w}\n" for w in warnings))
-    for key, heading in (
-        ("log", "Log"),
-        ("steps", "Steps (times in s from the log start)"),
-        ("delay", "Closed-loop lag"),
-        ("pump", "Pump harmonics"),
-        ("sections", "Section changes (times in s from the change)"),
-        ("chattering", "Chattering"),
-        ("limit_cycle", "Limit cycle"),
-        ("design", "Design check"),
-    ):
-        section = report.get(key)
+    if report is None:
+        return "\n".join(parts)
+    doc = report.to_dict()
+    for key, heading in _SECTIONS:
+        section = doc[key]
         if section is None:
             continue
         parts.append(f"## {heading}\n")
-        if isinstance(section, list):
-            parts.append(_table([s for s in section if isinstance(s, Mapping)]))
-            continue
-        if not isinstance(section, Mapping):
-            parts.append(_fmt(section) + "\n")
+        if key == "steps":
+            parts.append(_table(section))
             continue
         parts.append(_key_values(section))
         for sub, value in section.items():  # nested lists: harmonics, gaps, windows
             if isinstance(value, list) and value and isinstance(value[0], Mapping):
                 parts.append(f"\n**{sub}**\n\n" + _table(value))
-    rest = {k: v for k, v in report.items() if k not in _KNOWN}
-    if rest:
-        parts.append("## Other report entries\n```json\n")
-        parts.append(json.dumps(rest, indent=2, default=str, allow_nan=True) + "\n```\n")
+    known = {key for key, _heading in _SECTIONS} | {"checks"}
+    rest = {k: v for k, v in doc.items() if k not in known}
+    parts.append("## Other report entries\n```json\n")
+    parts.append(json.dumps(rest, indent=2, allow_nan=False) + "\n```\n")
     return "\n".join(parts)

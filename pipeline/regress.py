@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+from pipeline.report import REPORT_SCHEMA, Report
 from trials.errors import LogFormatError
 from trials.output import write_bytes
 
@@ -154,20 +155,20 @@ def compare_reports(golden: Mapping[str, Any], new: Mapping[str, Any]) -> list[D
     return diffs
 
 
-def params_differ(golden: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+def params_differ(golden: Report, new: Report) -> list[str]:
     """The analysis parameters under which ``golden`` and ``new`` were made that differ,
     as ``stage.key: golden G, now N`` (empty: the same parameters)."""
-    old_params, new_params = _params(golden), _params(new)
-    if old_params is None or new_params is None:
-        if old_params is None and new_params is None:
+    if golden.analysis is None or new.analysis is None:
+        if golden.analysis is None and new.analysis is None:
             return []  # neither says: nothing to tell them apart by
-        side = "golden" if old_params is None else "new report"
+        side = "golden" if golden.analysis is None else "new report"
         return [f"the {side} records no analysis parameters"]
+    old_params, new_params = golden.analysis.params, new.analysis.params
     keys = sorted(
         f"{stage}.{name}"
         for params in (old_params, new_params)
         for stage, table in params.items()
-        for name in (table if isinstance(table, Mapping) else {})
+        for name in table
     )
     out = []
     for key in dict.fromkeys(keys):
@@ -180,16 +181,9 @@ def params_differ(golden: Mapping[str, Any], new: Mapping[str, Any]) -> list[str
 _ABSENT: Final = object()
 
 
-def _params(report: Mapping[str, Any]) -> Mapping[str, Any] | None:
-    analysis = report.get("analysis")
-    params = analysis.get("params") if isinstance(analysis, Mapping) else None
-    return params if isinstance(params, Mapping) else None
-
-
-def _param(params: Mapping[str, Any], key: str) -> Any:
+def _param(params: Mapping[str, Mapping[str, Any]], key: str) -> Any:
     stage, _, name = key.partition(".")
-    table = params.get(stage)
-    return table.get(name, _ABSENT) if isinstance(table, Mapping) else _ABSENT
+    return params.get(stage, {}).get(name, _ABSENT)  # a stage or key one side lacks
 
 
 def _text(value: Any) -> str:
@@ -235,22 +229,27 @@ class RegressionResult:
         )
 
 
-def _read_golden(golden: Path, schema: Any) -> Mapping[str, Any]:
+def _read_golden(golden: Path) -> tuple[dict[str, Any], Report]:
+    """The golden's JSON and the Report it holds (a golden this version cannot read as
+    one is bad input, in one line)."""
     try:
         old = json.loads(golden.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise LogFormatError(f"{golden}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise LogFormatError(f"{golden}: cannot read it ({exc})") from None
-    if not isinstance(old, dict) or old.get("schema") != schema:
+    if not isinstance(old, dict) or old.get("schema") != REPORT_SCHEMA:
         found = old.get("schema") if isinstance(old, dict) else type(old).__name__
-        raise LogFormatError(f"{golden}: not a {schema} report (found {found!r})")
-    return old
+        raise LogFormatError(f"{golden}: not a {REPORT_SCHEMA} report (found {found!r})")
+    try:
+        return old, Report.from_dict(old)
+    except LogFormatError as exc:
+        raise LogFormatError(f"{golden}: {exc}") from None
 
 
 def run_regression(
     folder: Path,
-    analyse_log: Callable[[Path], dict[str, Any]],
+    analyse_log: Callable[[Path], Report],
     *,
     update: bool = False,
 ) -> RegressionResult:
@@ -258,15 +257,18 @@ def run_regression(
     ``update``, write the goldens that moved or are new (a golden whose values all hold
     stays as it is, so its diff is empty), and only once every log and golden of the
     folder has been read: a bad file leaves every golden untouched. ``analyse_log`` maps
-    a log path to its JSON report. Without ``update``, a golden made under other analysis
-    parameters is not compared (``other_params``); with it, it is rewritten."""
+    a log path to its report. The golden's JSON is compared as it was written (its checks
+    too) with the new report's :meth:`~pipeline.report.Report.to_dict`. Without
+    ``update``, a golden made under other analysis parameters is not compared
+    (``other_params``); with it, it is rewritten."""
     result = RegressionResult()
     to_write: list[tuple[Path, dict[str, Any]]] = []
     for log, golden in pair_logs(folder):
-        report = analyse_log(log)
+        typed = analyse_log(log)
+        report = typed.to_dict()
         if golden.exists():
-            old = _read_golden(golden, report.get("schema"))
-            other = params_differ(old, report)
+            old, old_typed = _read_golden(golden)
+            other = params_differ(old_typed, typed)
             diffs = compare_reports(old, report)
             if other and not update:
                 result.other_params[log.name] = other

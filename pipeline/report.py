@@ -19,7 +19,7 @@ import dataclasses
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Final, Self, TypeVar
+from typing import Any, Final, NamedTuple, Self, TypeVar
 
 from pipeline._json import jsonable
 from pipeline._report_log import (
@@ -44,8 +44,8 @@ from pipeline.stages.design import DesignCheck, DesignParams
 from pipeline.stages.harmonics import PumpHarmonics
 from pipeline.stages.limit_cycle import LimitCycle
 from pipeline.stages.sections import SectionChanges
-from pipeline.stages.settling import SettlingResults
-from pipeline.stages.steps import StepWindows
+from pipeline.stages.settling import SettlingMetrics, SettlingResults
+from pipeline.stages.steps import StepWindow, StepWindows
 from trials.errors import LogFormatError
 from trials.wording import count
 
@@ -58,6 +58,7 @@ __all__ = [
     "LogSummary",
     "PlantSummary",
     "Report",
+    "StepRow",
     "jsonable",
     "log_summary",
     "plant_summary",
@@ -110,6 +111,19 @@ def _quality_checks(log: LogSummary) -> list[Check]:
             status = Status.PASS if off <= RATE_TOLERANCE else Status.WARN
         out.append(Check("Sample rate", status, detail))
     return out
+
+
+class StepRow(NamedTuple):
+    """One step as a renderer lists it: its window and its settling metrics (either may
+    be missing: a report rebuilt without the steps stage, a step the settling skipped)."""
+
+    number: int
+    #: the onset, s from the log start
+    time_s: float
+    from_bar: float
+    to_bar: float
+    window: StepWindow | None
+    settling: SettlingMetrics | None
 
 
 @dataclass(frozen=True)
@@ -166,6 +180,19 @@ class Report:
         for c in self.checks():
             counts[c.status] += 1
         return counts
+
+    def step_rows(self) -> list[StepRow]:
+        """Every step with its settling, in order (the rows of the step tables)."""
+        metrics = {m.number: m for m in self.settling or ()}
+        if self.steps:
+            origin = self.steps.origin_ns
+            return [
+                StepRow(w.number, w.time_s(origin), w.from_bar, w.to_bar, w, metrics.get(w.number))
+                for w in self.steps
+            ]
+        return [
+            StepRow(m.number, m.time_s, m.from_bar, m.to_bar, None, m) for m in metrics.values()
+        ]
 
     # -- JSON -------------------------------------------------------------------------
 

@@ -60,6 +60,7 @@ from pipeline._viewer_layout import (
 from pipeline._viewer_markdown import report_markdown
 from pipeline._viewer_spawn import DEFAULT_VIEWER_PORT, check_startable, start_viewer
 from pipeline.log import LoggedEvent, TrialLog
+from pipeline.report import REPORT_SCHEMA, Report
 from trials.errors import OutputWriteError, TrialError
 from trials.source import Block
 from trials.wording import count
@@ -505,7 +506,7 @@ def _send_run(
         ],
     )
     doc = report_markdown(
-        report,
+        _typed(report),
         title=f"{label}: {Path(log.path).name}",
         metadata=log.metadata,
         warnings=log.quality.warnings,
@@ -513,6 +514,12 @@ def _send_run(
     rec.log(f"{prefix}report", rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
     _send_findings(w, log, report)
     _send_pump(w, log, report)
+
+
+def _typed(report: Mapping[str, Any]) -> Report | None:
+    """The typed report the markdown takes, until this module takes one itself (a dict
+    without the report schema, as the viewer tests hand in, has none)."""
+    return Report.from_dict(report) if report.get("schema") == REPORT_SCHEMA else None
 
 
 def _send_findings(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> None:

@@ -99,8 +99,8 @@ def analyse(
         plant_delay = read_plant_delay(plant)
     with status(f"analysing {log}"):
         loaded, report = analyse_file(log, params=params, plant=plant_delay)
-    doc = report.to_dict()
-    _console(json_out).print(render_report(doc))
+    doc = report.to_dict()  # the edge: --json and the viewer take the JSON
+    _console(json_out).print(render_report(report))
     if json_out is not None:
         _write_json(doc, json_out, force=force)
     if html is not None:
@@ -184,14 +184,15 @@ def compare(
         for n, path in enumerate(logs, 1):
             say(f"analysing {path} ({n}/{len(logs)})")
             runs.append(analyse_file(path, params=params))
-    docs = [r.to_dict() for _log, r in runs]
+    reports = [r for _log, r in runs]
     names = _labels(logs)
-    _console(json_out).print(render_compare(docs, names))
-    for name, doc in zip(names, docs, strict=True):  # what the table cannot show
-        for warning in doc["log"]["warnings"]:
+    _console(json_out).print(render_compare(reports, names))
+    for name, report in zip(names, reports, strict=True):  # what the table cannot show
+        for warning in report.log.warnings:
             print(f"warning: {name}: {warning}", file=sys.stderr)
     if json_out is not None:
-        rows = [{"metric": label, "values": values} for label, values in compare_rows(docs)]
+        rows = [{"metric": label, "values": values} for label, values in compare_rows(reports)]
+        docs = [r.to_dict() for r in reports]
         doc = {"logs": [str(p) for p in logs], "table": rows, "reports": docs}
         _write_json(doc, json_out, force=force)
     if html is not None:

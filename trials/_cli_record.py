@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import enum
-import json
 import sys
-from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -362,15 +360,14 @@ def analyse_demo(log_path: Path, out_dir: Path, *, force: bool = False) -> DemoA
     from pipeline import analyse, loader, viewer
 
     log = loader.load(log_path)
-    report = analyse.analyse(log).to_dict()
+    report = analyse.analyse(log)
     json_path, rrd_path = _demo_outputs(log_path, out_dir)
-    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
-    write_bytes(json_path, text.encode("utf-8"), force=force)
+    write_bytes(json_path, (report.to_json() + "\n").encode("utf-8"), force=force)
     with replacing(rrd_path, force=force) as tmp:
-        viewer.show_analysis(log, report, rrd=tmp)
+        viewer.show_analysis(log, report.to_dict(), rrd=tmp)
     files = [json_path, rrd_path]
-    counts = Counter(str(c.get("status")) for c in report.get("checks", ()))
-    return DemoAnalysis(files=tuple(files), check_counts=dict(counts))
+    counts = {status.value: n for status, n in report.check_counts.items()}
+    return DemoAnalysis(files=tuple(files), check_counts=counts)
 
 
 @handles_errors

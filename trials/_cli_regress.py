@@ -24,6 +24,7 @@ from trials.wording import count
 
 if TYPE_CHECKING:
     from pipeline.analyse import AnalysisParams
+    from pipeline.report import Report
 
 __all__ = ["register"]
 
@@ -31,12 +32,11 @@ __all__ = ["register"]
 _SHOWN_PARAMS = 3
 
 
-def _analyse_to_dict(path: Path, params: AnalysisParams) -> dict[str, Any]:
+def _analyse(path: Path, params: AnalysisParams) -> Report:
     from pipeline.analyse import analyse
     from pipeline.loader import load
 
-    report: dict[str, Any] = analyse(load(path), params=params).to_dict()
-    return report
+    return analyse(load(path), params=params)
 
 
 def _other_params_line(name: str, differing: list[str]) -> str:
@@ -100,9 +100,9 @@ def regress(
     folder = folder if folder is not None else _sample_logs()
     with status(f"analysing {folder}") as say:
 
-        def analyse_one(path: Path) -> dict[str, Any]:
+        def analyse_one(path: Path) -> Report:
             say(f"analysing {path.name}")
-            return _analyse_to_dict(path, params)
+            return _analyse(path, params)
 
         result = run_regression(folder, analyse_one, update=update)
     table = Table(title=f"{'updated' if update else 'regression'}: {folder}")

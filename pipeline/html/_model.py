@@ -21,7 +21,7 @@ carry them):
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
@@ -501,7 +501,6 @@ def _from_onset(log: TrialLog, report: Report, number: int) -> tuple[np.ndarray,
 
 def compare_page(runs: Sequence[tuple[TrialLog, Report]], names: Sequence[str]) -> ComparePage:
     """The comparison of ``runs`` (each a log and its report), titled by ``names``."""
-    docs: list[Mapping[str, Any]] = [rep.to_dict() for _log, rep in runs]
     n_steps = max((len(rep.results.get("steps") or ()) for _log, rep in runs), default=0)
     steps = []
     for number in range(1, min(n_steps, MAX_STEP_PLOTS) + 1):
@@ -515,6 +514,6 @@ def compare_page(runs: Sequence[tuple[TrialLog, Report]], names: Sequence[str]) 
         steps.append((number, " / ".join(sorted(labels)), per_log))
     rows = tuple(
         (label, tuple(f"{v:.4g}" if isinstance(v, float) else _fmt(v) for v in values))
-        for label, values in compare_rows(docs)
+        for label, values in compare_rows([rep for _log, rep in runs])
     )
     return ComparePage(tuple(names), tuple(steps), rows)

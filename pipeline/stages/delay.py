@@ -161,6 +161,19 @@ class DelayResult:
         return self.pooled.reason
 
     @property
+    def opening_s(self) -> float | None:
+        return self.opening.delay_s
+
+    @property
+    def closing_s(self) -> float | None:
+        return self.closing.delay_s
+
+    @property
+    def quality(self) -> float | None:
+        """The pooled estimate's quality (its correlation peak, 0..1)."""
+        return self.pooled.quality
+
+    @property
     def max_s(self) -> float | None:
         """The slower direction (what a delay bound such as Theorem 2 must cover); None
         when a direction's delay lies beyond the search range (it is the longest, and
@@ -172,11 +185,11 @@ class DelayResult:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "loop_delay_s": self.pooled.delay_s,
-            "opening_s": self.opening.delay_s,
-            "closing_s": self.closing.delay_s,
+            "loop_delay_s": self.loop_delay_s,
+            "opening_s": self.opening_s,
+            "closing_s": self.closing_s,
             "max_s": self.max_s,
-            "quality": self.pooled.quality,
+            "quality": self.quality,
             "opening_quality": self.opening.quality,
             "closing_quality": self.closing.quality,
             "truth_s": self.truth_s,

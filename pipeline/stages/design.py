@@ -166,6 +166,16 @@ class DesignCheck:
         return p is not None and p.max_s - p.min_s > self.params.h_max_tolerance_s
 
     @property
+    def plant_delay_max_s(self) -> float | None:
+        """The plant's longer dead time (None: no plant delay known)."""
+        return None if self.plant_delay is None else self.plant_delay.max_s
+
+    @property
+    def passes_theorem2(self) -> bool | None:
+        """E below Theorem 2's bound (None: not an SMC log, or no bound)."""
+        return self._passes(self.bound_theorem2)
+
+    @property
     def exceeds_h_max(self) -> bool | None:
         """The plant's delay lies beyond h_max by more than ``h_max_tolerance_s``."""
         if self.plant_delay is None or self.h_max_s is None:
@@ -195,14 +205,14 @@ class DesignCheck:
             "bound_theorem4": self.bound_theorem4,
             "theorem4_reason": self.theorem4_reason,
             "passes_theorem1": self._passes(self.bound_theorem1),
-            "passes_theorem2": self._passes(self.bound_theorem2),
+            "passes_theorem2": self.passes_theorem2,
             "passes_time_varying_delay": self._passes(self.bound_time_varying_delay),
             "passes_theorem4": self._passes(self.bound_theorem4),
             "max_delay_theorem2_s": self.max_delay_theorem2_s,
             "closed_loop_lag_s": self.closed_loop_lag_s,
             "plant_delay_up_s": None if p is None else p.up_s,
             "plant_delay_down_s": None if p is None else p.down_s,
-            "plant_delay_max_s": None if p is None else p.max_s,
+            "plant_delay_max_s": self.plant_delay_max_s,
             "plant_delay_source": None if p is None else p.source,
             "plant_delay_reason": self.plant_delay_reason,
             "plant_delay_exceeds_h_max": self.exceeds_h_max,

@@ -68,11 +68,15 @@ class StepWindow:
     def duration_s(self) -> float:
         return (self.end_ns - self.start_ns) * 1e-9
 
+    def time_s(self, origin_ns: int) -> float:
+        """The onset in s from ``origin_ns`` (the log start)."""
+        return (self.start_ns - origin_ns) * 1e-9
+
     def to_dict(self, *, origin_ns: int) -> dict[str, Any]:
         """JSON-ready; times in s from ``origin_ns`` (the log start)."""
         return {
             "number": self.number,
-            "time_s": (self.start_ns - origin_ns) * 1e-9,
+            "time_s": self.time_s(origin_ns),
             "end_s": (self.end_ns - origin_ns) * 1e-9,
             "duration_s": self.duration_s,
             "from_bar": self.from_bar,

@@ -1,8 +1,9 @@
 """A report turned into the store's rows: the ONE module that reads a report.
 
 Everything else in the campaign package sees rows only (dicts keyed by the columns of
-:mod:`trials.campaign._schema`). Reading ``report.to_dict()`` here and nowhere else
-means a change to the report (the typed ``Report`` redesign) changes this file only.
+:mod:`trials.campaign._schema`). The rows are read from the typed
+:class:`~pipeline.report.Report` fields; a value a row needs that the report does not
+hold as such (a median over the steps) is computed here and nowhere else.
 """
 
 from __future__ import annotations
@@ -10,22 +11,25 @@ from __future__ import annotations
 import json
 import statistics
 from collections.abc import Mapping, Sequence
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
-from trials.campaign._schema import CHECK_COLUMNS, METADATA_COLUMNS, RUN_COLUMNS, STEP_COLUMNS
+from pipeline._json import jsonable
+from pipeline.report import Report
+from pipeline.report import StepRow as ReportStep
+from pipeline.stages._check import Status
+from trials.campaign._schema import (
+    CHECK_COLUMNS,
+    KEY_COLUMNS,
+    METADATA_COLUMNS,
+    RUN_COLUMNS,
+    STEP_COLUMNS,
+)
 
 __all__ = ["CheckRow", "FileKey", "LogRows", "RunRow", "StepRow", "error_rows", "rows_of"]
 
 RunRow = dict[str, Any]
 StepRow = dict[str, Any]
 CheckRow = dict[str, Any]
-
-#: Warnings that say how a finished log ended short (pipeline.quality's prefixes).
-_ENDINGS = (
-    ("the recording ended on an error", "error"),
-    ("the recording was stopped by", "stopped"),
-    ("repaired from an unfinished file", "repaired"),
-)
 
 
 class FileKey(NamedTuple):
@@ -67,16 +71,6 @@ def _largest(values: Sequence[float | None]) -> float | None:
     return max(found) if found else None
 
 
-def _ended(log: Mapping[str, Any]) -> str:
-    if not log.get("finished", True):
-        return "unfinished"
-    for warning in log.get("warnings", ()):
-        for prefix, word in _ENDINGS:
-            if str(warning).startswith(prefix):
-                return word
-    return "complete"
-
-
 def _key(key: FileKey) -> dict[str, Any]:
     return {"path": key.path, "content_hash": key.content_hash}
 
@@ -95,30 +89,29 @@ def error_rows(key: FileKey, message: str, *, provenance: Mapping[str, Any]) -> 
     return LogRows(run, [], [])
 
 
-def rows_of(report: Any, key: FileKey, *, provenance: Mapping[str, Any]) -> LogRows:
-    """The run row, step rows and check rows of ``report`` (a ``pipeline.report.Report``).
+def rows_of(report: Report, key: FileKey, *, provenance: Mapping[str, Any]) -> LogRows:
+    """The run row, step rows and check rows of ``report``.
 
     A run's ``settling_time_s`` and ``rise_time_s`` are the median over its steps,
     ``settling_time_max_s`` the slowest, ``overshoot_pct`` the largest; every step is in
     ``steps`` with all its metrics.
     """
-    doc = report.to_dict()
-    log, meta = doc["log"], doc["metadata"]
+    log, meta = report.log, report.metadata
     run = _base_run(key, provenance)
-    run.update(status="ok", metadata_json=json.dumps(meta, sort_keys=True))
+    run.update(status="ok", metadata_json=json.dumps(dict(meta), sort_keys=True))
     for name, kind in METADATA_COLUMNS:
         value = meta.get(name)
         run[name] = _number(value) if str(kind) == "double" else value
     run.update(
-        duration_s=log["duration_s"],
-        ticks=log["ticks"],
-        gap_count=len(log["gaps"]),
-        lost_ticks=log["lost_ticks"],
-        finished=log["finished"],
-        ended=_ended(log),
-        warning_count=len(log["warnings"]),
+        duration_s=log.duration_s,
+        ticks=log.ticks,
+        gap_count=len(log.gaps),
+        lost_ticks=log.lost_ticks,
+        finished=log.finished,
+        ended=log.ended,
+        warning_count=len(log.warnings),
     )
-    steps = [_step_row(key, s) for s in doc["steps"]]
+    steps = [_step_row(key, s) for s in report.step_rows()]
     run.update(
         step_count=len(steps),
         settled_count=sum(1 for s in steps if s["settled"]),
@@ -127,44 +120,63 @@ def rows_of(report: Any, key: FileKey, *, provenance: Mapping[str, Any]) -> LogR
         rise_time_s=_median([s["rise_time_s"] for s in steps]),
         overshoot_pct=_largest([s["overshoot_pct"] for s in steps]),
     )
-    delay = doc.get("delay") or {}
-    pump = doc.get("pump") or {}
-    chat = doc.get("chattering") or {}
-    cycle = doc.get("limit_cycle") or {}
-    design = doc.get("design") or {}
+    delay, pump, chat = report.delay, report.pump, report.chattering
+    cycle, design = report.limit_cycle, report.design
     run.update(
-        loop_delay_s=delay.get("loop_delay_s"),
-        opening_delay_s=delay.get("opening_s"),
-        closing_delay_s=delay.get("closing_s"),
-        pump_fundamental_hz=pump.get("fundamental_hz"),
-        ripple_pp_bar=pump.get("ripple_pp_bar"),
-        ripple_thd=pump.get("thd"),
-        switching_hz=chat.get("switching_hz"),
-        chattering_visible=chat.get("visible_in_pressure"),
-        limit_cycle=cycle.get("detected"),
-        limit_cycle_hz=cycle.get("frequency_hz"),
-        limit_cycle_pp_bar=cycle.get("amplitude_pp_bar"),
-        passes_theorem2=design.get("passes_theorem2") if design.get("applies") else None,
+        jsonable(
+            {
+                "loop_delay_s": None if delay is None else delay.loop_delay_s,
+                "opening_delay_s": None if delay is None else delay.opening_s,
+                "closing_delay_s": None if delay is None else delay.closing_s,
+                "pump_fundamental_hz": None if pump is None else pump.fundamental_hz,
+                "ripple_pp_bar": None if pump is None else pump.ripple_pp_bar,
+                "ripple_thd": None if pump is None else pump.thd,
+                "switching_hz": None if chat is None else chat.switching_hz,
+                "chattering_visible": None if chat is None else chat.visible_in_pressure,
+                "limit_cycle": None if cycle is None else cycle.detected,
+                "limit_cycle_hz": None if cycle is None else cycle.frequency_hz,
+                "limit_cycle_pp_bar": None if cycle is None else cycle.amplitude_pp_bar,
+                "passes_theorem2": (
+                    design.passes_theorem2 if design is not None and design.applies else None
+                ),
+            }
+        )
     )
     checks = []
-    counts = {"pass": 0, "warn": 0, "fail": 0, "skip": 0}
-    for number, check in enumerate(doc["checks"], start=1):
+    for number, check in enumerate(report.checks(), start=1):
         row = _blank(CHECK_COLUMNS)
-        row.update(_key(key), number=number, **{k: check[k] for k in ("name", "status", "detail")})
+        row.update(
+            _key(key),
+            number=number,
+            name=check.name,
+            status=check.status.value,
+            detail=check.detail,
+        )
         checks.append(row)
-        counts[check["status"]] = counts.get(check["status"], 0) + 1
+    counts = report.check_counts
     run.update(
-        checks_passed=counts["pass"],
-        checks_warned=counts["warn"],
-        checks_failed=counts["fail"],
-        checks_skipped=counts["skip"],
+        checks_passed=counts[Status.PASS],
+        checks_warned=counts[Status.WARN],
+        checks_failed=counts[Status.FAIL],
+        checks_skipped=counts[Status.SKIP],
     )
     return LogRows(run, steps, checks)
 
 
-def _step_row(key: FileKey, step: Mapping[str, Any]) -> StepRow:
+#: The step columns that are settling metrics: all but the key and the step itself.
+_SETTLING_COLUMNS: Final = tuple(
+    name
+    for name, _kind in STEP_COLUMNS[len(KEY_COLUMNS) :]
+    if name not in ("number", "time_s", "from_bar", "to_bar", "size_bar")
+)
+
+
+def _step_row(key: FileKey, step: ReportStep) -> StepRow:
     row = _blank(STEP_COLUMNS)
-    row.update({k: step.get(k) for k in row if k not in ("path", "content_hash")})
-    row.update(_key(key))
-    row["settled"] = bool(step["settled"]) if step.get("settled") is not None else None
-    return row
+    row.update(_key(key), number=step.number, time_s=step.time_s)
+    row.update(from_bar=step.from_bar, to_bar=step.to_bar)
+    row["size_bar"] = None if step.window is None else step.window.size_bar
+    m = step.settling
+    row.update({name: None if m is None else getattr(m, name) for name in _SETTLING_COLUMNS})
+    clean: StepRow = jsonable(row)
+    return clean
