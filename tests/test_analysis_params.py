@@ -16,9 +16,12 @@ from typer.testing import CliRunner
 from pipeline.analyse import AnalysisParams
 from pipeline.analysis_params import load_params, param_keys, with_overrides
 from pipeline.regress import params_differ
+from pipeline.report import Report
 from tests import _loader_logs as L
 from trials.cli import app
 from trials.errors import AnalysisParamsError
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 
 runner = CliRunner()
 
@@ -199,14 +202,23 @@ def test_compare_analyses_every_log_with_the_same_params(log: Path, tmp_path: Pa
 
 
 def test_params_differ_names_each_key() -> None:
-    a = {"analysis": {"params": {"settling": {"settling_frac": 0.02, "rise_limits": [0.1, 0.9]}}}}
-    b = {"analysis": {"params": {"settling": {"settling_frac": 0.05, "rise_limits": [0.1, 0.9]}}}}
+    golden = Report.from_dict(json.loads((SAMPLES / "paper-fig2.golden.json").read_text()))
+    assert golden.analysis is not None
+
+    def made_with(settling: dict[str, Any] | None) -> Report:
+        if settling is None:
+            return dataclasses.replace(golden, analysis=None)
+        info = dataclasses.replace(golden.analysis, params={"settling": settling})  # type: ignore[arg-type]
+        return dataclasses.replace(golden, analysis=info)
+
+    a = made_with({"settling_frac": 0.02, "rise_limits": [0.1, 0.9]})
+    b = made_with({"settling_frac": 0.05, "rise_limits": [0.1, 0.9]})
     assert params_differ(a, a) == []
     assert params_differ(a, b) == ["settling.settling_frac: golden 0.02, now 0.05"]
-    c = {"analysis": {"params": {"settling": {"settling_frac": 0.02}}}}
+    c = made_with({"settling_frac": 0.02})
     assert params_differ(a, c) == ["settling.rise_limits: golden [0.1, 0.9], now absent"]
-    assert params_differ({"analysis": {}}, a) == ["the golden records no analysis parameters"]
-    assert params_differ({}, {}) == []
+    assert params_differ(made_with(None), a) == ["the golden records no analysis parameters"]
+    assert params_differ(made_with(None), made_with(None)) == []
 
 
 def test_regress_compares_only_under_equal_params(log: Path, tmp_path: Path) -> None:

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import re
 from pathlib import Path
 
 import pytest
 
 from pipeline.regress import compare_reports, flatten, pair_logs, run_regression
+from pipeline.report import Report
 from trials.errors import LogFormatError
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 
 GOLDEN = {
     "log": {"duration_s": 45.0, "path": "/somewhere/a.mcap"},
@@ -69,27 +74,32 @@ def test_orphans_are_errors(tmp_path: Path) -> None:
         pair_logs(tmp_path)
 
 
+#: A real report (the Fig. 2 sample's golden, read back) for run_regression to "analyse".
+REPORT = Report.from_dict(json.loads((SAMPLES / "paper-fig2.golden.json").read_text()))
+
+
 def test_missing_golden_is_a_regression_and_update_writes_it(tmp_path: Path) -> None:
     (tmp_path / "a.mcap").write_bytes(b"")
-    result = run_regression(tmp_path, lambda _p: GOLDEN)
+    result = run_regression(tmp_path, lambda _p: REPORT)
     assert result.regressed and result.missing_goldens == ["a.mcap"]
-    result = run_regression(tmp_path, lambda _p: GOLDEN, update=True)
-    assert json.loads((tmp_path / "a.golden.json").read_text()) == GOLDEN
-    assert not run_regression(tmp_path, lambda _p: GOLDEN).regressed
+    result = run_regression(tmp_path, lambda _p: REPORT, update=True)
+    assert json.loads((tmp_path / "a.golden.json").read_text()) == REPORT.to_dict()
+    assert not run_regression(tmp_path, lambda _p: REPORT).regressed
 
 
 def test_update_is_all_or_nothing_and_leaves_unmoved_goldens_alone(tmp_path: Path) -> None:
     for name in ("a", "b"):
         (tmp_path / f"{name}.mcap").write_bytes(b"")
-    run_regression(tmp_path, lambda _p: GOLDEN, update=True)
+    run_regression(tmp_path, lambda _p: REPORT, update=True)
 
     def files() -> dict[str, tuple[bytes, int]]:
         return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in tmp_path.glob("*.json")}
 
     before = files()
-    moved = {**GOLDEN, "pump": {"fundamental_hz": 30.0, "ripple_pp_bar": 0.08}}
+    assert REPORT.pump is not None
+    moved = dataclasses.replace(REPORT, pump=dataclasses.replace(REPORT.pump, fundamental_hz=30.0))
 
-    def b_is_broken(path: Path) -> dict[str, object]:
+    def b_is_broken(path: Path) -> Report:
         if path.name == "b.mcap":
             raise LogFormatError("b.mcap: broken")
         return moved
@@ -97,15 +107,26 @@ def test_update_is_all_or_nothing_and_leaves_unmoved_goldens_alone(tmp_path: Pat
     with pytest.raises(LogFormatError, match="broken"):
         run_regression(tmp_path, b_is_broken, update=True)
     assert files() == before  # a's golden was not rewritten either
-    result = run_regression(tmp_path, lambda _p: GOLDEN, update=True)
+    result = run_regression(tmp_path, lambda _p: REPORT, update=True)
     assert result.updated == [] and files() == before  # nothing moved: nothing written
     result = run_regression(tmp_path, lambda _p: moved, update=True)
     assert result.updated == ["a.golden.json", "b.golden.json"]
 
 
-@pytest.mark.parametrize("text", ["[1, 2, 3]", "{}", '{"schema": "other/9"}'])
-def test_a_golden_that_is_not_a_report_is_bad_input(tmp_path: Path, text: str) -> None:
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[1, 2, 3]", "not a trial-report/1 report"),
+        ("{}", "not a trial-report/1 report"),
+        ('{"schema": "other/9"}', "not a trial-report/1 report"),
+        ('{"schema": "trial-report/2"}', "not a trial-report/1 report (found 'trial-report/2')"),
+        ('{"schema": "trial-report/1"}', "a.golden.json: a trial-report/1 report that this"),
+    ],
+)
+def test_a_golden_that_is_not_a_report_is_bad_input(
+    tmp_path: Path, text: str, message: str
+) -> None:
     (tmp_path / "a.mcap").write_bytes(b"")
     (tmp_path / "a.golden.json").write_text(text)
-    with pytest.raises(LogFormatError, match="not a trial-report/1 report"):
-        run_regression(tmp_path, lambda _p: {**GOLDEN, "schema": "trial-report/1"})
+    with pytest.raises(LogFormatError, match=re.escape(message)):
+        run_regression(tmp_path, lambda _p: REPORT)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -16,6 +17,8 @@ from pipeline.loader import load
 from pipeline.report import REPORT_SCHEMA, Report, jsonable
 from pipeline.stages._check import Status
 from tests import _loader_logs as L
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 
 TRUTH = L.Truth(duration_s=12.0, drop=((6000, 6040),))
 
@@ -147,17 +150,19 @@ def test_stages_side_by_side_give_the_same_report(
 
 def test_compare_matches_steps_by_set_points() -> None:
     from pipeline.report_table import compare_rows
+    from pipeline.stages.settling import SettlingMetrics, SettlingResults
 
-    def doc(steps: list[tuple[float, float, float]]) -> dict[str, Any]:
-        return {
-            "log": {"duration_s": 1.0, "gaps": []},
-            "metadata": {},
-            "steps": [{"from_bar": a, "to_bar": b, "settling_time_s": t} for a, b, t in steps],
-            "checks": [],
-        }
+    base = Report.from_dict(json.loads((SAMPLES / "paper-fig2.golden.json").read_text()))
 
-    smc = doc([(2.0, 3.0, 1.0), (3.0, 2.0, 2.0), (2.0, 3.0, 3.0)])
-    pid = doc([(3.0, 2.0, 9.0)])
+    def report(steps: list[tuple[float, float, float]]) -> Report:
+        settling = SettlingResults(
+            SettlingMetrics(n, 5.0 * n, a, b, True, settling_time_s=t)
+            for n, (a, b, t) in enumerate(steps, start=1)
+        )
+        return dataclasses.replace(base, steps=None, settling=settling)
+
+    smc = report([(2.0, 3.0, 1.0), (3.0, 2.0, 2.0), (2.0, 3.0, 3.0)])
+    pid = report([(3.0, 2.0, 9.0)])
     rows = dict(compare_rows([smc, pid]))
     assert rows["step 2→3 bar settling s"] == [1.0, None]
     assert rows["step 3→2 bar settling s"] == [2.0, 9.0]

@@ -87,7 +87,7 @@ def test_report_json_table_and_rerun(tmp_path: Path) -> None:
     rows = frame[(frame.section == "sections.changes") & (frame.metric == "excursion_bar")]
     assert list(rows["item"]) == [1, 2, 3, 4]
     console = Console(width=160, record=True)
-    console.print(render_report(doc))
+    console.print(render_report(report))
     text = console.export_text()
     assert "Section changes" in text and "7→5" in text
     rrd = tmp_path / "site.rrd"

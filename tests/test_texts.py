@@ -18,6 +18,7 @@ from rich.console import Console
 
 from pipeline.analyse import analyse
 from pipeline.loader import load
+from pipeline.report import Report
 from pipeline.report_table import render_compare
 from pipeline.stages.design import PlantDelay, design_check
 from recorder.writer import write_log
@@ -140,11 +141,12 @@ def test_a_delay_at_h_max_does_not_exceed_it() -> None:
 
 
 def test_compare_shows_each_metric_with_its_own_digits() -> None:
-    docs = [
-        json.loads((SAMPLES / f"{n}.golden.json").read_text()) for n in ("paper-fig2", "paper-fig4")
+    reports = [
+        Report.from_dict(json.loads((SAMPLES / f"{n}.golden.json").read_text()))
+        for n in ("paper-fig2", "paper-fig4")
     ]
     console = Console(width=200, record=True)
-    console.print(render_compare(docs, ["smc", "pid"]))
+    console.print(render_compare(reports, ["smc", "pid"]))
     rows = {ln.split("│")[1].strip(): ln for ln in console.export_text().splitlines() if "│" in ln}
     assert re.search(r"│\s+690\s+│\s+690\s+│", rows["pump shaft speed rpm"])
     assert "30.000" in rows["duration s"] and "40.000" in rows["duration s"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 from _viewer_rrd import Recording, synthetic_log
 
+from pipeline.loader import load
 from pipeline.viewer import LOG_TIME, PLANT_VIEWS, TIME_VIEWS, show_analysis, show_runs
 from trials.contract import PLANT_FIELDS, STATE_FIELDS
 from trials.errors import TrialError
@@ -142,7 +144,17 @@ def test_events_nozzles_and_the_markdown_report(log_and_rrd: Any) -> None:
     assert lanes[1] == ["open", "open", "closed", "closed", "open", "open", "closed"]
     doc = rec.lists("/report", "TextDocument:text", static=True)[0]
     doc = doc[0] if isinstance(doc, list) else doc
-    for needle in ("Theorem 2: E < π/(2·h_max)", "## Steps", "## Pump harmonics", '"answer": 42'):
+    # a hand-written dict is no report: the markdown has the title and the warnings only
+    assert doc.startswith("# ") and "## Checks" not in doc
+
+
+def test_the_markdown_report_is_the_reports(tmp_path: Path) -> None:
+    samples = Path(__file__).resolve().parent.parent / "sample_logs"
+    golden = json.loads((samples / "paper-fig2.golden.json").read_text())
+    show_analysis(load(samples / "paper-fig2.mcap"), golden, rrd=tmp_path / "fig2.rrd")
+    doc = Recording(tmp_path / "fig2.rrd").lists("/report", "TextDocument:text", static=True)[0]
+    doc = doc[0] if isinstance(doc, list) else doc
+    for needle in ("Theorem 2: E < π/(2·h_max)", "## Steps", "## Pump harmonics", "## Checks"):
         assert needle in doc
 
 

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from pipeline import _viewer_data as vd
 from pipeline._viewer_layout import gather, run_labels
 from pipeline._viewer_markdown import report_markdown
+from pipeline.report import Report
 from trials.contract import STATE_DTYPE
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 
 
 def test_change_points_keep_first_last_and_every_change_nan_equal_nan() -> None:
@@ -113,18 +119,16 @@ def test_limit_cycle_lane_covers_the_steady_part_of_each_window() -> None:
 
 
 def test_markdown_holds_the_whole_report_and_survives_nulls() -> None:
-    report = {
-        "checks": [{"name": "Theorem 1", "status": "warn", "detail": "E = 7 ≥ 5"}],
-        "steps": [{"time_s": 10.0, "settling_time_s": None, "overshoot_pct": 12.5}],
-        "pump": {"fundamental_hz": 23.0, "harmonics": [{"order": 1, "amplitude_bar": 0.05}]},
-        "delay": None,
-        "extra": {"nested": [1, 2]},
-    }
+    """The Fig. 3 sample: a step that never settled (its times are null)."""
+    golden = json.loads((SAMPLES / "paper-fig3.golden.json").read_text())
+    report = Report.from_dict(golden)
     doc = report_markdown(report, title="run", warnings=["unfinished file"])
-    assert "⚠️ warn" in doc and "Theorem 1" in doc and "unfinished file" in doc
-    assert "| 10 | — | 12.5 |" in doc
-    assert "**harmonics**" in doc and "0.05" in doc
-    assert '"nested"' in doc
+    assert "❌ fail" in doc and "step 1 settling (2 → 3 bar)" in doc and "unfinished file" in doc
+    assert golden["steps"][0]["settling_time_s"] is None
+    row = next(ln for ln in doc.splitlines() if ln.startswith("| 1 |"))  # the step's row
+    assert "| — |" in row
+    assert "**harmonics**" in doc and f"{golden['pump']['harmonics'][0]['freq_hz']:.4g}" in doc
+    assert '"software_version"' in doc  # the analysis section, in the JSON block
     assert report_markdown(None, title="empty").startswith("# empty")
 
 
