@@ -236,6 +236,6 @@ def analyse_file(path: str | os.PathLike[str], **kwargs: Any) -> tuple[TrialLog,
     log = load(Path(path))
     load_s = time.perf_counter() - t0
     report = analyse(log, file_size_bytes=Path(path).stat().st_size, **kwargs)
-    assert report.analysis is not None  # analyse() always records how it ran
-    analysis = dataclasses.replace(report.analysis, load_seconds=load_s)
+    ran = report.analysis
+    analysis = None if ran is None else dataclasses.replace(ran, load_seconds=load_s)
     return log, dataclasses.replace(report, analysis=analysis)

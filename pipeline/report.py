@@ -19,7 +19,7 @@ import dataclasses
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Final, NamedTuple, Self, TypeVar
+from typing import TYPE_CHECKING, Any, Final, NamedTuple, Self, TypeVar
 
 from pipeline._json import jsonable
 from pipeline._report_log import (
@@ -38,6 +38,7 @@ from pipeline.quality import (
     STOPPED_SHORT,
 )
 from pipeline.stages._check import Check, Status
+from pipeline.stages._result import StageResult
 from pipeline.stages.chattering import Chattering
 from pipeline.stages.delay import DelayParams, DelayResult
 from pipeline.stages.design import DesignCheck, DesignParams
@@ -111,6 +112,19 @@ def _quality_checks(log: LogSummary) -> list[Check]:
             status = Status.PASS if off <= RATE_TOLERANCE else Status.WARN
         out.append(Check("Sample rate", status, detail))
     return out
+
+
+if TYPE_CHECKING:  # mypy checks that every stage result is a StageResult
+    _RESULT_TYPES: tuple[type[StageResult], ...] = (
+        StepWindows,
+        SettlingResults,
+        PumpHarmonics,
+        DelayResult,
+        SectionChanges,
+        Chattering,
+        LimitCycle,
+        DesignCheck,
+    )
 
 
 class StepRow(NamedTuple):
