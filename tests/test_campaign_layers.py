@@ -7,6 +7,8 @@ import ast
 import re
 from pathlib import Path
 
+from pipeline.report import RESULT_NAMES
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -30,7 +32,12 @@ def test_only_rows_reads_a_report() -> None:
     readers = []
     for path in sorted((ROOT / "trials" / "campaign").rglob("*.py")):
         text = path.read_text(encoding="utf-8")
-        if re.search(r"\breport\.(to_dict|results|checks|steps_dicts|log|metadata)\b", text):
+        fields = "|".join(RESULT_NAMES)
+        if re.search(
+            rf"\breport\.(to_dict|results|checks|check_counts|step_rows|steps_dicts|log|metadata"
+            rf"|{fields})\b",
+            text,
+        ):
             readers.append(path.name)
     assert readers == ["_rows.py"]
 
