@@ -506,7 +506,7 @@ def _send_run(
         ],
     )
     doc = report_markdown(
-        None if report is None else report.to_dict(),
+        report,
         title=f"{label}: {Path(log.path).name}",
         metadata=log.metadata,
         warnings=log.quality.warnings,

@@ -72,13 +72,13 @@ def test_the_page_shows_the_stages_numbers_not_its_own(log: Path) -> None:
     report = analyse(loaded)
     page = trial_page(loaded, report)
     (step,) = page.steps
-    settling = report.results["settling"][0]
+    settling = report.settling[0]
     assert step.reaction_s == pytest.approx(settling.time_s + settling.reaction_time_s)
     assert step.settled_s == pytest.approx(settling.time_s + settling.settling_time_s)
-    pump = report.results["pump"]
+    pump = report.pump
     assert page.spectrum is not None
     assert [f for _o, f, _a in page.spectrum.lines] == [h.freq_hz for h in pump.harmonics]
-    assert page.delay_s == report.results["delay"].loop_delay_s
+    assert page.delay_s == report.delay.loop_delay_s
     assert [c.name for c in page.checks] == [c.name for c in report.checks()]
     text = render_trial(loaded, report)
     assert f"settling {settling.settling_time_s:.3f} s" in text

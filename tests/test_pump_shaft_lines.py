@@ -42,7 +42,7 @@ def test_shaft_order_lines_are_the_pump(
         metadata={"pump_pistons": declared},
     )
     report = analyse(log, raise_errors=True)
-    pump = report.results["pump"]
+    pump = report.pump
     np.testing.assert_allclose(pump.fundamental_hz, piston_hz, atol=0.02)
     np.testing.assert_allclose(pump.shaft_hz, shaft_hz, atol=0.01)
     assert pump.pistons == pistons
@@ -56,10 +56,10 @@ def test_shaft_order_lines_are_the_pump(
     assert "shaft-order lines" in next(c.detail for c in report.checks() if c.name == "Pump ripple")
     settling = [c for c in report.checks() if "settling" in c.name]
     assert len(settling) == 2 and all(c.status is Status.PASS for c in settling), settling
-    assert report.results["limit_cycle"].detected is False
+    assert report.limit_cycle.detected is False
     if order == 1:  # (the piston comb takes 2f/3 down to 41 %, under the band)
         # the same log with the piston family alone handed to settling: the line stays and
         # steps "do not settle" (what the report said before the shaft lines were known)
         pistons_only = tuple(h.freq_hz for h in pump.harmonics)
-        blind = settle_all(log, report.results["steps"], ripple_hz=pistons_only)
+        blind = settle_all(log, report.steps, ripple_hz=pistons_only)
         assert not all(m.settled for m in blind)

@@ -11,7 +11,7 @@ import pytest
 from _viewer_rrd import Recording, synthetic_log
 
 from pipeline.analyse import analyse
-from pipeline.report import Report
+from pipeline.report import RESULT_NAMES, Report
 from pipeline.viewer import LOG_TIME, PLANT_VIEWS, TIME_VIEWS, show_analysis, show_runs
 from trials.contract import PLANT_FIELDS, STATE_FIELDS
 from trials.errors import TrialError
@@ -168,8 +168,8 @@ def test_pump_psd_peaks_at_the_logs_pump_line_with_harmonics_marked(log_and_rrd:
 def _failed_everywhere(log: Any) -> Report:
     """The report of an analysis in which every stage failed: the log's part only."""
     report = analyse(log, raise_errors=True)
-    errors = {name: "RuntimeError: failed" for name in report.results}
-    return dataclasses.replace(report, results={}, errors=errors)
+    errors = {name: "RuntimeError: failed" for name in RESULT_NAMES}
+    return dataclasses.replace(report, **dict.fromkeys(RESULT_NAMES), errors=errors)
 
 
 @pytest.mark.parametrize("failed", [False, True], ids=["no report", "every stage failed"])

@@ -7,8 +7,6 @@ It sits above ``pipeline`` (it analyses and draws) and beside the CLI, as
 
 from __future__ import annotations
 
-import json
-from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,13 +43,11 @@ def analyse_demo(log_path: Path, out_dir: Path, *, force: bool = False) -> DemoA
     from pipeline import analyse, loader, viewer
 
     log = loader.load(log_path)
-    analysis = analyse.analyse(log)
-    report = analysis.to_dict()
+    report = analyse.analyse(log)
     json_path, rrd_path = demo_outputs(log_path, out_dir)
-    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
-    write_bytes(json_path, text.encode("utf-8"), force=force)
+    write_bytes(json_path, (report.to_json() + "\n").encode("utf-8"), force=force)
     with replacing(rrd_path, force=force) as tmp:
-        viewer.show_analysis(log, analysis, rrd=tmp)
+        viewer.show_analysis(log, report, rrd=tmp)
     files = [json_path, rrd_path]
-    counts = Counter(str(c.get("status")) for c in report.get("checks", ()))
-    return DemoAnalysis(files=tuple(files), check_counts=dict(counts))
+    counts = {status.value: n for status, n in report.check_counts.items()}
+    return DemoAnalysis(files=tuple(files), check_counts=counts)

@@ -13,7 +13,7 @@ traces from the log's columns. Long series are only thinned for the page.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
@@ -181,18 +181,18 @@ def _identity(log: TrialLog, report: Report) -> tuple[tuple[str, str], ...]:
     summary = report.log
     software = (
         f"recorded with {meta.get('software_version', '?')}, analysed with "
-        f"{report.analysis.get('software_version', '?')}"
+        f"{'?' if report.analysis is None else report.analysis.software_version}"
     )
     rows = [
-        ("log", str(summary.get("path", log.path))),
+        ("log", summary.path),
         ("plan", meta.get("plan", "—")),
         ("source", meta.get("source", "—")),
         ("controller", meta.get("controller", "—")),
         ("gains", gains or "—"),
         ("plant", f"{plant} ({', '.join(extra)})" if extra else plant),
         ("date", meta.get("started_at", "—")),
-        ("duration", _fmt(float(summary.get("duration_s") or 0.0), "s")),
-        ("finished", _fmt(summary.get("finished"))),
+        ("duration", _fmt(summary.duration_s, "s")),
+        ("finished", _fmt(summary.finished)),
         ("software", software),
     ]
     return tuple(rows)
@@ -448,7 +448,7 @@ def trial_page(log: TrialLog, report: Report) -> TrialPage:
         design=bars,
         design_e=e,
         delay_s=None if found is None else found.loop_delay_s,
-        warnings=tuple(str(w) for w in report.log.get("warnings", ())),
+        warnings=report.log.warnings,
     )
 
 
@@ -477,7 +477,6 @@ def _from_onset(log: TrialLog, report: Report, number: int) -> tuple[np.ndarray,
 
 def compare_page(runs: Sequence[tuple[TrialLog, Report]], names: Sequence[str]) -> ComparePage:
     """The comparison of ``runs`` (each a log and its report), titled by ``names``."""
-    docs: list[Mapping[str, Any]] = [rep.to_dict() for _log, rep in runs]
     n_steps = max((len(rep.steps or ()) for _log, rep in runs), default=0)
     steps = []
     for number in range(1, min(n_steps, MAX_STEP_PLOTS) + 1):
@@ -491,6 +490,6 @@ def compare_page(runs: Sequence[tuple[TrialLog, Report]], names: Sequence[str]) 
         steps.append((number, " / ".join(sorted(labels)), per_log))
     rows = tuple(
         (label, tuple(f"{v:.4g}" if isinstance(v, float) else _fmt(v) for v in values))
-        for label, values in compare_rows(docs)
+        for label, values in compare_rows([rep for _log, rep in runs])
     )
     return ComparePage(tuple(names), tuple(steps), rows)

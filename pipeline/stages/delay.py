@@ -50,7 +50,7 @@ import bisect
 import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Self
 
 import numpy as np
 from scipy import signal
@@ -68,6 +68,7 @@ from ._filters import (
     sample_rate_hz,
     segments,
 )
+from ._result import build
 
 __all__ = ["DelayParams", "DelayResult", "DirectionDelay", "estimate_delay"]
 
@@ -132,6 +133,10 @@ class DirectionDelay:
             "reason": self.reason,
         }
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Self:
+        return build(cls, d)
+
 
 @dataclass(frozen=True)
 class DelayResult:
@@ -156,6 +161,19 @@ class DelayResult:
         return self.pooled.reason
 
     @property
+    def opening_s(self) -> float | None:
+        return self.opening.delay_s
+
+    @property
+    def closing_s(self) -> float | None:
+        return self.closing.delay_s
+
+    @property
+    def quality(self) -> float | None:
+        """The pooled estimate's quality (its correlation peak, 0..1)."""
+        return self.pooled.quality
+
+    @property
     def max_s(self) -> float | None:
         """The slower direction (what a delay bound such as Theorem 2 must cover); None
         when a direction's delay lies beyond the search range (it is the longest, and
@@ -167,11 +185,11 @@ class DelayResult:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "loop_delay_s": self.pooled.delay_s,
-            "opening_s": self.opening.delay_s,
-            "closing_s": self.closing.delay_s,
+            "loop_delay_s": self.loop_delay_s,
+            "opening_s": self.opening_s,
+            "closing_s": self.closing_s,
             "max_s": self.max_s,
-            "quality": self.pooled.quality,
+            "quality": self.quality,
             "opening_quality": self.opening.quality,
             "closing_quality": self.closing.quality,
             "truth_s": self.truth_s,
@@ -187,6 +205,25 @@ class DelayResult:
             },
             "notes": dict(self.notes),
         }
+
+    @classmethod
+    def from_dict(
+        cls, d: Mapping[str, Any], *, truth_tolerance: tuple[float, float] | None = None
+    ) -> Self:
+        """The result of :meth:`to_dict`; ``truth_tolerance`` (not in the JSON: the
+        report's parameters hold it) defaults to the class default."""
+        directions = d["directions"]
+        extra = {} if truth_tolerance is None else {"truth_tolerance": truth_tolerance}
+        return cls(
+            pooled=DirectionDelay.from_dict(directions["pooled"]),
+            opening=DirectionDelay.from_dict(directions["opening"]),
+            closing=DirectionDelay.from_dict(directions["closing"]),
+            reference=d["reference"],
+            ripple_removal=d["ripple_removal"],
+            truth_s=d["truth_s"],
+            notes=dict(d["notes"]),
+            **extra,
+        )
 
     def to_dataframe(self) -> Any:
         import pandas as pd

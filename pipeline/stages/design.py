@@ -31,11 +31,12 @@ import importlib.util
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Self
 
 import numpy as np
 
 from pipeline.stages._check import Check, Status
+from pipeline.stages._result import build, one_row_frame
 
 __all__ = [
     "DesignCheck",
@@ -165,6 +166,16 @@ class DesignCheck:
         return p is not None and p.max_s - p.min_s > self.params.h_max_tolerance_s
 
     @property
+    def plant_delay_max_s(self) -> float | None:
+        """The plant's longer dead time (None: no plant delay known)."""
+        return None if self.plant_delay is None else self.plant_delay.max_s
+
+    @property
+    def passes_theorem2(self) -> bool | None:
+        """E below Theorem 2's bound (None: not an SMC log, or no bound)."""
+        return self._passes(self.bound_theorem2)
+
+    @property
     def exceeds_h_max(self) -> bool | None:
         """The plant's delay lies beyond h_max by more than ``h_max_tolerance_s``."""
         if self.plant_delay is None or self.h_max_s is None:
@@ -194,14 +205,14 @@ class DesignCheck:
             "bound_theorem4": self.bound_theorem4,
             "theorem4_reason": self.theorem4_reason,
             "passes_theorem1": self._passes(self.bound_theorem1),
-            "passes_theorem2": self._passes(self.bound_theorem2),
+            "passes_theorem2": self.passes_theorem2,
             "passes_time_varying_delay": self._passes(self.bound_time_varying_delay),
             "passes_theorem4": self._passes(self.bound_theorem4),
             "max_delay_theorem2_s": self.max_delay_theorem2_s,
             "closed_loop_lag_s": self.closed_loop_lag_s,
             "plant_delay_up_s": None if p is None else p.up_s,
             "plant_delay_down_s": None if p is None else p.down_s,
-            "plant_delay_max_s": None if p is None else p.max_s,
+            "plant_delay_max_s": self.plant_delay_max_s,
             "plant_delay_source": None if p is None else p.source,
             "plant_delay_reason": self.plant_delay_reason,
             "plant_delay_exceeds_h_max": self.exceeds_h_max,
@@ -213,6 +224,17 @@ class DesignCheck:
             "lmi31_reason": self.lmi31_reason,
             "reason": self.reason,
         }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], *, params: DesignParams | None = None) -> Self:
+        """The result of :meth:`to_dict`; ``params`` (not in the JSON: the report's
+        parameters hold them) default to the defaults."""
+        up, down = d["plant_delay_up_s"], d["plant_delay_down_s"]
+        plant = None if up is None else PlantDelay(up, down, d["plant_delay_source"])
+        return build(cls, d, plant_delay=plant, params=params or DesignParams())
+
+    def to_dataframe(self) -> Any:
+        return one_row_frame(self.to_dict())
 
     def checks(self) -> list[Check]:
         if not self.applies or self.E is None:
