@@ -7,9 +7,9 @@ The recorder's CPU (``time.process_time``) recording ``--duration`` s of paper-f
 fast as the simulator runs, in interleaved rounds of:
 
 - ``none``: no sink;
-- ``ring``: the blocks copied into a :class:`pipeline._viewer_ring.RingWriter` (one
+- ``ring``: the blocks copied into a :class:`pipeline.viewer._ring.RingWriter` (one
   ``put`` a block) whose read position is moved up by hand: the copy, no child;
-- ``take``: the live view's :class:`pipeline._viewer_child.ChildSink` with a child that
+- ``take``: the live view's :class:`pipeline.viewer._child.ChildSink` with a child that
   only takes the blocks out of the ring (this script run with ``--take-child``): the
   hand-over without rerun;
 - ``server``: the real ``LiveSink`` streaming to a headless ``rerun --save`` server.
@@ -33,9 +33,9 @@ from typing import Any
 
 from bench_rerun import _plan, headless_server  # this script's own folder
 
-import pipeline._viewer_child as child_module
-from pipeline._viewer_ring import RingReader, RingWriter
+import pipeline.viewer._child as child_module
 from pipeline.viewer import LiveSink
+from pipeline.viewer._ring import RingReader, RingWriter
 from recorder.record import record
 from recorder.sim import SimSource
 from trials.source import Block

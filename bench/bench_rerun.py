@@ -17,7 +17,7 @@
    ``--flat-reps`` (10) each, run in pairs whose order alternates (with first, then
    without first) so that a drift in the machine's speed falls on both; every pair's own
    difference and their median are listed.
-   The live view's own child process (``pipeline._viewer_child``) is reported apart.
+   The live view's own child process (``pipeline.viewer._child``) is reported apart.
    The same for the whole ``trial record`` command (its CPU from ``getrusage``, every
    process it ran included: interpreter start, imports, numba cache load, the viewer's
    child), with and without ``--connect URL``.

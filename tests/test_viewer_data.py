@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline import _viewer_data as vd
-from pipeline._viewer_layout import gather, run_labels
-from pipeline._viewer_markdown import report_markdown
+from pipeline.viewer import _data as vd
+from pipeline.viewer._layout import gather, run_labels
+from pipeline.viewer._markdown import report_markdown
 from trials.contract import STATE_DTYPE
 
 

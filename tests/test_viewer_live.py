@@ -11,9 +11,9 @@ import pytest
 from _viewer_rrd import Recording, synthetic_log
 from typer.testing import CliRunner
 
-from pipeline._viewer_replay import log_blocks, play, replay_window
 from pipeline.loader import load
 from pipeline.viewer import LiveSink
+from pipeline.viewer._replay import log_blocks, play, replay_window
 from recorder.writer import write_log
 from trials.cli import app
 from trials.contract import METADATA_KEYS

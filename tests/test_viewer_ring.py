@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from _viewer_rrd import Recording
 
-from pipeline._viewer_child import ChildSink, _joined
-from pipeline._viewer_layout import gather
-from pipeline._viewer_ring import RingReader, RingWriter
+from pipeline.viewer._child import ChildSink, _joined
+from pipeline.viewer._layout import gather
+from pipeline.viewer._ring import RingReader, RingWriter
 from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
 from trials.errors import TrialError
 from trials.source import Block, TrialEvent

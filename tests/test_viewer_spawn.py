@@ -29,9 +29,9 @@ from pathlib import Path
 import pytest
 from rerun.experimental import Recording, ViewerClient, ViewerState
 
-from pipeline._viewer_spawn import viewer_executable, viewer_url
 from pipeline.loader import load
 from pipeline.viewer import TIME_VIEWS
+from pipeline.viewer._spawn import viewer_executable, viewer_url
 from tests._processes import finish
 from trials.errors import TrialError
 

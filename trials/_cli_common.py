@@ -79,7 +79,7 @@ DurationOption = Annotated[
 ]
 BitrateOption = Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")]
 ForceOption = Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")]
-#: Rerun's own default port (as pipeline._viewer_spawn's): a plain ``rerun`` is found there.
+#: Rerun's own default port (as pipeline.viewer._spawn's): a plain ``rerun`` is found there.
 VIEWER_PORT: Final = 9876
 ViewerPortOption = Annotated[
     int,

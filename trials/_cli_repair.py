@@ -47,7 +47,7 @@ def _blocks(log: Any, frames: list[Any]) -> Iterator[Block]:
     """Everything the log holds, in blocks of ``_BLOCK_S`` of log time."""
     import numpy as np
 
-    from pipeline._viewer_replay import log_blocks
+    from pipeline.viewer import log_blocks
 
     firsts = [int(log.state.time_ns[0])]
     lasts = [int(log.state.time_ns[-1])]

@@ -64,8 +64,7 @@ def _replay_to_viewer(log: TrialLog, request: ReplayRequest) -> None:
 
 
 def _play_to_viewer(log: TrialLog, request: ReplayRequest, *, rrd: Path | None) -> None:
-    from pipeline._viewer_replay import log_blocks, play
-    from pipeline.viewer import LiveSink
+    from pipeline.viewer import LiveSink, log_blocks, play
 
     spawn = request.rrd is None and request.connect is None
     sink = LiveSink(
@@ -255,7 +254,7 @@ def replay(
     --to takes an end time or a target: viewer (the default) or can (the log's CAN
     frames back on a bus, with --interface and --channel).
     """
-    from pipeline._viewer_replay import replay_window
+    from pipeline.viewer import replay_window
 
     end_s, target = _split_to(to or [])
     _check_request(

@@ -13,9 +13,9 @@ carry them):
 - the pressure PSD: :func:`pipeline.stages._spectral.welch_segments` with the pump
   stage's own resolution and excerpt length (``PumpHarmonics.params``);
 - the spectrogram and the switching rate over time: the viewer's
-  :func:`pipeline._viewer_data.pressure_spectrogram` and ``switching_rate``;
+  :func:`pipeline.viewer._data.pressure_spectrogram` and ``switching_rate``;
 - the end of each step's rise (the report has the rise *duration*):
-  :func:`pipeline._viewer_data.rise_end`, as the viewer marks it.
+  :func:`pipeline.viewer._data.rise_end`, as the viewer marks it.
 """
 
 from __future__ import annotations
@@ -27,12 +27,12 @@ from typing import Any, Final
 
 import numpy as np
 
-from pipeline._viewer_data import pressure_spectrogram, rise_end, switching_rate
 from pipeline.log import TrialLog
 from pipeline.report import Report
 from pipeline.report_table import compare_rows
 from pipeline.stages._check import Check
 from pipeline.stages._spectral import excerpt, nominal_rate_hz, segments_of, welch_segments
+from pipeline.viewer._data import pressure_spectrogram, rise_end, switching_rate
 from trials.wording import amount
 
 __all__ = [

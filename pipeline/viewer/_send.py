@@ -1,6 +1,6 @@
 """Rerun viewer sessions for analyses, live recordings and replays (issue 4).
 
-This is the only module that imports ``rerun`` (but :mod:`pipeline._viewer_spawn`, which
+This is the only module that imports ``rerun`` (but :mod:`pipeline.viewer._spawn`, which
 starts the viewer window and asks it whether it runs). It logs through an explicit
 ``rr.RecordingStream`` (never the global one), sends whole series column-wise (the topics
 as one arrow record batch each, ``send_record_batch``; everything else ``send_columns``),
@@ -43,10 +43,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMapping
 
-from pipeline import _viewer_data as vd
-from pipeline import _viewer_pump as vp
-from pipeline._viewer_child import ChildSink, child_supported
-from pipeline._viewer_layout import (
+from pipeline.log import LoggedEvent, TrialLog
+from pipeline.viewer import _data as vd
+from pipeline.viewer import _pump as vp
+from pipeline.viewer._child import ChildSink, child_supported
+from pipeline.viewer._layout import (
     COLORS,
     HARMONIC_COLORS,
     MARKERS,
@@ -57,9 +58,8 @@ from pipeline._viewer_layout import (
     gather,
     run_labels,
 )
-from pipeline._viewer_markdown import report_markdown
-from pipeline._viewer_spawn import DEFAULT_VIEWER_PORT, check_startable, start_viewer
-from pipeline.log import LoggedEvent, TrialLog
+from pipeline.viewer._markdown import report_markdown
+from pipeline.viewer._spawn import DEFAULT_VIEWER_PORT, check_startable, start_viewer
 from trials.errors import OutputWriteError, TrialError
 from trials.source import Block
 from trials.wording import count
@@ -68,6 +68,7 @@ __all__ = [
     "APP_ID",
     "DEFAULT_VIEWER_PORT",
     "LOG_TIME",
+    "PLANT_VIEWS",
     "TIME_VIEWS",
     "TOPIC_ENTITIES",
     "TRIAL_TIME",
@@ -276,7 +277,7 @@ def _open_stream(
     if rrd is not None:
         sinks.append(rr.FileSink(str(rrd)))
     urls = [connect] if connect is not None else []
-    if spawn:  # the viewer is started here, not by rr.spawn (see pipeline._viewer_spawn)
+    if spawn:  # the viewer is started here, not by rr.spawn (see pipeline.viewer._spawn)
         urls.append(start_viewer(viewer_port))
     sinks += [rr.GrpcSink(url) for url in dict.fromkeys(urls)]  # one sink a viewer
     rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
@@ -608,7 +609,7 @@ class LiveSink:
     Blocks are held and sent together once ``batch_s`` of wall time has passed since
     the last send (50–100 ms keeps the view fluid at a fraction of the cost of a call
     per sample). By default the rerun side runs in a child process
-    (:mod:`pipeline._viewer_child`, POSIX only), so that the recorder keeps its CPU;
+    (:mod:`pipeline.viewer._child`, POSIX only), so that the recorder keeps its CPU;
     ``in_process`` keeps it here. ``spawn`` shows the blocks in the viewer on
     ``viewer_port``, started here (before any block, so that a viewer that cannot start
     is an error before the recording begins) when none answers there; the child then

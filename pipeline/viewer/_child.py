@@ -3,10 +3,10 @@
 Rerun's encoder costs about 0.4 µs a tick (a row id, two times and the fields of each
 topic, LZ4-compressed), some 15–25 % of what the recorder itself spends per tick. In a
 child process it runs on the other core. The recorder copies each block into a ring in
-shared memory (:mod:`pipeline._viewer_ring`) and, once a batch (``batch_s`` of wall time)
+shared memory (:mod:`pipeline.viewer._ring`) and, once a batch (``batch_s`` of wall time)
 is in, writes the ring's new write position (8 bytes) to the child's stdin; the child
 takes the blocks out and sends each batch with one ``send_columns`` per topic. The child
-is a fresh interpreter (``python -m pipeline._viewer_child``; not ``multiprocessing``,
+is a fresh interpreter (``python -m pipeline.viewer._child``; not ``multiprocessing``,
 which re-imports the parent's ``__main__``), so rerun's import and the blueprint are
 paid there too.
 
@@ -31,8 +31,8 @@ import time
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any, Final
 
-from pipeline._viewer_layout import gather
-from pipeline._viewer_ring import RING_BYTES, RingReader, RingWriter
+from pipeline.viewer._layout import gather
+from pipeline.viewer._ring import RING_BYTES, RingReader, RingWriter
 from trials.errors import TrialError
 from trials.source import Block
 from trials.wording import count
@@ -95,7 +95,7 @@ class ChildSink:
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 (closed in _finish)
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "pipeline._viewer_child",
+                [sys.executable, "-m", "pipeline.viewer._child",
                  "--ring-fd", str(self._ring.fd), "--ring-bytes", str(ring_bytes)],
                 stdin=subprocess.PIPE,
                 stderr=self._stderr,
@@ -264,7 +264,7 @@ def _main(argv: list[str] | None = None) -> int:
     """The child: kwargs for :class:`LiveSink`, then write positions, on stdin."""
     from pipeline.viewer import LiveSink
 
-    ap = argparse.ArgumentParser(prog="python -m pipeline._viewer_child")
+    ap = argparse.ArgumentParser(prog="python -m pipeline.viewer._child")
     ap.add_argument("--ring-fd", type=int, required=True)
     ap.add_argument("--ring-bytes", type=int, required=True)
     args = ap.parse_args(argv)

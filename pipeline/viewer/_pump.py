@@ -14,9 +14,9 @@ from typing import Any, Final
 
 import numpy as np
 
-from pipeline import _viewer_data as vd
-from pipeline._viewer_layout import entity_part
 from pipeline.log import Series, TrialLog
+from pipeline.viewer import _data as vd
+from pipeline.viewer._layout import entity_part
 from trials.wording import count
 
 __all__ = [
