@@ -16,32 +16,33 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from pipeline.viewer._replay import ReplayStats, log_blocks, play, replay_window
-    from pipeline.viewer._send import (
+    from pipeline.viewer._blueprint import (
         APP_ID,
-        DEFAULT_VIEWER_PORT,
         LOG_TIME,
         PLANT_VIEWS,
         TIME_VIEWS,
         TOPIC_ENTITIES,
         TRIAL_TIME,
-        LiveSink,
         blueprint_for,
-        check_outputs,
-        run_labels,
-        show_analysis,
-        show_runs,
     )
+    from pipeline.viewer._layout import run_labels
+    from pipeline.viewer._live import InProcessSink, LiveSink, LiveView
+    from pipeline.viewer._replay import ReplayStats, log_blocks, play, replay_window
+    from pipeline.viewer._send import BATCH_ROWS, check_outputs, show_analysis, show_runs
+    from pipeline.viewer._spawn import DEFAULT_VIEWER_PORT
 
 __all__ = [
     "APP_ID",
+    "BATCH_ROWS",
     "DEFAULT_VIEWER_PORT",
     "LOG_TIME",
     "PLANT_VIEWS",
     "TIME_VIEWS",
     "TOPIC_ENTITIES",
     "TRIAL_TIME",
+    "InProcessSink",
     "LiveSink",
+    "LiveView",
     "ReplayStats",
     "blueprint_for",
     "check_outputs",
@@ -54,25 +55,16 @@ __all__ = [
 ]
 
 _WHERE = {
-    **dict.fromkeys(("ReplayStats", "log_blocks", "play", "replay_window"), "_replay"),
     **dict.fromkeys(
-        (
-            "APP_ID",
-            "DEFAULT_VIEWER_PORT",
-            "LOG_TIME",
-            "PLANT_VIEWS",
-            "TIME_VIEWS",
-            "TOPIC_ENTITIES",
-            "TRIAL_TIME",
-            "LiveSink",
-            "blueprint_for",
-            "check_outputs",
-            "run_labels",
-            "show_analysis",
-            "show_runs",
-        ),
-        "_send",
+        ("APP_ID", "LOG_TIME", "PLANT_VIEWS", "TIME_VIEWS", "TOPIC_ENTITIES", "TRIAL_TIME"),
+        "_blueprint",
     ),
+    "blueprint_for": "_blueprint",
+    "run_labels": "_layout",
+    **dict.fromkeys(("InProcessSink", "LiveSink", "LiveView"), "_live"),
+    **dict.fromkeys(("ReplayStats", "log_blocks", "play", "replay_window"), "_replay"),
+    **dict.fromkeys(("BATCH_ROWS", "check_outputs", "show_analysis", "show_runs"), "_send"),
+    "DEFAULT_VIEWER_PORT": "_spawn",
 }
 
 

@@ -80,7 +80,9 @@ def _keep_off_this_cpu(pid: int) -> None:
 
 
 class ChildSink:
-    """Batches blocks on the wall clock and streams them through a child process."""
+    """A :class:`pipeline.viewer.LiveView` that batches blocks on the wall clock and
+    streams them through a child process (its ``kwargs`` are the child's
+    :class:`pipeline.viewer.InProcessSink`'s)."""
 
     def __init__(
         self,
@@ -261,8 +263,8 @@ def _read_start(fd: int) -> dict[str, Any]:
 
 
 def _main(argv: list[str] | None = None) -> int:
-    """The child: kwargs for :class:`LiveSink`, then write positions, on stdin."""
-    from pipeline.viewer import LiveSink
+    """The child: kwargs for an :class:`InProcessSink`, then write positions, on stdin."""
+    from pipeline.viewer._live import InProcessSink
 
     ap = argparse.ArgumentParser(prog="python -m pipeline.viewer._child")
     ap.add_argument("--ring-fd", type=int, required=True)
@@ -271,7 +273,7 @@ def _main(argv: list[str] | None = None) -> int:
     stdin = sys.stdin.fileno()
     ring = RingReader(args.ring_fd, args.ring_bytes)
     try:
-        sink = LiveSink(**_read_start(stdin), batch_s=0.0, in_process=True)
+        sink = InProcessSink(**_read_start(stdin), batch_s=0.0)
         try:
             for pos in _positions(stdin, _PERIOD_S):
                 if pos == _STOP:

@@ -1,10 +1,9 @@
-"""Rerun viewer sessions for analyses, live recordings and replays (issue 4).
+"""Sending to Rerun: the recording streams, a run's entities, and analyses (show_analysis).
 
-This is the only module that imports ``rerun`` (but :mod:`pipeline.viewer._spawn`, which
-starts the viewer window and asks it whether it runs). It logs through an explicit
-``rr.RecordingStream`` (never the global one), sends whole series column-wise (the topics
-as one arrow record batch each, ``send_record_batch``; everything else ``send_columns``),
-and ships the default blueprint declared below with every recording.
+Every recording is an explicit ``rr.RecordingStream`` (never the global one) that ships
+the default blueprint of :mod:`pipeline.viewer._blueprint`. Series go column-wise: the
+topics as arrow record batches (``send_record_batch``) of at most :data:`BATCH_ROWS`
+rows each, in time order; everything else with ``send_columns``.
 
 Entities, under one prefix per run (none for one run; ``runs/<label>/`` for several runs
 side by side in one recording), a unit in every name or label:
@@ -30,194 +29,39 @@ from __future__ import annotations
 
 import re
 import socket
-import time
 import urllib.parse
 import uuid
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Final, Literal, cast
 
 import numpy as np
 import pyarrow as pa
 import rerun as rr
-import rerun.blueprint as rrb
-from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMapping
 
 from pipeline.log import LoggedEvent, TrialLog
 from pipeline.viewer import _data as vd
 from pipeline.viewer import _pump as vp
-from pipeline.viewer._child import ChildSink, child_supported
-from pipeline.viewer._layout import (
-    COLORS,
-    HARMONIC_COLORS,
-    MARKERS,
-    Signal,
-    ViewKind,
-    ViewSpec,
-    fields,
-    gather,
-    run_labels,
+from pipeline.viewer._blueprint import (
+    APP_ID,
+    LOG_TIME,
+    TOPIC_ENTITIES,
+    TRIAL_TIME,
+    blueprint_for,
 )
+from pipeline.viewer._layout import COLORS, HARMONIC_COLORS, MARKERS, run_labels
 from pipeline.viewer._markdown import report_markdown
 from pipeline.viewer._spawn import DEFAULT_VIEWER_PORT, check_startable, start_viewer
 from trials.errors import OutputWriteError, TrialError
-from trials.source import Block
 from trials.wording import count
 
-__all__ = [
-    "APP_ID",
-    "DEFAULT_VIEWER_PORT",
-    "LOG_TIME",
-    "PLANT_VIEWS",
-    "TIME_VIEWS",
-    "TOPIC_ENTITIES",
-    "TRIAL_TIME",
-    "LiveSink",
-    "blueprint_for",
-    "check_outputs",
-    "run_labels",
-    "show_analysis",
-    "show_runs",
-]
+__all__ = ["BATCH_ROWS", "check_outputs", "show_analysis", "show_runs"]
 
-APP_ID: Final = "trial"
-TRIAL_TIME: Final = "trial_time"
-LOG_TIME: Final = "stamp"  # not "log_time": Rerun keeps that name for its own wall clock
-
-# ---------------------------------------------------------------------------------------
-# The default blueprint, as data. Paths are relative to the run prefix.
-# ---------------------------------------------------------------------------------------
-TS, LANE, BARS = ViewKind.TIME_SERIES, ViewKind.STATE_TIMELINE, ViewKind.BAR_CHART
-S = Signal
-#: The stacked time views of a run; they share the time cursor and the time axis.
-TIME_VIEWS: Final = (
-    ViewSpec("Pressure (bar)", TS, ("pressure/**",), (
-        S("state", "pressure_bar", "pressure p (bar)"),
-        S("state", "setpoint_bar", "set point (bar)", steps=True),
-        S("plant", "valve_pressure_bar", "true valve pressure (bar)"),
-    )),
-    ViewSpec("Control voltage u (V)", TS, (), (S("state", "voltage_v", "control voltage u (V)"),)),
-    ViewSpec("Valve angle (deg): observer vs measured", TS, (), (
-        S("state", "angle_est_deg", "observer x̂1 (deg)"),
-        S("state", "angle_meas_deg", "measured x1 (deg)"),
-        S("plant", "valve_angle_deg", "true valve angle (deg)"),
-    )),
-    ViewSpec("Sliding variable s (deg)", TS, (), (
-        S("state", "sliding_deg", "sliding variable s (deg)"),
-    )),
-    ViewSpec("Nozzle sections", LANE, ("nozzles/**",)),
-)  # fmt: skip
-#: Simulator truth, as tabs under the time views (only when the log has ``/sprayer/plant``).
-PLANT_VIEWS: Final = (
-    ViewSpec("Delay in effect (s)", TS, (), (
-        S("plant", "delay_s", "delay in effect (s)", steps=True),
-    )),
-    ViewSpec("Flows (L/min)", TS, (), (
-        S("plant", "pump_flow_lpm", "pump flow (L/min)"),
-        S("plant", "return_flow_lpm", "return flow (L/min)"),
-        S("plant", "nozzle_flow_lpm", "nozzle flow (L/min)"),
-    )),
-    ViewSpec("Motor current (A)", TS, (), (S("plant", "motor_current_a", "motor current (A)"),)),
-)  # fmt: skip
-#: What the analysis adds (not in live views).
-FINDINGS_VIEW: Final = ViewSpec("Findings", LANE, (
-    "findings/steps", "findings/sections", "findings/limit_cycle", "findings/chattering",
-    "findings/data_quality",
-))  # fmt: skip
-SWITCHING_VIEW: Final = ViewSpec("Switching rate of u (Hz)", TS, ("findings/u_switching_hz",))
-REPORT_VIEWS: Final = (
-    ViewSpec("Report", ViewKind.TEXT_DOCUMENT, ("report",)),
-    ViewSpec("Events", ViewKind.TEXT_LOG, ("events",)),
-)
-PUMP_VIEWS: Final = (
-    ViewSpec("Pump spectrum: PSD (dB above floor), harmonics", BARS, ("pump/psd/**",)),
-    ViewSpec("Spectrum at the time cursor (dB above floor)", BARS, ("pump/psd_at_cursor_db",)),
-    ViewSpec("Spectrogram of the pressure (dB above floor)", ViewKind.TENSOR,
-             ("pump/spectrogram_db",)),
-    ViewSpec("Pump fundamental over time (Hz)", TS, ("pump/fundamental_hz",)),
-)  # fmt: skip
-#: Topic entities: all fields of a message in one row.
-TOPIC_ENTITIES: Final = {"state": "sprayer/state", "plant": "sprayer/plant"}
-
-
-def _line(sig: Signal) -> Any:
-    """A SeriesLines visualizer drawing one field of its topic entity."""
-    return rr.SeriesLines(
-        names=sig.label,
-        colors=[COLORS[sig.field]],
-        interpolation_mode="StepAfter" if sig.steps else "Linear",
-    ).visualizer(
-        mappings=[
-            VisualizerComponentMapping(
-                target="Scalars:scalars",
-                source_kind=ComponentSourceKind.SourceComponent,
-                source_component=f"{sig.topic}:{sig.field}",
-            )
-        ]
-    )
-
-
-def _view(spec: ViewSpec, prefix: str, *, plant: bool = True) -> Any:
-    contents = [f"/{prefix}{c}" for c in spec.contents]
-    name = spec.name
-    if spec.kind is ViewKind.TIME_SERIES:
-        overrides: dict[str, list[Any]] = {}
-        for sig in spec.signals:
-            if sig.topic == "plant" and not plant:
-                continue
-            overrides.setdefault(f"/{prefix}{TOPIC_ENTITIES[sig.topic]}", []).append(_line(sig))
-        return rrb.TimeSeriesView(
-            name=name,
-            contents=contents + list(overrides),
-            overrides=cast(Any, overrides) or None,
-            axis_x=rrb.TimeAxis(link="LinkToGlobal"),
-        )
-    views: dict[ViewKind, Callable[..., Any]] = {
-        LANE: rrb.StateTimelineView,
-        BARS: rrb.BarChartView,
-        ViewKind.TEXT_DOCUMENT: rrb.TextDocumentView,
-        ViewKind.TEXT_LOG: rrb.TextLogView,
-    }
-    if spec.kind in views:
-        return views[spec.kind](name=name, contents=contents)
-    return rrb.TensorView(
-        name=name, contents=contents, scalar_mapping=rrb.TensorScalarMapping(colormap="Viridis")
-    )
-
-
-def _run_column(prefix: str, *, plant: bool, analysis: bool, side_by_side: bool) -> Any:
-    views = [_view(v, prefix, plant=plant) for v in TIME_VIEWS]
-    if analysis:
-        views.append(_view(FINDINGS_VIEW, prefix))
-    if plant:
-        views.append(rrb.Tabs(*(_view(v, prefix) for v in PLANT_VIEWS), name="Plant truth"))
-    if not analysis:  # live: the time views and the events
-        return rrb.Horizontal(
-            rrb.Vertical(*views), _view(REPORT_VIEWS[1], prefix), column_shares=[4, 1]
-        )
-    texts = rrb.Tabs(*(_view(v, prefix) for v in REPORT_VIEWS), name="Report")
-    pump = rrb.Tabs(*(_view(v, prefix) for v in PUMP_VIEWS), name="Pump")
-    switching = _view(SWITCHING_VIEW, prefix)
-    if side_by_side:  # several runs: a column each, the analysis as tabs at the bottom
-        views.append(rrb.Tabs(texts, pump, switching, name="Analysis"))
-        return rrb.Vertical(*views, name=prefix.removeprefix("runs/").strip("/"))
-    return rrb.Horizontal(
-        rrb.Vertical(*views),
-        rrb.Vertical(texts, pump, switching, row_shares=[3, 2, 1]),
-        column_shares=[3, 2],
-    )
-
-
-def blueprint_for(prefixes: Sequence[str], *, plant: Sequence[bool], analysis: bool) -> Any:
-    """The default layout for these runs (prefix ``""`` for a single run)."""
-    side = len(prefixes) > 1
-    columns = [
-        _run_column(p, plant=pl, analysis=analysis, side_by_side=side)
-        for p, pl in zip(prefixes, plant, strict=True)
-    ]
-    root = columns[0] if len(columns) == 1 else rrb.Horizontal(*columns)
-    return rrb.Blueprint(root, rrb.TimePanel(timeline=TRIAL_TIME))
-
+#: Rows of a topic in one send, so one chunk in the .rrd: Rerun's own chunk size
+#: (``RERUN_CHUNK_MAX_ROWS``). A chunk of more rows compresses far worse: one hour sent
+#: as one chunk a topic made an .rrd 1.3x its MCAP, chunks of 4096 rows 0.9x
+#: (bench/bench_viewer_rrd.py). Bounded sends also keep rerun's copy of the log small.
+BATCH_ROWS: Final = 4096
 
 # ---------------------------------------------------------------------------------------
 # Streams
@@ -366,21 +210,26 @@ class _RunWriter:
         Fields no view draws are sent too, so a new field of the contract shows up in
         the entity's data without a change here.
         """
-        if time_ns.shape[0] == 0:
-            return
-        t = np.ascontiguousarray(time_ns, dtype=np.int64)
-        names = [TRIAL_TIME, LOG_TIME]
-        arrays = [_arrow(t - self.origin_ns, _DURATION_NS), _arrow(t, _TIMESTAMP_NS)]
         entity = "/" + self.path(TOPIC_ENTITIES[topic])
-        for name, values in columns.items():
-            if name in ("tick", "time_ns") or np.asarray(values).dtype.kind not in "fiu":
-                continue
-            names.append(f"{entity}:{topic}:{name}")  # entity:component, read by rerun
-            arrays.append(_arrow(np.ascontiguousarray(values, dtype=np.float64), pa.float64()))
-        # One arrow record batch a topic: half the Python cost of send_columns with a
-        # DynamicArchetype, which matters at 13 sends a second in a live view.
-        if len(arrays) > 2:
-            batch = pa.RecordBatch.from_arrays(arrays, names=names)
+        sent = {
+            f"{entity}:{topic}:{name}": values  # entity:component, read by rerun
+            for name, values in columns.items()
+            if name not in ("tick", "time_ns") and np.asarray(values).dtype.kind in "fiu"
+        }
+        if not sent:
+            return
+        # Sliced in time: each slice is copied (a field of a structured array is strided)
+        # and handed to rerun while the next waits, so no whole-log copy is ever held.
+        for start in range(0, time_ns.shape[0], BATCH_ROWS):
+            rows = slice(start, start + BATCH_ROWS)
+            t = np.ascontiguousarray(time_ns[rows], dtype=np.int64)
+            arrays = [_arrow(t - self.origin_ns, _DURATION_NS), _arrow(t, _TIMESTAMP_NS)]
+            for values in sent.values():
+                part = np.ascontiguousarray(values[rows], dtype=np.float64)
+                arrays.append(_arrow(part, pa.float64()))
+            # An arrow record batch, not send_columns with a DynamicArchetype: half the
+            # Python cost, which matters at 13 sends a second in a live view.
+            batch = pa.RecordBatch.from_arrays(arrays, names=[TRIAL_TIME, LOG_TIME, *sent])
             self.rec.send_record_batch(batch, index=[TRIAL_TIME, LOG_TIME])
 
     def nozzles(self, time_ns: np.ndarray, open_mask: np.ndarray, sections: np.ndarray) -> None:
@@ -598,124 +447,3 @@ def _send_pump(w: _RunWriter, log: TrialLog, report: Mapping[str, Any]) -> None:
         chart = rr.BarChart(pv.sg_db[:, j], abscissa=pv.sg_freq_hz, color=COLORS["psd"])
         rec.log(w.path("pump/psd_at_cursor_db"), chart)
     rec.reset_time()
-
-
-# ---------------------------------------------------------------------------------------
-# Live: `trial record --view` and `trial replay`
-# ---------------------------------------------------------------------------------------
-class LiveSink:
-    """A :class:`trials.source.BlockSink` that streams blocks to a viewer as they come.
-
-    Blocks are held and sent together once ``batch_s`` of wall time has passed since
-    the last send (50–100 ms keeps the view fluid at a fraction of the cost of a call
-    per sample). By default the rerun side runs in a child process
-    (:mod:`pipeline.viewer._child`, POSIX only), so that the recorder keeps its CPU;
-    ``in_process`` keeps it here. ``spawn`` shows the blocks in the viewer on
-    ``viewer_port``, started here (before any block, so that a viewer that cannot start
-    is an error before the recording begins) when none answers there; the child then
-    finds it running. ``origin_ns`` is the zero of ``trial_time`` (default:
-    the first state sample seen); ``clock`` is the wall clock (for tests). Raises
-    :class:`TrialError` for outputs that cannot work; a viewer that fails later raises
-    from ``on_block``/``close``.
-    """
-
-    def __init__(
-        self,
-        *,
-        metadata: Mapping[str, str],
-        spawn: bool = False,
-        connect: str | None = None,
-        rrd: str | Path | None = None,
-        viewer_port: int = DEFAULT_VIEWER_PORT,
-        batch_s: float = 0.075,
-        origin_ns: int | None = None,
-        name: str | None = None,
-        clock: Callable[[], float] = time.monotonic,
-        in_process: bool = False,
-    ) -> None:
-        self._batch_s = batch_s
-        self._clock = clock
-        self._origin_ns = origin_ns
-        self._closed = False
-        self._child: ChildSink | None = None
-        if not in_process and child_supported():
-            check_outputs(rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
-            if spawn:
-                url = start_viewer(viewer_port)
-                if connect is None:  # the child connects: asking a viewer again is slow
-                    spawn, connect = False, url
-            kwargs = {
-                "metadata": {str(k): str(v) for k, v in metadata.items()},
-                "spawn": spawn,
-                "connect": connect,
-                "rrd": None if rrd is None else str(rrd),
-                "viewer_port": viewer_port,
-                "origin_ns": origin_ns,
-                "name": name,
-            }
-            self._child = ChildSink(kwargs, batch_s=batch_s, clock=clock)
-            return
-        plant = metadata.get("source") == "sim"  # only the simulator logs /sprayer/plant
-        self._rec = _open_stream(
-            name=name or str(metadata.get("plan") or "live"),
-            rrd=rrd,
-            spawn=spawn,
-            connect=connect,
-            viewer_port=viewer_port,
-            blueprint=blueprint_for([""], plant=[plant], analysis=False),
-        )
-        if metadata:
-            any_values = cast(Any, rr.AnyValues)  # its **kwargs are typed as the first arg
-            props = any_values(**{str(k): str(v) for k, v in metadata.items()})
-            self._rec.send_property("trial", props)
-        self._pending: list[Block] = []
-        self._last_send = clock()
-        self._writer: _RunWriter | None = None
-        self._rows = 0
-
-    @property
-    def state_rows(self) -> int:
-        """Rows of /sprayer/state sent so far."""
-        return self._child.state_rows if self._child is not None else self._rows
-
-    def on_block(self, block: Block) -> None:
-        if self._child is not None:
-            self._child.on_block(block)
-            return
-        self._pending.append(block)
-        if self._clock() - self._last_send >= self._batch_s:
-            self._send()
-
-    def _send(self) -> None:
-        blocks, self._pending = self._pending, []
-        self._last_send = self._clock()
-        if not blocks:
-            return
-        state = gather([b.state for b in blocks])
-        if self._writer is None:
-            if self._origin_ns is None and state.shape[0] == 0:
-                self._pending = blocks  # nothing to anchor trial_time to yet
-                return
-            origin = self._origin_ns if self._origin_ns is not None else int(state["time_ns"][0])
-            self._writer = _RunWriter(self._rec, prefix="", origin_ns=origin)
-        w = self._writer
-        w.topic("state", state["time_ns"], fields(state))
-        self._rows += int(state.shape[0])
-        plant = gather([b.plant for b in blocks])
-        w.topic("plant", plant["time_ns"], fields(plant))
-        noz = gather([b.nozzles for b in blocks])
-        w.nozzles(noz["time_ns"], noz["open_mask"], noz["sections"])
-        w.events([LoggedEvent(e.time_ns, e.kind, e.detail) for b in blocks for e in b.events])
-
-    def close(self) -> None:
-        """Send what is held and close the recording (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        if self._child is not None:
-            self._child.close()
-            return
-        try:
-            self._send()
-        finally:
-            _close_stream(self._rec)
