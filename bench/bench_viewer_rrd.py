@@ -30,10 +30,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _measure(cmd: list[str], *, env: dict[str, str] | None = None) -> dict[str, float]:
+def _measure(
+    cmd: list[str], *, env: dict[str, str] | None = None, quiet: bool = False
+) -> dict[str, float]:
     """Run ``cmd`` to its end; its wall, CPU and peak RSS (its own, not this process's)."""
+    stderr = subprocess.DEVNULL if quiet else None  # rerun's CLI logs its progress there
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=stderr)
     _, status, usage = os.wait4(proc.pid, 0)
     wall_s = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -101,7 +104,7 @@ def main() -> None:
 
             exe = str(Path(rerun_cli.__file__).with_name("rerun"))
             rrd = out / "convert.rrd"
-            m = _measure([exe, "mcap", "convert", str(log), "-o", str(rrd)])
+            m = _measure([exe, "mcap", "convert", str(log), "-o", str(rrd)], quiet=True)
             ratio = rrd.stat().st_size / mcap_bytes
             _line("rerun mcap convert", m, f"  .rrd {ratio:.3f}x the MCAP")
         print(f"load average after: {os.getloadavg()[0]:.1f}")
