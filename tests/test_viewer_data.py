@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 from _viewer_rrd import synthetic_log
 
-from pipeline import _viewer_data as vd
-from pipeline._viewer_layout import gather, run_labels
-from pipeline._viewer_markdown import report_markdown
 from pipeline.analyse import analyse
 from pipeline.report import Report
+from pipeline.viewer import _data as vd
+from pipeline.viewer._layout import gather, run_labels
+from pipeline.viewer._markdown import report_markdown
 from trials.contract import STATE_DTYPE
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"

@@ -16,10 +16,10 @@ from typing import Final
 
 import numpy as np
 
-from pipeline import _viewer_data as vd
-from pipeline._viewer_layout import entity_part
 from pipeline.log import TrialLog
 from pipeline.report import Report
+from pipeline.viewer import _data as vd
+from pipeline.viewer._layout import entity_part
 from trials.wording import count
 
 __all__ = [
