@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.log import Series, TrialLog
-from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
+from trials.contract import FIXED_DTYPES, NOZZLE_DTYPE
 from trials.errors import TrialError
 from trials.source import Block, BlockSink, TrialEvent
 
@@ -69,11 +69,7 @@ def log_blocks(
     """The log's messages in [start_ns, end_ns) as blocks of ``block_s`` of log time."""
     step_ns = max(1, round(block_s * 1e9))
     ev_t = np.array([e.time_ns for e in log.events], dtype=np.int64)
-    topics = [
-        (log.state, STATE_DTYPE),
-        (log.plant, PLANT_DTYPE),
-        (log.nozzles, NOZZLE_DTYPE),
-    ]
+    topics = [(getattr(log, name), dtype) for name, dtype in FIXED_DTYPES.items()]
     # The nozzle state in force at the start of the window is sent with the first block.
     if log.nozzles is not None and len(log.nozzles):
         k = int(np.searchsorted(log.nozzles.time_ns, start_ns, side="right")) - 1

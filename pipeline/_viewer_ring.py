@@ -33,7 +33,7 @@ from typing import Final
 
 import numpy as np
 
-from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
+from trials.contract import FIXED_DTYPES, PLANT_DTYPE, STATE_DTYPE
 from trials.source import Block
 
 __all__ = ["RING_BYTES", "RingReader", "RingWriter"]
@@ -44,7 +44,8 @@ _HEAD: Final = 64
 _FIRST_LAP: Final = 1024 * 1024
 _BLOCK: Final = 1
 _SKIP: Final = 2
-_DTYPES: Final = (STATE_DTYPE, PLANT_DTYPE, NOZZLE_DTYPE)
+#: The dtypes of the fixed-size topics, in the contract's order (state, plant, nozzles).
+_DTYPES: Final = tuple(FIXED_DTYPES.values())
 
 
 def _round_up(n: int) -> int:
@@ -129,11 +130,7 @@ class RingWriter(_Ring):
     def put(self, blocks: Sequence[Block]) -> bool:
         """Copy ``blocks`` in as one record (their arrays joined); ``False`` (nothing
         written) if it does not fit in the space the reader has handed back."""
-        columns = [
-            [_raw(b.state, STATE_DTYPE) for b in blocks],
-            [_raw(b.plant, PLANT_DTYPE) for b in blocks],
-            [_raw(b.nozzles, NOZZLE_DTYPE) for b in blocks],
-        ]
+        columns = [[_raw(getattr(b, f), dt) for b in blocks] for f, dt in FIXED_DTYPES.items()]
         listed = [e for b in blocks for e in b.events]
         events = pickle.dumps(listed, protocol=pickle.HIGHEST_PROTOCOL) if listed else b""
         rows = [sum(a.shape[0] for a in arrays) for arrays in columns]
@@ -221,9 +218,10 @@ class RingReader(_Ring):
     def _block(self, at: int, counts: list[int]) -> Block:
         arrays = []
         at += _HEAD  # the data start after the map's own header
-        for n, dt in zip(counts[:3], _DTYPES, strict=True):
+        for n, dt in zip(counts[: len(_DTYPES)], _DTYPES, strict=True):
             nbytes = n * dt.itemsize
             arrays.append(np.frombuffer(self._map[at : at + nbytes], dtype=dt))
             at += nbytes
-        events = pickle.loads(self._map[at : at + counts[3]]) if counts[3] else []
+        event_bytes = counts[len(_DTYPES)]
+        events = pickle.loads(self._map[at : at + event_bytes]) if event_bytes else []
         return Block(state=arrays[0], plant=arrays[1], nozzles=arrays[2], events=events)

@@ -45,6 +45,7 @@ from pipeline._printable import plain, printable
 from pipeline.log import LoggedEvent, Series, TrialLog
 from pipeline.quality import assess
 from trials.contract import (
+    END_METADATA_NAME,
     METADATA_NAME,
     PLAN_ATTACHMENT_MEDIA_TYPE,
     PLANT_FIELDS,
@@ -54,7 +55,9 @@ from trials.contract import (
     TOPIC_NOZZLES,
     TOPIC_PLANT,
     TOPIC_STATE,
+    TOPICS,
     UPDATE_METADATA_NAME,
+    TrialEnd,
 )
 from trials.errors import LogFormatError
 from trials.wording import count
@@ -69,12 +72,7 @@ __all__ = [
 ]
 
 #: Fields a topic must have for the analysis to read it (by name, any order, extras ok).
-REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {
-    TOPIC_STATE: STATE_FIELDS,
-    TOPIC_PLANT: PLANT_FIELDS,
-    TOPIC_NOZZLES: ("open_mask", "sections"),
-    TOPIC_EVENTS: ("kind", "detail"),
-}
+REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {t.name: t.required for t in TOPICS if t.loaded}
 
 
 #: How the warnings about data lost to damage start (``trial repair`` carries them over).
@@ -324,8 +322,8 @@ def _plan_duration_s(plan_text: str | None) -> float | None:
 def _how_it_ended(s: mc.Scan) -> str:
     """Why a recording without state samples ended, from its ``trial_end`` record (a
     bus that stayed silent, say), so the one line a user gets says it."""
-    end = s.metadata.get("trial_end", {})
-    why = end.get("error") or end.get("can_end_reason") or end.get("ended_by")
+    end = s.metadata.get(END_METADATA_NAME)
+    why = None if end is None else TrialEnd.from_metadata(end).reason
     return f"; the recording ended: {plain(why, limit=200)}" if why else ""
 
 
@@ -441,7 +439,7 @@ def to_log(r: _Read) -> TrialLog:
         unreadable_bytes=s.unreadable_bytes,
         plan_duration_s=_plan_duration_s(plan_text),
         extra_warnings=tuple(warnings),
-        end=s.metadata.get("trial_end"),
+        end=s.metadata.get(END_METADATA_NAME),
     )
     return TrialLog(
         path=str(path),
@@ -456,7 +454,7 @@ def to_log(r: _Read) -> TrialLog:
 
 
 #: The topics :func:`load` decodes (the others are counted, not decoded).
-LOG_TOPICS = {TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS}
+LOG_TOPICS = {t.name for t in TOPICS if t.loaded}
 
 
 def load(path: str | Path, *, fast: bool = True) -> TrialLog:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import enum
 import os
 import signal
 import threading
@@ -40,29 +39,21 @@ from typing import Any
 import numpy as np
 
 from recorder.writer import LogWriter
-from trials.contract import UPDATE_METADATA_NAME, log_duration_s
+from trials.contract import (
+    END_METADATA_NAME,
+    UPDATE_METADATA_NAME,
+    EndedBy,
+    TrialEnd,
+    log_duration_s,
+)
 from trials.errors import OutputWriteError, TrialError
 from trials.source import Block, BlockSink, Source
 from trials.wording import count
 
 __all__ = ["END_METADATA_NAME", "EndedBy", "RecordSummary", "record"]
 
-#: The metadata record written when a recording ends: ``ended_by``, ``ticks``,
-#: ``lost_ticks``, ``messages``, ``finished_at`` (ISO 8601), ``error`` when one ended it,
-#: plus the source's own ``summary_metadata()`` when it has one.
-END_METADATA_NAME = "trial_end"
-
 #: Called after each block with (ticks recorded so far, ticks expected or None).
 ProgressCallback = Callable[[int, int | None], None]
-
-
-class EndedBy(enum.StrEnum):
-    """Why a recording stopped."""
-
-    COMPLETE = "complete"  # the source ran to its end
-    SIGINT = "SIGINT"  # Ctrl-C
-    SIGTERM = "SIGTERM"
-    ERROR = "error"  # the source raised; the file holds what came before
 
 
 @dataclass(frozen=True)
@@ -344,16 +335,15 @@ def record(
                     raise _write_failed(writer)
                 if error is not None:
                     ended_by = EndedBy.ERROR
-                end_meta = {
-                    "ended_by": str(ended_by),
-                    "ticks": str(tally.ticks),
-                    "lost_ticks": str(tally.lost),
-                    "messages": str(writer.message_count),
-                    "finished_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
-                }
-                if error is not None:
-                    end_meta["error"] = f"{type(error).__name__}: {error}"
-                end_meta.update(_source_end_metadata(source))
+                end = TrialEnd(
+                    ended_by=ended_by,
+                    ticks=tally.ticks,
+                    lost_ticks=tally.lost,
+                    messages=writer.message_count,
+                    finished_at=_dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
+                    error=None if error is None else f"{type(error).__name__}: {error}",
+                )
+                end_meta = end.to_metadata() | _source_end_metadata(source)
                 writer.add_metadata(END_METADATA_NAME, end_meta)
             if error is not None:
                 error.add_note(

@@ -57,20 +57,15 @@ from mcap.records import (
 import trials
 from recorder._records import FixedLayout, Group, event_cdr, frame_cdr, merge, message_records
 from trials.contract import (
-    CAN_FRAME_SCHEMA,
+    FIXED_TOPICS,
     METADATA_NAME,
     MSGDEF,
-    NOZZLE_DTYPE,
     PLAN_ATTACHMENT_MEDIA_TYPE,
-    PLANT_DTYPE,
-    SCHEMA_NAME,
-    SCHEMA_VERSION,
-    STATE_DTYPE,
+    SCHEMA_VERSION_TEXT,
     TOPIC_CAN_FRAMES,
     TOPIC_EVENTS,
-    TOPIC_NOZZLES,
-    TOPIC_PLANT,
-    TOPIC_STATE,
+    TOPIC_SPECS,
+    TopicSpec,
 )
 from trials.errors import OutputExistsError, TrialError
 from trials.output import remove_own
@@ -176,7 +171,7 @@ class LogWriter:
         self._reset_chunk()
 
         meta = {str(k): str(v) for k, v in metadata.items()}
-        meta.setdefault("schema_version", str(SCHEMA_VERSION))
+        meta.setdefault("schema_version", SCHEMA_VERSION_TEXT)
         meta.setdefault("software_version", trials.__version__)
         meta.setdefault("started_at", _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"))
         self.metadata: Mapping[str, str] = meta
@@ -257,36 +252,35 @@ class LogWriter:
         """Add every message of ``block``; closes and flushes chunks as they fill."""
         self._usable("write")
         # Every check and every encoding first, so that a bad block leaves no trace.
-        fixed: list[tuple[str, np.ndarray, np.dtype, np.ndarray]] = []
-        for topic, data, dtype in (
-            (TOPIC_STATE, block.state, STATE_DTYPE),
-            (TOPIC_PLANT, block.plant, PLANT_DTYPE),
-            (TOPIC_NOZZLES, block.nozzles, NOZZLE_DTYPE),
+        fixed: list[tuple[TopicSpec, np.dtype, np.ndarray, np.ndarray]] = []
+        for spec in FIXED_TOPICS:
+            data = getattr(block, spec.block_field)
+            if spec.dtype is not None and len(data):
+                times = _check_times(spec.name, np.asarray(data["time_ns"]))
+                fixed.append((spec, spec.dtype, data, times))
+        sparse: list[tuple[TopicSpec, np.ndarray, list[bytes]]] = []
+        # the variable-size topics, each with its own encoder
+        for spec, encode in (
+            (TOPIC_SPECS[TOPIC_EVENTS], event_cdr),
+            (TOPIC_SPECS[TOPIC_CAN_FRAMES], frame_cdr),
         ):
-            if len(data):
-                fixed.append((topic, data, dtype, _check_times(topic, np.asarray(data["time_ns"]))))
-        sparse: list[tuple[str, str, np.ndarray, list[bytes]]] = []
-        if block.events:
-            times = _check_times(TOPIC_EVENTS, np.array([e.time_ns for e in block.events]))
-            payloads = [event_cdr(e) for e in block.events]
-            sparse.append((TOPIC_EVENTS, SCHEMA_NAME[TOPIC_EVENTS], times, payloads))
-        if block.frames:
-            times = _check_times(TOPIC_CAN_FRAMES, np.array([f.time_ns for f in block.frames]))
-            payloads = [frame_cdr(f) for f in block.frames]
-            sparse.append((TOPIC_CAN_FRAMES, CAN_FRAME_SCHEMA, times, payloads))
+            messages = getattr(block, spec.block_field)
+            if messages:
+                times = _check_times(spec.name, np.array([m.time_ns for m in messages]))
+                sparse.append((spec, times, [encode(m) for m in messages]))
 
         groups: list[Group] = []  # times, records, channel ids
-        for topic, data, dtype, times in fixed:
-            layout = self._layouts.get(topic)
+        for spec, dtype, data, times in fixed:
+            layout = self._layouts.get(spec.name)
             if layout is None:
-                cid = self._channel(topic, SCHEMA_NAME[topic])
-                layout = self._layouts[topic] = FixedLayout(dtype, channel_id=cid)
+                cid = self._channel(spec.name, spec.schema)
+                layout = self._layouts[spec.name] = FixedLayout(dtype, channel_id=cid)
             seq0 = self._sequence[layout.channel_id]
             rows = layout.rows(data, times, first_sequence=seq0)
             self._count(layout.channel_id, len(rows))
             groups.append((times, rows, np.full(len(rows), layout.channel_id, np.uint16)))
-        for topic, schema_name, times, payloads in sparse:
-            cid = self._channel(topic, schema_name)
+        for spec, times, payloads in sparse:
+            cid = self._channel(spec.name, spec.schema)
             seq0 = self._sequence[cid]
             records = message_records(times, payloads, channel_id=cid, first_sequence=seq0)
             self._count(cid, len(records))

@@ -11,6 +11,7 @@ repaired and from what.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,12 +22,12 @@ import typer
 from trials._cli_common import ForceOption, check_log_output, check_outputs, handles_errors
 from trials._cli_feedback import interruptible
 from trials.contract import (
+    END_METADATA_NAME,
     PLAN_ATTACHMENT_MEDIA_TYPE,
     TOPIC_CAN_FRAMES,
-    TOPIC_EVENTS,
-    TOPIC_NOZZLES,
-    TOPIC_PLANT,
-    TOPIC_STATE,
+    TOPICS,
+    EndedBy,
+    TrialEnd,
 )
 from trials.errors import TrialError
 from trials.output import replacing
@@ -36,9 +37,7 @@ from trials.wording import count
 __all__ = ["register"]
 
 #: The topics a repair writes again (the log contract's).
-_CARRIED: Final = frozenset(
-    {TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS, TOPIC_CAN_FRAMES}
-)
+_CARRIED: Final = frozenset(t.name for t in TOPICS)
 #: Log time per block written: the writer closes a chunk at least every second anyway.
 _BLOCK_S = 0.5
 
@@ -73,27 +72,27 @@ def _blocks(log: Any, frames: list[Any]) -> Iterator[Block]:
 
 def _ending(
     ended: dict[str, str] | None, source: Path, ticks: int, writer: Any, *, finished: bool
-) -> dict[str, str]:
+) -> TrialEnd:
     """The ``trial_end`` of the repaired file. A source that has one (a finished file, an
     earlier repair) keeps how it ended, its counters and its error; only the message
     count is the new file's. One without (its recorder was killed, or a writer that
     records no ending) ends ``repaired``. ``source_finished`` is whether the source was
     a finished file (a damaged finished file is repaired too)."""
-    was_finished = "true" if finished else "false"
     if ended is not None:
-        return {
-            **ended,
-            "repaired_from": ended.get("repaired_from", str(source)),
-            "source_finished": ended.get("source_finished", was_finished),
-            "messages": str(writer.message_count),
-        }
-    return {
-        "ended_by": "repaired",
-        "repaired_from": str(source),
-        "source_finished": was_finished,
-        "ticks": str(ticks),
-        "messages": str(writer.message_count),
-    }
+        end = TrialEnd.from_metadata(ended)
+        return dataclasses.replace(
+            end,
+            repaired_from=end.repaired_from or str(source),
+            source_finished=finished if end.source_finished is None else end.source_finished,
+            messages=writer.message_count,
+        )
+    return TrialEnd(
+        EndedBy.REPAIRED,
+        repaired_from=str(source),
+        source_finished=finished,
+        ticks=ticks,
+        messages=writer.message_count,
+    )
 
 
 @handles_errors
@@ -131,7 +130,7 @@ def repair(
     for topic in sorted(set(present) - _CARRIED):
         print(f"warning: {topic} is not a contract topic: not carried over", file=sys.stderr)
     files = attachments(log_path)
-    ended = metadata_records(log_path).get("trial_end")
+    ended = metadata_records(log_path).get(END_METADATA_NAME)
     plan = next(((n, d) for n, m, d in files if m == PLAN_ATTACHMENT_MEDIA_TYPE), None)
     with (
         replacing(output, force=force) as tmp,  # a whole repaired file or none
@@ -151,8 +150,8 @@ def repair(
         end = _ending(ended, log_path, len(log.state), writer, finished=log.quality.finished)
         lost = [w for w in log.quality.warnings if w.startswith(LOSS_WARNINGS)]
         if lost:  # the repaired file has no damage to show: say what the source lost
-            end["source_damage"] = "; ".join(lost)
-        writer.add_metadata("trial_end", end)
+            end = dataclasses.replace(end, source_damage="; ".join(lost))
+        writer.add_metadata(END_METADATA_NAME, end.to_metadata())
         writer.close()
         if writer.message_count == 0:
             raise TrialError(f"{log_path}: nothing to repair")

@@ -13,15 +13,23 @@ that new fields never break old readers.
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import math
-from typing import Final
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Final, NamedTuple
 
 import numpy as np
 
 __all__ = [
+    "CAN_END_REASON_KEY",
     "CAN_FRAME_SCHEMA",
     "CDR_HEADER",
+    "END_METADATA_NAME",
     "EVENT_KINDS",
+    "FIXED_DTYPES",
+    "FIXED_TOPICS",
     "METADATA_KEYS",
     "METADATA_NAME",
     "MSGDEF",
@@ -34,20 +42,28 @@ __all__ = [
     "PLAN_ATTACHMENT_MEDIA_TYPE",
     "SCHEMA_NAME",
     "SCHEMA_VERSION",
+    "SCHEMA_VERSION_TEXT",
     "STATE_DTYPE",
     "STATE_FIELDS",
+    "TOPICS",
     "TOPIC_CAN_FRAMES",
     "TOPIC_EVENTS",
     "TOPIC_NOZZLES",
     "TOPIC_PLANT",
+    "TOPIC_SPECS",
     "TOPIC_STATE",
     "UPDATE_METADATA_NAME",
+    "EndedBy",
+    "TopicSpec",
+    "TrialEnd",
     "log_duration_s",
 ]
 
 #: Bumped when a change would make an older reader misread a log. Adding a field or a
 #: topic does not bump it.
 SCHEMA_VERSION: Final = 1
+#: How ``schema_version`` is written in the ``trial`` metadata record (values are strings).
+SCHEMA_VERSION_TEXT: Final = str(SCHEMA_VERSION)
 
 TOPIC_STATE: Final = "/sprayer/state"
 TOPIC_PLANT: Final = "/sprayer/plant"
@@ -146,6 +162,54 @@ STATE_DTYPE: Final = np.dtype(
 PLANT_DTYPE: Final = np.dtype([("time_ns", "<i8")] + [(f, "<f8") for f in PLANT_FIELDS])
 NOZZLE_DTYPE: Final = np.dtype([("time_ns", "<i8"), ("open_mask", "<u4"), ("sections", "u1")])
 
+
+class TopicSpec(NamedTuple):
+    """One topic of the contract: its ``name``, its ``schema`` name, the numpy ``dtype`` of
+    its rows when its messages are fixed-size (``None``: strings or sequences, encoded one
+    message at a time), the :class:`~trials.source.Block` field a source fills
+    (``block_field``; :class:`pipeline.log.TrialLog` has an attribute of the same name),
+    the ``required`` fields a reader needs, and whether :func:`pipeline.loader.load`
+    decodes it into the log (``loaded``; the CAN frames are the raw bus, read on demand)."""
+
+    name: str
+    schema: str
+    dtype: np.dtype | None
+    block_field: str
+    required: tuple[str, ...]
+    loaded: bool = True
+
+
+#: Every topic of a trial log, the one table the writer, the loader, the replay, the live
+#: ring and ``trial repair`` read.
+TOPICS: Final = (
+    TopicSpec(TOPIC_STATE, SCHEMA_NAME[TOPIC_STATE], STATE_DTYPE, "state", STATE_FIELDS),
+    TopicSpec(TOPIC_PLANT, SCHEMA_NAME[TOPIC_PLANT], PLANT_DTYPE, "plant", PLANT_FIELDS),
+    TopicSpec(
+        TOPIC_NOZZLES,
+        SCHEMA_NAME[TOPIC_NOZZLES],
+        NOZZLE_DTYPE,
+        "nozzles",
+        ("open_mask", "sections"),
+    ),
+    TopicSpec(TOPIC_EVENTS, SCHEMA_NAME[TOPIC_EVENTS], None, "events", ("kind", "detail")),
+    TopicSpec(
+        TOPIC_CAN_FRAMES,
+        CAN_FRAME_SCHEMA,
+        None,
+        "frames",
+        ("arbitration_id", "is_extended_id", "dlc", "data"),
+        loaded=False,
+    ),
+)
+#: The topics by name.
+TOPIC_SPECS: Final = {t.name: t for t in TOPICS}
+#: The fixed-size topics (a numpy structured array a block), in :data:`TOPICS` order.
+FIXED_TOPICS: Final = tuple(t for t in TOPICS if t.dtype is not None)
+#: The block field of each fixed-size topic → its row dtype, in :data:`TOPICS` order.
+FIXED_DTYPES: Final[Mapping[str, np.dtype]] = {
+    t.block_field: t.dtype for t in TOPICS if t.dtype is not None
+}
+
 #: CDR encapsulation header: representation CDR_LE, options 0.
 CDR_HEADER: Final = b"\x00\x01\x00\x00"
 
@@ -209,6 +273,96 @@ PLANT_METADATA_KEYS: Final = (
 #: cannot show its switching: the chattering stage says so).
 OPTIONAL_METADATA_KEYS: Final = ("pump_pistons", "control_rate_hz")
 PLAN_ATTACHMENT_MEDIA_TYPE: Final = "application/toml"
+
+#: The metadata record written when a recording ends (:class:`TrialEnd`).
+END_METADATA_NAME: Final = "trial_end"
+#: The key of ``trial_end`` in which the CAN source says why the bus recording ended.
+CAN_END_REASON_KEY: Final = "can_end_reason"
+
+
+class EndedBy(enum.StrEnum):
+    """How a recording ended: the ``ended_by`` value of its ``trial_end`` record."""
+
+    COMPLETE = "complete"  # the source ran to its end
+    SIGINT = "SIGINT"  # Ctrl-C
+    SIGTERM = "SIGTERM"
+    ERROR = "error"  # the source raised; the file holds what came before
+    #: rewritten by ``trial repair`` from a file that had no ``trial_end`` (its recorder
+    #: was killed, or a writer that records no ending made it)
+    REPAIRED = "repaired"
+
+
+def _int_or_none(text: str | None) -> int | None:
+    try:
+        return None if text is None else int(text)
+    except ValueError:
+        return None
+
+
+_BOOL_TEXT: Final = {"true": True, "false": False}
+
+
+@dataclass(frozen=True)
+class TrialEnd:
+    """The ``trial_end`` metadata record: how a recording ended and what it holds.
+
+    ``ended_by`` (``None``: the record lacks it, or holds a value this version does not
+    know, kept in ``extra``); ``ticks``, ``lost_ticks``, ``messages`` the counts;
+    ``finished_at`` ISO 8601 UTC; ``error`` the exception that ended it (``ERROR``);
+    a file rewritten by ``trial repair`` also has ``repaired_from`` (the source's path),
+    ``source_finished`` (whether the source was a finished file) and ``source_damage``
+    (what the repair could not read). ``extra`` holds every other key, as written (a
+    source's own, e.g. the CAN counters and :data:`CAN_END_REASON_KEY`), so
+    ``from_metadata(m).to_metadata() == m`` for every record this project writes.
+    """
+
+    ended_by: EndedBy | None
+    ticks: int | None = None
+    lost_ticks: int | None = None
+    messages: int | None = None
+    finished_at: str | None = None
+    error: str | None = None
+    repaired_from: str | None = None
+    source_finished: bool | None = None
+    source_damage: str | None = None
+    extra: Mapping[str, str] = field(default_factory=dict)
+
+    def to_metadata(self) -> dict[str, str]:
+        """The record's strings (keys without a value left out)."""
+        out: dict[str, str] = dict(self.extra)
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "extra" or value is None:
+                continue
+            out[f.name] = str(value).lower() if isinstance(value, bool) else str(value)
+        return out
+
+    @classmethod
+    def from_metadata(cls, record: Mapping[str, str]) -> TrialEnd:
+        """Read a ``trial_end`` record; a value that does not parse stays in ``extra``."""
+        rest = dict(record)
+        known = {f.name for f in fields(cls)} - {"extra"}
+        raw = {k: rest.pop(k) for k in known if k in rest}
+        ended_by = EndedBy(raw["ended_by"]) if raw.get("ended_by") in set(EndedBy) else None
+        end = cls(
+            ended_by=ended_by,
+            ticks=_int_or_none(raw.get("ticks")),
+            lost_ticks=_int_or_none(raw.get("lost_ticks")),
+            messages=_int_or_none(raw.get("messages")),
+            finished_at=raw.get("finished_at"),
+            error=raw.get("error"),
+            repaired_from=raw.get("repaired_from"),
+            source_finished=_BOOL_TEXT.get(raw.get("source_finished", "")),
+            source_damage=raw.get("source_damage"),
+        )
+        # what did not parse is kept as written
+        rest.update({k: v for k, v in raw.items() if getattr(end, k) is None})
+        return dataclasses.replace(end, extra=rest)
+
+    @property
+    def reason(self) -> str | None:
+        """Why it ended, in words a user gets (the error, the bus's reason, else how)."""
+        return self.error or self.extra.get(CAN_END_REASON_KEY) or self.ended_by
 
 
 def log_duration_s(first_ns: int, last_ns: int, sample_rate_hz: float | None) -> float:

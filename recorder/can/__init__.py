@@ -22,7 +22,7 @@ from recorder.can.decoder import BusCounters, RigDecoder
 from recorder.can.emulator import EmulateSummary, EmulatorThread, run_emulation
 from recorder.can.replay import ReplaySummary, replay_frames, replay_onto
 from recorder.can.source import BusFault, CanSource, _Reader
-from trials.contract import SCHEMA_VERSION
+from trials.contract import SCHEMA_VERSION_TEXT
 from trials.errors import BusError
 from trials.plans import Plan
 from trials.source import Source
@@ -91,7 +91,7 @@ def _metadata(
 ) -> dict[str, str]:
     rig = decoder.announced_metadata()
     return {
-        "schema_version": str(SCHEMA_VERSION),
+        "schema_version": SCHEMA_VERSION_TEXT,
         "source": "can",
         "plan": plan.name if plan is not None else "unknown",
         "plant": f"emulated-{plan.plant_model}" if plan is not None else "rig",

@@ -44,6 +44,7 @@ from recorder.can._bus import frame_from_message
 from recorder.can.codec import RigCodec
 from recorder.can.decoder import RigDecoder
 from recorder.can.emulator import EmulatorThread
+from trials.contract import CAN_END_REASON_KEY
 from trials.errors import BusError
 from trials.source import Block, TrialEvent
 
@@ -253,7 +254,7 @@ class CanSource:
         if (speed := self.decoder.arrival_speed) is not None:  # 1.000: at the rig's pace
             out["can_arrival_speed"] = f"{speed:.3f}"
         if self.end_reason is not None:
-            out["can_end_reason"] = self.end_reason
+            out[CAN_END_REASON_KEY] = self.end_reason
         return out
 
     def _stop_reader(self) -> None:

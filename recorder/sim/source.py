@@ -18,7 +18,7 @@ from recorder.sim import _layout as K
 from recorder.sim._layout import ControllerKind, DelayModel
 from recorder.sim.kernel import run_ticks
 from recorder.sim.params import PlantParams
-from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
+from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, SCHEMA_VERSION_TEXT, STATE_DTYPE
 from trials.controllers import ControllerGains, OpenLoopGains, PidGains, SmcGains
 from trials.errors import PlanError, SimulationError
 from trials.plans import Plan
@@ -294,7 +294,7 @@ class SimSource:
         g = plan.gains
         smc = g if isinstance(g, SmcGains) else None
         md = {
-            "schema_version": "1",
+            "schema_version": SCHEMA_VERSION_TEXT,
             "source": "sim",
             "plan": plan.name,
             "plant": plan.plant_model,

@@ -18,7 +18,7 @@ import numpy as np
 from pipeline.log import LoggedEvent, Series, TrialLog
 from pipeline.quality import assess
 from trials import __version__
-from trials.contract import PLANT_FIELDS, STATE_FIELDS
+from trials.contract import PLANT_FIELDS, STATE_FIELDS, EndedBy, TrialEnd
 from trials.source import Block
 
 __all__ = ["log_of_blocks"]
@@ -65,7 +65,7 @@ def log_of_blocks(
         plant=plant,
         metadata=metadata,
         finished=True,
-        end={"ended_by": "complete", "ticks": str(len(state))},
+        end=TrialEnd(EndedBy.COMPLETE, ticks=len(state)).to_metadata(),
     )
     return TrialLog(
         path=name,
