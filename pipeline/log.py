@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from trials.contract import log_duration_s
+from trials.contract import EndedBy, log_duration_s
 
 __all__ = ["DataQuality", "Gap", "LoggedEvent", "Series", "TrialLog"]
 
@@ -70,7 +70,19 @@ class DataQuality:
     declared_rate_hz: float | None = None
     observed_rate_hz: float | None = None
     finished: bool = True
-    #: Human-readable warnings (unfinished file, missing data, rate mismatch).
+    #: How the recording ended (its ``trial_end`` record); ``None`` without one (an
+    #: unfinished file) or with a value this version does not know.
+    ended_by: EndedBy | None = None
+    #: The error that ended it (``ended_by`` is ``ERROR``), as the record says it.
+    end_error: str | None = None
+    #: The unfinished file (its recorder did not close it) that ``trial repair`` rewrote
+    #: into this one; ``None`` for any other log (a repair of a finished file included).
+    repaired_from: str | None = None
+    #: How much of the attached plan's ``duration_s`` the log lacks (s); ``None`` without
+    #: a plan that states one, or when the log is not shorter.
+    missing_plan_s: float | None = None
+    #: Human-readable warnings (unfinished file, missing data, rate mismatch), written
+    #: from the fields above.
     warnings: tuple[str, ...] = ()
 
 

@@ -26,7 +26,14 @@ from typing import Final
 import numpy as np
 
 from pipeline.log import DataQuality, Gap, Series
-from trials.contract import NOT_ALWAYS_LOGGED, TOPIC_PLANT, TOPIC_STATE, log_duration_s
+from trials.contract import (
+    NOT_ALWAYS_LOGGED,
+    TOPIC_PLANT,
+    TOPIC_STATE,
+    EndedBy,
+    TrialEnd,
+    log_duration_s,
+)
 from trials.wording import count
 
 __all__ = [
@@ -36,6 +43,7 @@ __all__ = [
     "REPAIRED",
     "STOPPED_SHORT",
     "assess",
+    "ending_warning",
 ]
 
 #: Relative difference of the seen sample rate from the declared one that is warned about.
@@ -79,58 +87,67 @@ def _nan_counts(state: Series, plant: Series | None) -> tuple[dict[str, int], tu
     return counts, tuple(sorted(not_logged))
 
 
-#: How a warning of :func:`_ending` starts (the report's "Log complete" check finds it).
+#: How the warnings of :func:`ending_warning` start.
 ENDED_ON_ERROR: Final = "the recording ended on an error"
 STOPPED_SHORT: Final = "the recording was stopped by"
 REPAIRED: Final = "repaired from an unfinished file"
 REPAIRED_DAMAGED: Final = "repaired from a damaged file"
+#: A signal that stops a planned trial with more than this fraction of it unrecorded
+#: stopped it short; less is the last flush's worth, not a shortened trial.
+STOPPED_SHORT_FRACTION: Final = 0.01
+_SIGNALS: Final = (EndedBy.SIGINT, EndedBy.SIGTERM)
 
 
-def _plan_missing(duration_s: float, plan_duration_s: float | None) -> list[str]:
-    """How much of the attached plan a log that stops early lacks (none: no warning)."""
+def _missing_plan_s(duration_s: float, plan_duration_s: float | None) -> float | None:
     if plan_duration_s is None or plan_duration_s <= duration_s:
+        return None
+    return plan_duration_s - duration_s
+
+
+def _plan_missing(duration_s: float, missing_plan_s: float | None) -> list[str]:
+    """How much of the attached plan a log that stops early lacks (none: no warning)."""
+    if missing_plan_s is None:
         return []
-    missing = plan_duration_s - duration_s
+    plan_s = duration_s + missing_plan_s
     return [
-        f"the plan runs {plan_duration_s:g} s; the log stops at {duration_s:.3f} s: "
-        f"{missing:.3f} s ({100 * missing / plan_duration_s:.1f} %) missing"
+        f"the plan runs {plan_s:g} s; the log stops at {duration_s:.3f} s: "
+        f"{missing_plan_s:.3f} s ({100 * missing_plan_s / plan_s:.1f} %) missing"
     ]
 
 
-def _ending(
-    end: Mapping[str, str], finished: bool, duration_s: float, plan_duration_s: float | None
-) -> list[str]:
-    """What a finished file's ``trial_end`` says that a reader must not miss: what a
-    repair lost to damage (``source_damage``), then how it ended."""
-    if not finished:
-        return []  # the unfinished-file warning says it
-    # what the repair could not read is not in the repaired file: only this says it
-    damage = end.get("source_damage")
-    lost = [f"{REPAIRED_DAMAGED} ({end.get('repaired_from', 'unknown')}): {damage}"]
-    return (lost if damage else []) + _how_it_ended(end, duration_s, plan_duration_s)
-
-
-def _how_it_ended(
-    end: Mapping[str, str], duration_s: float, plan_duration_s: float | None
-) -> list[str]:
-    """A repair of an unfinished file, an error that ended it, or a signal that stopped a
-    planned trial short (a bus recording stopped with Ctrl-C, which has no plan, is the
-    normal way to end one and is not flagged)."""
-    how = end.get("ended_by")
-    if how == "repaired" and end.get("source_finished") == "false":
-        out = [f"{REPAIRED} ({end.get('repaired_from', 'unknown')}: its recorder did not close it)"]
-        return out + _plan_missing(duration_s, plan_duration_s)
-    if how == "error":
-        return [f"{ENDED_ON_ERROR}: {end.get('error', 'unknown')}"]
-    if how in ("SIGINT", "SIGTERM") and plan_duration_s is not None:
-        missing = plan_duration_s - duration_s
-        if missing > 0.01 * plan_duration_s:
-            return [
-                f"{STOPPED_SHORT} {how} at {duration_s:.3f} s; the plan runs "
-                f"{plan_duration_s:g} s: {missing:.3f} s ({100 * missing / plan_duration_s:.1f} "
+def ending_warning(
+    *,
+    ended_by: EndedBy | None,
+    end_error: str | None,
+    repaired_from: str | None,
+    duration_s: float,
+    missing_plan_s: float | None,
+) -> str | None:
+    """The warning that a finished log is cut short, from the fields of
+    :class:`~pipeline.log.DataQuality` of that name (the report's ``Log complete`` check
+    shows it): a repair of an unfinished file, an error that ended it, or a signal that
+    stopped a planned trial short (a bus recording stopped with Ctrl-C, which has no
+    plan, is the normal way to end one and is not flagged). ``None``: not cut short."""
+    if repaired_from is not None:
+        return f"{REPAIRED} ({repaired_from}: its recorder did not close it)"
+    if ended_by is EndedBy.ERROR:
+        return f"{ENDED_ON_ERROR}: {end_error or 'unknown'}"
+    if ended_by in _SIGNALS and missing_plan_s is not None:
+        plan_s = duration_s + missing_plan_s
+        if missing_plan_s > STOPPED_SHORT_FRACTION * plan_s:
+            return (
+                f"{STOPPED_SHORT} {ended_by} at {duration_s:.3f} s; the plan runs "
+                f"{plan_s:g} s: {missing_plan_s:.3f} s ({100 * missing_plan_s / plan_s:.1f} "
                 "%) not recorded"
-            ]
-    return []
+            )
+    return None
+
+
+def _repaired_from(end: TrialEnd) -> str | None:
+    """The source of a repair whose source was an unfinished file, else ``None``."""
+    if end.ended_by is EndedBy.REPAIRED and end.source_finished is False:
+        return end.repaired_from or "unknown"
+    return None
 
 
 def assess(
@@ -145,7 +162,9 @@ def assess(
     end: Mapping[str, str] | None = None,
 ) -> DataQuality:
     """Assess ``state`` (and ``plant``); ``metadata`` gives the declared sample rate,
-    ``end`` the ``trial_end`` record (how the recording ended)."""
+    ``end`` the ``trial_end`` record (how the recording ended: the fields ``ended_by``,
+    ``end_error``, ``repaired_from``), ``plan_duration_s`` the attached plan's (the field
+    ``missing_plan_s``)."""
     t = np.asarray(state.time_ns, dtype=np.int64)
     tick = np.asarray(state["tick"], dtype=np.int64)
     warnings = list(extra_warnings)
@@ -164,6 +183,9 @@ def assess(
     observed = _observed_rate_hz(dt, dtick)
     rate_hz = declared if declared and np.isfinite(declared) else observed
     duration_s = log_duration_s(int(t[0]), int(t[-1]), rate_hz) if len(t) else 0.0
+    ending = TrialEnd.from_metadata(end or {})
+    missing_plan_s = _missing_plan_s(duration_s, plan_duration_s)
+    repaired_from = _repaired_from(ending)
 
     if not finished:
         lost = (
@@ -175,8 +197,21 @@ def assess(
             "unfinished file (no summary: the recorder did not close it): read "
             f"{count(len(t), 'tick')}, {duration_s:.3f} s, up to its last complete chunk{lost}"
         )
-        warnings.extend(_plan_missing(duration_s, plan_duration_s))
-    warnings.extend(_ending(end or {}, finished, duration_s, plan_duration_s))
+        warnings.extend(_plan_missing(duration_s, missing_plan_s))
+    if finished:  # else the unfinished-file warning says it
+        if ending.source_damage:  # not in the repaired file: only this says it
+            src = ending.repaired_from or "unknown"
+            warnings.append(f"{REPAIRED_DAMAGED} ({src}): {ending.source_damage}")
+        cut = ending_warning(
+            ended_by=ending.ended_by,
+            end_error=ending.error,
+            repaired_from=repaired_from,
+            duration_s=duration_s,
+            missing_plan_s=missing_plan_s,
+        )
+        warnings.extend([cut] if cut else [])
+        if repaired_from is not None:
+            warnings.extend(_plan_missing(duration_s, missing_plan_s))
     if gaps:
         lost_ticks = sum(g.missing_ticks for g in gaps)
         warnings.append(
@@ -208,5 +243,9 @@ def assess(
         declared_rate_hz=declared,
         observed_rate_hz=observed,
         finished=finished,
+        ended_by=ending.ended_by,
+        end_error=ending.error,
+        repaired_from=repaired_from,
+        missing_plan_s=missing_plan_s,
         warnings=tuple(warnings),
     )

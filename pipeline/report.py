@@ -20,15 +20,9 @@ from typing import Any, Final
 import numpy as np
 
 from pipeline.log import TrialLog
-from pipeline.quality import (
-    ENDED_ON_ERROR,
-    RATE_MISMATCH,
-    RATE_TOLERANCE,
-    REPAIRED,
-    STOPPED_SHORT,
-)
+from pipeline.quality import RATE_MISMATCH, RATE_TOLERANCE, ending_warning
 from pipeline.stages._check import Check, Status
-from trials.contract import PLANT_METADATA_KEYS
+from trials.contract import PLANT_METADATA_KEYS, EndedBy
 from trials.wording import count
 
 __all__ = ["REPORT_SCHEMA", "SECTIONS", "Report", "jsonable", "log_summary", "plant_summary"]
@@ -88,6 +82,10 @@ def log_summary(log: TrialLog, *, file_size_bytes: int | None = None) -> dict[st
         "columns_not_logged": list(q.not_logged),
         "declared_rate_hz": q.declared_rate_hz,
         "observed_rate_hz": q.observed_rate_hz,
+        "ended_by": q.ended_by,
+        "end_error": q.end_error,
+        "repaired_from": q.repaired_from,
+        "missing_plan_s": q.missing_plan_s,
         "warnings": list(q.warnings),
         "plant": plant_summary(log),
     }
@@ -132,11 +130,28 @@ def _plan_plant(plan_text: str | None) -> dict[str, Any]:
     return {str(k): jsonable(v) for k, v in table.items() if k != "model"}
 
 
+def _get(log: Any, name: str) -> Any:
+    """A field of the ``log`` section, a mapping (JSON) or an object with attributes."""
+    return log.get(name) if isinstance(log, Mapping) else getattr(log, name, None)
+
+
+def _cut_short(log: Any) -> str | None:
+    """Why a finished log is cut short, from the ending fields (``None``: it is not)."""
+    how = _get(log, "ended_by")
+    return ending_warning(
+        ended_by=EndedBy(how) if how in set(EndedBy) else None,
+        end_error=_get(log, "end_error"),
+        repaired_from=_get(log, "repaired_from"),
+        duration_s=float(_get(log, "duration_s") or 0.0),
+        missing_plan_s=_get(log, "missing_plan_s"),
+    )
+
+
 def _quality_checks(log: Mapping[str, Any]) -> list[Check]:
     out = []
-    cut = [w for w in log["warnings"] if w.startswith((ENDED_ON_ERROR, STOPPED_SHORT, REPAIRED))]
+    cut = _cut_short(log)
     if log["finished"] and cut:
-        out.append(Check("Log complete", Status.WARN, cut[0]))
+        out.append(Check("Log complete", Status.WARN, cut))
     elif log["finished"]:
         out.append(Check("Log complete", Status.PASS, "finished file"))
     else:

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
 import pytest
 
 from recorder._records import MSG_HEAD_BYTES, FixedLayout
-from recorder.record import END_METADATA_NAME, EndedBy
 from trials.contract import (
-    CAN_FRAME_SCHEMA,
+    END_METADATA_NAME,
     EVENT_KINDS,
     METADATA_KEYS,
     MSGDEF,
@@ -19,10 +19,11 @@ from trials.contract import (
     OPTIONAL_METADATA_KEYS,
     PLAN_ATTACHMENT_MEDIA_TYPE,
     PLANT_DTYPE,
-    SCHEMA_NAME,
     SCHEMA_VERSION,
     STATE_DTYPE,
-    TOPIC_CAN_FRAMES,
+    TOPICS,
+    EndedBy,
+    TrialEnd,
 )
 
 DOC = (Path(__file__).parent.parent / "docs" / "log-format.md").read_text(encoding="utf-8")
@@ -61,7 +62,7 @@ def test_every_message_definition_is_the_contract_s() -> None:
 
 def test_topic_table_names_every_topic_and_schema() -> None:
     rows = {r[0].strip("`"): r[1].strip("`") for r in table_rows("| topic | schema")}
-    assert rows == {**SCHEMA_NAME, TOPIC_CAN_FRAMES: CAN_FRAME_SCHEMA}
+    assert rows == {t.name: t.schema for t in TOPICS}
 
 
 def test_metadata_table_lists_every_key_in_order() -> None:
@@ -77,8 +78,9 @@ def test_optional_metadata_table_lists_every_optional_key() -> None:
 
 def test_end_metadata_is_documented() -> None:
     assert f"metadata record named `{END_METADATA_NAME}`" in DOC
-    for key in ("ended_by", "ticks", "lost_ticks", "messages", "finished_at", "error"):
-        assert f"`{key}`" in DOC
+    for key in dataclasses.fields(TrialEnd):
+        if key.name != "extra":
+            assert f"`{key.name}`" in DOC
     for how in EndedBy:
         assert f"`{how.value}`" in DOC
 

@@ -12,20 +12,15 @@ import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
+from pipeline.quality import ending_warning
 from trials.campaign._schema import CHECK_COLUMNS, METADATA_COLUMNS, RUN_COLUMNS, STEP_COLUMNS
+from trials.contract import EndedBy
 
 __all__ = ["CheckRow", "FileKey", "LogRows", "RunRow", "StepRow", "error_rows", "rows_of"]
 
 RunRow = dict[str, Any]
 StepRow = dict[str, Any]
 CheckRow = dict[str, Any]
-
-#: Warnings that say how a finished log ended short (pipeline.quality's prefixes).
-_ENDINGS = (
-    ("the recording ended on an error", "error"),
-    ("the recording was stopped by", "stopped"),
-    ("repaired from an unfinished file", "repaired"),
-)
 
 
 class FileKey(NamedTuple):
@@ -70,11 +65,21 @@ def _largest(values: Sequence[float | None]) -> float | None:
 def _ended(log: Mapping[str, Any]) -> str:
     if not log.get("finished", True):
         return "unfinished"
-    for warning in log.get("warnings", ()):
-        for prefix, word in _ENDINGS:
-            if str(warning).startswith(prefix):
-                return word
-    return "complete"
+    # the ending fields of the report's log section, the words of its "Log complete" check
+    how = log.get("ended_by")
+    ended_by = EndedBy(how) if how in set(EndedBy) else None
+    cut = ending_warning(
+        ended_by=ended_by,
+        end_error=log.get("end_error"),
+        repaired_from=log.get("repaired_from"),
+        duration_s=float(log.get("duration_s") or 0.0),
+        missing_plan_s=log.get("missing_plan_s"),
+    )
+    if cut is None:
+        return "complete"
+    if log.get("repaired_from") is not None:
+        return "repaired"
+    return "error" if ended_by is EndedBy.ERROR else "stopped"
 
 
 def _key(key: FileKey) -> dict[str, Any]:
