@@ -21,7 +21,7 @@ import mmap
 import struct
 import threading
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final, TypeVar
@@ -127,6 +127,11 @@ class Scan:
         self.mm.close()
 
 
+#: Called with the path of every scan begun: the counter with which tests and benchmarks
+#: see that one command reads a log once (``pipeline.loader.counting_scans``).
+SCAN_HOOKS: list[Callable[[Path], None]] = []
+
+
 def _open(path: Path) -> tuple[mmap.mmap, int]:
     try:
         size = path.stat().st_size
@@ -163,6 +168,8 @@ def scan(path: str | Path) -> Scan:
     past is described in ``Scan.notes``.
     """
     path = Path(path)
+    for hook in SCAN_HOOKS:
+        hook(path)
     mm, size = _open(path)
     try:
         pos = _check_start(path, mm, size)

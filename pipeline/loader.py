@@ -28,6 +28,7 @@ with one line naming the file and the problem.
 
 from __future__ import annotations
 
+import contextlib
 import struct
 import tomllib
 from collections import deque
@@ -64,10 +65,13 @@ from trials.wording import count
 
 __all__ = [
     "LOSS_WARNINGS",
+    "OpenLog",
     "attachments",
+    "counting_scans",
     "load",
     "load_topic",
     "metadata_records",
+    "open_log",
     "topics",
 ]
 
@@ -457,6 +461,109 @@ def to_log(r: _Read) -> TrialLog:
 LOG_TOPICS = {t.name for t in TOPICS if t.loaded}
 
 
+class OpenLog:
+    """A log scanned once (:func:`open_log`): its topics, attachments, metadata records
+    and ending from that scan, the :class:`TrialLog` decoded on first use (with the
+    ``also`` topics of :func:`open_log` in the same pass), any other topic on demand."""
+
+    def __init__(self, scan: mc.Scan, *, fast: bool, also: Iterable[str] = ()) -> None:
+        self._scan = scan
+        self._fast = fast
+        self._topics = LOG_TOPICS | set(also)
+        self._read: _Read | None = None
+        self._log: TrialLog | None = None
+
+    def __enter__(self) -> OpenLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._scan.close()
+
+    @property
+    def path(self) -> Path:
+        return self._scan.path
+
+    @property
+    def file_size_bytes(self) -> int:
+        return self._scan.file_size
+
+    @property
+    def topics(self) -> list[str]:
+        """The topics the log has channels for (unfinished files too)."""
+        return sorted({c.topic for c in self._scan.channels.values()})
+
+    @property
+    def attachments(self) -> list[tuple[str, str, bytes]]:
+        """Every attachment as (name, media type, bytes)."""
+        return [(name, media, bytes(data)) for name, media, data in self._scan.attachments]
+
+    @property
+    def metadata_records(self) -> dict[str, dict[str, str]]:
+        """Every metadata record by name (records of one name merged in file order)."""
+        return {name: dict(values) for name, values in self._scan.metadata.items()}
+
+    @property
+    def metadata(self) -> dict[str, str]:
+        """The ``trial`` record with every ``trial_update`` applied."""
+        meta = dict(self._scan.metadata.get(METADATA_NAME, {}))
+        meta.update(self._scan.metadata.get(UPDATE_METADATA_NAME, {}))
+        return meta
+
+    @property
+    def ending(self) -> TrialEnd | None:
+        """The ``trial_end`` record; ``None`` without one (a killed recorder's file)."""
+        end = self._scan.metadata.get(END_METADATA_NAME)
+        return None if end is None else TrialEnd.from_metadata(end)
+
+    def _decoded(self) -> _Read:
+        if self._read is None:
+            self._read = read(self._scan, self._topics, fast=self._fast)
+        return self._read
+
+    @property
+    def log(self) -> TrialLog:
+        """The trial log (raises :class:`LogFormatError` for what :func:`load` refuses)."""
+        if self._log is None:
+            self._log = to_log(self._decoded())
+        return self._log
+
+    def topic(self, topic: str) -> Series:
+        """Any one topic as a :class:`Series` (see :func:`load_topic`)."""
+        if self._read is not None and topic in self._topics:
+            r = self._read
+        else:  # a pass of its own over the chunks; the damage it meets is counted once
+            damaged = list(self._scan.damaged)
+            r = read(self._scan, {topic}, fast=self._fast)
+            self._scan.damaged[:] = damaged
+        series = _series(r, topic)
+        if series is None:
+            msg = f"{self.path}: no topic {plain(topic)} (topics: {_topic_list(self._scan)})"
+            raise LogFormatError(msg)
+        return series
+
+
+def open_log(path: str | Path, *, fast: bool = True, also: Iterable[str] = ()) -> OpenLog:
+    """Scan a log once, for ``with open_log(path) as log:``. ``also`` names topics beyond
+    the trial log's (``/can/frames``) to decode in the same pass. Raises
+    :class:`LogFormatError` for a file that is not MCAP (see :func:`load`)."""
+    return OpenLog(mc.scan(path), fast=fast, also=also)
+
+
+@contextlib.contextmanager
+def counting_scans() -> Iterator[list[Path]]:
+    """The paths of every scan begun inside the ``with`` block (one log, one scan: the
+    tests and benchmarks count them)."""
+    seen: list[Path] = []
+    mc.SCAN_HOOKS.append(seen.append)
+    try:
+        yield seen
+    finally:
+        mc.SCAN_HOOKS.remove(seen.append)
+
+
 def load(path: str | Path, *, fast: bool = True) -> TrialLog:
     """Load a trial log. ``fast=False`` forces the general decoder on every topic.
 
@@ -464,39 +571,27 @@ def load(path: str | Path, *, fast: bool = True) -> TrialLog:
     MCAP, is empty, has a truncated header, has no ``/sprayer/state``, whose state schema
     lacks a contract field, or whose ``schema_version`` is newer than this reader's.
     """
-    s = mc.scan(path)
-    try:
-        return to_log(read(s, LOG_TOPICS, fast=fast))
-    finally:
-        s.close()
+    with open_log(path, fast=fast) as log:
+        return log.log
 
 
 def attachments(path: str | Path) -> list[tuple[str, str, bytes]]:
     """Every attachment of a log as (name, media type, bytes); unfinished files too."""
-    s = mc.scan(path)
-    try:
-        return [(name, media, bytes(data)) for name, media, data in s.attachments]
-    finally:
-        s.close()
+    with open_log(path) as log:
+        return log.attachments
 
 
 def metadata_records(path: str | Path) -> dict[str, dict[str, str]]:
     """Every metadata record of a log by name (``trial``, ``trial_update``, ``trial_end``
     …; records of one name merged in file order)."""
-    s = mc.scan(path)
-    try:
-        return {name: dict(values) for name, values in s.metadata.items()}
-    finally:
-        s.close()
+    with open_log(path) as log:
+        return log.metadata_records
 
 
 def topics(path: str | Path) -> list[str]:
     """The topics a log has channels for (unfinished files too)."""
-    s = mc.scan(path)
-    try:
-        return sorted({c.topic for c in s.channels.values()})
-    finally:
-        s.close()
+    with open_log(path) as log:
+        return log.topics
 
 
 def load_topic(path: str | Path, topic: str, *, fast: bool = True) -> Series:
@@ -505,13 +600,5 @@ def load_topic(path: str | Path, topic: str, *, fast: bool = True) -> Series:
     Strings and sequences are object arrays (``uint8[]``: ``bytes``). Raises
     :class:`LogFormatError` when the log has no such topic.
     """
-    s = mc.scan(path)
-    try:
-        r = read(s, {topic}, fast=fast)
-        series = _series(r, topic)
-        if series is None:
-            msg = f"{s.path}: no topic {plain(topic)} (topics: {_topic_list(s)})"
-            raise LogFormatError(msg)
-        return series
-    finally:
-        s.close()
+    with open_log(path, fast=fast) as log:
+        return log.topic(topic)

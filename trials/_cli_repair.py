@@ -71,7 +71,7 @@ def _blocks(log: Any, frames: list[Any]) -> Iterator[Block]:
 
 
 def _ending(
-    ended: dict[str, str] | None, source: Path, ticks: int, writer: Any, *, finished: bool
+    ended: TrialEnd | None, source: Path, ticks: int, writer: Any, *, finished: bool
 ) -> TrialEnd:
     """The ``trial_end`` of the repaired file. A source that has one (a finished file, an
     earlier repair) keeps how it ended, its counters and its error; only the message
@@ -79,11 +79,10 @@ def _ending(
     records no ending) ends ``repaired``. ``source_finished`` is whether the source was
     a finished file (a damaged finished file is repaired too)."""
     if ended is not None:
-        end = TrialEnd.from_metadata(ended)
         return dataclasses.replace(
-            end,
-            repaired_from=end.repaired_from or str(source),
-            source_finished=finished if end.source_finished is None else end.source_finished,
+            ended,
+            repaired_from=ended.repaired_from or str(source),
+            source_finished=finished if ended.source_finished is None else ended.source_finished,
             messages=writer.message_count,
         )
     return TrialEnd(
@@ -107,30 +106,24 @@ def repair(
     The input is only read. What its last, incomplete chunk held is lost already (at most
     about a second); everything before it is kept.
     """
-    from pipeline.loader import (
-        LOSS_WARNINGS,
-        attachments,
-        load,
-        load_topic,
-        metadata_records,
-        topics,
-    )
+    from pipeline.loader import LOSS_WARNINGS, open_log
     from recorder.writer import LogWriter
     from trials._cli_can import frames_from_series
 
     check_log_output(output)
     check_outputs([output], inputs=[log_path], force=force)
-    log = load(log_path)
-    present = topics(log_path)
-    frames = (
-        list(frames_from_series(load_topic(log_path, TOPIC_CAN_FRAMES)))
-        if TOPIC_CAN_FRAMES in present
-        else []
-    )
+    with open_log(log_path, also=[TOPIC_CAN_FRAMES]) as source:  # one scan of the input
+        log = source.log
+        present = source.topics
+        frames = (
+            list(frames_from_series(source.topic(TOPIC_CAN_FRAMES)))
+            if TOPIC_CAN_FRAMES in present
+            else []
+        )
+        files = source.attachments
+        ended = source.ending
     for topic in sorted(set(present) - _CARRIED):
         print(f"warning: {topic} is not a contract topic: not carried over", file=sys.stderr)
-    files = attachments(log_path)
-    ended = metadata_records(log_path).get(END_METADATA_NAME)
     plan = next(((n, d) for n, m, d in files if m == PLAN_ATTACHMENT_MEDIA_TYPE), None)
     with (
         replacing(output, force=force) as tmp,  # a whole repaired file or none
