@@ -8,13 +8,14 @@ not trust a metric says ``null``), and the viewer then simply shows less.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from pipeline.timebase import timebase_of
 
 __all__ = [
     "Marker",
@@ -31,9 +32,6 @@ __all__ = [
     "step_phases",
     "switching_rate",
 ]
-
-#: A gap is a step between samples longer than this many median sample periods.
-_GAP_FACTOR = 1.5
 
 
 def dig(report: Mapping[str, Any] | None, *keys: str | int) -> Any:
@@ -77,24 +75,13 @@ def change_points(values: np.ndarray) -> np.ndarray:
 
 
 def contiguous_segments(time_ns: np.ndarray) -> list[slice]:
-    """Runs of samples without a gap (a step over 1.5 median periods) or a backward time."""
-    n = int(time_ns.shape[0])
-    if n < 2:
-        return [slice(0, n)] if n else []
-    dt = np.diff(time_ns)
-    period = float(np.median(dt))
-    if period <= 0:
-        return [slice(0, n)]
-    breaks = np.flatnonzero((dt > _GAP_FACTOR * period) | (dt <= 0)) + 1
-    edges = [0, *breaks.tolist(), n]
-    return [slice(a, b) for a, b in itertools.pairwise(edges) if b > a]
+    """The gap-free segments of a series (:func:`pipeline.timebase.timebase_of`, the
+    definition every stage uses)."""
+    return list(timebase_of(time_ns).segments)
 
 
 def _sample_rate_hz(time_ns: np.ndarray) -> float | None:
-    if time_ns.shape[0] < 2:
-        return None
-    period_ns = float(np.median(np.diff(time_ns)))
-    return 1e9 / period_ns if period_ns > 0 else None
+    return timebase_of(time_ns).rate_hz or None
 
 
 @dataclass(frozen=True)

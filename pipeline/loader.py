@@ -16,14 +16,17 @@ field order, extra fields and extra topics load. Two ways to decode:
 * the general path, for everything else (strings, sequences: events, CAN frames), or when
   ``fast=False``: one message at a time through the parsed schema.
 
-Both give the same arrays (``tests/test_loader.py`` proves it). An unfinished file (the
-recorder was killed, so no summary) loads up to its last complete chunk, with a warning
-in ``log.quality.warnings`` saying how much is missing; a damaged chunk (bad CRC, does
-not decompress or parse) is skipped with a warning naming its time range, and its ticks
-show as a gap. Where damage breaks the scan of a finished file, the summary's chunk index
-takes over (:mod:`pipeline._mcapscan`), so the damage costs the damaged chunk only. Anything
-that is not a trial log this version reads raises :class:`~trials.errors.LogFormatError`
-with one line naming the file and the problem.
+Both give the same arrays (``tests/test_loader.py`` proves it). :func:`open_log` scans a
+file once and gives everything from that scan (the log, its topics, attachments,
+metadata records and ending); every other public function here is one such scan.
+
+An unfinished file (the recorder was killed, so no summary) loads up to its last
+complete chunk, with a warning in ``log.quality.warnings`` saying how much is missing; a
+damaged chunk (bad CRC, does not decompress or parse) is skipped with a warning naming
+its time range, and its ticks show as a gap. Where damage breaks the scan of a finished
+file, the summary's chunk index takes over (:mod:`pipeline._mcapscan`), so the damage
+costs the damaged chunk only. Anything that is not a trial log this version reads raises
+:class:`~trials.errors.LogFormatError` with one line naming the file and the problem.
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ topics that a log lacks (``/sprayer/plant`` on rig logs) are ``None``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -16,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pipeline.timebase import Timebase, timebase_of
 from trials.contract import EndedBy, log_duration_s
 
 __all__ = ["DataQuality", "Gap", "LoggedEvent", "Series", "TrialLog"]
@@ -98,6 +100,16 @@ class TrialLog:
     events: tuple[LoggedEvent, ...]
     quality: DataQuality
     plan_text: str | None = None
+
+    @functools.cached_property
+    def timebase(self) -> Timebase:
+        """The sample rate and the gap-free segments of the state (:mod:`pipeline.timebase`):
+        computed once, the only ones every stage and the viewer use."""
+        return timebase_of(
+            self.state.time_ns,
+            tick=self.state.columns.get("tick"),
+            declared_hz=self.quality.declared_rate_hz,
+        )
 
     @property
     def start_ns(self) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -88,7 +89,7 @@ def test_direction_dependent_delays_to_sub_sample_accuracy(two_delays) -> None:
 def test_truth_check_flags_a_wrong_truth(two_delays) -> None:
     plant = two_delays.plant
     wrong = type(plant)(plant.time_ns, {**plant.columns, "delay_s": plant["delay_s"] + 0.05})
-    log = type(two_delays)(**{**two_delays.__dict__, "plant": wrong})
+    log = dataclasses.replace(two_delays, plant=wrong)
     checks = estimate_delay(log).checks()
     assert {c.status for c in checks} == {Status.WARN}
 
@@ -97,7 +98,7 @@ def test_a_plant_without_transport_delay_is_not_compared_with_zero(two_delays) -
     # a play or compliance model logs delay_s = 0: the lag is real but not a transport delay
     plant = two_delays.plant
     zero = type(plant)(plant.time_ns, {**plant.columns, "delay_s": np.zeros(len(plant))})
-    log = type(two_delays)(**{**two_delays.__dict__, "plant": zero})
+    log = dataclasses.replace(two_delays, plant=zero)
     res = estimate_delay(log)
     np.testing.assert_allclose(res.closing.delay_s, CLOSING_S, atol=0.3e-3)
     assert res.truth_s is None and res.opening.truth_s is None

@@ -26,6 +26,7 @@ from pipeline.stages import _filters as F
 from pipeline.stages._check import Status
 from pipeline.stages.settling import SettlingParams, settle_all
 from pipeline.stages.steps import find_steps
+from pipeline.timebase import timebase_of
 
 FS = 1000.0
 DEAD_S, TAU_S = 0.2, 0.15
@@ -243,7 +244,7 @@ def test_comb_removes_the_pump_lines_and_respects_segments() -> None:
     x = 2.0 + ripple(t, freq_hz=23.7, amplitude_bar=0.2)
     time_ns = np.round(t * 1e9).astype(np.int64)
     time_ns[6000:] += 50_000_000  # a 50 ms gap
-    runs = F.segments(time_ns)
+    runs = timebase_of(time_ns).segments
     assert runs == (slice(0, 6000), slice(6000, 10000))
     removal = F.plan_removal(x, runs, FS)
     assert removal.kind is F.RemovalKind.ESTIMATED
@@ -276,7 +277,7 @@ def test_no_line_in_noise_or_in_a_clean_step() -> None:
     assert F.estimate_fundamental_hz(rng.standard_normal(t.shape), FS) is None
     step = fopdt(t, onsets_s=[5.0], levels_bar=[2.0, 3.0], dead_s=0.2, tau_s=0.15)
     assert F.estimate_fundamental_hz(step, FS) is None
-    removal = F.plan_removal(step, F.segments(np.round(t * 1e9).astype(np.int64)), FS)
+    removal = F.plan_removal(step, timebase_of(np.round(t * 1e9).astype(np.int64)).segments, FS)
     assert removal.kind is F.RemovalKind.LOWPASS and "low-pass" in removal.describe()
     assert F.fundamentals_of([23.0, 46.0, 69.1, 30.0]) == (23.0, 30.0)
 

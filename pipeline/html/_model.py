@@ -32,7 +32,7 @@ from pipeline.log import TrialLog
 from pipeline.report import Report
 from pipeline.report_table import compare_rows
 from pipeline.stages._check import Check
-from pipeline.stages._spectral import excerpt, nominal_rate_hz, segments_of, welch_segments
+from pipeline.stages._spectral import excerpt, segments_of, welch_segments
 from trials.wording import amount
 
 __all__ = [
@@ -381,14 +381,13 @@ def _spectrum(log: TrialLog, report: Report) -> Spectrum | None:
     pump = report.results.get("pump")
     if pump is None:
         return None
-    t = log.state.time_ns
     x = np.asarray(log.state["pressure_bar"], dtype=np.float64)
-    rate = nominal_rate_hz(t, log.quality.declared_rate_hz)
+    rate = log.timebase.rate_hz
     if rate <= 0:
         return None
     nper = round(rate / pump.params.psd_resolution_hz)
     segs = excerpt(
-        segments_of(t, x, rate_hz=rate, min_samples=nper),
+        segments_of(log.timebase, x, min_samples=nper),
         max_samples=int(pump.params.max_spectral_s * rate),
         piece_samples=nper * 4,
     )

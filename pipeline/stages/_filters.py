@@ -45,8 +45,6 @@ __all__ = [
     "moving_average",
     "moving_average_varying",
     "plan_removal",
-    "sample_rate_hz",
-    "segments",
 ]
 
 
@@ -101,46 +99,6 @@ class RippleRemoval:
         lines = ", ".join(f"{f:.3f} Hz" for f in self.fundamentals_hz)
         origin = "given" if self.kind is RemovalKind.GIVEN else "estimated from the signal"
         return f"zero-phase one-period comb at {lines} and harmonics ({origin})"
-
-
-def sample_rate_hz(time_ns: np.ndarray) -> float | None:
-    """The rate from the median time step, or None with fewer than two samples."""
-    if time_ns.shape[0] < 2:
-        return None
-    step_ns = float(np.median(np.diff(np.asarray(time_ns[:100_001], dtype=np.int64))))
-    return 1e9 / step_ns if step_ns > 0 else None
-
-
-def segments(
-    time_ns: np.ndarray,
-    *,
-    valid: np.ndarray | None = None,
-    tick: np.ndarray | None = None,
-    max_gap_factor: float = 1.5,
-) -> tuple[slice, ...]:
-    """Contiguous runs of samples: no gap in time or ``tick``, all ``valid``.
-
-    A gap is a time step longer than ``max_gap_factor`` times the median step, a step that
-    is not positive, or a ``tick`` that does not advance by one.
-    """
-    n = int(time_ns.shape[0])
-    if n == 0:
-        return ()
-    dt = np.diff(np.asarray(time_ns, dtype=np.int64))
-    # the nominal step from the first 100k steps: as good as all of them, and cheap
-    median = float(np.median(dt[:100_000])) if n > 1 else 1.0
-    brk: np.ndarray = (dt <= 0) | (dt > int(max_gap_factor * median))
-    if tick is not None and tick.shape[0] == n:
-        brk |= np.diff(np.asarray(tick, dtype=np.int64)) != 1
-    ok = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
-    # a run starts at a valid sample preceded by a break or an invalid sample
-    starts = ok.copy()
-    starts[1:] &= brk | ~ok[:-1]
-    stops = ok.copy()
-    stops[:-1] &= brk | ~ok[1:]
-    first = np.flatnonzero(starts)
-    last = np.flatnonzero(stops) + 1
-    return tuple(slice(int(a), int(b)) for a, b in zip(first, last, strict=True))
 
 
 def fill_short_invalid(x: np.ndarray, *, max_samples: int) -> tuple[np.ndarray, int]:

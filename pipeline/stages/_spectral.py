@@ -1,7 +1,8 @@
 """Spectral helpers shared by the harmonics, chattering and limit-cycle stages.
 
 Everything here works on float seconds and plain arrays and respects gaps: a log is cut
-into *segments* (runs of finite samples whose spacing stays within 1.5 sample periods),
+into *segments* (the log's gap-free segments, :mod:`pipeline.timebase`, cut where a
+column is not finite),
 filters and Welch estimates run on each segment on its own (so a gap or the end of the
 log never rings into the result), and least-squares sinusoid fits use the true sample
 times, so they need no uniform grid at all.
@@ -16,6 +17,8 @@ import numpy as np
 from scipy import signal
 from scipy.optimize import minimize_scalar
 
+from pipeline.timebase import Timebase
+
 __all__ = [
     "HarmonicFit",
     "Segments",
@@ -25,7 +28,6 @@ __all__ = [
     "harmonic_waveform_pp",
     "line_mask",
     "local_floor_ratio",
-    "nominal_rate_hz",
     "refine_fundamental",
     "segments_of",
     "sos_filter_segments",
@@ -36,40 +38,26 @@ __all__ = [
 Segments = list[tuple[int, int]]
 
 
-def nominal_rate_hz(time_ns: np.ndarray, declared_hz: float | None) -> float:
-    """The sample rate: the declared one when plausible, else the median spacing's."""
-    # A median needs no million samples: every k-th spacing, at most ~100 000 of them.
-    k = max(1, time_ns.shape[0] // 100_000)
-    diffs = (time_ns[k::k] - time_ns[k - 1 : -1 : k]) if time_ns.shape[0] > 1 else time_ns[:0]
-    diffs = diffs[diffs > 0]
-    observed = 1e9 / float(np.median(diffs)) if diffs.size else 0.0
-    if (
-        declared_hz is not None
-        and declared_hz > 0
-        and (observed == 0.0 or abs(observed - declared_hz) < 0.1 * declared_hz)
-    ):
-        return float(declared_hz)
-    return observed
-
-
 def segments_of(
-    time_ns: np.ndarray, *columns: np.ndarray, rate_hz: float, min_samples: int = 2
+    timebase: Timebase,
+    *columns: np.ndarray,
+    time_ns: np.ndarray | None = None,
+    start: int = 0,
+    stop: int | None = None,
+    min_samples: int = 2,
 ) -> Segments:
-    """Runs of samples with all ``columns`` finite and no gap, duplicate or backward time."""
-    n = int(time_ns.shape[0])
-    if n == 0 or rate_hz <= 0:
-        return []
-    finite = np.isfinite(columns[0]) if columns else np.ones(n, dtype=bool)
-    for col in columns[1:]:
-        finite &= np.isfinite(col)
-    d = np.diff(time_ns)
-    # brk[i]: sample i+1 does not continue sample i (a gap, a repeat, a step back, a NaN).
-    brk = (d <= 0) | (d > 1.5e9 / rate_hz) | ~finite[1:] | ~finite[:-1]
-    edges = np.flatnonzero(brk) + 1
-    starts = np.concatenate(([0], edges))
-    stops = np.concatenate((edges, [n]))
-    keep = (stops - starts >= min_samples) & finite[starts]
-    return [(int(a), int(b)) for a, b in zip(starts[keep], stops[keep], strict=True)]
+    """The log's gap-free segments (``timebase``) cut where any of ``columns`` is not
+    finite: of the state's ``[start, stop)`` (indices from ``start``), or, given its
+    ``time_ns``, of a series stamped on its own (:meth:`Timebase.project`)."""
+    valid = None
+    for col in columns:
+        finite = np.isfinite(col)
+        valid = finite if valid is None else valid & finite
+    if time_ns is not None:
+        found = timebase.project(time_ns, valid, min_samples=min_samples)
+    else:
+        found = timebase.where(valid, start=start, stop=stop, min_samples=min_samples)
+    return [(s.start, s.stop) for s in found]
 
 
 def excerpt(segments: Segments, *, max_samples: int, piece_samples: int) -> Segments:

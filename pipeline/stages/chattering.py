@@ -22,7 +22,6 @@ from pipeline.stages._spectral import (
     Segments,
     excerpt,
     line_mask,
-    nominal_rate_hz,
     notch_sos,
     segments_of,
     sos_filter_segments,
@@ -150,7 +149,7 @@ def chattering(
     st = log.state
     if len(st) < 4 or "voltage_v" not in st:
         return _none("fewer than 4 voltage samples", params)
-    rate = nominal_rate_hz(st.time_ns, log.meta_float("sample_rate_hz"))
+    rate = log.timebase.rate_hz
     if params.cutoff_hz >= 0.45 * rate:
         return _none(f"cutoff {params.cutoff_hz:g} Hz is above a {rate:.0f} Hz log's band", params)
     control_hz = log.meta_float("control_rate_hz")
@@ -164,7 +163,7 @@ def chattering(
             params,
         )
     u = np.asarray(st["voltage_v"], dtype=float)
-    segs = segments_of(st.time_ns, u, rate_hz=rate)
+    segs = segments_of(log.timebase, u)
     covered_s = sum(e - s - 1 for s, e in segs) / rate
     if covered_s <= 0:
         return _none("no gap-free voltage data", params)
@@ -215,7 +214,7 @@ def chattering(
     win = max(4, round(params.window_s * rate))
     valve_osc = _valve_oscillation(log, rate, sos_all, win, params.max_spectral_s)
     p = np.asarray(st["pressure_bar"], dtype=float)
-    psegs = segments_of(st.time_ns, p, u, rate_hz=rate)
+    psegs = segments_of(log.timebase, p, u)
     psegs_x = excerpt(psegs, max_samples=int(params.max_spectral_s * rate), piece_samples=8 * win)
     p_hp, kept = sos_filter_segments(p, psegs_x, sos_all, min_samples=win)
     pressure_osc = _windowed_pp(p_hp, kept, win)
@@ -269,7 +268,7 @@ def _valve_oscillation(
     if plant is None or "valve_angle_deg" not in plant or len(plant) < win:
         return None
     x = np.asarray(plant["valve_angle_deg"], dtype=float)
-    segs = segments_of(plant.time_ns, x, rate_hz=rate)
+    segs = segments_of(log.timebase, x, time_ns=plant.time_ns)
     segs = excerpt(segs, max_samples=int(max_s * rate), piece_samples=8 * win)
     hp, kept = sos_filter_segments(x, segs, sos, min_samples=win)
     return _windowed_pp(hp, kept, win)

@@ -65,8 +65,6 @@ from ._filters import (
     apply_removal,
     fill_short_invalid,
     plan_removal,
-    sample_rate_hz,
-    segments,
 )
 
 __all__ = ["DelayParams", "DelayResult", "DirectionDelay", "estimate_delay"]
@@ -249,10 +247,9 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
         why = "the log has no angle_meas_deg" if len(state) >= 3 else "the log is too short"
         return _empty(why, truth_all)
     time_ns = np.asarray(state.time_ns, dtype=np.int64)
-    fs = sample_rate_hz(time_ns) or 1.0
+    fs = log.timebase.rate_hz or 1.0
     max_fill = int(params.max_fill_s * fs)
     meas, _ = fill_short_invalid(state["angle_meas_deg"], max_samples=max_fill)
-    tick = state.columns.get("tick")
     choice = _choose_reference(log, params)
     if isinstance(choice, str):
         return _empty(choice, truth_all)
@@ -265,7 +262,7 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
         return _empty(
             f"no samples where angle_meas_deg and the {kind} reference are finite", truth_all
         )
-    runs = segments(time_ns, valid=valid, tick=tick)
+    runs = log.timebase.where(valid)
     reference, ref = _reference(log, kind, inputs, meas, runs, fs)
     removal = plan_removal(meas, runs, fs, lines_hz=params.ripple_hz, lowpass_hz=params.lowpass_hz)
     extra = (1.0 / params.smooth_s,) if params.smooth_s * fs > 1.0 else ()
@@ -281,7 +278,7 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
     for x in (ref, meas):
         y = x
         for i, stage in enumerate(stages):
-            where = runs if i == 0 else segments(time_ns, valid=np.isfinite(y), tick=tick)
+            where = runs if i == 0 else log.timebase.where(np.isfinite(y))
             y = apply_removal(y, where, fs, stage)
         rates.append(_rate(y, runs, fs))
     ref_rate, meas_rate = rates
@@ -303,7 +300,7 @@ def estimate_delay(log: TrialLog, *, params: DelayParams = DelayParams()) -> Del
     else:
         dropped = 0
     # where the measured rate is usable (not across a gap or a filter edge)
-    usable = segments(time_ns, valid=np.isfinite(meas_rate), tick=tick)
+    usable = log.timebase.where(np.isfinite(meas_rate))
     lag_lo = -round(params.min_lag_s * fs)
     lag_hi = round(params.max_lag_s * fs)
     by_dir = {}

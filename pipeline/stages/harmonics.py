@@ -34,7 +34,6 @@ from pipeline.stages._spectral import (
     fit_harmonics,
     harmonic_waveform_pp,
     local_floor_ratio,
-    nominal_rate_hz,
     refine_fundamental,
     segments_of,
     sos_filter_segments,
@@ -330,10 +329,10 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     st = log.state
     if len(st) < 4 or "pressure_bar" not in st:
         return _none("fewer than 4 pressure samples", params)
-    rate = nominal_rate_hz(st.time_ns, log.meta_float("sample_rate_hz"))
+    rate = log.timebase.rate_hz
     p = np.asarray(st["pressure_bar"], dtype=float)
     t_s = log.seconds(st.time_ns)
-    segs = segments_of(st.time_ns, p, rate_hz=rate)
+    segs = segments_of(log.timebase, p)
     nyq = 0.5 * rate
     lo_hz, hi_hz = params.band_hz[0], min(params.band_hz[1], 0.9 * nyq)
     if rate <= 0 or lo_hz >= hi_hz:

@@ -23,7 +23,6 @@ from pipeline.stages._check import Check, Status
 from pipeline.stages._spectral import (
     fit_harmonics,
     harmonic_waveform_pp,
-    nominal_rate_hz,
     notch_sos,
     refine_fundamental,
     segments_of,
@@ -190,7 +189,7 @@ def limit_cycle(
     st = log.state
     if len(st) < 4 or "pressure_bar" not in st:
         return _result(None, (), predicted, source, h, "fewer than 4 pressure samples", params)
-    rate = nominal_rate_hz(st.time_ns, log.meta_float("sample_rate_hz"))
+    rate = log.timebase.rate_hz
     wins: list[tuple[int, int]] = [(int(w.start_ns), int(w.end_ns)) for w in steps]
     if not wins:
         wins = [(int(st.time_ns[0]), int(st.time_ns[-1]) + 1)]
@@ -283,7 +282,7 @@ def _window(
     b = int(np.searchsorted(st.time_ns, end_ns))
     tn = st.time_ns[a:b]
     x = np.asarray(st["pressure_bar"], dtype=float)[a:b]
-    segs = segments_of(tn, x, rate_hz=rate)
+    segs = segments_of(log.timebase, x, start=a, stop=b)
     hi = min(params.band_hz[1], 0.2 * rate)
     lp, segs = sos_filter_segments(x, segs, sos)
     q = max(1, int(rate // (8 * hi)))

@@ -40,7 +40,7 @@ import numpy as np
 from pipeline.log import TrialLog
 
 from ._check import Check, Status
-from ._filters import apply_removal, fill_short_invalid, plan_removal, sample_rate_hz, segments
+from ._filters import apply_removal, fill_short_invalid, plan_removal
 
 __all__ = ["SectionChange", "SectionChanges", "SectionParams", "section_changes"]
 
@@ -179,12 +179,12 @@ def section_changes(
     if changed.size == 0 or "pressure_bar" not in state:
         return SectionChanges((), params=params)
     time_ns = np.asarray(state.time_ns, dtype=np.int64)
-    fs = sample_rate_hz(time_ns) or 1.0
+    fs = log.timebase.rate_hz or 1.0
     pressure, _ = fill_short_invalid(
         np.asarray(state["pressure_bar"], dtype=np.float64),
         max_samples=int(params.max_fill_s * fs),
     )
-    runs = segments(time_ns, valid=np.isfinite(pressure), tick=state.columns.get("tick"))
+    runs = log.timebase.where(np.isfinite(pressure))
     removal = plan_removal(pressure, runs, fs, lines_hz=ripple_hz, lowpass_hz=params.lowpass_hz)
     ctx = _Context(
         time_ns=time_ns,

@@ -56,8 +56,6 @@ from ._filters import (
     apply_removal,
     fill_short_invalid,
     plan_removal,
-    sample_rate_hz,
-    segments,
 )
 from .steps import StepWindow
 
@@ -266,13 +264,12 @@ def settle_all(
     if not steps or len(state) < 2 or "pressure_bar" not in state:
         return SettlingResults(())
     time_ns = np.asarray(state.time_ns, dtype=np.int64)
-    fs = sample_rate_hz(time_ns) or 1.0
+    fs = log.timebase.rate_hz or 1.0
     pressure, filled = fill_short_invalid(
         np.asarray(state["pressure_bar"], dtype=np.float64),
         max_samples=int(params.max_fill_s * fs),
     )
-    tick = state.columns.get("tick")
-    runs = segments(time_ns, valid=np.isfinite(pressure), tick=tick)
+    runs = log.timebase.where(np.isfinite(pressure))
     removal = plan_removal(pressure, runs, fs, lines_hz=ripple_hz, lowpass_hz=params.lowpass_hz)
     ctx = _Context(
         log=log,
