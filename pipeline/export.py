@@ -38,13 +38,13 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.log import Series, TrialLog
-from trials.contract import TOPIC_EVENTS, TOPIC_NOZZLES, TOPIC_PLANT, TOPIC_STATE
+from trials.contract import TOPIC_EVENTS, TOPIC_NOZZLES, TOPIC_PLANT, TOPIC_STATE, TOPICS
 from trials.errors import TrialError
 
 __all__ = ["DEFAULT_TOPICS", "ExportFormat", "LogTable", "export_log", "log_table"]
 
 #: The topics exported when none are named (those a log has; state always).
-DEFAULT_TOPICS: Final = (TOPIC_STATE, TOPIC_PLANT, TOPIC_NOZZLES, TOPIC_EVENTS)
+DEFAULT_TOPICS: Final = tuple(t.name for t in TOPICS if t.loaded)
 #: The join key beside ``time_ns``: a message's rank among its topic's at the same time.
 _RANK: Final = "__rank"
 

@@ -16,6 +16,11 @@
   states ``duration_s``, how much of the planned trial the log lacks;
 * a finished file whose ``trial_end`` says an error ended it, or a signal stopped a
   planned trial short (and how much of the plan is missing).
+
+How the recording ended is carried as typed fields (``ended_by``, ``end_error``,
+``repaired_from``, ``missing_plan_s``, read from :class:`trials.contract.TrialEnd`);
+the warnings about it are written from them by :func:`ending_warning`, which the
+report's ``Log complete`` check calls on the same fields: nothing reads the words back.
 """
 
 from __future__ import annotations

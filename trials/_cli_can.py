@@ -165,8 +165,9 @@ def replay_log_to_can(
 
     from pipeline.loader import load_topic
     from recorder.can import replay_frames
+    from trials.contract import TOPIC_CAN_FRAMES
 
-    series = load_topic(log_path, "/can/frames")
+    series = load_topic(log_path, TOPIC_CAN_FRAMES)
     t = series.time_ns
     sent = ~np.asarray(series.columns["is_error_frame"], dtype=bool)  # errors are skipped
     if start_ns is not None:
