@@ -15,17 +15,10 @@ from typing import Any, Self
 
 from pipeline._json import jsonable
 from pipeline.log import Gap, TrialLog
-from pipeline.quality import ENDED_ON_ERROR, REPAIRED, STOPPED_SHORT
-from trials.contract import PLANT_METADATA_KEYS
+from pipeline.quality import ending_warning
+from trials.contract import PLANT_METADATA_KEYS, EndedBy
 
 __all__ = ["AnalysisInfo", "GapSummary", "LogSummary", "PlantSummary", "log_summary"]
-
-#: How a finished log ended short, by the warning pipeline.quality gives it.
-_ENDINGS: tuple[tuple[str, str], ...] = (
-    (ENDED_ON_ERROR, "error"),
-    (STOPPED_SHORT, "stopped"),
-    (REPAIRED, "repaired"),
-)
 
 
 @dataclass(frozen=True)
@@ -83,6 +76,14 @@ class LogSummary:
     columns_not_logged: tuple[str, ...]
     declared_rate_hz: float | None
     observed_rate_hz: float | None
+    #: how the recording ended (the contract's ``TrialEnd``; None: not said)
+    ended_by: EndedBy | None
+    #: the error that ended it, when ``ended_by`` is ``error``
+    end_error: str | None
+    #: the unfinished file a repair was made from, when the log is such a repair
+    repaired_from: str | None
+    #: the part of the plan not recorded (s), for a planned trial stopped by a signal
+    missing_plan_s: float | None
     warnings: tuple[str, ...]
     plant: PlantSummary
 
@@ -92,16 +93,27 @@ class LogSummary:
         return sum(g.missing_ticks for g in self.gaps)
 
     @property
+    def cut_short(self) -> str | None:
+        """Why a finished log is cut short, from the ending fields (None: it is not)."""
+        return ending_warning(
+            ended_by=self.ended_by,
+            end_error=self.end_error,
+            repaired_from=self.repaired_from,
+            duration_s=self.duration_s,
+            missing_plan_s=self.missing_plan_s,
+        )
+
+    @property
     def ended(self) -> str:
         """How the recording ended: ``complete``, ``unfinished`` (the recorder did not
         close the file), or for a finished file ``error``, ``stopped``, ``repaired``."""
         if not self.finished:
             return "unfinished"
-        for warning in self.warnings:
-            for prefix, word in _ENDINGS:
-                if warning.startswith(prefix):
-                    return word
-        return "complete"
+        if self.cut_short is None:
+            return "complete"
+        if self.repaired_from is not None:
+            return "repaired"
+        return "error" if self.ended_by is EndedBy.ERROR else "stopped"
 
     def log_gaps(self) -> tuple[Gap, ...]:
         """The gaps in the log's own terms (integer ns from the epoch)."""
@@ -134,6 +146,10 @@ class LogSummary:
             "columns_not_logged": list(self.columns_not_logged),
             "declared_rate_hz": self.declared_rate_hz,
             "observed_rate_hz": self.observed_rate_hz,
+            "ended_by": None if self.ended_by is None else self.ended_by.value,
+            "end_error": self.end_error,
+            "repaired_from": self.repaired_from,
+            "missing_plan_s": self.missing_plan_s,
             "warnings": list(self.warnings),
             "plant": self.plant.to_dict(),
         }
@@ -157,6 +173,10 @@ class LogSummary:
             columns_not_logged=tuple(d["columns_not_logged"]),
             declared_rate_hz=d["declared_rate_hz"],
             observed_rate_hz=d["observed_rate_hz"],
+            ended_by=_ended_by(d.get("ended_by")),
+            end_error=d.get("end_error"),
+            repaired_from=d.get("repaired_from"),
+            missing_plan_s=d.get("missing_plan_s"),
             warnings=tuple(d["warnings"]),
             plant=PlantSummary.from_dict(d["plant"]),
         )
@@ -198,6 +218,11 @@ class AnalysisInfo:
         )
 
 
+def _ended_by(value: str | None) -> EndedBy | None:
+    """The ending a report's JSON names (a kind this version does not know: None)."""
+    return EndedBy(value) if value in set(EndedBy) else None
+
+
 def log_summary(log: TrialLog, *, file_size_bytes: int | None = None) -> LogSummary:
     """The ``log`` section: duration, ticks, gaps and the data quality of ``log``."""
     q = log.quality
@@ -220,6 +245,10 @@ def log_summary(log: TrialLog, *, file_size_bytes: int | None = None) -> LogSumm
         columns_not_logged=tuple(q.not_logged),
         declared_rate_hz=q.declared_rate_hz,
         observed_rate_hz=q.observed_rate_hz,
+        ended_by=q.ended_by,
+        end_error=q.end_error,
+        repaired_from=q.repaired_from,
+        missing_plan_s=q.missing_plan_s,
         warnings=tuple(q.warnings),
         plant=plant_summary(log),
     )

@@ -9,6 +9,7 @@ topics that a log lacks (``/sprayer/plant`` on rig logs) are ``None``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -16,7 +17,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from trials.contract import log_duration_s
+from pipeline.timebase import Timebase, timebase_of
+from trials.contract import EndedBy, log_duration_s
 from trials.source import CanFrame
 
 __all__ = ["DataQuality", "Gap", "LoggedEvent", "Series", "TrialLog", "frames_from_series"]
@@ -71,7 +73,19 @@ class DataQuality:
     declared_rate_hz: float | None = None
     observed_rate_hz: float | None = None
     finished: bool = True
-    #: Human-readable warnings (unfinished file, missing data, rate mismatch).
+    #: How the recording ended (its ``trial_end`` record); ``None`` without one (an
+    #: unfinished file) or with a value this version does not know.
+    ended_by: EndedBy | None = None
+    #: The error that ended it (``ended_by`` is ``ERROR``), as the record says it.
+    end_error: str | None = None
+    #: The unfinished file (its recorder did not close it) that ``trial repair`` rewrote
+    #: into this one; ``None`` for any other log (a repair of a finished file included).
+    repaired_from: str | None = None
+    #: How much of the attached plan's ``duration_s`` the log lacks (s); ``None`` without
+    #: a plan that states one, or when the log is not shorter.
+    missing_plan_s: float | None = None
+    #: Human-readable warnings (unfinished file, missing data, rate mismatch), written
+    #: from the fields above.
     warnings: tuple[str, ...] = ()
 
 
@@ -87,6 +101,16 @@ class TrialLog:
     events: tuple[LoggedEvent, ...]
     quality: DataQuality
     plan_text: str | None = None
+
+    @functools.cached_property
+    def timebase(self) -> Timebase:
+        """The sample rate and the gap-free segments of the state (:mod:`pipeline.timebase`):
+        computed once, the only ones every stage and the viewer use."""
+        return timebase_of(
+            self.state.time_ns,
+            tick=self.state.columns.get("tick"),
+            declared_hz=self.quality.declared_rate_hz,
+        )
 
     @property
     def start_ns(self) -> int:

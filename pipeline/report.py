@@ -31,11 +31,8 @@ from pipeline._report_log import (
     plant_summary,
 )
 from pipeline.quality import (
-    ENDED_ON_ERROR,
     RATE_MISMATCH,
     RATE_TOLERANCE,
-    REPAIRED,
-    STOPPED_SHORT,
 )
 from pipeline.stages._check import Check, Status
 from pipeline.stages._result import StageResult
@@ -77,9 +74,9 @@ RESULT_NAMES: Final = (
 
 def _quality_checks(log: LogSummary) -> list[Check]:
     out = []
-    cut = [w for w in log.warnings if w.startswith((ENDED_ON_ERROR, STOPPED_SHORT, REPAIRED))]
+    cut = log.cut_short
     if log.finished and cut:
-        out.append(Check("Log complete", Status.WARN, cut[0]))
+        out.append(Check("Log complete", Status.WARN, cut))
     elif log.finished:
         out.append(Check("Log complete", Status.PASS, "finished file"))
     else:
