@@ -1,6 +1,6 @@
 """Benchmark: load and analyse one hour of 1 kHz log (3.6 M ticks on state AND plant).
 
-    /work/venv/bin/python bench/bench_analyse.py [--log PATH] [--keep] [--skip-baseline]
+    python bench/bench_analyse.py [--log PATH] [--keep] [--skip-baseline]
 
 Writes the hour with the project's writer (unless ``--log`` names an existing one), then
 in fresh subprocesses (so imports, page faults and peak memory count as a user sees

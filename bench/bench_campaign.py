@@ -1,7 +1,7 @@
 """Benchmark: ``trial batch`` over simulated logs, the second (unchanged) run, ``trial
 query`` and ``trial campaign`` on a store of 5,000 runs, the dask engine.
 
-    /work/venv/bin/python bench/bench_campaign.py [--logs 200] [--duration-s 30] [--keep DIR]
+    python bench/bench_campaign.py [--logs 200] [--duration-s 30] [--keep DIR]
 
 Makes ``--logs`` logs of ``--duration-s`` with the simulator (paper-fig2: several gains,
 pump speeds and seeds, a step every 5 s), then in fresh subprocesses, as a user runs

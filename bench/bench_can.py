@@ -2,7 +2,7 @@
 processes, over an slcan adapter emulated on a pseudo-terminal; frames lost and the
 recorder's CPU; python-can's stock slcan reader for comparison; replay timing.
 
-    /work/venv/bin/python bench/bench_can.py [--seconds 60] [--background-fps 8000]
+    python bench/bench_can.py [--seconds 60] [--background-fps 8000]
         [--stock-seconds 10] [--replay-seconds 10] [--only PART ...]
 
 PART: record_over_slcan, stock_python_can_slcan_reader, emulate_in_one_process,

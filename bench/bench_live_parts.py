@@ -1,7 +1,7 @@
-"""Benchmark: what the live view's CPU cost (issue 4) is made of, flat out. Prints its
+"""Benchmark: what the live view's CPU cost is made of, flat out. Prints its
 figures; not a timed test.
 
-    /work/venv/bin/python bench/bench_live_parts.py [--duration 600] [--reps 6] [--pin]
+    python bench/bench_live_parts.py [--duration 600] [--reps 6] [--pin]
 
 The recorder's CPU (``time.process_time``) recording ``--duration`` s of paper-fig2 as
 fast as the simulator runs, in interleaved rounds of:

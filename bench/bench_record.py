@@ -1,7 +1,7 @@
 """Benchmark: `trial record` of a 600 s plan (1.2 M messages) end to end, and where the
 time goes. Prints its figures; not a timed test.
 
-    /work/venv/bin/python bench/bench_record.py [--duration 600] [--plan paper-fig2]
+    python bench/bench_record.py [--duration 600] [--plan paper-fig2]
 
 End to end runs the real command in a subprocess twice: once with an empty numba cache
 (the first run after install compiles the kernel) and once with the cache warm (every

@@ -1,11 +1,11 @@
 """Benchmark: the HTML report of a 30 s sample log and of a one-hour 1 kHz log.
 
-    /work/venv/bin/python bench/bench_report.py [--hour PATH] [--keep]
+    python bench/bench_report.py [--hour PATH] [--keep]
 
 The hour is recorded with ``trial record --plan paper-fig2 --set duration_s=3600`` unless
 ``--hour`` names an existing one. Each log is reported in a fresh subprocess (imports
 count, as a user meets them): load + analysis, then the page alone (``render_trial``),
-and the file size. The limits of issue 16 are on the page: a 30 s log under 3 MB and
+and the file size. The limits are on the page: a 30 s log under 3 MB and
 3 s, an hour under 15 MB and 15 s. Not a timed test; run it once, on a quiet machine.
 """
 

@@ -1,6 +1,6 @@
-"""Benchmark: the Rerun viewer (issue 4). Prints its figures; not a timed test.
+"""Benchmark: the Rerun viewer. Prints its figures; not a timed test.
 
-    /work/venv/bin/python bench/bench_rerun.py [--duration 3600] [--live-duration 600]
+    python bench/bench_rerun.py [--duration 3600] [--live-duration 600]
                                                [--paced-duration 30] [--reps 4] [--flat-reps 10]
                                                [--keep DIR]
 

@@ -21,11 +21,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import time
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
+import recorder.sim.source as sim_source
 from recorder.sim import PlantParams, simulate
 from trials.plans import Plan, load_plan
 
@@ -46,6 +49,50 @@ def best_of(plan: Plan, reps: int = 5) -> tuple[float, float]:
         best_wall = min(best_wall, time.perf_counter() - t0)
         best_cpu = min(best_cpu, time.process_time() - c0)
     return best_wall, best_cpu
+
+
+def kernel_args(plan: Plan) -> tuple[Any, ...]:
+    """The arguments of the one ``run_ticks`` call that simulates ``plan`` whole.
+
+    Taken from the simulator's own call (its packed parameters, schedules and initial
+    state), so that the timing below covers the kernel alone, not the schedules before it
+    or the message arrays built after it; the same code times any tree whose ``run_ticks``
+    has this signature (``PYTHONPATH`` set to it).
+    """
+    captured: list[tuple[Any, ...]] = []
+    real = sim_source.run_ticks
+
+    def capture(*args: Any) -> int:
+        captured.append(tuple(a.copy() for a in args))
+        return int(real(*args))
+
+    sim_source.run_ticks = capture
+    try:
+        simulate(plan)
+    finally:
+        sim_source.run_ticks = real
+    (args,) = captured
+    return args
+
+
+def kernel_best_of(plan: Plan, reps: int) -> tuple[float, float, float]:
+    """(best CPU s, median CPU s, best wall s) of the kernel alone over ``reps`` runs.
+
+    The CPU time is the one that holds on a shared machine: wall time also counts the
+    time other jobs hold the core, CPU time only the time this process ran (it still
+    grows somewhat with load, through shared caches, so compare trees run interleaved).
+    Each run starts from a fresh copy of the initial state; copying is not timed.
+    """
+    args = kernel_args(plan)
+    cpus: list[float] = []
+    best_wall = math.inf
+    for _ in range(reps):
+        fresh = [a.copy() for a in args]
+        t0, c0 = time.perf_counter(), time.process_time()
+        sim_source.run_ticks(*fresh)
+        cpus.append(time.process_time() - c0)
+        best_wall = min(best_wall, time.perf_counter() - t0)
+    return min(cpus), statistics.median(cpus), best_wall
 
 
 def lsoda_run(plan: Plan) -> tuple[np.ndarray, float]:
@@ -142,11 +189,24 @@ def main() -> None:
     parser.add_argument(
         "--speed-only", action="store_true", help="only the default step's speed (part 3)"
     )
-    if parser.parse_args().speed_only:
+    parser.add_argument(
+        "--reps", type=int, default=30, help="kernel runs for --speed-only (default 30)"
+    )
+    args = parser.parse_args()
+    if args.speed_only:
         plan = _plan()
-        simulate(plan)
-        _wall, cpu = best_of(plan)
-        print(f"default step, best of 5: {cpu:.5f} s CPU for 10 s, {10.0 / cpu:.0f}x real time")
+        simulate(plan)  # compile or load from numba's cache
+        best, median, wall = kernel_best_of(plan, args.reps)
+        sim_wall, sim_cpu = best_of(plan)
+        print(
+            f"default step, kernel alone, best of {args.reps}: {best:.5f} s CPU for 10 s "
+            f"({10.0 / best:.0f}x real time; median {median:.5f} s, {10.0 / median:.0f}x; "
+            f"best wall {wall:.5f} s, {10.0 / wall:.0f}x)"
+        )
+        print(
+            f"default step, simulate() whole, best of 5: {sim_cpu:.5f} s CPU "
+            f"({10.0 / sim_cpu:.0f}x real time), {sim_wall:.5f} s wall ({10.0 / sim_wall:.0f}x)"
+        )
         return
     t0 = time.perf_counter()
     simulate(_plan(["duration_s=0.01"]))

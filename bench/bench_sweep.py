@@ -2,7 +2,7 @@
 simulation and analysis in memory), the first-point latency of a worker (imports and the
 numba kernel loaded from its cache), and optionally a big sweep on a dask LocalCluster.
 
-    /work/venv/bin/python bench/bench_sweep.py [--points 20] [--duration-s 20] [--dask 0]
+    python bench/bench_sweep.py [--points 20] [--duration-s 20] [--dask 0]
 
 Each sweep runs in a fresh subprocess, as a user runs it, into a fresh store; the figures
 come from the sweep's own summary line (wall time of the whole command, start-up

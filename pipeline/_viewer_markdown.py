@@ -1,6 +1,6 @@
 """The analysis report as one markdown document for the viewer (no rerun here).
 
-The known sections of the report (issue 3's key list) become tables; every other key is
+The known sections of the report (the keys the stages write) become tables; every other key is
 kept in a JSON block at the end, so the document always holds the whole report.
 Missing keys and ``null`` values show as "—" with the reason when the report gives one.
 """

@@ -1,6 +1,6 @@
 """Starting the Rerun viewer that ``--view``, ``trial view`` and ``trial replay`` show in.
 
-Not ``rr.spawn``, for three reasons found in issue 11. Called without a global recording
+Not ``rr.spawn``, for three reasons. Called without a global recording
 (this project has none: it logs through an explicit ``rr.RecordingStream``) it does
 nothing but warn ``Rerun is disabled - spawn() call ignored``, which left every command
 streaming to a viewer that never started. With a recording it would start the viewer,

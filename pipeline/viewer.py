@@ -1,4 +1,4 @@
-"""Rerun viewer sessions for analyses, live recordings and replays (issue 4).
+"""Rerun viewer sessions for analyses, live recordings and replays.
 
 This is the only module that imports ``rerun`` (but :mod:`pipeline._viewer_spawn`, which
 starts the viewer window and asks it whether it runs). It logs through an explicit
@@ -441,7 +441,7 @@ def show_analysis(
 ) -> None:
     """Send a log with its analysis report to an .rrd file and/or a viewer.
 
-    ``report`` is the analysis report as a JSON dict (issue 3's keys); missing keys and
+    ``report`` is the analysis report as a JSON dict (the stages' keys); missing keys and
     ``None`` values are tolerated. ``spawn`` shows it in the viewer on ``viewer_port``
     (started when none answers there). Raises :class:`TrialError` when no output is
     given or one cannot be opened.

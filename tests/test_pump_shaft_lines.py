@@ -1,4 +1,4 @@
-"""Issue 13, item 2: a shaft-order pump line (unequal pistons) is the pump, not a limit
+"""A shaft-order pump line (unequal pistons) is the pump, not a limit
 cycle. Simulated logs at several pump speeds, with 0.03 bar added at f/2 (two pistons)
 or f/3 (three), the piston count from ``pump_pistons`` or found."""
 

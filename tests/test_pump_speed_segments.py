@@ -1,4 +1,4 @@
-"""Issue 13, item 7: a pump-speed ramp is reported as steady segments, each with its
+"""A pump-speed ramp is reported as steady segments, each with its
 speed and lines, and the ramp between them, never as one median speed. Simulated logs
 (the project's simulator and writer) with the pump speed ramped up and down."""
 

@@ -1,4 +1,4 @@
-"""What the simulator must show (issue 2), on full-size steps."""
+"""What the simulator must show (the paper's figures and claims), on full-size steps."""
 
 from __future__ import annotations
 

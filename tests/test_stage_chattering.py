@@ -146,7 +146,7 @@ def test_a_log_sampled_below_the_control_rate_cannot_tell(tmp_path) -> None:
         tmp_path / "blind.mcap", "paper-fig2", sets, every=10, metadata={"control_rate_hz": None}
     )
     judged = chattering(blind, pump=None, params=ChatteringParams(nperseg=256))
-    # ... and without it reads "u does not switch: no chattering", the pass issue 13 found
+    # ... and without it reads "u does not switch: no chattering", a false pass
     assert judged.switches is False and "does not switch" in judged.reason
     assert [c.status for c in judged.checks()] == [Status.PASS]
     assert chattering(full, pump=pump_harmonics(full)).visible_in_pressure is not None

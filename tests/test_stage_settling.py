@@ -348,7 +348,7 @@ def test_on_the_simulated_paper_fig2(tmp_path: Path) -> None:
     assert log.plant is not None
     transport_s = float(np.min(log.plant["delay_s"]))
     for m in res:
-        assert m.settled is True and m.settling_time_s < 5.0  # issue 2: within 5 s
+        assert m.settled is True and m.settling_time_s < 5.0  # E = 7 settles within 5 s (the paper)
         # the pressure cannot react before the valve's motion reaches the return line
         assert m.reaction_time_s > transport_s
         assert abs(m.steady_state_error_bar) < 0.02

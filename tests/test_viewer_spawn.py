@@ -1,4 +1,4 @@
-"""The commands that show a recording open a real Rerun viewer (issue 11, item 1).
+"""The commands that show a recording open a real Rerun viewer.
 
 A viewer runs here under Xvfb on Mesa's software Vulkan driver (Debian's ``xvfb`` and
 ``mesa-vulkan-drivers``; ``.ci/run`` installs them). Xvfb runs without its Composite

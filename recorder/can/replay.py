@@ -47,7 +47,7 @@ class ReplaySummary:
     stopped_by: str | None = None
 
 
-#: A frame sent later than this after its due time counts as late (1 ms: issue 5's bound).
+#: A frame sent later than this after its due time counts as late (1 ms: a 1 kHz rig's tick).
 LATE_S: Final = 0.001
 _PR_SET_TIMERSLACK: Final = 29
 _PR_GET_TIMERSLACK: Final = 30
