@@ -131,6 +131,8 @@ P_GAP_C_AFTER_DOWN: Final = _p.take()  # ... after a down motion [N·m·s/rad]
 P_GAP_K_AFTER_UP: Final = _p.take()  # reduced plant: speed factor in the play after an up motion
 P_GAP_K_AFTER_DOWN: Final = _p.take()
 P_BACKLASH_EXACT: Final = _p.take()  # 1: the backlash phases are integrated exactly (motor.py)
+P_TAU_E: Final = _p.take()  # L/R [s], packed so the exact motor step divides once per trial
+P_I_STICK: Final = _p.take()  # Fs/Bl [A]: the current at which a stuck ball breaks away
 N_PARAMS: Final = _p.close()
 
 # --- packed controller vector (source.controller_vector) --------------------------------

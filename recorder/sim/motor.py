@@ -35,12 +35,14 @@ from recorder.sim._layout import (
     P_GAP_C_AFTER_UP,
     P_GAP_F,
     P_I,
+    P_I_STICK,
     P_K_SUP,
     P_L,
     P_L1,
     P_L2,
     P_MI,
     P_R,
+    P_TAU_E,
     P_V,
     P_VI,
     P_WINDUP_DEG,
@@ -186,7 +188,7 @@ def _slide_at(
 def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """Motor and ball over ``dt``, exact between stick/slip events, events located exactly
     (breakaway: where Bl·i reaches Fs; stop: the speed's zero crossing, by regula falsi)."""
-    motor_step_exact_at(st, ist, u, dt, p, 0, p[P_FC], p[P_FS], 0)
+    motor_step_exact_at(st, ist, u, dt, p, 0, p[P_FC], 0)
 
 
 @njit(cache=True)
@@ -198,16 +200,15 @@ def motor_step_exact_at(
     p: np.ndarray,
     b: int,
     fc: float,
-    fs: float,
     eng: int,
 ) -> float:
     """:func:`motor_step_exact` with the linear system's constants at offset ``b`` from
-    ``P_L1`` and the friction given. ``eng`` ≠ 0: the motor only pushes the ball that way
+    ``P_L1`` and the friction ``fc`` given. ``eng`` ≠ 0: the motor only pushes the ball that way
     (backlash): when the stuck ball's current turns the other way the step ends there and
     the time left is returned (0 otherwise)."""
     remaining = dt
-    tau_e = p[P_L] / p[P_R]
-    i_s = fs / p[P_BL]
+    tau_e = p[P_TAU_E]
+    i_s = p[P_I_STICK]
     i_inf = u / p[P_R]
     for _event in range(6):
         if remaining <= 0.0:
@@ -551,7 +552,7 @@ def motor_step_backlash_exact(
             break
         eng = ist[I_ENGAGED]
         if eng != 0:
-            remaining = motor_step_exact_at(st, ist, u, remaining, p, 0, p[P_FC], p[P_FS], eng)
+            remaining = motor_step_exact_at(st, ist, u, remaining, p, 0, p[P_FC], eng)
             if remaining > 0.0:
                 ist[I_ENGAGED] = 0
                 st[S_VM] = 0.0

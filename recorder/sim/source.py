@@ -128,6 +128,10 @@ def pack_params(params: PlantParams, *, full: bool, sample_rate_hz: float) -> np
     p[K.P_C] = params.damping_nms_per_rad
     p[K.P_FC] = params.coulomb_nm
     p[K.P_FS] = params.stiction_nm
+    # the exact motor step's constants, divided here as the kernel would (same IEEE
+    # division, same bits) rather than 8 times a tick there
+    p[K.P_TAU_E] = params.motor_inductance_h / params.motor_resistance_ohm
+    p[K.P_I_STICK] = params.stiction_nm / params.Bl_nm_per_a
     p[K.P_KP] = params.pump_flow_m3_s
     p[K.P_RPM_NOM] = params.pump_rpm_nominal
     p[K.P_ACC_CONST] = params.accumulator_constant
