@@ -1,4 +1,4 @@
-"""Benchmark: issue 14's speed and scale figures for ``trial batch``, ``trial query``,
+"""Benchmark: the campaign speed and scale figures for ``trial batch``, ``trial query``,
 ``trial campaign`` and the dask engine, in wall time and in CPU time.
 
     python bench/bench_campaign.py [--logs 200] [--duration-s 30] [--keep DIR]

@@ -6,7 +6,7 @@ campaign store of 5,000 runs.
 The hour is recorded with ``trial record --plan paper-fig2 --set duration_s=3600`` unless
 ``--hour`` names an existing one. Each log is reported in a fresh subprocess (imports
 count, as a user meets them): load + analysis, then the page alone (``render_trial``),
-and the file size. The limits of issue 16 are on the page: a 30 s log under 3 MB and
+and the file size. The limits are on the page: a 30 s log under 3 MB and
 3 s, an hour under 15 MB and 15 s. The campaign: 12 simulated logs of 10 s (three gains,
 two pump speeds) through ``trial batch``, their rows copied into a store of 5,000 runs
 as bench/bench_campaign.py does (each copy its own path and date), then ``trial report
