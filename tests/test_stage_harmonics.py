@@ -254,3 +254,24 @@ def test_the_psd_and_spectrogram_a_renderer_draws_hold_the_line_across_a_gap() -
     assert "psd" not in r.to_dict() and "spectrogram" not in r.to_dict()
     with pytest.raises(ValueError, match="spectrogram_max_windows"):
         HarmonicsParams(spectrogram_max_windows=0)
+
+
+@pytest.mark.parametrize(("half", "guard", "stride"), [(12, 3, 1), (40, 6, 8), (4, 6, 1)])
+def test_floor_ratios_of_many_bins_equal_one_bin_at_a_time(
+    half: int, guard: int, stride: int
+) -> None:
+    # every bin, edges included, a stretch of zeros (floor 0) and a NaN: the one-pass
+    # version the peak search uses must give exactly the numbers of the one-bin function
+    from pipeline.stages._spectral import local_floor_ratio, local_floor_ratios
+
+    psd = np.random.default_rng(3).exponential(size=300)
+    psd[100:160] = 0.0
+    psd[130] = 5.0
+    psd[250] = np.nan
+    idx = np.arange(psd.size)
+    got = local_floor_ratios(psd, idx, halfwidth_bins=half, guard_bins=guard, stride=stride)
+    one = [
+        local_floor_ratio(psd, int(i), halfwidth_bins=half, guard_bins=guard, stride=stride)
+        for i in idx
+    ]
+    np.testing.assert_array_equal(got, np.array(one))

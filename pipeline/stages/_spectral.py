@@ -25,6 +25,7 @@ __all__ = [
     "harmonic_waveform_pp",
     "line_mask",
     "local_floor_ratio",
+    "local_floor_ratios",
     "nominal_rate_hz",
     "refine_fundamental",
     "segments_of",
@@ -184,6 +185,35 @@ def local_floor_ratio(
     if floor <= 0:
         return float("inf") if psd[i] > 0 else float("nan")
     return float(psd[i] / floor)
+
+
+def local_floor_ratios(
+    psd: np.ndarray, idx: np.ndarray, *, halfwidth_bins: int, guard_bins: int, stride: int = 1
+) -> np.ndarray:
+    """:func:`local_floor_ratio` of every bin in ``idx``, the same numbers in one pass.
+
+    A stage that looks for the strongest significant peak may test hundreds of peaks
+    (every one, on a log with no line at all); one median a peak in Python cost ~0.1 s a
+    20 s log. Bins whose neighbourhood fits in the spectrum share one offset pattern and
+    get their medians from one 2-D gather; the few near an edge go one by one."""
+    offsets = np.arange(-halfwidth_bins, halfwidth_bins + 1)
+    left = offsets[: max(0, halfwidth_bins - guard_bins)][::-1][::stride]
+    offsets = np.concatenate((left, offsets[halfwidth_bins + guard_bins + 1 :][::stride]))
+    idx = np.asarray(idx, dtype=np.intp)
+    out = np.empty(idx.size)
+    inner = (idx >= halfwidth_bins) & (idx + halfwidth_bins < psd.size)
+    if offsets.size and inner.any():
+        peak = psd[idx[inner]]
+        floor = np.median(psd[idx[inner, None] + offsets[None, :]], axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = peak / floor
+        ratio[floor <= 0] = np.where(peak[floor <= 0] > 0, np.inf, np.nan)
+        out[inner] = ratio
+    for j in np.flatnonzero(~inner | (offsets.size == 0)):
+        out[j] = local_floor_ratio(
+            psd, int(idx[j]), halfwidth_bins=halfwidth_bins, guard_bins=guard_bins, stride=stride
+        )
+    return out
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ from pipeline.stages._spectral import (
     excerpt,
     fit_harmonics,
     harmonic_waveform_pp,
-    local_floor_ratio,
+    local_floor_ratios,
     nominal_rate_hz,
     refine_fundamental,
     segments_of,
@@ -293,10 +293,12 @@ def _strongest_line(
     peaks = inb[(psd[inb] >= psd[inb - 1]) & (psd[inb] > psd[inb + 1])]
     stride = max(1, round(resolution_hz / df))
     # The strongest significant peak: try peaks from the strongest down, stop at the first.
-    for i in peaks[np.argsort(psd[peaks])[::-1]]:
-        snr = local_floor_ratio(psd, int(i), halfwidth_bins=half, guard_bins=guard, stride=stride)
+    order = peaks[np.argsort(psd[peaks])[::-1]]
+    snrs = local_floor_ratios(psd, order, halfwidth_bins=half, guard_bins=guard, stride=stride)
+    for i, snr in zip(order, snrs, strict=True):
         if not snr >= min_snr:
             continue
+        snr = float(snr)
         a, b, c = np.log(np.maximum(psd[i - 1 : i + 2], 1e-300))
         den = a - 2 * b + c
         delta = 0.5 * (a - c) / den if den != 0 else 0.0
