@@ -374,11 +374,19 @@ def plan_removal(
     else:
         probe_blocks = blocks
     band = (min(band_hz[0], *given) * 0.9, band_hz[1]) if given else band_hz
-    probed = [estimate_fundamental_hz(x[b], fs_hz, band_hz=band) for b in probe_blocks]
-    found = np.array([f for f in probed if f is not None])
+    probed = {
+        (b.start, b.stop): estimate_fundamental_hz(x[b], fs_hz, band_hz=band) for b in probe_blocks
+    }
+    found = np.array([f for f in probed.values() if f is not None])
     varies = found.size >= 2 and float(np.ptp(found)) > steady_tolerance * float(np.median(found))
     if varies:
-        tracked = [(b, estimate_fundamental_hz(x[b], fs_hz, band_hz=band)) for b in blocks]
+        # a probed block is not estimated twice: on a short log every block is a probe
+        tracked = [
+            (b, probed[b.start, b.stop])
+            if (b.start, b.stop) in probed
+            else (b, estimate_fundamental_hz(x[b], fs_hz, band_hz=band))
+            for b in blocks
+        ]
         points = [(b.start + (b.stop - b.start) // 2, f) for b, f in tracked if f is not None]
         return RippleRemoval(
             RemovalKind.TRACKED,
