@@ -2,7 +2,7 @@
 simulation and analysis in memory), the first-point latency of a worker (imports and the
 numba kernel loaded from its cache), and optionally a big sweep on a dask LocalCluster.
 
-    /work/venv/bin/python bench/bench_sweep.py [--points 20] [--duration-s 20] [--dask 0]
+    python bench/bench_sweep.py [--points 20] [--duration-s 20] [--dask 0]
 
 Each sweep runs in a fresh subprocess, as a user runs it, into a fresh store; the figures
 come from the sweep's own summary line (wall time of the whole command, start-up
@@ -33,23 +33,55 @@ def sweep(store: Path, points: int, duration_s: float, *engine: str) -> tuple[fl
     return time.perf_counter() - t0, done.stderr.strip().splitlines()[-1]
 
 
-def first_point_s(duration_s: float) -> tuple[float, float]:
-    """A fresh process: warm-up (imports, numba kernel), then the first point."""
-    code = (
-        "import time; t0 = time.perf_counter();"
-        "from trials.campaign._sweepwork import warm_sweep, simulate_point;"
-        "from trials.campaign.grid import Sweep, parse_grid;"
-        "from trials.plans import load_plan;"
-        f"p = load_plan('theorem2', ['duration_s={duration_s}']);"
-        "s = Sweep(p.name, p.to_toml(), p.seed, (parse_grid('controller.E=5'),));"
-        "warm_sweep(); t1 = time.perf_counter();"
-        "simulate_point(next(s.points()), {}); t2 = time.perf_counter();"
-        "print(t1 - t0, t2 - t1)"
-    )
+#: A fresh worker process: warm-up, the first point, then ``points`` more, each phase timed
+#: in CPU seconds (``time.process_time``: on a shared machine wall time measures the others).
+_CPU_CHILD = """
+import sys, time
+t0 = time.process_time()
+from trials.campaign._sweepwork import warm_sweep, simulate_point
+from trials.campaign.grid import Sweep, parse_grid
+from trials.plans import load_plan, plan_from_text
+from recorder.sim import SimSource
+from trials.campaign._memlog import log_of_blocks
+from trials.campaign._rows import FileKey, rows_of
+from pipeline.analyse import analyse
+duration_s, n = float(sys.argv[1]), int(sys.argv[2])
+p = load_plan("theorem2", [f"duration_s={duration_s}"])
+warm_sweep()
+t1 = time.process_time()
+first = Sweep(p.name, p.to_toml(), p.seed, (parse_grid("controller.E=5"),))
+simulate_point(next(first.points()), {})
+t2 = time.process_time()
+sweep = Sweep(p.name, p.to_toml(), p.seed, (parse_grid(f"controller.E=2:9:{n}"),))
+keys = list(sweep.points())
+c0 = time.process_time()
+for key in keys:
+    simulate_point(key, {})
+whole = (time.process_time() - c0) / n
+sim = an = rows = 0.0
+for key in keys:
+    a = time.process_time()
+    overrides = [*key.overrides, f"seed={key.seed}"]
+    plan = plan_from_text(key.plan_text, origin=key.plan_name, overrides=overrides)
+    source = SimSource(plan, block_ticks=max(plan.ticks, 1))
+    blocks = list(source.blocks())
+    b = time.process_time()
+    log = log_of_blocks(blocks, metadata=source.metadata, plan_text=plan.to_toml(), name="x")
+    report = analyse(log, workers=1)
+    c = time.process_time()
+    rows_of(report, FileKey("x", key.point, 0, 0), provenance={})
+    d = time.process_time()
+    sim, an, rows = sim + (b - a) / n, an + (c - b) / n, rows + (d - c) / n
+print(t1 - t0, t2 - t1, whole, sim, an, rows)
+"""
+
+
+def cpu_figures(duration_s: float, points: int) -> tuple[float, ...]:
+    """(warm-up, first point, CPU a point, of which simulation, analysis, row), CPU s."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-    warm_s, point_s = (float(v) for v in out.stdout.split())
-    return warm_s, point_s
+    cmd = [sys.executable, "-c", _CPU_CHILD, str(duration_s), str(points)]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    return tuple(float(v) for v in out.stdout.split())
 
 
 def per_point(store: Path) -> tuple[float, float]:
@@ -67,8 +99,19 @@ def main() -> None:
     ap.add_argument("--dask", type=int, default=0, help="points of a LocalCluster sweep (0: none)")
     args = ap.parse_args()
     print(f"load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    warm_s, point_s = first_point_s(args.duration_s)
-    print(f"first point of a fresh worker: warm-up {warm_s:.2f} s, then the point {point_s:.2f} s")
+    warm_s, first_s, cpu_s, sim_cpu_s, an_cpu_s, row_cpu_s = cpu_figures(
+        args.duration_s, args.points
+    )
+    print(
+        f"first point of a fresh worker (CPU): warm-up {warm_s:.2f} s (imports, numba kernel"
+        f" from its cache), then the point {first_s:.2f} s"
+    )
+    print(
+        f"CPU a point after warm-up, one worker: {cpu_s * 1e3:.0f} ms: at most {1 / cpu_s:.1f}"
+        f" points/s a core, {2 / cpu_s:.1f} on 2 idle cores; split (a second pass, phase by "
+        f"phase): simulation {sim_cpu_s * 1e3:.0f} ms, analysis {an_cpu_s * 1e3:.0f} ms, row "
+        f"{row_cpu_s * 1e3:.0f} ms"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for workers in (1, 2):
             store = Path(tmp) / f"w{workers}"
