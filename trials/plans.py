@@ -21,15 +21,23 @@ A plan is a TOML document::
     [nozzles]           # piecewise constant, [time_s, open_mask]
     sections = 7
     schedule = [[0.0, 127]]
+    shut = 0            # optional: the last N sections shut for the whole trial
 
     [pump]              # linear interpolation, [time_s, shaft_rpm]
     schedule = [[0.0, 690.0]]
+    rpm = 690.0         # optional: a constant shaft speed, replacing the schedule
 
     [noise]
     pressure_sd_bar = 0.005
 
 ``--set key=value`` overrides any key by its dotted path (``controller.E=30``); the value
 is read as a TOML value (``setpoint.schedule=[[0,2],[5,3]]``), else as a string.
+
+``pump.rpm`` and ``nozzles.shut`` exist so that a sweep can move the pump speed and the
+sections shut as scalars (a schedule is not a sweepable number). ``nozzles.shut`` is
+rounded to the nearest whole section, so that ``--random nozzles.shut=0.5:3.5`` draws
+one, two and three sections equally often; it closes the highest-numbered sections in
+every row of the schedule and must leave at least one open.
 """
 
 from __future__ import annotations
@@ -77,8 +85,8 @@ _TOP_KEYS: Final = {
 }
 _TABLE_KEYS: Final = {
     "setpoint": {"schedule"},
-    "nozzles": {"sections", "schedule"},
-    "pump": {"schedule"},
+    "nozzles": {"sections", "schedule", "shut"},
+    "pump": {"schedule", "rpm"},
     "noise": {"pressure_sd_bar", "seed_offset"},
 }
 _PLANT_MODELS: Final = ("full", "reduced")
@@ -374,9 +382,13 @@ def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
                 f"0..{full_mask} for {sections} sections"
             )
         nozzle_schedule.append((t, int(m)))
+    if "shut" in nz:
+        nozzle_schedule = _shut(origin, nz["shut"], sections, nozzle_schedule)
 
     pump = _table(doc, "pump", origin)
     pump_rows = _schedule(f"{origin}: pump.schedule", pump.get("schedule", [[0.0, 690.0]]))
+    if "rpm" in pump:
+        pump_rows = [(0.0, _number(f"{origin}: pump.rpm", pump["rpm"], minimum=0.0, strict=True))]
     for t, rpm in pump_rows:
         if rpm <= 0.0:
             raise PlanError(f"{origin}: pump.schedule: {rpm:g} rpm at {t:g} s must be > 0")
@@ -400,6 +412,22 @@ def parse_plan(doc: Mapping[str, Any], *, origin: str = "plan") -> Plan:
         pressure_noise_sd_bar=sd,
         raw=dict(doc),
     )
+
+
+def _shut(
+    origin: str, value: Any, sections: int, schedule: list[tuple[float, int]]
+) -> list[tuple[float, int]]:
+    """``schedule`` with the last ``nozzles.shut`` sections closed in every row."""
+    shut_f = _number(f"{origin}: nozzles.shut", value, minimum=0.0)
+    # half up, not to even: 0.5:3.5 must split into three equal thirds
+    shut = math.floor(shut_f + 0.5)
+    if shut >= sections:
+        raise PlanError(
+            f"{origin}: nozzles.shut {shut_f:g}: {shut} of {sections} sections shut leaves "
+            f"none open; at most {sections - 1}"
+        )
+    keep = (1 << (sections - shut)) - 1
+    return [(t, m & keep) for t, m in schedule]
 
 
 _BARE_KEY: Final = re.compile(r"[A-Za-z0-9_-]+")
