@@ -44,6 +44,7 @@ _COMMAND_MODULES = (
     "trials._cli_export",  # export
     "trials._cli_campaign",  # batch, query, campaign
     "trials._cli_sweep",  # sweep, stability
+    "trials._cli_robust",  # robustness
 )
 
 for _name in _COMMAND_MODULES:
