@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from trials._cli_campaign import _store_errors
 from trials.errors import OutputExistsError
 
 __all__ = ["register"]
@@ -19,6 +20,7 @@ def _num(value: float | None, fmt: str = ".3g") -> str:
     return "null" if value is None else format(value, fmt)
 
 
+@_store_errors
 def robustness(
     store_dir: Annotated[Path, typer.Argument(metavar="STORE", help="A sweep store.")],
     json_path: Annotated[
