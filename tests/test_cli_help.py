@@ -18,7 +18,7 @@ runner = CliRunner()
 COMMANDS = (
     "record", "plans", "demo", "analyse", "compare", "info", "report", "identify", "view",
     "replay", "emulate", "regress", "repair", "export", "batch", "query", "campaign", "sweep",
-    "stability",
+    "stability", "robustness",
 )  # fmt: skip
 
 
