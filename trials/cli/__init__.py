@@ -51,6 +51,7 @@ def _commands() -> tuple[tuple[str, Callable[..., Any]], ...]:
         regress,
         repair,
         report,
+        robust,
         sweep,
         view,
     )
@@ -75,6 +76,7 @@ def _commands() -> tuple[tuple[str, Callable[..., Any]], ...]:
         ("campaign", campaign.campaign),
         ("sweep", sweep.sweep),
         ("stability", sweep.stability),
+        ("robustness", robust.robustness),
     )
 
 
