@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from _sim_metrics import oscillation_rad_s, ripple_free, step_metrics
+from tests.support.sim_metrics import oscillation_rad_s, ripple_free, step_metrics
 
 from recorder.sim import simulate
 from trials.plans import load_plan

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from _sim_metrics import StepMetrics, plan_from, ripple_free, step_metrics
+from tests.support.sim_metrics import StepMetrics, plan_from, ripple_free, step_metrics
 
 from recorder.sim import simulate
 from trials.plans import load_plan

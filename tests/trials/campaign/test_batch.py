@@ -1,0 +1,367 @@
+"""``trial batch``: a folder of real logs (simulated, recorded with the project's
+recorder) and damaged ones analysed into a campaign store; incremental runs, errors as
+rows, bad stores, an interrupted batch that resumes."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.analyse import analyse_file
+from tests.support import campaign_logs as C
+from trials.campaign import Store
+from trials.campaign._rows import FileKey, LogRows
+from trials.campaign._work import analyse_log
+from trials.cli import app
+
+runner = CliRunner()
+#: Columns that say when and how long, not what: they differ between two analyses.
+_WHEN = ("analysed_at", "analysis_s")
+#: Logs in the interrupted batches: enough that the batch is still running when signalled.
+_COPIES = 12
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("campaign") / "logs"
+    C.campaign(d)
+    return d
+
+
+def invoke(*args: str) -> tuple[int, str, str]:
+    result = runner.invoke(app, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+def tables(store: Path) -> dict[str, pa.Table]:
+    return {name: pq.read_table(store / f"{name}.parquet") for name in ("runs", "steps", "checks")}
+
+
+def without_when(table: pa.Table) -> list[dict[str, object]]:
+    return table.drop_columns([c for c in _WHEN if c in table.column_names]).to_pylist()
+
+
+def test_batch_builds_the_store(folder: Path, tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    code, _out, err = invoke("batch", str(folder), "--store", str(store), "--workers", "1")
+    assert code == 0, err
+    assert (
+        err.strip().splitlines()[-1].startswith("batch: 6 logs, 6 analysed, 0 unchanged, 3 errors")
+    )
+    manifest = json.loads((store / "store.json").read_text())
+    assert manifest["format"] == "trial-campaign-store" and manifest["schema_version"] == 1
+    t = tables(store)
+    runs = {Path(r["path"]).name: r for r in t["runs"].to_pylist()}
+    assert sorted(runs) == [
+        "cut.mcap",
+        "e5.mcap",
+        "e7.mcap",
+        "empty.mcap",
+        "foreign.mcap",
+        "slow.mcap",
+    ]
+    for bad in ("cut.mcap", "empty.mcap", "foreign.mcap"):
+        assert runs[bad]["status"] == "error"
+        assert runs[bad]["error"].startswith(runs[bad]["path"]) and "\n" not in runs[bad]["error"]
+        assert runs[bad]["settling_time_s"] is None  # null, never 0
+    good = runs["e7.mcap"]
+    assert good["status"] == "ok" and good["error"] is None
+    assert (good["plan"], good["controller"], good["E"]) == ("paper-fig2", "smc", 7.0)
+    assert runs["e5.mcap"]["E"] == 5.0 and runs["slow.mcap"]["pump_rpm"] == 500.0
+    assert (
+        len(good["content_hash"]) == 32
+        and good["size_bytes"] == (folder / "e7.mcap").stat().st_size
+    )
+    # the values are the report's
+    doc = analyse_file(folder / "e7.mcap")[1].to_dict()
+    assert good["loop_delay_s"] == doc["delay"]["loop_delay_s"]
+    assert good["ripple_pp_bar"] == doc["pump"]["ripple_pp_bar"]
+    assert good["duration_s"] == doc["log"]["duration_s"]
+    statuses = [c["status"] for c in doc["checks"]]
+    assert good["checks_passed"] == statuses.count("pass")
+    assert good["checks_failed"] == statuses.count("fail")
+    steps = [s for s in t["steps"].to_pylist() if s["path"] == good["path"]]
+    assert [s["settling_time_s"] for s in steps] == [s["settling_time_s"] for s in doc["steps"]]
+    assert good["step_count"] == len(steps) == len(doc["steps"])
+    checks = [c for c in t["checks"].to_pylist() if c["path"] == good["path"]]
+    assert [c["name"] for c in checks] == [c["name"] for c in doc["checks"]]
+    # every table holds the log's key, and the error rows have no steps or checks
+    assert set(t["steps"].column("path").to_pylist()) == {
+        r["path"] for r in runs.values() if r["status"] == "ok"
+    }
+    assert not list((store / "fragments").glob("*.parquet"))
+
+
+def test_second_run_analyses_nothing_and_a_changed_log_replaces_its_rows(
+    folder: Path, tmp_path: Path
+) -> None:
+    logs = tmp_path / "logs"
+    shutil.copytree(folder, logs)
+    store = tmp_path / "store"
+    assert invoke("batch", str(logs), "--store", str(store), "--workers", "1")[0] == 0
+    first = tables(store)
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
+    assert code == 0 and "0 analysed, 6 unchanged" in err
+    again = tables(store)
+    for name in first:
+        assert again[name].to_pylist() == first[name].to_pylist()  # untouched, `when` too
+    # a changed log (another run recorded under the same name) replaces its rows
+    target = logs / "e5.mcap"
+    target.unlink()
+    C.simulate(target, controller__E=3, duration_s=5.0)
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
+    assert code == 0 and "1 analysed, 5 unchanged" in err
+    after = tables(store)
+    runs = {Path(r["path"]).name: r for r in after["runs"].to_pylist()}
+    assert len(runs) == 6 and runs["e5.mcap"]["E"] == 3.0
+    assert runs["e5.mcap"]["duration_s"] == pytest.approx(5.0, abs=0.01)
+    key = runs["e5.mcap"]["content_hash"]
+    mine = [s for s in after["checks"].to_pylist() if s["path"] == str(target)]
+    assert mine and {s["content_hash"] for s in mine} == {key}
+    # --force analyses everything again, to the same rows
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1", "--force")
+    assert code == 0 and "6 analysed, 0 unchanged" in err
+    forced = tables(store)
+    for name in after:
+        assert without_when(forced[name]) == without_when(after[name])
+
+
+def test_two_workers_give_the_store_of_one(folder: Path, tmp_path: Path) -> None:
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert invoke("batch", str(folder), "--store", str(one), "--workers", "1")[0] == 0
+    code, _out, err = invoke("batch", str(folder), "--store", str(two), "--workers", "2")
+    assert code == 0, err
+    a, b = tables(one), tables(two)
+    for name in a:
+        assert a[name].num_rows > 0
+        assert without_when(a[name]) == without_when(b[name]), name
+
+
+def test_strict_exits_1_when_a_log_failed(folder: Path, tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    code, _out, _err = invoke(
+        "batch", str(folder / "e7.mcap"), "--store", str(store), "--strict", "--workers", "1"
+    )
+    runs = tables(store)["runs"].to_pylist()
+    assert code == (1 if runs[0]["checks_failed"] else 0)
+    code, _out, err = invoke(
+        "batch", str(folder), "--store", str(store), "--strict", "--workers", "1"
+    )
+    assert code == 1, err  # three logs are errors
+
+
+def test_bad_input_is_one_line_and_exit_2(folder: Path, tmp_path: Path) -> None:
+    not_store = tmp_path / "photos"
+    not_store.mkdir()
+    (not_store / "cat.jpg").write_bytes(b"\xff\xd8")
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "store.json").write_text('{"format": "something else"}')
+    newer = tmp_path / "newer"
+    newer.mkdir()
+    (newer / "store.json").write_text('{"format": "trial-campaign-store", "schema_version": 99}')
+    empty = tmp_path / "no_logs"
+    empty.mkdir()
+    cases = [
+        (["batch", str(folder), "--store", str(not_store)], "not a campaign store"),
+        (["batch", str(folder), "--store", str(foreign)], "not a campaign store manifest"),
+        (["batch", str(folder), "--store", str(newer)], "newer"),
+        (["batch", str(tmp_path / "nowhere"), "--store", str(tmp_path / "s")], "no such file"),
+        (["batch", str(empty), "--store", str(tmp_path / "s")], "no .mcap logs"),
+        (["batch", str(folder), "--store", str(tmp_path / "s"), "--workers", "0"], "at least 1"),
+    ]
+    for args, words in cases:
+        code, _out, err = invoke(*args)
+        assert code == 2, (args, err)
+        assert words in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in not_store.iterdir()) == ["cat.jpg"]  # nothing written
+    assert not (tmp_path / "s").exists()  # bad options are found before a store is made
+
+
+def test_a_store_that_cannot_be_written_is_exit_3_and_keeps_the_old_tables(
+    folder: Path, tmp_path: Path
+) -> None:
+    store = tmp_path / "store"
+    args = ["--store", str(store), "--workers", "1"]
+    assert invoke("batch", str(folder / "e7.mcap"), *args)[0] == 0
+    before = tables(store)
+    shutil.rmtree(store / "fragments")
+    (store / "fragments").write_text("")  # results cannot be written now, as on a full disk
+    code, _out, err = invoke("batch", str(folder / "e5.mcap"), *args)
+    assert code == 3 and len(err.strip().splitlines()) == 1 and "cannot" in err, err
+    after = tables(store)
+    for name in before:
+        assert after[name].to_pylist() == before[name].to_pylist()
+    (store / "fragments").unlink()  # room again: the next run does the rest
+    code, _out, err = invoke("batch", str(folder / "e5.mcap"), *args)
+    assert code == 0 and "1 analysed, 0 unchanged" in err
+    assert len(tables(store)["runs"]) == 2
+
+
+def test_a_damaged_store_is_one_line(folder: Path, tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    assert invoke("batch", str(folder / "e7.mcap"), "--store", str(store), "--workers", "1")[0] == 0
+    (store / "steps.parquet").unlink()
+    (store / "steps.parquet").mkdir()
+    code, _out, err = invoke("batch", str(folder / "e5.mcap"), "--store", str(store))
+    assert code == 2 and "not a table file" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_log_that_vanished_is_an_error_row(tmp_path: Path) -> None:
+    key = FileKey(str(tmp_path / "gone.mcap"), "0" * 32, 10, 0)
+    rows = analyse_log(key, {"software_version": "x", "params_hash": "y"})
+    assert rows.run["status"] == "error" and "vanished" in rows.run["error"]
+    assert rows.steps == [] and rows.checks == []
+
+
+def test_leftover_fragments_are_compacted_and_not_analysed_again(
+    folder: Path, tmp_path: Path
+) -> None:
+    store_dir = tmp_path / "store"
+    store = Store.open(store_dir, create=True)
+    path = (folder / "e7.mcap").resolve()
+    st = path.stat()
+    from trials.campaign._work import params_hash
+    from trials.campaign.batch import hash_file
+
+    key = FileKey(str(path), hash_file(path), st.st_size, st.st_mtime_ns)
+    rows = analyse_log(key, {"software_version": "0.1.0", "params_hash": params_hash()})
+    store.write_fragment([rows])  # a batch killed right after its first fragment
+    assert store.pending() == 1 and not (store_dir / "runs.parquet").exists()
+    code, _out, err = invoke("batch", str(path), "--store", str(store_dir), "--workers", "1")
+    assert code == 0 and "0 analysed, 1 unchanged" in err
+    assert store.pending() == 0
+    assert tables(store_dir)["runs"].to_pylist() == [rows.run]
+
+
+def test_ctrl_c_keeps_what_is_done_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for i in range(_COPIES):  # copies are distinct logs to the store (their path is the key)
+        shutil.copy(folder / "e7.mcap", logs / f"run{i:02d}.mcap")
+    store = tmp_path / "store"
+    cmd = [
+        sys.executable,
+        "-m",
+        "trials",
+        "batch",
+        str(logs),
+        "--store",
+        str(store),
+        "--workers",
+        "1",
+        "--flush-every",
+        "1",
+    ]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
+    deadline = time.monotonic() + 120
+    while not list((store / "fragments").glob("*.runs.parquet")) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no fragment written"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    done = pq.read_table(store / "runs.parquet").num_rows
+    assert 1 <= done < _COPIES
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
+    assert code == 0, err
+    assert f"{_COPIES - done} analysed, {done} unchanged" in err
+    assert pq.read_table(store / "runs.parquet").num_rows == _COPIES
+
+
+def _pool_workers(parent: int) -> list[int]:
+    """The pids of the worker processes a ``trial batch`` started (spawned children
+    running multiprocessing's spawn main, not its resource tracker)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if int(fields[1]) == parent and b"spawn_main" in cmdline:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for i in range(_COPIES):
+        shutil.copy(folder / "e7.mcap", logs / f"run{i:02d}.mcap")
+    store = tmp_path / "store"
+    cmd = [
+        sys.executable,
+        "-m",
+        "trials",
+        "batch",
+        str(logs),
+        "--store",
+        str(store),
+        "--workers",
+        "2",
+        "--flush-every",
+        "1",
+    ]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
+    deadline = time.monotonic() + 180
+    while not list((store / "fragments").glob("*.runs.parquet")) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no fragment written"
+        time.sleep(0.02)
+    workers = _pool_workers(proc.pid)
+    assert workers, "no pool worker found"
+    os.kill(workers[0], signal.SIGKILL)  # as the kernel's OOM killer would
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 3, err
+    assert "worker process died" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    done = pq.read_table(store / "runs.parquet").num_rows
+    assert 1 <= done < _COPIES
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
+    assert code == 0 and f"{_COPIES - done} analysed, {done} unchanged" in err
+
+
+def test_a_log_analysed_with_other_parameters_is_analysed_again(
+    folder: Path, tmp_path: Path
+) -> None:
+    store_dir = tmp_path / "store"
+    args = ["--store", str(store_dir), "--workers", "1"]
+    assert invoke("batch", str(folder / "e7.mcap"), *args)[0] == 0
+    store = Store.open(store_dir)
+    (run,) = store.read("runs").to_pylist()
+    # as an older version (other stage defaults) would have left it
+    store.write_fragment([LogRows({**run, "params_hash": "0" * 16}, [], [])])
+    store.compact()
+    code, _out, err = invoke("batch", str(folder / "e7.mcap"), *args)
+    assert code == 0 and "1 analysed, 0 unchanged" in err
+    (again,) = store.read("runs").to_pylist()
+    assert again["params_hash"] == run["params_hash"]
+    # the manifest's cache of the parameters' hash follows the code, not the store's rows
+    code, _out, err = invoke("batch", str(folder / "e7.mcap"), *args)
+    assert code == 0 and "0 analysed, 1 unchanged" in err
+    manifest = json.loads((store_dir / "store.json").read_text())
+    assert manifest["params_cache"]["params_hash"] == run["params_hash"]
+
+
+def test_a_second_batch_on_a_store_in_use_is_refused(folder: Path, tmp_path: Path) -> None:
+    store = Store.open(tmp_path / "store", create=True)
+    with store.writing():  # as a batch still running would hold it
+        code, _out, err = invoke("batch", str(folder / "e7.mcap"), "--store", str(store.root))
+    assert code == 2 and "another trial batch" in err and len(err.strip().splitlines()) == 1
+    assert not (store.root / "runs.parquet").exists()
+    code, _out, err = invoke(
+        "batch", str(folder / "e7.mcap"), "--store", str(store.root), "--workers", "1"
+    )
+    assert code == 0, err  # released

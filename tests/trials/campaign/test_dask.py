@@ -1,0 +1,195 @@
+"""``trial batch --dask``: the same store, row for row, from a real LocalCluster and from
+a real ``dask scheduler`` / ``dask worker`` pair on 127.0.0.1, as from one local worker;
+a scheduler that does not answer is one line and exit 2."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from tests.support import campaign_logs as C
+from trials.cli import app
+
+distributed = pytest.importorskip("distributed")
+
+runner = CliRunner()
+_WHEN = ("analysed_at", "analysis_s")
+
+
+def invoke(*args: str) -> tuple[int, str, str]:
+    result = runner.invoke(app, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+def rows(store: Path) -> dict[str, list[dict[str, object]]]:
+    out = {}
+    for name in ("runs", "steps", "checks"):
+        t: pa.Table = pq.read_table(store / f"{name}.parquet")
+        out[name] = t.drop_columns([c for c in _WHEN if c in t.column_names]).to_pylist()
+    return out
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The logs and the store one local worker makes of them (the reference)."""
+    root = tmp_path_factory.mktemp("dask")
+    C.campaign(root / "logs")
+    code, _out, err = invoke(
+        "batch", str(root / "logs"), "--store", str(root / "one"), "--workers", "1"
+    )
+    assert code == 0, err
+    return root / "logs", root / "one"
+
+
+def test_a_local_cluster_gives_the_store_of_one_worker(
+    campaign: tuple[Path, Path], tmp_path: Path
+) -> None:
+    logs, one = campaign
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        host="127.0.0.1",
+    ) as cluster:
+        code, _out, err = invoke(
+            "batch",
+            str(logs),
+            "--store",
+            str(tmp_path / "dask"),
+            "--dask",
+            cluster.scheduler_address,
+        )
+    assert code == 0, err
+    assert "6 analysed" in err
+    assert rows(tmp_path / "dask") == rows(one)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def scheduler(tmp_path: Path) -> Iterator[str]:
+    """A real ``dask scheduler`` and one ``dask worker`` (one thread), as processes."""
+    dask_cli = Path(sys.executable).with_name("dask")
+    if not dask_cli.exists():
+        pytest.skip("the dask command is not installed beside this python")
+    info = tmp_path / "scheduler.json"
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    procs = [
+        subprocess.Popen(
+            [
+                str(dask_cli),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(_free_port()),
+                "--no-dashboard",
+                "--scheduler-file",
+                str(info),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+            cwd=tmp_path,
+        )
+    ]
+    try:
+        deadline = time.monotonic() + 120
+        while not (info.exists() and info.stat().st_size):
+            assert procs[0].poll() is None, "the scheduler exited"
+            assert time.monotonic() < deadline, "the scheduler never wrote its address"
+            time.sleep(0.05)
+        address = json.loads(info.read_text())["address"]
+        procs.append(
+            subprocess.Popen(
+                [
+                    str(dask_cli),
+                    "worker",
+                    address,
+                    "--nthreads",
+                    "1",
+                    "--nworkers",
+                    "1",
+                    "--no-dashboard",
+                    "--local-directory",
+                    str(tmp_path / "worker"),
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                env=env,
+                cwd=tmp_path,
+            )
+        )
+        yield address  # the batch itself waits for the worker to join
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        for proc in reversed(procs):
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def test_a_scheduler_and_worker_pair_gives_the_store_of_one_worker(
+    campaign: tuple[Path, Path], scheduler: str, tmp_path: Path
+) -> None:
+    logs, one = campaign
+    store = tmp_path / "dask"
+    cmd = [
+        sys.executable,
+        "-m",
+        "trials",
+        "batch",
+        str(logs),
+        "--store",
+        str(store),
+        "--dask",
+        scheduler,
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ.copy())
+    assert done.returncode == 0, done.stderr
+    assert rows(store) == rows(one)
+
+
+def test_a_scheduler_that_does_not_answer_is_one_line(
+    campaign: tuple[Path, Path], tmp_path: Path
+) -> None:
+    logs, _one = campaign
+    store = tmp_path / "store"
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--dask", address)
+    assert code == 2 and "does not answer" in err and len(err.strip().splitlines()) == 1
+    assert not (store / "runs.parquet").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--dask", "localhost:8786"], "not a scheduler address"),
+        (["--dask", "tcp://127.0.0.1:1", "--workers", "2"], "not both"),
+    ],
+)
+def test_bad_dask_options(
+    campaign: tuple[Path, Path], tmp_path: Path, args: list[str], words: str
+) -> None:
+    logs, _one = campaign
+    code, _out, err = invoke("batch", str(logs), "--store", str(tmp_path / "s"), *args)
+    assert code == 2 and words in err and len(err.strip().splitlines()) == 1
