@@ -16,10 +16,9 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from tests.support.sim_metrics import oscillation_rad_s, ripple_free, step_metrics
-
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from recorder.sim import simulate
+from tests.support.sim_metrics import oscillation_rad_s, ripple_free, step_metrics
 from trials.plans import load_plan
 
 RATE_HZ = 1000.0

@@ -26,10 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from tests.support.sim_metrics import StepMetrics, plan_from, ripple_free, step_metrics
-
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from recorder.sim import simulate
+from tests.support.sim_metrics import StepMetrics, plan_from, ripple_free, step_metrics
 from trials.plans import load_plan
 
 _OLD_PLAY = [

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.support.paths import ROOT, SAMPLES
+
 DOCS = (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")))
-SAMPLES = ROOT / "sample_logs"
 #: A python block, and the text block right after it (a blank line between them at most).
 FENCE = re.compile(r"^```python\n(.*?)^```\n(?:\n?```text\n(.*?)^```\n)?", re.S | re.M)
 

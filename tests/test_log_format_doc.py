@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
 
 from recorder._records import MSG_HEAD_BYTES, FixedLayout
 from recorder.record import END_METADATA_NAME, EndedBy
+from tests.support.paths import DOCS
 from trials.contract import (
     CAN_FRAME_SCHEMA,
     EVENT_KINDS,
@@ -25,7 +25,7 @@ from trials.contract import (
     TOPIC_CAN_FRAMES,
 )
 
-DOC = (Path(__file__).parent.parent / "docs" / "log-format.md").read_text(encoding="utf-8")
+DOC = (DOCS / "log-format.md").read_text(encoding="utf-8")
 SEPARATOR = "\n" + "=" * 80 + "\n"
 
 

@@ -20,11 +20,11 @@ from typer.testing import CliRunner
 from pipeline.loader import load
 from pipeline.log import TrialLog
 from recorder.sim import SimSource
+from tests.support.paths import SAMPLES
 from trials.cli import app
 from trials.plans import parse_plan
 from trials.source import Block
 
-SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 LOGS = sorted(SAMPLES.glob("*.mcap"))
 MB = 1_000_000
 

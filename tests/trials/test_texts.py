@@ -22,11 +22,9 @@ from pipeline.report_table import render_compare
 from pipeline.stages.design import PlantDelay, design_check
 from recorder.writer import write_log
 from tests.support import written_logs as L
+from tests.support.paths import SAMPLES
 from trials.source import Block
 from trials.wording import amount, count
-
-ROOT = Path(__file__).resolve().parent.parent
-SAMPLES = ROOT / "sample_logs"
 
 
 def _trial(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:

@@ -14,13 +14,12 @@ import pytest
 from PIL import Image
 
 from tests.support.chromium import CHROMIUM, Browser
+from tests.support.paths import SAMPLES
 from trials.cli import app
 
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None, reason="no chromium on PATH (apt install chromium)"
 )
-
-SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 
 
 @pytest.fixture(scope="module")

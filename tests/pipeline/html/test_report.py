@@ -21,6 +21,7 @@ from pipeline.html._series import Packed, overview_indices, pack
 from pipeline.loader import load
 from recorder.record import record
 from recorder.sim import SimSource
+from tests.support.paths import DOCS
 from trials.plans import load_plan
 
 
@@ -88,7 +89,7 @@ def test_the_page_shows_the_stages_numbers_not_its_own(log: Path) -> None:
     packed = json.loads(re.search(r'id="trial-packed">(.*?)</script>', text, re.S)[1])
     assert packed["pressure_bar"]["length"] == len(loaded.state)
     # each section links to a heading that docs/analysis.md has (GitHub's anchor slugs)
-    doc = (Path(__file__).resolve().parent.parent / "docs" / "analysis.md").read_text("utf-8")
+    doc = (DOCS / "analysis.md").read_text("utf-8")
     slugs = {
         re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
         for h in re.findall(r"^#+ (.*)$", doc, re.M)

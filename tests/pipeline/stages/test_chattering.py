@@ -7,13 +7,13 @@ import json
 
 import numpy as np
 import pytest
-from tests.support.ripple_logs import BAR_PER_DEG, make_log, ripple
 from scipy import signal
 
 from pipeline.log import TrialLog
 from pipeline.stages._check import Status
 from pipeline.stages.chattering import ChatteringParams, chattering
 from pipeline.stages.harmonics import pump_harmonics
+from tests.support.ripple_logs import BAR_PER_DEG, make_log, ripple
 
 DT = 1e-3
 T = np.arange(0, 10, DT)

@@ -7,6 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.stages._check import Status
+from pipeline.stages.delay import DelayParams, estimate_delay
 from tests.support.step_logs import (
     FS_HZ,
     log_from_rows,
@@ -16,11 +21,6 @@ from tests.support.step_logs import (
     ripple,
     write_and_load,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from pipeline.stages._check import Status
-from pipeline.stages.delay import DelayParams, estimate_delay
 
 T = np.arange(0.0, 30.0, 1.0 / FS_HZ)
 CLOSING_S, OPENING_S = 0.2311, 0.1527  # not whole samples: sub-sample refinement needed

@@ -8,10 +8,10 @@ import math
 
 import numpy as np
 import pytest
-from tests.support.ripple_logs import TABLE2_META
 
 from pipeline.stages._check import Status
 from pipeline.stages.design import DesignParams, PlantDelay, design_check, lmi31_max_gain
+from tests.support.ripple_logs import TABLE2_META
 
 
 def _status(d, name: str) -> Status:  # type: ignore[no-untyped-def]

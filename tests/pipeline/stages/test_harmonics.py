@@ -6,12 +6,12 @@ import json
 
 import numpy as np
 import pytest
-from tests.support.ripple_logs import BAR_PER_DEG, make_log, ripple, steps_profile
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeline.stages._check import Status
 from pipeline.stages.harmonics import HarmonicsParams, pump_harmonics
+from tests.support.ripple_logs import BAR_PER_DEG, make_log, ripple, steps_profile
 
 AMPS = [0.05, 0.012, 0.006, 0.003, 0.002, 0.001]
 
@@ -154,13 +154,12 @@ def _blocks(t_s: np.ndarray, cols: dict[str, np.ndarray], *, plant: bool):  # ty
 def test_real_mcap_round_trip_through_writer_and_loader(tmp_path, plant: bool) -> None:  # type: ignore[no-untyped-def]
     """Stages 4–7 on a log written by the project's writer and read by its loader give
     what they give on the same arrays in memory, and the known truth."""
-    from tests.support.ripple_logs import TABLE2_META
-
     from pipeline.loader import load
     from pipeline.stages.chattering import chattering
     from pipeline.stages.design import DesignParams, PlantDelay, design_check
     from pipeline.stages.limit_cycle import limit_cycle
     from recorder.writer import write_log
+    from tests.support.ripple_logs import TABLE2_META
 
     rng = np.random.default_rng(11)
     t = np.arange(0, 12, 1e-3)

@@ -8,11 +8,11 @@ import math
 
 import numpy as np
 import pytest
-from tests.support.ripple_logs import BAR_PER_DEG, StepWin, make_log, ripple, steps_profile
 
 from pipeline.stages._check import Status
 from pipeline.stages.harmonics import pump_harmonics
 from pipeline.stages.limit_cycle import LimitCycleParams, limit_cycle
+from tests.support.ripple_logs import BAR_PER_DEG, StepWin, make_log, ripple, steps_profile
 
 T0 = 1_700_000_000_000_000_000
 T = np.arange(0, 40, 1e-3)

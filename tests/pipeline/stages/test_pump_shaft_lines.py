@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.support.simulated import simulate
 
 from pipeline.analyse import analyse
 from pipeline.stages._check import Status
 from pipeline.stages.settling import settle_all
+from tests.support.simulated import simulate
 
 SETS = ["duration_s=18", "setpoint.schedule=[[0.0, 2.0], [6.0, 3.0], [12.0, 2.0]]"]
 LINE_BAR = 0.03

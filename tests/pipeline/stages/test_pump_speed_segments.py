@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.support.simulated import simulate
 
 from pipeline.stages.harmonics import pump_harmonics
+from tests.support.simulated import simulate
 
 
 @pytest.mark.parametrize(

@@ -9,8 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.support.simulated import simulate
-from tests.support.rrd import Recording
 from rich.console import Console
 
 from pipeline.analyse import analyse
@@ -18,6 +16,8 @@ from pipeline.report_table import render_report
 from pipeline.stages._check import Status
 from pipeline.stages.sections import SECTION_COLUMNS, SectionParams, section_changes
 from pipeline.viewer import show_analysis
+from tests.support.rrd import Recording
+from tests.support.simulated import simulate
 
 # 7 sections at 3 bar: close one at 3 s, reopen it at 6 s, close two at 9 s, reopen at 12 s
 SCHEDULE = "nozzles.schedule=[[0.0, 127], [3.0, 63], [6.0, 127], [9.0, 31], [12.0, 127]]"

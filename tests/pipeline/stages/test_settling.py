@@ -10,6 +10,13 @@ from pathlib import Path
 import control
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from pipeline.stages import _filters as F
+from pipeline.stages._check import Status
+from pipeline.stages.settling import SettlingParams, settle_all
+from pipeline.stages.steps import find_steps
 from tests.support.step_logs import (
     fopdt,
     log_from_rows,
@@ -19,13 +26,6 @@ from tests.support.step_logs import (
     staircase,
     write_and_load,
 )
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from pipeline.stages import _filters as F
-from pipeline.stages._check import Status
-from pipeline.stages.settling import SettlingParams, settle_all
-from pipeline.stages.steps import find_steps
 
 FS = 1000.0
 DEAD_S, TAU_S = 0.2, 0.15

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.support.step_logs import START_NS, make_log, make_rows, staircase, write_and_load
 
 from pipeline.stages._check import Status
 from pipeline.stages.steps import StepParams, find_steps
+from tests.support.step_logs import START_NS, make_log, make_rows, staircase, write_and_load
 
 T = np.arange(0.0, 10.0, 1e-3)
 

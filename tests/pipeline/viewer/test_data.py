@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-from tests.support.rrd import synthetic_log
 
 from pipeline import _viewer_data as vd
 from pipeline._viewer_layout import gather, run_labels
 from pipeline._viewer_markdown import report_markdown
 from pipeline.analyse import analyse
+from tests.support.rrd import synthetic_log
 from trials.contract import STATE_DTYPE
 
 

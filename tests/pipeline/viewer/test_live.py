@@ -8,13 +8,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from tests.support.rrd import Recording, synthetic_log
 from typer.testing import CliRunner
 
 from pipeline._viewer_replay import log_blocks, play, replay_window
 from pipeline.loader import load
 from pipeline.viewer import LiveSink
 from recorder.writer import write_log
+from tests.support.rrd import Recording, synthetic_log
 from trials.cli import app
 from trials.contract import METADATA_KEYS
 from trials.errors import TrialError

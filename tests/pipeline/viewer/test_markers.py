@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from tests.support.rrd import Recording
 
 from pipeline.analyse import analyse
 from pipeline.html._model import trial_page
@@ -22,6 +21,7 @@ from pipeline.loader import load
 from pipeline.viewer import show_analysis
 from recorder.sim import SimSource
 from recorder.writer import write_log
+from tests.support.rrd import Recording
 from trials.plans import load_plan
 
 #: Less than a sample at 1 kHz: a marker must sit on the report's time, not near it.

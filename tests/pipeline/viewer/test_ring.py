@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.support.rrd import Recording
 
 from pipeline._viewer_child import ChildSink, _joined
 from pipeline._viewer_layout import gather
 from pipeline._viewer_ring import RingReader, RingWriter
+from tests.support.rrd import Recording
 from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
 from trials.errors import TrialError
 from trials.source import Block, TrialEvent

@@ -32,10 +32,10 @@ from rerun.experimental import Recording, ViewerClient, ViewerState
 from pipeline._viewer_spawn import viewer_executable, viewer_url
 from pipeline.loader import load
 from pipeline.viewer import TIME_VIEWS
+from tests.support.paths import ROOT
 from tests.support.processes import finish
 from trials.errors import TrialError
 
-ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "sample_logs" / "paper-fig2.mcap"
 #: Generous: two cores shared with other work, a software renderer, an analysis.
 COMMAND_TIMEOUT_S = 600.0

@@ -8,11 +8,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from tests.support.rrd import Recording, synthetic_log
 
 from pipeline.analyse import analyse
 from pipeline.report import Report
 from pipeline.viewer import LOG_TIME, PLANT_VIEWS, TIME_VIEWS, show_analysis, show_runs
+from tests.support.rrd import Recording, synthetic_log
 from trials.contract import PLANT_FIELDS, STATE_FIELDS
 from trials.errors import TrialError
 

@@ -35,8 +35,8 @@ from recorder.can.codec import RigCodec, RigEncoder
 from recorder.can.decoder import RigDecoder
 from recorder.record import record
 from recorder.sim import SimSource
-from tests.support.waits import wait_for_ticks
 from tests.support.processes import finish
+from tests.support.waits import wait_for_ticks
 from trials._cli_can import frames_from_series
 from trials.contract import STATE_FIELDS
 from trials.plans import load_plan

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from pipeline.loader import load, load_topic
-from tests.support.waits import wait_for_ticks
 from tests.support.processes import finish
+from tests.support.waits import wait_for_ticks
 
 pytestmark = pytest.mark.slow
 

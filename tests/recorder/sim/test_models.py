@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.support.sim_metrics import plan_from, ripple_free
 
 from recorder.sim import DelayModel, PlantParams, simulate
+from tests.support.sim_metrics import plan_from, ripple_free
 from trials.plans import load_plan
 from trials.source import Block
 

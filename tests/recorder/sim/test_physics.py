@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+
+from recorder.sim import PlantParams, simulate
 from tests.support.sim_metrics import (
     amplitude_at,
     oscillation_rad_s,
@@ -13,8 +15,6 @@ from tests.support.sim_metrics import (
     ripple_free,
     step_metrics,
 )
-
-from recorder.sim import PlantParams, simulate
 from trials.plans import load_plan
 from trials.source import Block
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from recorder.sim import SimSource
+from tests.support.paths import ROOT
 from trials.plans import load_plan, parse_plan
 
 STEP = ["duration_s=2", "setpoint.schedule=[[0.0, 2.0], [0.5, 3.0], [1.3, 2.5]]"]
@@ -65,7 +66,7 @@ def _in_a_child(tmp_path: Path, label: str, **env: str) -> dict[str, np.ndarray]
     target = tmp_path / f"{label}.npz"
     code = (
         "import sys, numpy as np\n"
-        f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        f"sys.path.insert(0, {str(ROOT)!r})\n"
         "from tests.recorder.sim.test_reproducible import run_cases\n"
         f"np.savez({str(target)!r}, **run_cases())\n"
     )

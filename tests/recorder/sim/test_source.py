@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from tests.support.sim_metrics import plan_from
 
 from recorder.sim import ControllerKind, DelayModel, PlantParams, SimSource, simulate
 from recorder.sim import _layout as K
 from recorder.sim.source import controller_vector
+from tests.support.sim_metrics import plan_from
 from trials.contract import METADATA_KEYS, NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
 from trials.controllers import OpenLoopGains, PidGains, SmcGains
 from trials.errors import PlanError, SimulationError

@@ -22,10 +22,9 @@ import pytest
 from typer.testing import CliRunner
 
 from tests.support import written_logs as L
+from tests.support.paths import ROOT, SAMPLES
 from trials.cli import app
 
-ROOT = Path(__file__).resolve().parent.parent
-SAMPLES = ROOT / "sample_logs"
 runner = CliRunner()
 
 

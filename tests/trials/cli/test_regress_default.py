@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.support.paths import ROOT
 
 
 def _run(cwd: Path, pythonpath: Path) -> subprocess.CompletedProcess[str]:

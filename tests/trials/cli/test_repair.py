@@ -13,8 +13,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from pipeline.loader import attachments, load, load_topic
-
-SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
+from tests.support.paths import SAMPLES
 
 
 def _repair(src: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
