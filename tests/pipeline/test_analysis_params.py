@@ -11,21 +11,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from typer.testing import CliRunner
 
 from pipeline.analyse import AnalysisParams
 from pipeline.analysis_params import load_params, param_keys, with_overrides
 from pipeline.regress import params_differ
 from tests.support import written_logs as L
-from trials.cli import app
+from tests.support.cli import invoke
 from trials.errors import AnalysisParamsError
-
-runner = CliRunner()
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 def bad_input(*args: str) -> str:

@@ -10,26 +10,12 @@ import numpy as np
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner
 
 from pipeline.export import log_table
 from pipeline.loader import load
-from tests.support import campaign_logs as C
 from tests.support import written_logs as L
-from trials.cli import app
+from tests.support.cli import invoke
 from trials.contract import PLANT_FIELDS, STATE_FIELDS
-
-runner = CliRunner()
-
-
-@pytest.fixture(scope="module")
-def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return C.simulate(tmp_path_factory.mktemp("export") / "run.mcap", duration_s=3.0)
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 def _assert_equals_loader(table_cols: dict[str, np.ndarray], path: Path) -> None:
@@ -46,15 +32,15 @@ def _assert_equals_loader(table_cols: dict[str, np.ndarray], path: Path) -> None
         np.testing.assert_array_equal(table_cols[f"plant.{name}"][state_rows], log.plant[name])
 
 
-def test_parquet_equals_the_loader_and_keeps_the_metadata(sim_log: Path, tmp_path: Path) -> None:
+def test_parquet_equals_the_loader_and_keeps_the_metadata(short_log: Path, tmp_path: Path) -> None:
     out = tmp_path / "run.parquet"
-    code, _out, err = invoke("export", str(sim_log), "--format", "parquet", "-o", str(out))
+    code, _out, err = invoke("export", str(short_log), "--format", "parquet", "-o", str(out))
     assert code == 0, err
     assert "wrote" in err
     table = pq.read_table(out)
     cols = {n: table.column(n).to_numpy(zero_copy_only=False) for n in table.column_names}
-    _assert_equals_loader(cols, sim_log)
-    log = load(sim_log)
+    _assert_equals_loader(cols, short_log)
+    log = load(short_log)
     assert table.num_rows == len(log.state)  # state and plant share their times
     assert table.schema.field("time_ns").type == "int64"
     assert table.schema.field("tick").type == "int64"
@@ -70,28 +56,28 @@ def test_parquet_equals_the_loader_and_keeps_the_metadata(sim_log: Path, tmp_pat
     assert kinds == [e.kind for e in log.events]
 
 
-def test_csv_equals_the_loader(sim_log: Path, tmp_path: Path) -> None:
+def test_csv_equals_the_loader(short_log: Path, tmp_path: Path) -> None:
     out = tmp_path / "run.csv"
-    code, _out, err = invoke("export", str(sim_log), "--format", "csv", "-o", str(out))
+    code, _out, err = invoke("export", str(short_log), "--format", "csv", "-o", str(out))
     assert code == 0, err
     table = pacsv.read_csv(out)
     cols = {n: table.column(n).to_numpy(zero_copy_only=False) for n in table.column_names}
-    _assert_equals_loader(cols, sim_log)  # floats round-trip exactly through the text
+    _assert_equals_loader(cols, short_log)  # floats round-trip exactly through the text
 
 
-def test_topics_select_and_csv_to_stdout(sim_log: Path) -> None:
+def test_topics_select_and_csv_to_stdout(short_log: Path) -> None:
     code, out, err = invoke(
-        "export", str(sim_log), "--format", "csv", "-o", "-", "--topics", "/sprayer/state"
+        "export", str(short_log), "--format", "csv", "-o", "-", "--topics", "/sprayer/state"
     )
     assert code == 0, err
     header = out.splitlines()[0].replace('"', "").split(",")
     assert header == ["time_s", "time_ns", *STATE_FIELDS]
-    assert len(out.splitlines()) == 1 + len(load(sim_log).state)
+    assert len(out.splitlines()) == 1 + len(load(short_log).state)
 
 
-def test_default_output_next_to_the_log_and_no_overwrite(sim_log: Path, tmp_path: Path) -> None:
+def test_default_output_next_to_the_log_and_no_overwrite(short_log: Path, tmp_path: Path) -> None:
     log = tmp_path / "copy.mcap"
-    log.write_bytes(sim_log.read_bytes())
+    log.write_bytes(short_log.read_bytes())
     assert invoke("export", str(log))[0] == 0
     target = tmp_path / "copy.parquet"
     assert target.exists()
@@ -119,10 +105,10 @@ def test_unfinished_log_exports_what_it_holds(tmp_path: Path) -> None:
     ],
 )
 def test_bad_options_are_one_line(
-    sim_log: Path, tmp_path: Path, args: list[str], words: str
+    short_log: Path, tmp_path: Path, args: list[str], words: str
 ) -> None:
     extra = [] if "-o" in args else ["-o", str(tmp_path / "x.out")]
-    code, _out, err = invoke("export", str(sim_log), *args, *extra)
+    code, _out, err = invoke("export", str(short_log), *args, *extra)
     assert code == 2
     assert words in err and len(err.strip().splitlines()) == 1
 

@@ -8,13 +8,10 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
 from recorder.sim import PlantParams, SimSource
-from trials.cli import app
+from tests.support.cli import invoke
 from trials.plans import load_plan
-
-runner = CliRunner()
 
 #: Reduced plants with a pure delay, none of them the default: (Km, c0, c1, up, down).
 PLANTS = {
@@ -22,11 +19,6 @@ PLANTS = {
     "fast-motor-slow-up": (2.4, 3.3, 3.3, 0.2, 0.12),
     "table2-dead-zone": (1.71, 2.72, 2.72, 0.06, 0.18),
 }
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 def _record(path: Path, *sets: str, plan: str = "identify") -> Path:

@@ -17,10 +17,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.loader import load
-from recorder.record import record
-from recorder.sim import SimSource
 from tests.support.processes import one_error_line, run_trial
-from trials.plans import load_plan
 
 
 class SmallDisk:
@@ -67,11 +64,9 @@ def disk(tmp_path: Path) -> Iterator[SmallDisk]:
 
 
 @pytest.fixture(scope="module")
-def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("full-disk") / "run.mcap"
-    record(SimSource(load_plan("paper-fig2", ["duration_s=3"])), path)
-    assert path.stat().st_size > 200 * 1024  # more than the room the tests leave
-    return path
+def log(short_log: Path) -> Path:
+    assert short_log.stat().st_size > 200 * 1024  # more than the room the tests leave
+    return short_log
 
 
 def test_repair_on_a_full_disk_is_one_line_exit_3_and_leaves_no_file(

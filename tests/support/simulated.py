@@ -1,6 +1,12 @@
-"""Simulated logs for the issue-13 verdict tests: the project's simulator runs a bundled
-plan with ``--set`` overrides, a test may add a signal to the pressure or keep every n-th
-sample (a rig logger slower than its controller), and the project's writer writes it."""
+"""Simulated trial logs, made by the project's own simulator from a bundled plan:
+
+- ``simulate``: a plan with ``--set`` overrides, a signal added to the pressure or every
+  n-th sample kept (a rig logger slower than its controller), written by the project's
+  writer and loaded back (a ``TrialLog``);
+- ``record_short``: a short plan recorded through ``recorder.record``, as ``trial record``
+  does (a path);
+- ``campaign``: a folder of a few such recordings and the bad files a real campaign
+  folder holds."""
 
 from __future__ import annotations
 
@@ -12,6 +18,7 @@ import numpy as np
 
 from pipeline.loader import load
 from pipeline.log import TrialLog
+from recorder.record import record
 from recorder.sim import SimSource
 from recorder.writer import write_log
 from trials.plans import load_plan
@@ -64,3 +71,38 @@ def simulate(
             meta[key] = value
     write_log(path, blocks, metadata=meta)
     return load(path)
+
+
+def record_short(
+    path: Path, *, plan: str = "paper-fig2", duration_s: float = 4.0, **sets: object
+) -> Path:
+    """Record ``plan`` cut to ``duration_s`` (one step at 2 s) with ``--set`` overrides
+    given as keywords with ``__`` for dots (``controller__E=5``)."""
+    overrides = [f"duration_s={duration_s}", "setpoint.schedule=[[0.0, 2.0], [2.0, 3.0]]"]
+    overrides += [f"{k.replace('__', '.')}={v}" for k, v in sets.items()]
+    p = load_plan(plan, overrides)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    record(SimSource(p), path, plan_text=p.to_toml())
+    return path
+
+
+def campaign(folder: Path) -> dict[str, Path]:
+    """A small campaign: three simulated runs (two gains, two pump speeds; one in a
+    subfolder) and the bad files a real campaign folder holds (empty, foreign,
+    truncated), plus a file that is not a log (ignored: not ``.mcap``)."""
+    logs = {
+        "e7": record_short(folder / "e7.mcap"),
+        "e5": record_short(folder / "e5.mcap", controller__E=5),
+        "slow": record_short(folder / "day2" / "slow.mcap", pump__schedule="[[0.0, 500.0]]"),
+    }
+    (folder / "empty.mcap").write_bytes(b"")
+    (folder / "foreign.mcap").write_bytes(b"PK\x03\x04 this is a zip, not a log")
+    data = logs["e7"].read_bytes()
+    (folder / "day2" / "cut.mcap").write_bytes(data[:200])
+    (folder / "notes.txt").write_text("not a log\n")
+    return {
+        **logs,
+        "empty": folder / "empty.mcap",
+        "foreign": folder / "foreign.mcap",
+        "cut": folder / "day2" / "cut.mcap",
+    }

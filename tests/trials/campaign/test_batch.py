@@ -16,16 +16,14 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner
 
 from pipeline.analyse import analyse_file
-from tests.support import campaign_logs as C
+from tests.support import simulated as C
+from tests.support.cli import invoke
 from trials.campaign import Store
 from trials.campaign._rows import FileKey, LogRows
 from trials.campaign._work import analyse_log
-from trials.cli import app
 
-runner = CliRunner()
 #: Columns that say when and how long, not what: they differ between two analyses.
 _WHEN = ("analysed_at", "analysis_s")
 #: Logs in the interrupted batches: enough that the batch is still running when signalled.
@@ -37,11 +35,6 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("campaign") / "logs"
     C.campaign(d)
     return d
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 def tables(store: Path) -> dict[str, pa.Table]:
@@ -119,7 +112,7 @@ def test_second_run_analyses_nothing_and_a_changed_log_replaces_its_rows(
     # a changed log (another run recorded under the same name) replaces its rows
     target = logs / "e5.mcap"
     target.unlink()
-    C.simulate(target, controller__E=3, duration_s=5.0)
+    C.record_short(target, controller__E=3, duration_s=5.0)
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
     assert code == 0 and "1 analysed, 5 unchanged" in err
     after = tables(store)

@@ -16,20 +16,13 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner
 
-from tests.support import campaign_logs as C
-from trials.cli import app
+from tests.support import simulated as C
+from tests.support.cli import invoke
 
 distributed = pytest.importorskip("distributed")
 
-runner = CliRunner()
 _WHEN = ("analysed_at", "analysis_s")
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 def rows(store: Path) -> dict[str, list[dict[str, object]]]:

@@ -15,18 +15,14 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from tests.support import campaign_logs as C
+from tests.support import simulated as C
+from tests.support.cli import invoke
 from trials.campaign import Store
 from trials.campaign._rows import LogRows
 from trials.campaign.summary import summarise
 from trials.cli import app
 
 runner = CliRunner()
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 @pytest.fixture(scope="module")

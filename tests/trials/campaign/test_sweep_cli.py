@@ -17,11 +17,9 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner
 
-from trials.cli import app
+from tests.support.cli import invoke
 
-runner = CliRunner()
 #: When and how long: the only columns that differ between two runs of one sweep.
 _WHEN = ("analysed_at", "analysis_s", "simulation_s")
 #: A short sweep: 2 delays x 2 gains of a 6 s theorem2 trial (a step at 1 s).
@@ -34,11 +32,6 @@ _SMALL = [
     "--grid",
     "controller.E=6,17.5",
 ]
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 def rows(store: Path) -> list[dict[str, object]]:

@@ -6,12 +6,9 @@ import json
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
 from tests.support import written_logs as L
-from trials.cli import app
-
-runner = CliRunner()
+from tests.support.cli import invoke
 
 
 @pytest.fixture(scope="module")
@@ -26,11 +23,6 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "stuck": L.write(d / "stuck.mcap", L.Truth(duration_s=5.0, schedule=short, stuck=True)),
         "killed": L.write_unfinished(d / "killed.mcap", L.Truth(duration_s=5.0), keep_blocks=20),
     }
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    return result.exit_code, result.stdout, result.stderr
 
 
 def test_analyse_prints_the_table(logs: dict[str, Path]) -> None:

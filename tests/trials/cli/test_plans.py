@@ -9,22 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 from pipeline.loader import attachments, load
 from recorder.writer import write_log
 from tests.support import written_logs as L
-from trials.cli import app
+from tests.support.cli import invoke
 from trials.contract import PLAN_ATTACHMENT_MEDIA_TYPE
 from trials.plans import bundled_plan_names, load_plan
-
-runner = CliRunner()
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.exc_info
-    return result.exit_code, result.stdout, result.stderr
 
 
 def bad_input(*args: str) -> str:

@@ -10,20 +10,10 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from typer.testing import CliRunner
 
-from trials.cli import app
+from tests.support.cli import invoke
 from trials.contract import TOPIC_STATE
 from trials.plans import bundled_plan_names, load_plan
-
-runner = CliRunner()
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    result = runner.invoke(app, list(args))
-    # A TrialError turned into a line, never an exception reaching the user.
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.exc_info
-    return result.exit_code, result.stdout, result.stderr
 
 
 def bad_input(*args: str) -> str:

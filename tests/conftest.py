@@ -1,0 +1,19 @@
+"""Fixtures that several test modules share. Helpers that make data are in tests/support/
+(tests/README.md says which makes what); a fixture here only hands their product around.
+Repository paths are constants in tests/support/paths.py, not fixtures: parametrize needs
+them at collection."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.support.simulated import record_short
+
+
+@pytest.fixture(scope="session")
+def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 4 s simulated paper-fig2 recording (2 → 3 bar at 2 s), made once a session.
+    Shared: read it, or copy it before changing it."""
+    return record_short(tmp_path_factory.mktemp("short") / "paper-fig2-4s.mcap")
