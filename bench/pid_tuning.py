@@ -4,7 +4,7 @@
     python bench/pid_tuning.py --search   # also the hand-tuning grids (411 sets, ~3 min)
 
 Settling is the last exit from the 2 % band of the ripple-free pressure in the 10 s after
-a step (the metric of tests/_sim_metrics.py).
+a step (the metric of tests/support/sim_metrics.py).
 """
 
 from __future__ import annotations

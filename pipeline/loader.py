@@ -16,7 +16,7 @@ field order, extra fields and extra topics load. Two ways to decode:
 * the general path, for everything else (strings, sequences: events, CAN frames), or when
   ``fast=False``: one message at a time through the parsed schema.
 
-Both give the same arrays (``tests/test_loader.py`` proves it). An unfinished file (the
+Both give the same arrays (``tests/pipeline/test_loader.py`` proves it). An unfinished file (the
 recorder was killed, so no summary) loads up to its last complete chunk, with a warning
 in ``log.quality.warnings`` saying how much is missing; a damaged chunk (bad CRC, does
 not decompress or parse) is skipped with a warning naming its time range, and its ticks

@@ -4,7 +4,7 @@ write: one self-contained file (scripts, styles and data inside; see docs/report
 The campaign report (``trial report STORE``, issue 16 item 2) is not here yet: ``report``
 is to tell a store from a log by what it is given, read the store with
 ``trials.campaign`` and hand its plain summary to a renderer in ``pipeline/html`` (which
-may not import ``trials.campaign``: tests/test_campaign_layers.py).
+may not import ``trials.campaign``: tests/trials/campaign/test_layers.py).
 """
 
 from __future__ import annotations

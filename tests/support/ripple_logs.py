@@ -1,5 +1,6 @@
-"""Synthetic trial logs with known truth for the stage 4–7 tests (harmonics, chattering,
-limit cycle, design). Logs are built as real :class:`TrialLog` objects from arrays."""
+"""Synthetic trial logs with known truth for the harmonics, chattering, limit-cycle and
+design stage tests: pump ripple on set-point steps, built as real :class:`TrialLog` objects
+from arrays, never written to disk."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The HTML report without a browser: what the page is made of, the packed full data
 decoded as the page decodes it, and the commands' outputs (one line and exit 2 on bad
-input, no overwrite without --force). The browser side is tests/test_html_browser.py."""
+input, no overwrite without --force). The browser side is tests/pipeline/html/test_browser.py."""
 
 from __future__ import annotations
 
