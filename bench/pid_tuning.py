@@ -4,7 +4,7 @@
     python bench/pid_tuning.py --search   # also the hand-tuning grids (411 sets, ~3 min)
 
 Settling is the last exit from the 2 % band of the ripple-free pressure in the 10 s after
-a step (the metric of tests/_sim_metrics.py).
+a step (the metric of tests/support/sim_metrics.py).
 """
 
 from __future__ import annotations
@@ -16,10 +16,9 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from _sim_metrics import oscillation_rad_s, ripple_free, step_metrics
-
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from recorder.sim import simulate
+from tests.support.sim_metrics import oscillation_rad_s, ripple_free, step_metrics
 from trials.plans import load_plan
 
 RATE_HZ = 1000.0

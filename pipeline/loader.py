@@ -16,7 +16,7 @@ field order, extra fields and extra topics load. Two ways to decode:
 * the general path, for everything else (strings, sequences: events, CAN frames), or when
   ``fast=False``: one message at a time through the parsed schema.
 
-Both give the same arrays (``tests/test_loader.py`` proves it). :func:`open_log` scans a
+Both give the same arrays (``tests/pipeline/test_loader.py`` proves it). :func:`open_log` scans a
 file once and gives everything from that scan (the log, its topics, attachments,
 metadata records and ending); every other public function here is one such scan.
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from pathlib import Path
 
 import pytest
 
 from recorder._records import MSG_HEAD_BYTES, FixedLayout
+from tests.support.paths import DOCS
 from trials.contract import (
     END_METADATA_NAME,
     EVENT_KINDS,
@@ -26,7 +26,7 @@ from trials.contract import (
     TrialEnd,
 )
 
-DOC = (Path(__file__).parent.parent / "docs" / "log-format.md").read_text(encoding="utf-8")
+DOC = (DOCS / "log-format.md").read_text(encoding="utf-8")
 SEPARATOR = "\n" + "=" * 80 + "\n"
 
 
