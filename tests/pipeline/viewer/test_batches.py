@@ -11,7 +11,7 @@ import pytest
 from pipeline.loader import load
 from pipeline.viewer import _send, show_runs
 from tests.support.rrd import Recording
-from tests.support.simulated import simulate
+from tests.support.simulated import record_short
 
 #: Rerun's own per-row bookkeeping: a row id and the wall clock at rr.log (differ run to run).
 BOOKKEEPING = {"rerun.controls.RowId", "log_time", "log_tick"}
@@ -31,7 +31,7 @@ def _content(rec: Recording) -> dict[str, dict[str, list[object]]]:
 def test_a_log_sent_in_several_batches_reads_back_as_one_send(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    log = load(simulate(tmp_path / "run.mcap", duration_s=2.5))
+    log = load(record_short(tmp_path / "run.mcap", duration_s=2.5))
     rows = len(log.state)
     assert rows > 2000 and log.plant is not None and len(log.plant) == rows
 

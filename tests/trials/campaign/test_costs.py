@@ -24,8 +24,8 @@ from trials.campaign._work import analyse_log, hash_file
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("costs") / "logs"
-    C.simulate(d / "a.mcap")
-    C.simulate(d / "b.mcap", controller__E=5)
+    C.record_short(d / "a.mcap")
+    C.record_short(d / "b.mcap", controller__E=5)
     return d
 
 

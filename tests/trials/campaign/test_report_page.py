@@ -47,7 +47,7 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     foreign file (an error row)."""
     root = tmp_path_factory.mktemp("campaign")
     for gain in (6, 6.5, 7, 7.5, 2.5):
-        C.simulate(root / "logs" / f"e{gain}.mcap", controller__E=gain)
+        C.record_short(root / "logs" / f"e{gain}.mcap", controller__E=gain)
     (root / "logs" / "foreign.mcap").write_bytes(b"PK\x03\x04 this is a zip, not a log")
     code, _out, err = invoke(
         "batch", str(root / "logs"), "--store", str(root / "store"), "--workers", "1"

@@ -107,17 +107,17 @@ def test_the_million_point_guard() -> None:
 
 def test_the_in_memory_log_gives_the_report_of_the_recorded_file(tmp_path: Path) -> None:
     from pipeline.analyse import analyse, analyse_file
+    from recorder.record import record
     from recorder.sim import SimSource
-    from recorder.writer import write_log
     from trials.campaign._memlog import log_of_blocks
     from trials.plans import load_plan
 
     plan = load_plan("paper-fig2", ["duration_s=4", "setpoint.schedule=[[0.0, 2.0], [2.0, 3.0]]"])
     source = SimSource(plan, block_ticks=700)
     blocks = list(source.blocks())
-    path = write_log(
-        tmp_path / "t.mcap", blocks, metadata=source.metadata, plan_text=plan.to_toml()
-    )
+    # recorded as `trial record` does (its ending included); the simulation is deterministic
+    path = tmp_path / "t.mcap"
+    record(SimSource(plan, block_ticks=700), path, plan_text=plan.to_toml())
     _log, from_file = analyse_file(path, workers=1)
     log = log_of_blocks(blocks, metadata=source.metadata, plan_text=plan.to_toml(), name="x")
     in_memory = analyse(log, workers=1)
