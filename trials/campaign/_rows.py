@@ -11,11 +11,9 @@ from __future__ import annotations
 import json
 import statistics
 from collections.abc import Mapping, Sequence
-from typing import Any, Final, NamedTuple
+from typing import TYPE_CHECKING, Any, Final, NamedTuple
 
 from pipeline._json import jsonable
-from pipeline.report import Report
-from pipeline.report import StepRow as ReportStep
 from pipeline.stages._check import Status
 from trials.campaign._schema import (
     CHECK_COLUMNS,
@@ -24,6 +22,10 @@ from trials.campaign._schema import (
     RUN_COLUMNS,
     STEP_COLUMNS,
 )
+
+if TYPE_CHECKING:  # the report (and scipy under it) is imported by the worker that analyses
+    from pipeline.report import Report
+    from pipeline.report import StepRow as ReportStep
 
 __all__ = ["CheckRow", "FileKey", "LogRows", "RunRow", "StepRow", "error_rows", "rows_of"]
 
