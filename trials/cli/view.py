@@ -160,21 +160,21 @@ def _check_viewer(*, rrd: Path | None, connect: str | None, viewer_port: int) ->
     check_viewer_outputs(rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
 
 
+ConnectOption = Annotated[
+    str | None,
+    typer.Option(metavar="URL", help="Stream to a running viewer (rerun+http://HOST:PORT/proxy)."),
+]
+RrdForceOption = Annotated[bool, typer.Option("--force", help="Overwrite an existing --rrd file.")]
+
+
 @interruptible
 def view(
     logs: Annotated[
         list[Path], typer.Argument(help="Trial logs (.mcap); several go side by side.")
     ],
     rrd: Annotated[Path | None, typer.Option(help="Save the recording to this .rrd file.")] = None,
-    connect: Annotated[
-        str | None,
-        typer.Option(
-            metavar="URL", help="Stream to a running viewer (rerun+http://HOST:PORT/proxy)."
-        ),
-    ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Overwrite an existing --rrd file.")
-    ] = False,
+    connect: ConnectOption = None,
+    force: RrdForceOption = False,
     viewer_port: ViewerPortOption = VIEWER_PORT,
     set_: AnalysisSetOption = None,
     params_file: ParamsFileOption = None,
@@ -230,15 +230,8 @@ def replay(
         ),
     ] = None,
     rrd: Annotated[Path | None, typer.Option(help="Save the replay to this .rrd file.")] = None,
-    connect: Annotated[
-        str | None,
-        typer.Option(
-            metavar="URL", help="Stream to a running viewer (rerun+http://HOST:PORT/proxy)."
-        ),
-    ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Overwrite an existing --rrd file.")
-    ] = False,
+    connect: ConnectOption = None,
+    force: RrdForceOption = False,
     interface: Annotated[
         str | None, typer.Option(help="--to can: python-can interface, e.g. socketcan.")
     ] = None,
