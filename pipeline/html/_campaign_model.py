@@ -1,7 +1,7 @@
 """The plain records a campaign or sweep page is drawn from.
 
 ``trials.campaign`` reads the store and fills these (``pipeline`` never imports it:
-tests/test_campaign_layers.py); the renderer (:mod:`pipeline.html._campaign_page`) lays
+tests/trials/campaign/test_layers.py); the renderer (:mod:`pipeline.html._campaign_page`) lays
 them out and computes nothing but the three bound curves of a stability map. Values are
 already what is shown: text for table cells, float arrays (``nan`` for a missing value)
 for plots.
