@@ -238,30 +238,28 @@ def test_leftover_fragments_are_compacted_and_not_analysed_again(
     assert tables(store_dir)["runs"].to_pylist() == [rows.run]
 
 
-def test_ctrl_c_keeps_what_is_done_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
+def _batch_past_its_first_fragment(
+    folder: Path, tmp_path: Path, *, workers: int
+) -> tuple[subprocess.Popen[str], Path, Path]:
+    """A ``trial batch`` process over ``_COPIES`` copies of a log (copies are distinct logs
+    to the store: their path is the key), once it has written its first fragment."""
     logs = tmp_path / "logs"
     logs.mkdir()
-    for i in range(_COPIES):  # copies are distinct logs to the store (their path is the key)
+    for i in range(_COPIES):
         shutil.copy(folder / "e7.mcap", logs / f"run{i:02d}.mcap")
     store = tmp_path / "store"
-    cmd = [
-        sys.executable,
-        "-m",
-        "trials",
-        "batch",
-        str(logs),
-        "--store",
-        str(store),
-        "--workers",
-        "1",
-        "--flush-every",
-        "1",
-    ]
+    cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store", str(store)]
+    cmd += ["--workers", str(workers), "--flush-every", "1"]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 180
     while not list((store / "fragments").glob("*.runs.parquet")) and proc.poll() is None:
         assert time.monotonic() < deadline, "no fragment written"
         time.sleep(0.02)
+    return proc, logs, store
+
+
+def test_ctrl_c_keeps_what_is_done_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
+    proc, logs, store = _batch_past_its_first_fragment(folder, tmp_path, workers=1)
     proc.send_signal(signal.SIGINT)
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -290,29 +288,7 @@ def _pool_workers(parent: int) -> list[int]:
 
 
 def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
-    logs = tmp_path / "logs"
-    logs.mkdir()
-    for i in range(_COPIES):
-        shutil.copy(folder / "e7.mcap", logs / f"run{i:02d}.mcap")
-    store = tmp_path / "store"
-    cmd = [
-        sys.executable,
-        "-m",
-        "trials",
-        "batch",
-        str(logs),
-        "--store",
-        str(store),
-        "--workers",
-        "2",
-        "--flush-every",
-        "1",
-    ]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
-    deadline = time.monotonic() + 180
-    while not list((store / "fragments").glob("*.runs.parquet")) and proc.poll() is None:
-        assert time.monotonic() < deadline, "no fragment written"
-        time.sleep(0.02)
+    proc, logs, store = _batch_past_its_first_fragment(folder, tmp_path, workers=2)
     workers = _pool_workers(proc.pid)
     assert workers, "no pool worker found"
     os.kill(workers[0], signal.SIGKILL)  # as the kernel's OOM killer would
