@@ -16,12 +16,11 @@ import numpy as np
 from bokeh.models import ColumnDataSource, HoverTool, LinearColorMapper, Range1d
 from bokeh.models.annotations import ColorBar
 from bokeh.palettes import Category10_10, OrRd9, Viridis256
-from bokeh.plotting import figure
 from bokeh.transform import factor_cmap
 
 from pipeline.html._campaign_model import CampaignPage, Scatter, SweepMap, SweepPage
 from pipeline.html._page import _document, _e, _plot, _table
-from pipeline.html._plots import Binder
+from pipeline.html._plots import Binder, page_figure
 
 __all__ = ["campaign_html", "sweep_html"]
 
@@ -41,19 +40,8 @@ _VERDICTS: Final = {
 
 
 def _figure(title: str, x_label: str, y_label: str, **kw: Any) -> Any:
-    p = figure(
-        title=title,
-        height=kw.pop("height", 300),
-        sizing_mode="stretch_width",
-        tools=_TOOLS,
-        active_scroll="wheel_zoom",
-        output_backend="canvas",
-        **kw,
-    )
-    p.xaxis.axis_label = x_label
-    p.yaxis.axis_label = y_label
-    p.toolbar.autohide = True
-    return p
+    kw.setdefault("height", 300)
+    return page_figure(title, x_label, y_label, tools=_TOOLS, active_scroll="wheel_zoom", **kw)
 
 
 def _trend_figures(scatter: Scatter, prefix: str) -> dict[str, Any]:

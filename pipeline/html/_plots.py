@@ -41,7 +41,7 @@ from pipeline.html._series import (
     pack,
 )
 
-__all__ = ["Binder", "compare_figures", "trial_figures"]
+__all__ = ["Binder", "compare_figures", "page_figure", "trial_figures"]
 
 PRESSURE_COLOUR: Final = "#1f77b4"
 SETPOINT_COLOUR: Final = "#d62728"
@@ -126,16 +126,16 @@ def _thinned(trace: Trace) -> str:
     return f" (zoomed in: 1 sample in {THIN_FACTOR}, extremes kept)"
 
 
-def _figure(title: str, x_range: Range1d | None, y_label: str, **kw: Any) -> Any:
-    if x_range is not None:
-        kw["x_range"] = x_range
-    x_label = kw.pop("x_label", "time (s from the log start)")
+def page_figure(
+    title: str, x_label: str, y_label: str, *, tools: str, active_scroll: str, **kw: Any
+) -> Any:
+    """A figure in the style of every page (full width, canvas, a toolbar that hides);
+    ``kw`` goes to :func:`bokeh.plotting.figure`."""
     p = figure(
         title=title,
-        height=kw.pop("height", 280),
         sizing_mode="stretch_width",
-        tools=_TOOLS,
-        active_scroll="xwheel_zoom",
+        tools=tools,
+        active_scroll=active_scroll,
         output_backend="canvas",
         **kw,
     )
@@ -143,6 +143,15 @@ def _figure(title: str, x_range: Range1d | None, y_label: str, **kw: Any) -> Any
     p.yaxis.axis_label = y_label
     p.toolbar.autohide = True
     return p
+
+
+def _figure(title: str, x_range: Range1d | None, y_label: str, **kw: Any) -> Any:
+    # Plots over the log's time zoom and pan in time only.
+    if x_range is not None:
+        kw["x_range"] = x_range
+    x_label = kw.pop("x_label", "time (s from the log start)")
+    kw.setdefault("height", 280)
+    return page_figure(title, x_label, y_label, tools=_TOOLS, active_scroll="xwheel_zoom", **kw)
 
 
 def _hover(p: Any, renderer: Any, rows: list[tuple[str, str]]) -> None:
