@@ -45,7 +45,7 @@ class ShaftLine:
     order: int
     freq_hz: float
     amplitude_bar: float
-    #: it stands ``min_line_snr`` above its local floor in the spectrum
+    #: see :func:`shaft_lines`
     significant: bool
 
 
@@ -226,6 +226,27 @@ def shaft_amplitudes(
     return amps
 
 
+def shaft_lines(
+    amplitudes_bar: Mapping[int, float],
+    shaft_hz: float,
+    significant: set[int],
+    *,
+    min_amplitude_bar: float,
+) -> tuple[ShaftLine, ...]:
+    """The shaft lines of ``amplitudes_bar`` (by shaft order k, at k·``shaft_hz``). A line
+    is significant when its spectrum bin is (order in ``significant``, from
+    :func:`piston_count`) and its fitted amplitude reaches ``min_amplitude_bar``."""
+    return tuple(
+        ShaftLine(
+            order=k,
+            freq_hz=k * shaft_hz,
+            amplitude_bar=float(a),
+            significant=k in significant and a >= min_amplitude_bar,
+        )
+        for k, a in amplitudes_bar.items()
+    )
+
+
 def speed_segments_of(
     t_s: np.ndarray,
     hp: np.ndarray,
@@ -310,15 +331,11 @@ def speed_segments_of(
                     for k, a in by_k.items()
                     if k % pistons == 0
                 ),
-                shaft_lines=tuple(
-                    ShaftLine(
-                        order=k,
-                        freq_hz=k * shaft,
-                        amplitude_bar=float(a),
-                        significant=k in significant and a >= params.min_amplitude_bar,
-                    )
-                    for k, a in by_k.items()
-                    if k % pistons and k < 2 * pistons
+                shaft_lines=shaft_lines(
+                    {k: a for k, a in by_k.items() if k % pistons and k < 2 * pistons},
+                    shaft,
+                    significant,
+                    min_amplitude_bar=params.min_amplitude_bar,
                 ),
             )
         )

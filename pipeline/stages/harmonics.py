@@ -60,6 +60,7 @@ from ._pump_family import (
     piston_count,
     shaft_amplitudes,
     shaft_dict,
+    shaft_lines,
     speed_segments_of,
     window_amplitudes,
 )
@@ -508,14 +509,11 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     shaft_amps = shaft_amplitudes(
         t_s, hp, segs, sos, rate, shaft_hz, shaft_orders, steady, tracking, pistons, params
     )
-    shaft_lines = tuple(
-        ShaftLine(
-            order=k,
-            freq_hz=k * shaft_hz,
-            amplitude_bar=float(a),
-            significant=k in significant and a >= params.min_amplitude_bar,
-        )
-        for k, a in zip(shaft_orders, shaft_amps, strict=True)
+    lines = shaft_lines(
+        dict(zip(shaft_orders, shaft_amps, strict=True)),
+        shaft_hz,
+        significant,
+        min_amplitude_bar=params.min_amplitude_bar,
     )
     harmonics = tuple(
         Harmonic(order=k, freq_hz=k * f0, amplitude_bar=float(a))
@@ -524,7 +522,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     if steady:
         whole = (float(t_s[segs[0][0]]), float(t_s[segs[-1][1] - 1]))
         speed_segments: tuple[SpeedSegment, ...] = (
-            SpeedSegment("steady", *whole, f0, 60.0 * shaft_hz, harmonics, shaft_lines=shaft_lines),
+            SpeedSegment("steady", *whole, f0, 60.0 * shaft_hz, harmonics, shaft_lines=lines),
         )
     else:
         speed_segments = speed_segments_of(
@@ -536,7 +534,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
         shaft_hz=shaft_hz,
         pistons=pistons,
         pistons_from=pistons_from,
-        shaft_lines=shaft_lines,
+        shaft_lines=lines,
         shaft_rpm=60.0 * shaft_hz,
         ripple_pp_bar=ripple_pp,
         thd=thd,
