@@ -28,11 +28,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Mapping
-from typing import Any, Final
+from collections.abc import Callable, Iterator
+from typing import Final
 
 from pipeline.viewer._layout import gather
 from pipeline.viewer._ring import RING_BYTES, RingReader, RingWriter
+from pipeline.viewer._sink_parts import SinkOptions, WallClockBatch
 from trials.errors import TrialError
 from trials.source import Block
 from trials.wording import count
@@ -81,12 +82,12 @@ def _keep_off_this_cpu(pid: int) -> None:
 
 class ChildSink:
     """A :class:`pipeline.viewer.LiveView` that batches blocks on the wall clock and
-    streams them through a child process (its ``kwargs`` are the child's
-    :class:`pipeline.viewer.InProcessSink`'s)."""
+    streams them through a child process, which sends them to the outputs of ``options``
+    (picklable: plain ``str`` and ``dict``)."""
 
     def __init__(
         self,
-        kwargs: Mapping[str, Any],
+        options: SinkOptions,
         *,
         batch_s: float,
         clock: Callable[[], float],
@@ -110,14 +111,11 @@ class ChildSink:
         _keep_off_this_cpu(self._proc.pid)
         assert self._proc.stdin is not None
         self._pipe = self._proc.stdin
-        start = pickle.dumps(dict(kwargs), protocol=pickle.HIGHEST_PROTOCOL)
+        start = pickle.dumps(options, protocol=pickle.HIGHEST_PROTOCOL)
         self._pipe.write(_MESSAGE.pack(len(start)) + start)
         self._pipe.flush()
         os.set_blocking(self._pipe.fileno(), False)  # a stuck child must not stall us
-        self._batch_s = batch_s
-        self._clock = clock
-        self._last = clock()
-        self._pending: list[Block] = []
+        self._batch = WallClockBatch(batch_s, clock)
         self._told = 0  # the write position the child has been told of
         self._closed = False
         self.state_rows = 0
@@ -125,13 +123,11 @@ class ChildSink:
         self.dropped_batches = 0
 
     def on_block(self, block: Block) -> None:
-        self._pending.append(block)
-        if self._clock() - self._last >= self._batch_s:
+        if self._batch.add(block):
             self._send()
 
     def _send(self) -> None:
-        blocks, self._pending = self._pending, []
-        self._last = self._clock()
+        blocks = self._batch.take()
         if not blocks:
             return
         rows = 0  # a child that died shows when _tell writes to its pipe
@@ -248,7 +244,7 @@ def _positions(fd: int, period_s: float) -> Iterator[int]:
             return
 
 
-def _read_start(fd: int) -> dict[str, Any]:
+def _read_start(fd: int) -> SinkOptions:
     def exactly(n: int) -> bytes:
         out = b""
         while len(out) < n:
@@ -258,12 +254,13 @@ def _read_start(fd: int) -> dict[str, Any]:
         return out
 
     (size,) = _MESSAGE.unpack(exactly(_MESSAGE.size))
-    kwargs: dict[str, Any] = pickle.loads(exactly(size))
-    return kwargs
+    options = pickle.loads(exactly(size))
+    assert isinstance(options, SinkOptions)
+    return options
 
 
 def _main(argv: list[str] | None = None) -> int:
-    """The child: kwargs for an :class:`InProcessSink`, then write positions, on stdin."""
+    """The child: the options of an :class:`InProcessSink`, then write positions, on stdin."""
     from pipeline.viewer._live import InProcessSink
 
     ap = argparse.ArgumentParser(prog="python -m pipeline.viewer._child")
@@ -273,7 +270,7 @@ def _main(argv: list[str] | None = None) -> int:
     stdin = sys.stdin.fileno()
     ring = RingReader(args.ring_fd, args.ring_bytes)
     try:
-        sink = InProcessSink(**_read_start(stdin), batch_s=0.0)
+        sink = InProcessSink(_read_start(stdin), batch_s=0.0)
         try:
             for pos in _positions(stdin, _PERIOD_S):
                 if pos == _STOP:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Protocol, cast
 
@@ -20,6 +21,7 @@ from pipeline.viewer._blueprint import blueprint_for
 from pipeline.viewer._child import ChildSink, child_supported
 from pipeline.viewer._layout import fields, gather
 from pipeline.viewer._send import _close_stream, _open_stream, _RunWriter, check_outputs
+from pipeline.viewer._sink_parts import SinkOptions, WallClockBatch
 from pipeline.viewer._spawn import DEFAULT_VIEWER_PORT, start_viewer
 from trials.source import Block
 
@@ -45,44 +47,33 @@ class LiveView(Protocol):
 
 
 class InProcessSink:
-    """Sends the blocks from this process, held and sent together once ``batch_s`` of
-    wall time has passed since the last send (50–100 ms keeps the view fluid at a
-    fraction of the cost of a call per sample). ``origin_ns`` is the zero of
-    ``trial_time`` (default: the first state sample seen); ``clock`` is the wall clock.
-    """
+    """Sends the blocks from this process to the outputs of ``options``, held and sent
+    together once ``batch_s`` of wall time (``clock``) has passed since the last send."""
 
     def __init__(
         self,
+        options: SinkOptions,
         *,
-        metadata: Mapping[str, str],
-        spawn: bool = False,
-        connect: str | None = None,
-        rrd: str | Path | None = None,
-        viewer_port: int = DEFAULT_VIEWER_PORT,
         batch_s: float = 0.075,
-        origin_ns: int | None = None,
-        name: str | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._batch_s = batch_s
-        self._clock = clock
-        self._origin_ns = origin_ns
+        self._batch = WallClockBatch(batch_s, clock)
+        self._origin_ns = options.origin_ns
         self._closed = False
+        metadata = options.metadata
         plant = metadata.get("source") == "sim"  # only the simulator logs /sprayer/plant
         self._rec = _open_stream(
-            name=name or str(metadata.get("plan") or "live"),
-            rrd=rrd,
-            spawn=spawn,
-            connect=connect,
-            viewer_port=viewer_port,
+            name=options.name or str(metadata.get("plan") or "live"),
+            rrd=options.rrd,
+            spawn=options.spawn,
+            connect=options.connect,
+            viewer_port=options.viewer_port,
             blueprint=blueprint_for([""], plant=[plant], analysis=False),
         )
         if metadata:
             any_values = cast(Any, rr.AnyValues)  # its **kwargs are typed as the first arg
             props = any_values(**{str(k): str(v) for k, v in metadata.items()})
             self._rec.send_property("trial", props)
-        self._pending: list[Block] = []
-        self._last_send = clock()
         self._writer: _RunWriter | None = None
         self._rows = 0
 
@@ -92,19 +83,17 @@ class InProcessSink:
         return self._rows
 
     def on_block(self, block: Block) -> None:
-        self._pending.append(block)
-        if self._clock() - self._last_send >= self._batch_s:
+        if self._batch.add(block):
             self._send()
 
     def _send(self) -> None:
-        blocks, self._pending = self._pending, []
-        self._last_send = self._clock()
+        blocks = self._batch.take()
         if not blocks:
             return
         state = gather([b.state for b in blocks])
         if self._writer is None:
             if self._origin_ns is None and state.shape[0] == 0:
-                self._pending = blocks  # nothing to anchor trial_time to yet
+                self._batch.hold(blocks)  # nothing to anchor trial_time to yet
                 return
             origin = self._origin_ns if self._origin_ns is not None else int(state["time_ns"][0])
             self._writer = _RunWriter(self._rec, prefix="", origin_ns=origin)
@@ -149,23 +138,21 @@ def LiveSink(  # a function under a class name: it was the class, callers build 
     when none answers there; the child then finds it running. Raises
     :class:`TrialError` for outputs that cannot work.
     """
+    options = SinkOptions(
+        metadata=metadata, spawn=spawn, connect=connect, rrd=rrd, viewer_port=viewer_port,
+        origin_ns=origin_ns, name=name,
+    )  # fmt: skip
     if in_process or not child_supported():
-        return InProcessSink(
-            metadata=metadata, spawn=spawn, connect=connect, rrd=rrd, viewer_port=viewer_port,
-            batch_s=batch_s, origin_ns=origin_ns, name=name, clock=clock,
-        )  # fmt: skip
+        return InProcessSink(options, batch_s=batch_s, clock=clock)
     check_outputs(rrd=rrd, spawn=spawn, connect=connect, viewer_port=viewer_port)
     if spawn:
         url = start_viewer(viewer_port)
         if connect is None:  # the child connects: asking a viewer again is slow
-            spawn, connect = False, url
-    kwargs = {
-        "metadata": {str(k): str(v) for k, v in metadata.items()},
-        "spawn": spawn,
-        "connect": connect,
-        "rrd": None if rrd is None else str(rrd),
-        "viewer_port": viewer_port,
-        "origin_ns": origin_ns,
-        "name": name,
-    }
-    return ChildSink(kwargs, batch_s=batch_s, clock=clock)
+            options = replace(options, spawn=False, connect=url)
+    # The child unpickles them: plain str and dict, whatever mapping and path came in.
+    plain = replace(
+        options,
+        metadata={str(k): str(v) for k, v in metadata.items()},
+        rrd=None if rrd is None else str(rrd),
+    )
+    return ChildSink(plain, batch_s=batch_s, clock=clock)

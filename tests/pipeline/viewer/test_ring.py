@@ -13,6 +13,7 @@ import pytest
 from pipeline.viewer._child import ChildSink, _joined
 from pipeline.viewer._layout import gather
 from pipeline.viewer._ring import RingReader, RingWriter
+from pipeline.viewer._sink_parts import SinkOptions
 from tests.support.rrd import Recording
 from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, STATE_DTYPE
 from trials.errors import TrialError
@@ -103,9 +104,10 @@ def test_a_damaged_record_head_is_an_error_not_a_wild_read() -> None:
 def test_a_child_that_stops_reading_costs_dropped_batches_not_a_stalled_recording(
     tmp_path: Path,
 ) -> None:
-    kwargs = {"metadata": {"source": "sim"}, "spawn": False, "connect": None,
-              "rrd": str(tmp_path / "stalled.rrd"), "origin_ns": 0, "name": None}  # fmt: skip
-    sink = ChildSink(kwargs, batch_s=0.0, clock=time.monotonic, ring_bytes=128 * 1024)
+    options = SinkOptions(
+        metadata={"source": "sim"}, rrd=str(tmp_path / "stalled.rrd"), origin_ns=0
+    )
+    sink = ChildSink(options, batch_s=0.0, clock=time.monotonic, ring_bytes=128 * 1024)
     rng = np.random.default_rng(3)
     os.kill(sink._proc.pid, signal.SIGSTOP)  # a real child, really stopped
     try:
