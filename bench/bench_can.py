@@ -27,6 +27,9 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: tests.support
+from tests.support.processes import emulated_can_recording
+
 PY = sys.executable
 
 
@@ -254,26 +257,7 @@ def bench_inprocess(seconds: float, tmp: Path) -> dict[str, Any]:
     """``trial record --source can --emulate``: both ends in one process (virtual bus)."""
     started = time.monotonic()
     proc = subprocess.Popen(
-        [
-            PY,
-            "-m",
-            "trials",
-            "record",
-            "--source",
-            "can",
-            "--emulate",
-            "--plan",
-            "paper-fig2",
-            "--duration",
-            str(seconds),
-            "--interface",
-            "virtual",
-            "--channel",
-            "",
-            "-o",
-            str(tmp / "inproc.mcap"),
-            "--force",
-        ],
+        [PY, "-m", "trials", *emulated_can_recording(str(seconds), tmp / "inproc.mcap"), "--force"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )

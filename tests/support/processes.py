@@ -17,10 +17,24 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
             proc.wait()
 
 
+def trial_argv(*args: str) -> list[str]:
+    """``python -m trials ARGS`` as a process's command line (this interpreter)."""
+    return [sys.executable, "-m", "trials", *args]
+
+
+def emulated_can_recording(duration_s: str, out: Path) -> list[str]:
+    """The words of ``trial record --source can --emulate`` of paper-fig2 for
+    ``duration_s`` on python-can's virtual bus (channel "": one of its own) into ``out``."""
+    return [
+        "record", "--source", "can", "--emulate", "--plan", "paper-fig2",
+        "--duration", duration_s, "--interface", "virtual", "--channel", "", "-o", str(out),
+    ]  # fmt: skip
+
+
 def run_trial(*args: str, cwd: Path, timeout_s: float = 300.0) -> subprocess.CompletedProcess[str]:
     """``python -m trials ARGS`` in ``cwd``, run to its end; its output captured."""
     return subprocess.run(
-        [sys.executable, "-m", "trials", *args],
+        trial_argv(*args),
         capture_output=True,
         text=True,
         cwd=cwd,

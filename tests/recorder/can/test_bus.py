@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 import uuid
@@ -22,10 +21,12 @@ import recorder.can as rcan
 from pipeline.loader import load, load_topic
 from pipeline.log import frames_from_series
 from recorder.can._bus import frame_from_message, message_from_frame
+from recorder.can.codec import RigCodec
 from recorder.can.decoder import RigDecoder
 from recorder.can.emulator import run_emulation
 from recorder.record import record
 from recorder.sim import SimSource
+from tests.support.processes import emulated_can_recording, trial_argv
 from tests.support.waits import wait_for_ticks
 from trials.cli import app
 from trials.contract import STATE_FIELDS
@@ -33,14 +34,8 @@ from trials.plans import Plan, load_plan
 from trials.source import CanFrame
 
 FIELDS = STATE_FIELDS[1:]
-RES = {
-    "pressure_bar": 0.0005,
-    "setpoint_bar": 0.0002,
-    "voltage_v": 0.001,
-    "angle_est_deg": 0.0005,
-    "angle_meas_deg": 0.0005,
-    "sliding_deg": 0.001,
-}
+#: The bus carries each field rounded to its DBC resolution (test_codec pins them).
+RES = {name: sig.resolution for name, sig in RigCodec().state.items()}
 
 
 def _channel() -> str:
@@ -269,25 +264,7 @@ def test_bus_off_ends_the_recording(tmp_path: Path) -> None:
 def test_cli_record_emulate_and_bad_input(tmp_path: Path) -> None:
     runner = CliRunner()
     out = tmp_path / "cli.mcap"
-    res = runner.invoke(
-        app,
-        [
-            "record",
-            "--source",
-            "can",
-            "--emulate",
-            "--plan",
-            "paper-fig2",
-            "--duration",
-            "0.5",
-            "--interface",
-            "virtual",
-            "--channel",
-            "",
-            "-o",
-            str(out),
-        ],
-    )
+    res = runner.invoke(app, emulated_can_recording("0.5", out))
     assert res.exit_code == 0, res.output
     assert len(load(out).state) == 500
     res = runner.invoke(app, ["emulate", "--interface", "nonsense", "--channel", "x"])
@@ -350,25 +327,7 @@ def test_ctrl_c_leaves_a_finished_log_with_the_bus_summary(tmp_path: Path) -> No
     out = tmp_path / "sigint.mcap"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "trials",
-            "record",
-            "--source",
-            "can",
-            "--emulate",
-            "--plan",
-            "paper-fig2",
-            "--duration",
-            "60",
-            "--interface",
-            "virtual",
-            "--channel",
-            "",
-            "-o",
-            str(out),
-        ],
+        trial_argv(*emulated_can_recording("60", out)),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         env=env,

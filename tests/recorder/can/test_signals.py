@@ -366,31 +366,17 @@ def test_ctrl_c_inside_the_decoder_loses_no_frame_and_leaves_no_half_tick(
     assert "partial_ticks=0" in summary_event and "end='interrupted'" in summary_event
 
 
-def test_ctrl_c_before_the_first_frame_leaves_no_log(tmp_path: Path) -> None:
+def test_ctrl_c_before_the_first_frame_leaves_no_log(
+    listening_recorder: tuple[subprocess.Popen[str], Path, str, int],
+) -> None:
     """Stopped before the rig ever sent a frame, the recorder records nothing: no empty
     log blocks the next try (exit 130, ``interrupted``)."""
-    port, group, out = _port(), _group(), tmp_path / "never.mcap"
-    rec = subprocess.Popen(
-        [
-            *(sys.executable, "-m", "trials", "record", "--source", "can"),
-            *("--interface", "udp_multicast", "--channel", group, "-o", str(out)),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=dict(os.environ, CAN_CONFIG=json.dumps({"port": port})),
-    )
-    try:
-        assert rec.stderr is not None
-        first = rec.stderr.readline()
-        assert first.startswith("listening on "), first
-        # past the 1.5 s wait for the rig's announcement (a recorder once started its log
-        # then, and gave up 5 s later); not a race: any longer wait must end the same way
-        time.sleep(2.0)  # not timing: any wait ends the same way
-        rec.send_signal(signal.SIGINT)
-        _, stderr = finish(rec, 30)
-    finally:
-        finish(rec, 1)
+    rec, out, _group, _port = listening_recorder
+    # past the 1.5 s wait for the rig's announcement (a recorder once started its log
+    # then, and gave up 5 s later); not a race: any longer wait must end the same way
+    time.sleep(2.0)  # not timing: any wait ends the same way
+    rec.send_signal(signal.SIGINT)
+    _, stderr = finish(rec, 30)
     assert rec.returncode == 130, stderr
     assert stderr.strip() == "interrupted: nothing written"
     assert not out.exists()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from pipeline.loader import load, load_topic
-from tests.support.processes import finish
+from tests.support.processes import finish, trial_argv
 from tests.support.waits import wait_for_ticks
 
 pytestmark = pytest.mark.slow
@@ -36,20 +36,9 @@ def _device(*args: str) -> tuple[subprocess.Popen[str], str]:
 
 def _recorder(tty: str, out: Path) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "trials",
-            "record",
-            "--source",
-            "can",
-            "--interface",
-            "slcan",
-            "--channel",
-            tty,
-            "-o",
-            str(out),
-        ],
+        trial_argv(
+            "record", "--source", "can", "--interface", "slcan", "--channel", tty, "-o", str(out)
+        ),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
