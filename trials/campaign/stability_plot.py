@@ -8,13 +8,12 @@ and E·h = 3/2 (the classical bound for a time-varying delay).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from trials.campaign.stability import StabilityMap, Verdict
-from trials.errors import TrialError
+from trials.output import replacing
 
 __all__ = ["draw_map"]
 
@@ -28,8 +27,8 @@ _STYLE = {
 
 
 def draw_map(result: StabilityMap, path: Path) -> None:
-    """Write the map of ``result`` to ``path`` (PNG), under a temporary name then
-    renamed: never half a file. Raises :class:`TrialError` if it cannot be written."""
+    """Write the map of ``result`` to ``path`` (PNG), over a file there, whole or not at
+    all (:func:`trials.output.replacing`); :class:`OutputWriteError` if it cannot be."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -65,10 +64,5 @@ def draw_map(result: StabilityMap, path: Path) -> None:
     ax.set_title(f"stability map: {len(result.points)} points")
     ax.legend(loc="upper right", fontsize="small")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with replacing(path, force=True) as tmp:
         fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise TrialError(f"{path}: cannot write it ({exc.strerror or exc})") from None

@@ -16,6 +16,7 @@ from trials.cli._common import SetOption
 from trials.cli._plans import complete_plan
 from trials.cli.campaign import _Bar
 from trials.errors import OutputExistsError, TrialError
+from trials.output import write_bytes
 
 __all__ = ["stability", "sweep"]
 
@@ -158,10 +159,5 @@ def stability(
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise TrialError(f"{path}: cannot write it ({exc.strerror or exc})") from None
+    # Over a file there: the callers checked --force first.
+    write_bytes(path, text.encode("utf-8"), force=True)
