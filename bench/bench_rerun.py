@@ -46,11 +46,14 @@ from typing import Any
 
 from rerun.chunk import RrdReader
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: tests.support
+
 from pipeline.analyse import analyse
 from pipeline.loader import load
 from pipeline.viewer import LiveSink, show_analysis
 from recorder.record import record
 from recorder.sim import SimSource
+from tests.support.processes import free_port
 from trials.plans import load_plan
 from trials.source import Block
 
@@ -91,18 +94,12 @@ def hour_to_rrd(tmp: Path, duration_s: float) -> dict[str, float]:
     }
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextlib.contextmanager
 def headless_server(path: Path) -> Iterator[str]:
     """A Rerun server in another process that saves what it receives to ``path``."""
     import rerun_cli
 
-    port = _free_port()
+    port = free_port()
     # The binary itself: the ``rerun`` script is a Python wrapper whose child would
     # outlive a signal sent to the wrapper.
     exe = Path(rerun_cli.__file__).with_name("rerun")

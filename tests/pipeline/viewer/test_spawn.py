@@ -33,19 +33,13 @@ from pipeline.loader import load
 from pipeline.viewer import TIME_VIEWS
 from pipeline.viewer._spawn import viewer_executable, viewer_url
 from tests.support.paths import ROOT
-from tests.support.processes import finish
+from tests.support.processes import finish, free_port
 from trials.errors import TrialError
 
 SAMPLE = ROOT / "sample_logs" / "paper-fig2.mcap"
 #: Generous: two cores shared with other work, a software renderer, an analysis.
 COMMAND_TIMEOUT_S = 600.0
 VIEWER_TIMEOUT_S = 180.0
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _viewer_groups(port: int) -> set[int]:
@@ -112,7 +106,7 @@ def display() -> Iterator[str]:
 @pytest.fixture
 def port() -> Iterator[int]:
     """A port for this test's viewer; every viewer on it is killed afterwards."""
-    chosen = _free_port()
+    chosen = free_port()
     try:
         yield chosen
     finally:
@@ -265,7 +259,7 @@ def test_no_display_is_one_line_and_exit_2(name: str, port: int, tmp_path: Path)
 
 
 def test_a_viewer_that_dies_at_start_is_its_own_error_line(port: int, tmp_path: Path) -> None:
-    dead = f":{_free_port()}"  # a display number no X server has
+    dead = f":{free_port()}"  # a display number no X server has
     code, _, err = _trial("replay", str(SAMPLE), "--viewer-port", str(port), display=dead)
     assert code == 2
     assert err.startswith("error: the Rerun viewer did not start: ") and err.count("\n") == 1

@@ -10,7 +10,6 @@ import os
 import pty
 import select
 import signal
-import socket
 import struct
 import subprocess
 import sys
@@ -23,6 +22,7 @@ from typer.testing import CliRunner
 
 from tests.support import written_logs as L
 from tests.support.paths import ROOT, SAMPLES
+from tests.support.processes import free_port
 from trials.cli import app
 
 runner = CliRunner()
@@ -109,16 +109,10 @@ def test_info_and_compare_say_what_they_wrote(log: Path, tmp_path: Path) -> None
     assert result.exit_code == 0 and result.stdout.splitlines()[-1] == f"wrote {table}"
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def test_connect_says_where_it_sent(log: Path) -> None:
     rr = pytest.importorskip("rerun")
     server = rr.RecordingStream("test-viewer-server")
-    url = server.serve_grpc(grpc_port=_free_port())
+    url = server.serve_grpc(grpc_port=free_port())
     try:
         for command in (["analyse", str(log)], ["view", str(log)]):
             result = runner.invoke(app, [*command, "--connect", url])

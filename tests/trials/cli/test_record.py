@@ -5,13 +5,13 @@ from __future__ import annotations
 import importlib.util
 import json
 import re
-import socket
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
 from tests.support.cli import invoke
+from tests.support.processes import free_port
 from trials.contract import TOPIC_STATE
 from trials.plans import bundled_plan_names, load_plan
 
@@ -178,12 +178,6 @@ def test_missing_output_directory_is_one_line(tmp_path: Path) -> None:
     assert "is a directory" in bad_input("record", "--plan", "paper-fig2", "-o", str(tmp_path))
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def test_connect_streams_to_a_live_viewer_while_recording(tmp_path: Path) -> None:
     if importlib.util.find_spec("pipeline.viewer") is None:
         line = bad_input("record", "--plan", "paper-fig2", "--view", "-o", str(tmp_path / "v.mcap"))
@@ -191,7 +185,7 @@ def test_connect_streams_to_a_live_viewer_while_recording(tmp_path: Path) -> Non
         return
     rr = pytest.importorskip("rerun")
     server = rr.RecordingStream("test-viewer-server")
-    url = server.serve_grpc(grpc_port=_free_port())
+    url = server.serve_grpc(grpc_port=free_port())
     out = tmp_path / "live.mcap"
     code, _, stderr = invoke(
         "record", "--plan", "paper-fig2", "--duration", "1", "-o", str(out), "--connect", url
