@@ -33,7 +33,7 @@ from typing import Final
 
 from pipeline.viewer._layout import gather
 from pipeline.viewer._ring import RING_BYTES, RingReader, RingWriter
-from pipeline.viewer._sink_parts import SinkOptions, WallClockBatch
+from pipeline.viewer._sink_parts import BatchingSink, SinkOptions
 from trials.errors import TrialError
 from trials.source import Block
 from trials.wording import count
@@ -80,7 +80,7 @@ def _keep_off_this_cpu(pid: int) -> None:
         pass
 
 
-class ChildSink:
+class ChildSink(BatchingSink):
     """A :class:`pipeline.viewer.LiveView` that batches blocks on the wall clock and
     streams them through a child process, which sends them to the outputs of ``options``
     (picklable: plain ``str`` and ``dict``)."""
@@ -115,21 +115,14 @@ class ChildSink:
         self._pipe.write(_MESSAGE.pack(len(start)) + start)
         self._pipe.flush()
         os.set_blocking(self._pipe.fileno(), False)  # a stuck child must not stall us
-        self._batch = WallClockBatch(batch_s, clock)
+        super().__init__(batch_s=batch_s, clock=clock)
         self._told = 0  # the write position the child has been told of
         self._closed = False
         self.state_rows = 0
         #: Batches dropped because the child fell behind by a whole ring.
         self.dropped_batches = 0
 
-    def on_block(self, block: Block) -> None:
-        if self._batch.add(block):
-            self._send()
-
-    def _send(self) -> None:
-        blocks = self._batch.take()
-        if not blocks:
-            return
+    def _send_batch(self, blocks: list[Block]) -> None:
         rows = 0  # a child that died shows when _tell writes to its pipe
         for group in self._ring.records(blocks):
             if not self._put(group):

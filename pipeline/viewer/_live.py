@@ -21,7 +21,7 @@ from pipeline.viewer._blueprint import blueprint_for
 from pipeline.viewer._child import ChildSink, child_supported
 from pipeline.viewer._layout import fields, gather
 from pipeline.viewer._send import _close_stream, _open_stream, _RunWriter, check_outputs
-from pipeline.viewer._sink_parts import SinkOptions, WallClockBatch
+from pipeline.viewer._sink_parts import BatchingSink, SinkOptions
 from pipeline.viewer._spawn import DEFAULT_VIEWER_PORT, start_viewer
 from trials.source import Block
 
@@ -46,7 +46,7 @@ class LiveView(Protocol):
         ...
 
 
-class InProcessSink:
+class InProcessSink(BatchingSink):
     """Sends the blocks from this process to the outputs of ``options``, held and sent
     together once ``batch_s`` of wall time (``clock``) has passed since the last send."""
 
@@ -57,7 +57,7 @@ class InProcessSink:
         batch_s: float = 0.075,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._batch = WallClockBatch(batch_s, clock)
+        super().__init__(batch_s=batch_s, clock=clock)
         self._origin_ns = options.origin_ns
         self._closed = False
         metadata = options.metadata
@@ -82,18 +82,11 @@ class InProcessSink:
         """Rows of /sprayer/state sent so far."""
         return self._rows
 
-    def on_block(self, block: Block) -> None:
-        if self._batch.add(block):
-            self._send()
-
-    def _send(self) -> None:
-        blocks = self._batch.take()
-        if not blocks:
-            return
+    def _send_batch(self, blocks: list[Block]) -> None:
         state = gather([b.state for b in blocks])
         if self._writer is None:
             if self._origin_ns is None and state.shape[0] == 0:
-                self._batch.hold(blocks)  # nothing to anchor trial_time to yet
+                self._hold(blocks)  # nothing to anchor trial_time to yet
                 return
             origin = self._origin_ns if self._origin_ns is not None else int(state["time_ns"][0])
             self._writer = _RunWriter(self._rec, prefix="", origin_ns=origin)

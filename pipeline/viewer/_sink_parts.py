@@ -16,7 +16,7 @@ from pathlib import Path
 from pipeline.viewer._spawn import DEFAULT_VIEWER_PORT
 from trials.source import Block
 
-__all__ = ["SinkOptions", "WallClockBatch"]
+__all__ = ["BatchingSink", "SinkOptions"]
 
 
 @dataclass(frozen=True)
@@ -34,27 +34,32 @@ class SinkOptions:
     name: str | None = None
 
 
-class WallClockBatch:
-    """Blocks held until ``batch_s`` of ``clock`` time has passed since the last take
-    (50–100 ms keeps a view fluid at a fraction of the cost of a send per block)."""
+class BatchingSink:
+    """The base of the two live sinks: blocks are held until ``batch_s`` of ``clock`` time
+    has passed since the last send (50–100 ms keeps a view fluid at a fraction of the cost
+    of a send per block), then :meth:`_send_batch` gets them all."""
 
-    def __init__(self, batch_s: float, clock: Callable[[], float]) -> None:
+    def __init__(self, *, batch_s: float, clock: Callable[[], float]) -> None:
         self._batch_s = batch_s
         self._clock = clock
         self._pending: list[Block] = []
-        self._last_take = clock()
+        self._last_send = clock()
 
-    def add(self, block: Block) -> bool:
-        """Hold ``block``; whether the batch is due to be taken."""
+    def on_block(self, block: Block) -> None:
         self._pending.append(block)
-        return self._clock() - self._last_take >= self._batch_s
+        if self._clock() - self._last_send >= self._batch_s:
+            self._send()
 
-    def take(self) -> list[Block]:
-        """Every block held (maybe none); the next batch's time starts now."""
+    def _send(self) -> None:
+        """Send what is held now (nothing when nothing is)."""
         blocks, self._pending = self._pending, []
-        self._last_take = self._clock()
-        return blocks
+        self._last_send = self._clock()
+        if blocks:
+            self._send_batch(blocks)
 
-    def hold(self, blocks: list[Block]) -> None:
-        """Put taken ``blocks`` back in front, to go with the next batch."""
+    def _hold(self, blocks: list[Block]) -> None:
+        """Put ``blocks`` back in front, to go with the next batch."""
         self._pending[:0] = blocks
+
+    def _send_batch(self, blocks: list[Block]) -> None:
+        raise NotImplementedError
