@@ -10,7 +10,6 @@ import html
 import io
 import re
 import shutil
-from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
@@ -257,15 +256,6 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(
 
 
 # -- in a real browser -------------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Browser]:
-    b = Browser(tmp_path_factory.mktemp("chromium-profile"))
-    try:
-        yield b
-    finally:
-        b.close()
 
 
 def _pixels(browser: Browser, element_id: str) -> np.ndarray:
