@@ -27,6 +27,7 @@ __all__ = [
     "VIEWER_PORT",
     "AnalysisSetOption",
     "BitrateOption",
+    "DbcOption",
     "DurationOption",
     "ForceOption",
     "ParamsFileOption",
@@ -74,6 +75,9 @@ DurationOption = Annotated[
     float | None, typer.Option("--duration", help="Trial length in s (overrides the plan).")
 ]
 BitrateOption = Annotated[int, typer.Option("--bitrate", help="CAN bit rate in bit/s.")]
+DbcOption = Annotated[
+    Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")
+]
 ForceOption = Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")]
 #: Rerun's own default port (as pipeline.viewer._spawn's): a plain ``rerun`` is found there.
 VIEWER_PORT: Final = 9876

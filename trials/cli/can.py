@@ -14,6 +14,7 @@ import typer
 
 from trials.cli._common import (
     BitrateOption,
+    DbcOption,
     DurationOption,
     SetOption,
     check_bitrate,
@@ -53,9 +54,7 @@ def emulate_command(
     duration: DurationOption = None,
     bitrate: BitrateOption = 500_000,
     speed: Annotated[float, typer.Option("--speed", help="2.0 plays twice as fast.")] = 1.0,
-    dbc: Annotated[
-        Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")
-    ] = None,
+    dbc: DbcOption = None,
 ) -> None:
     """Play the simulated rig onto a CAN bus in real time, as the rig's controller would.
 

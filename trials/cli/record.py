@@ -19,6 +19,7 @@ import typer
 from trials.cli._common import (
     VIEWER_PORT,
     BitrateOption,
+    DbcOption,
     DurationOption,
     SetOption,
     ViewerPortOption,
@@ -210,9 +211,7 @@ def record_command(
         str | None, typer.Option("--channel", help="CAN channel, e.g. can0.")
     ] = None,
     bitrate: BitrateOption = 500_000,
-    dbc: Annotated[
-        Path | None, typer.Option("--dbc", help="DBC file (default: the rig's, bundled).")
-    ] = None,
+    dbc: DbcOption = None,
     emulate: Annotated[
         bool,
         typer.Option(
