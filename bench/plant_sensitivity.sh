@@ -20,11 +20,14 @@ declare -A variant=(
   [none]="plant.delay_model=none"
 )
 for name in default slow-motor compliance pure pure-paper acc-0.12L slow-motor-compliance none; do
-  for hyst in 0.01 0; do
+  # `none` reads no direction hysteresis (trial record refuses the key there): one run
+  hysts="0.01 0"; [[ $name == none ]] && hysts=default
+  for hyst in $hysts; do
     for plan in paper-fig2 paper-fig3; do
       log="$out/$plan-$name-h$hyst.mcap"
       sets=()
-      for s in ${variant[$name]} plant.direction_hysteresis_deg=$hyst; do sets+=(--set "$s"); done
+      hset=plant.direction_hysteresis_deg=$hyst; [[ $hyst == default ]] && hset=
+      for s in ${variant[$name]} $hset; do sets+=(--set "$s"); done
       trial record --plan "$plan" "${sets[@]}" -o "$log" --force >/dev/null 2>&1
       trial analyse "$log" --json "${log%.mcap}.json" --force >/dev/null 2>&1
     done

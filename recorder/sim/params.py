@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any, Final
 
 from recorder.sim._layout import DelayModel
 from trials.errors import PlanError
 
-__all__ = ["DELAY_MODELS", "DelayModel", "PlantParams"]
+__all__ = ["DELAY_MODELS", "DELAY_MODEL_KEYS", "FULL_PLANT_KEYS", "DelayModel", "PlantParams"]
 
 #: The names of the :class:`DelayModel` members, as a plan's ``plant.delay_model`` gives them.
 #: ``pure``: the paper's literal transport delay on x1 (eq 5), 0.15 s / 0.23 s by direction.
@@ -27,6 +27,46 @@ __all__ = ["DELAY_MODELS", "DelayModel", "PlantParams"]
 #: by the motor (with its own friction) after every reversal, more slowly after an upward
 #: motion than after a downward one (the paper's two dead times; see docs).
 DELAY_MODELS: Final = tuple(m.label for m in DelayModel)
+
+_PURE, _BACKLASH, _COMPLIANCE = DelayModel.PURE, DelayModel.BACKLASH, DelayModel.COMPLIANCE
+#: The ``[plant]`` keys that only some delay models read (the kernel's delay line and
+#: motor, ``source.pack_params``). A plan that sets one its delay model does not read is
+#: refused: the key would do nothing, and a sweep over it would vary nothing.
+#: ``direction_hysteresis_deg`` sets the pure delay's direction and the backlash's
+#: crossing speed; under ``compliance`` it acts only through
+#: ``transport_delay_down_extra_s``.
+DELAY_MODEL_KEYS: Final[Mapping[str, frozenset[DelayModel]]] = {
+    "delay_up_s": frozenset({_PURE}),
+    "delay_down_s": frozenset({_PURE}),
+    "direction_hysteresis_deg": frozenset({_PURE, _BACKLASH, _COMPLIANCE}),
+    "support_stiffness_nm_per_rad": frozenset({_COMPLIANCE}),
+    "support_damping_nms_per_rad": frozenset({_COMPLIANCE}),
+    "transport_delay_s": frozenset({_BACKLASH, _COMPLIANCE}),
+    "transport_delay_down_extra_s": frozenset({_BACKLASH, _COMPLIANCE}),
+    "backlash_deg": frozenset({_BACKLASH}),
+    "gap_friction_v": frozenset({_BACKLASH}),
+    "gap_damping_after_up_nms_per_rad": frozenset({_BACKLASH}),
+    "gap_damping_after_down_nms_per_rad": frozenset({_BACKLASH}),
+}
+#: The ``[plant]`` keys only the full plant reads: the reduced plant (eqs 16, 20) has no
+#: motor electrics or inertia, no accumulator, duct or pump ripple, and a quasi-static play.
+FULL_PLANT_KEYS: Final = frozenset(
+    {
+        "motor_inductance_h",
+        "inertia_kg_m2",
+        "motor_step_max_us",
+        "motor_integrator",
+        "pump_phase_rad",
+        "accumulator_gas_l",
+        "accumulator_ref_bar",
+        "kappa",
+        "duct_freq_hz",
+        "duct_damping",
+        "relief_full_flow_bar",
+        "gap_friction_v",
+        "support_damping_nms_per_rad",
+    }
+)
 
 _DEG: Final = math.pi / 180.0
 
@@ -181,8 +221,12 @@ class PlantParams:
         self._validate()
 
     @classmethod
-    def from_overrides(cls, overrides: Mapping[str, Any], *, origin: str = "plan") -> PlantParams:
-        """Defaults with a plan's ``[plant]`` keys applied; :class:`PlanError` on bad keys."""
+    def from_overrides(
+        cls, overrides: Mapping[str, Any], *, origin: str = "plan", plant_model: str = "full"
+    ) -> PlantParams:
+        """Defaults with a plan's ``[plant]`` keys applied; :class:`PlanError` on bad keys,
+        and on a key that ``plant_model`` (``"full"`` or ``"reduced"``) or the delay model
+        does not read (:data:`DELAY_MODEL_KEYS`, :data:`FULL_PLANT_KEYS`)."""
         valid = {f.name: f for f in fields(cls)}
         kwargs: dict[str, Any] = {}
         for key, value in overrides.items():
@@ -212,9 +256,27 @@ class PlantParams:
                     raise PlanError(f"{where}: expected a number, got {value!r}")
                 kwargs[key] = float(value)
         try:
-            return cls(**kwargs)
+            params = cls(**kwargs)
         except PlanError as exc:
             raise PlanError(f"{origin}: {exc}") from None
+        params._refuse_unread(overrides, origin=origin, plant_model=plant_model)
+        return params
+
+    def _refuse_unread(self, keys: Iterable[str], *, origin: str, plant_model: str) -> None:
+        model = self.delay_model
+        for key in keys:
+            readers = DELAY_MODEL_KEYS.get(key)
+            if readers is not None and model not in readers:
+                which = " or ".join(sorted(m.label for m in readers))
+                raise PlanError(
+                    f"{origin}: plant.{key} does nothing under plant.delay_model = "
+                    f"{model.label!r}; it is read by {which} only"
+                )
+            if plant_model == "reduced" and key in FULL_PLANT_KEYS:
+                raise PlanError(
+                    f"{origin}: plant.{key} does nothing on the reduced plant "
+                    "(plant.model = 'reduced'); it is read by the full plant only"
+                )
 
     def _validate(self) -> None:
         def need(ok: bool, key: str, rule: str) -> None:

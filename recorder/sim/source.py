@@ -278,7 +278,9 @@ class SimSource:
             raise PlanError(f"block_ticks must be >= 1, got {block_ticks}")
         self.plan = plan
         self.block_ticks = int(block_ticks)
-        self.params = PlantParams.from_overrides(plan.plant_params, origin=plan.name)
+        self.params = PlantParams.from_overrides(
+            plan.plant_params, origin=plan.name, plant_model=plan.plant_model
+        )
         top = max(p for _, p in plan.setpoint_schedule)
         if top >= self.params.relief_bar:
             raise PlanError(
