@@ -1,0 +1,254 @@
+"""The paper over populations: the sweeps of docs/simulator.md ("Sweeps"), regenerated.
+
+Runs the named ``trial sweep`` / ``trial robustness`` / ``trial stability`` commands into
+OUT (one store each, ``--workers 1`` under ``nice -n 19``; an interrupted run resumes
+where it stopped, a finished store is not run again) and prints the markdown tables the
+docs quote:
+
+1. **Populations** (``pop-*``): 200 plants drawn by one Latin hypercube (the same
+   ``--random`` ranges and plan seed, so the same 200 plants and the same sensor noise)
+   under the SMC with E = 7 (the paper's design, a = 10, ĥ = 0), the SMC with E = 30 and
+   the PID baseline (``paper-fig4``'s gains), all on the same set-point schedule,
+   2 → 3 bar at 1 s and 3 → 2 bar at 9 s, 17 s, every run starting at rest at 2 bar.
+   The plant: c0 = c1 ±20 % (together: Table II has c1 = c0; and the same friction felt
+   by the motor alone in the play, ``gap_friction_v``), Km ±20 %, the play ±20 %,
+   the extra damping of the crossing after an upward motion (the slow direction's dead
+   time) ±20 %, the pump 540–900 rpm, one to three of seven sections shut.
+2. **Full-plant maps** (``map-full-*``) of E against each delay model's own size: the
+   constant delay h (``pure``, up = down), the play (``backlash``), the support stiffness
+   (``compliance``: the wind-up after a reversal is (Fc + Fs)/k), 15 s trials with a
+   2 → 3 bar step at 1 s; the same grids on the reduced plant (``map-reduced-*``) but
+   for the pure delay, whose reduced map is the Theorem 2 sweep of the docs (40 s trials).
+   Beside each x the open-loop dead times of the full plant, measured as
+   ``bench/sim_delay_models.py`` does (±8 V after a reversal).
+
+Run from the repository root: ``python bench/sweep_science.py OUT`` (``--tables`` only
+prints the tables of an OUT already made). About 2,300 points, ~0.15–0.25 s of CPU each;
+see docs/simulator.md for the time it took.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from sim_delay_models import dead_times_s  # bench/, the script's own folder
+
+from trials.campaign.stability import Verdict, verdict
+
+POP_SETS = [
+    "--set", "duration_s=17", "--set", "seed=1",
+    "--set", "setpoint.schedule=[[0.0,2.0],[1.0,3.0],[9.0,2.0]]",
+]  # fmt: skip
+#: The population's keys and ranges (``--random KEY=LOW:HIGH``).
+POP_RANDOM = {
+    # the motor and gearbox's Coulomb friction: in contact (c0, c1) and in the play alike
+    "plant.c0_v,plant.c1_v,plant.gap_friction_v": (2.176, 3.264),
+    "plant.Km_deg_per_vs": (1.368, 2.052),
+    "plant.backlash_deg": (0.72, 1.08),
+    "plant.gap_damping_after_up_nms_per_rad": (89.6, 134.4),
+    "pump.rpm": (540.0, 900.0),
+    "nozzles.shut": (0.5, 3.5),
+}
+POP_SAMPLES = 200
+POPULATIONS = {
+    "pop-smc-e7": ("paper-fig2", ["--set", "controller.E=7"]),
+    "pop-smc-e30": ("paper-fig2", ["--set", "controller.E=30"]),
+    # the PID plan starts with the valve open; here at rest at 2 bar like the SMC
+    "pop-pid": ("paper-fig4", ["--set", "plant.initial_angle_deg=nan"]),
+}
+DESIGNS = {"pop-smc-e7": "SMC E = 7", "pop-smc-e30": "SMC E = 30", "pop-pid": "PID (Fig. 4)"}
+
+MAP_SETS = ["--set", "duration_s=15", "--set", "setpoint.schedule=[[0.0,2.0],[1.0,3.0]]"]
+E_GRID = "controller.E=4:100:44:log"  # a 7.8 % step
+#: model: (x key(s) to --grid, the x key of the map, grid spec, plant models)
+MAPS: dict[str, tuple[str, str, str, tuple[str, ...]]] = {
+    "pure": ("plant.delay_up_s,plant.delay_down_s", "plant.delay_up_s", "0.05:0.4:8", ("full",)),
+    "backlash": ("plant.backlash_deg", "plant.backlash_deg", "0.3:2.4:8", ("full", "reduced")),
+    "compliance": (
+        "plant.support_stiffness_nm_per_rad",
+        "plant.support_stiffness_nm_per_rad",
+        "125:2000:8:log",
+        ("full", "reduced"),
+    ),
+}
+
+
+def trial(args: Sequence[str]) -> None:
+    cmd = ["nice", "-n", "19", "trial", *args]
+    print("$ " + " ".join(a if " " not in a and "[" not in a else repr(a) for a in cmd[3:]))
+    sys.stdout.flush()
+    subprocess.run(cmd, check=True)
+
+
+def run(out: Path) -> None:
+    t0 = time.perf_counter()
+    randoms = [a for k, (lo, hi) in POP_RANDOM.items() for a in ("--random", f"{k}={lo}:{hi}")]
+    for name, (plan, sets) in POPULATIONS.items():
+        store = out / name
+        trial(["sweep", plan, *POP_SETS, *sets, *randoms, "--samples", str(POP_SAMPLES),
+               "--store", str(store), "--workers", "1"])  # fmt: skip
+        trial(["robustness", str(store), "--json", str(out / f"{name}.json"), "--force"])
+    for model, (keys, xkey, spec, plants) in MAPS.items():
+        for plant in plants:
+            store = out / f"map-{plant}-{model}"
+            trial(["sweep", "paper-fig3", *MAP_SETS, "--set", f"plant.model={plant}",
+                   "--set", f"plant.delay_model={model}", "--grid", f"{keys}={spec}",
+                   "--grid", E_GRID, "--store", str(store), "--workers", "1"])  # fmt: skip
+            trial(["stability", str(store), "--x", xkey, "--y", "controller.E",
+                   "-o", str(out / f"map-{plant}-{model}.png"),
+                   "--json", str(out / f"map-{plant}-{model}.json"), "--force"])  # fmt: skip
+    cpu = os.times()
+    print(
+        f"(all sweeps: {time.perf_counter() - t0:.0f} s wall, "
+        f"{cpu.children_user + cpu.children_system:.0f} s CPU of the trial processes)"
+    )
+
+
+# --- the tables ------------------------------------------------------------------------
+def _f(x: float | None, digits: int = 2) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _rows(store: Path) -> list[dict[str, Any]]:
+    return pq.read_table(store / "points.parquet").to_pylist()
+
+
+def population_tables(out: Path) -> None:
+    docs = {name: json.loads((out / f"{name}.json").read_text()) for name in POPULATIONS}
+    print("| design | settled | limit cycle | not settled | errors "
+          "| settling time median / p90 [s] | overshoot median / p90 [%] |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
+    for name, d in docs.items():
+        ran = d["points"] - d["errors"]
+        rest = ran - d["settled"] - d["limit_cycles"]
+        t, o = d["settling_time_s"], d["overshoot_pct"]
+        share = f"{d['settled']}/{ran} ({100 * d['fraction_settled']:.0f} %)"
+        times = f"{_f(t['median'])} / {_f(t['p90'])}"
+        print(f"| {DESIGNS[name]} | {share} | {d['limit_cycles']} | {rest} | {d['errors']} | "
+              f"{times} | {_f(o['median'], 1)} / {_f(o['p90'], 1)} |")  # fmt: skip
+    print()
+    # a joined key (c0 and c1 move together) is one column of ρ, under its first name
+    keys = [k.split(",")[0] for k in POP_RANDOM]
+    head = " | ".join(f"{DESIGNS[n]}: ρ settled / ρ settling time" for n in docs)
+    print(f"| key | {head} |")
+    print("|---|" + "---|" * len(docs))
+    for key in sorted(keys):
+        cells = []
+        for d in docs.values():
+            s = next(s for s in d["sensitivity"] if s["key"] == key)
+            cells.append(f"{_f(s['rho_settled'])} / {_f(s['rho_settling_time'])}")
+        joined = next(k for k in POP_RANDOM if k.split(",")[0] == key)
+        print(f"| `{joined}` | " + " | ".join(cells) + " |")
+    print()
+    _paired(out)
+
+
+def _paired(out: Path) -> None:
+    """E = 7 against E = 30 and the PID, plant by plant (the same draws)."""
+    axes = [k.split(",")[0] for k in POP_RANDOM]
+    stable: dict[str, dict[tuple[float, ...], bool]] = {}
+    for name in POPULATIONS:
+        stable[name] = {
+            tuple(r[a] for a in axes): verdict(r) is Verdict.STABLE for r in _rows(out / name)
+        }
+    plants = sorted(set.intersection(*(set(s) for s in stable.values())))
+    e7, e30, pid = stable["pop-smc-e7"], stable["pop-smc-e30"], stable["pop-pid"]
+    print(f"{len(plants)} plants in all three populations (same draws).")
+    for label, other in (("E = 30", e30), ("the PID", pid)):
+        both = sum(e7[p] and other[p] for p in plants)
+        only7 = sum(e7[p] and not other[p] for p in plants)
+        only_o = sum(other[p] and not e7[p] for p in plants)
+        print(f"- E = 7 against {label}: both settle {both}, only E = 7 {only7}, "
+              f"only {label} {only_o}, neither {len(plants) - both - only7 - only_o}")  # fmt: skip
+    print()
+    print("E = 30 settles, by thirds of each key's range (the lower / middle / upper third):")
+    print()
+    print("| key | E = 30 settled: low / mid / high third | E = 7 | PID |")
+    print("|---|---|---|---|")
+    for i, key in enumerate(POP_RANDOM):
+        lo, hi = POP_RANDOM[key]
+        cells = []
+        for pop in (e30, e7, pid):
+            parts = []
+            for third in range(3):
+                a, b = lo + (hi - lo) * third / 3, lo + (hi - lo) * (third + 1) / 3
+                here = [p for p in plants if a <= p[i] < b or (third == 2 and p[i] == hi)]
+                parts.append(f"{sum(pop[p] for p in here)}/{len(here)}")
+            cells.append(" / ".join(parts))
+        print(f"| `{key}` [{lo:g}, {hi:g}] | " + " | ".join(cells) + " |")
+    print()
+
+
+def _first_limit_cycle(rows: list[dict[str, Any]], xkey: str, x: float) -> float | None:
+    es = [r["controller.E"] for r in rows if r[xkey] == x and verdict(r) is Verdict.LIMIT_CYCLE]
+    return min(es) if es else None
+
+
+def _smallest_settled(rows: list[dict[str, Any]], xkey: str, x: float) -> float | None:
+    es = [r["controller.E"] for r in rows if r[xkey] == x and verdict(r) is Verdict.STABLE]
+    return min(es) if es else None
+
+
+def map_tables(out: Path) -> None:
+    for model, (_keys, xkey, _spec, plants) in MAPS.items():
+        maps = {p: json.loads((out / f"map-{p}-{model}.json").read_text()) for p in plants}
+        rows = {p: _rows(out / f"map-{p}-{model}") for p in plants}
+        print(f"**{model}** (x = `{xkey}`)")
+        print()
+        head = " | ".join(
+            f"{p}: E stable from / largest stable / smallest unstable / first limit cycle"
+            for p in plants
+        )
+        print(f"| x | dead time down / up [s] | π/(2·h_down) | {head} |")
+        print("|---|---|---|" + "---|" * len(plants))
+        for i, b in enumerate(maps["full"]["boundary"]):
+            x = b["x"]
+            sets = [f"plant.delay_model={model}", f"{xkey}={x!r}"]
+            if model == "pure":
+                sets.append(f"plant.delay_down_s={x!r}")
+            down, up = dead_times_s(sets)
+            cells = []
+            for p in plants:
+                bp = maps[p]["boundary"][i]
+                cells.append(
+                    f"{_f(_smallest_settled(rows[p], xkey, x))} / {_f(bp['y_max_stable'])} / "
+                    f"{_f(bp['y_min_unstable'])} / {_f(_first_limit_cycle(rows[p], xkey, x))}"
+                )
+            print(f"| {x:.4g} | {down:.3f} / {up:.3f} | {math.pi / (2 * down):.2f} | "
+                  + " | ".join(cells) + " |")  # fmt: skip
+        print()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--tables", action="store_true", help="only print the tables of OUT")
+    ap.add_argument("--quick", action="store_true", help="a few points each (checks the script)")
+    ns = ap.parse_args()
+    if ns.quick:
+        global POP_SAMPLES, E_GRID
+        POP_SAMPLES, E_GRID = 6, "controller.E=4:100:3:log"
+        for model, (keys, xkey, spec, plants) in MAPS.items():
+            lo, hi, *log = spec.split(":")[:2] + spec.split(":")[3:]
+            MAPS[model] = (keys, xkey, ":".join([lo, hi, "2", *log]), plants)
+    ns.out.mkdir(parents=True, exist_ok=True)
+    if not ns.tables:
+        run(ns.out)
+    population_tables(ns.out)
+    map_tables(ns.out)
+
+
+if __name__ == "__main__":
+    main()
