@@ -8,22 +8,22 @@ docs quote:
 1. **Populations** (``pop-*``): 200 plants drawn by one Latin hypercube (the same
    ``--random`` ranges and plan seed, so the same 200 plants and the same sensor noise)
    under the SMC with E = 7 (the paper's design, a = 10, ĥ = 0), the SMC with E = 30 and
-   the PID baseline (``paper-fig4``'s gains), all on the same set-point schedule,
-   2 → 3 bar at 1 s and 3 → 2 bar at 9 s, 17 s, every run starting at rest at 2 bar.
+   the PID baseline (``paper-fig4``'s gains), all on paper-fig2's set-point schedule,
+   2 → 3 bar at 10 s and 3 → 2 bar at 20 s, 30 s, every run starting at rest at 2 bar.
    The plant: c0 = c1 ±20 % (together: Table II has c1 = c0; and the same friction felt
    by the motor alone in the play, ``gap_friction_v``), Km ±20 %, the play ±20 %,
    the extra damping of the crossing after an upward motion (the slow direction's dead
    time) ±20 %, the pump 540–900 rpm, one to three of seven sections shut.
 2. **Full-plant maps** (``map-full-*``) of E against each delay model's own size: the
    constant delay h (``pure``, up = down), the play (``backlash``), the support stiffness
-   (``compliance``: the wind-up after a reversal is (Fc + Fs)/k), 15 s trials with a
-   2 → 3 bar step at 1 s; the same grids on the reduced plant (``map-reduced-*``) but
+   (``compliance``: the wind-up after a reversal is (Fc + Fs)/k), on ``paper-fig3`` as it
+   is (2 → 3 bar at 5 s, 20 s); the same grids on the reduced plant (``map-reduced-*``) but
    for the pure delay, whose reduced map is the Theorem 2 sweep of the docs (40 s trials).
    Beside each x the open-loop dead times of the full plant, measured as
    ``bench/sim_delay_models.py`` does (±8 V after a reversal).
 
 Run from the repository root: ``python bench/sweep_science.py OUT`` (``--tables`` only
-prints the tables of an OUT already made). About 2,300 points, ~0.15–0.25 s of CPU each;
+prints the tables of an OUT already made). About 2,200 points, ~0.15–0.25 s of CPU each;
 see docs/simulator.md for the time it took.
 """
 
@@ -33,6 +33,7 @@ import argparse
 import json
 import math
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -47,9 +48,13 @@ from sim_delay_models import dead_times_s  # bench/, the script's own folder
 
 from trials.campaign.stability import Verdict, verdict
 
+#: paper-fig2's own steps, for the PID too. Not sooner after the start: the response
+#: depends on how long the loop has run (E = 7, default plant: 22 % overshoot on a step at
+#: 1 s, 12 % at 5 s, 0.3 % at 10 s; measured with trial analyse), so a shorter lead-in
+#: would not be Fig. 2's case.
 POP_SETS = [
-    "--set", "duration_s=17", "--set", "seed=1",
-    "--set", "setpoint.schedule=[[0.0,2.0],[1.0,3.0],[9.0,2.0]]",
+    "--set", "seed=1", "--set", "duration_s=30",
+    "--set", "setpoint.schedule=[[0.0,2.0],[10.0,3.0],[20.0,2.0]]",
 ]  # fmt: skip
 #: The population's keys and ranges (``--random KEY=LOW:HIGH``).
 POP_RANDOM = {
@@ -70,8 +75,9 @@ POPULATIONS = {
 }
 DESIGNS = {"pop-smc-e7": "SMC E = 7", "pop-smc-e30": "SMC E = 30", "pop-pid": "PID (Fig. 4)"}
 
-MAP_SETS = ["--set", "duration_s=15", "--set", "setpoint.schedule=[[0.0,2.0],[1.0,3.0]]"]
-E_GRID = "controller.E=4:100:44:log"  # a 7.8 % step
+#: paper-fig3 as it is (2 → 3 bar at 5 s, 20 s), E and the delay model's size swept
+MAP_SETS: list[str] = []
+E_GRID = "controller.E=4:100:40:log"  # an 8.6 % step
 #: model: (x key(s) to --grid, the x key of the map, grid spec, plant models)
 MAPS: dict[str, tuple[str, str, str, tuple[str, ...]]] = {
     "pure": ("plant.delay_up_s,plant.delay_down_s", "plant.delay_up_s", "0.05:0.4:8", ("full",)),
@@ -127,17 +133,19 @@ def _rows(store: Path) -> list[dict[str, Any]]:
 
 def population_tables(out: Path) -> None:
     docs = {name: json.loads((out / f"{name}.json").read_text()) for name in POPULATIONS}
-    print("| design | settled | limit cycle | not settled | errors "
-          "| settling time median / p90 [s] | overshoot median / p90 [%] |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|")
+    all_axes = [k for joined in POP_RANDOM for k in joined.split(",")]
+    off = {name: _recheck(out, name, all_axes) for name in POPULATIONS}
+    print("| design | settled | of which off the set point | limit cycle | not settled "
+          "| errors | settling time median / p90 [s] | overshoot median / p90 [%] |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     for name, d in docs.items():
         ran = d["points"] - d["errors"]
         rest = ran - d["settled"] - d["limit_cycles"]
         t, o = d["settling_time_s"], d["overshoot_pct"]
         share = f"{d['settled']}/{ran} ({100 * d['fraction_settled']:.0f} %)"
         times = f"{_f(t['median'])} / {_f(t['p90'])}"
-        print(f"| {DESIGNS[name]} | {share} | {d['limit_cycles']} | {rest} | {d['errors']} | "
-              f"{times} | {_f(o['median'], 1)} / {_f(o['p90'], 1)} |")  # fmt: skip
+        print(f"| {DESIGNS[name]} | {share} | {off[name]} | {d['limit_cycles']} | {rest} | "
+              f"{d['errors']} | {times} | {_f(o['median'], 1)} / {_f(o['p90'], 1)} |")  # fmt: skip
     print()
     # a joined key (c0 and c1 move together) is one column of ρ, under its first name
     keys = [k.split(",")[0] for k in POP_RANDOM]
@@ -173,6 +181,15 @@ def _paired(out: Path) -> None:
         print(f"- E = 7 against {label}: both settle {both}, only E = 7 {only7}, "
               f"only {label} {only_o}, neither {len(plants) - both - only7 - only_o}")  # fmt: skip
     print()
+    for name in POPULATIONS:
+        bad = [r for r in _rows(out / name) if verdict(r) is not Verdict.STABLE]
+        print(f"{DESIGNS[name]}: {len(bad)} plants not settled" + (":" if bad else ""))
+        for r in bad[:6]:
+            what = ", ".join(f"{a.split('.')[1]} {r[a]:.3g}" for a in axes)
+            lc = f", limit cycle {r['limit_cycle_pp_bar']:.3f} bar p-p" if r["limit_cycle"] else ""
+            print(f"  - {verdict(r).value}{lc}: {what}")
+    print()
+    _amplitude(out, axes)
     print("E = 30 settles, by thirds of each key's range (the lower / middle / upper third):")
     print()
     print("| key | E = 30 settled: low / mid / high third | E = 7 | PID |")
@@ -188,6 +205,55 @@ def _paired(out: Path) -> None:
                 parts.append(f"{sum(pop[p] for p in here)}/{len(here)}")
             cells.append(" / ".join(parts))
         print(f"| `{key}` [{lo:g}, {hi:g}] | " + " | ".join(cells) + " |")
+    print()
+
+
+def _recheck(out: Path, name: str, axes: list[str]) -> int:
+    """The points of a population that "settled" (the verdict's band is about the final
+    value y∞) yet failed a check: recorded again with ``trial record`` (the same plan and
+    values) and analysed, to name the check and the set-point error."""
+    plan, sets = POPULATIONS[name]
+    rows = [r for r in _rows(out / name) if r["checks_failed"] and not r["limit_cycle"]]
+    print(f"{DESIGNS[name]}: {len(rows)} points with a failed check and no limit cycle")
+    off_setpoint = 0
+    for r in rows:
+        log = out / "recheck" / f"{r['point']}.mcap"
+        log.parent.mkdir(exist_ok=True)
+        values = [a for k in axes for a in ("--set", f"{k}={r[k]!r}")]
+        if not log.exists():
+            subprocess.run(["nice", "-n", "19", "trial", "record", "--plan", plan, *POP_SETS, *sets,
+                            *values, "-o", str(log)], check=True, capture_output=True)  # fmt: skip
+        report = log.with_suffix(".json")
+        if not report.exists():
+            cmd = ["nice", "-n", "19", "trial", "analyse", str(log), "--json", str(report)]
+            subprocess.run(cmd, check=True, capture_output=True)
+        d = json.loads(report.read_text())
+        failed = [c["name"] for c in d["checks"] if c["status"] == "fail"]
+        off = [s.get("setpoint_error_bar") for s in d["steps"]]
+        what = ", ".join(f"{a.split('.')[1]} {r[a]:.3g}" for a in axes)
+        print(f"  - {'; '.join(failed)}; SP − y∞ {' / '.join(_f(e, 3) for e in off)} bar: {what}")
+        off_setpoint += any(s.get("on_setpoint") is False for s in d["steps"])
+    print()
+    return off_setpoint
+
+
+def _amplitude(out: Path, axes: list[str]) -> None:
+    """What sets the size of E = 30's limit cycle: Spearman's ρ over the population."""
+    from scipy.stats import spearmanr
+
+    rows = [r for r in _rows(out / "pop-smc-e30") if r["limit_cycle"]]
+    amp = [r["limit_cycle_pp_bar"] for r in rows]
+    freq = [r["limit_cycle_hz"] for r in rows]
+    span = f"{min(amp):.3f}–{max(amp):.3f}"
+    print(f"E = 30, {len(rows)} limit cycles: p-p median {statistics.median(amp):.3f} bar "
+          f"(range {span}), {statistics.median(freq):.2f} Hz median")  # fmt: skip
+    print()
+    print("| key | ρ with the p-p amplitude | ρ with the frequency |")
+    print("|---|---|---|")
+    for a in axes:
+        xs = [r[a] for r in rows]
+        rho_a, rho_f = spearmanr(xs, amp).statistic, spearmanr(xs, freq).statistic
+        print(f"| `{a}` | {rho_a:+.2f} | {rho_f:+.2f} |")
     print()
 
 
