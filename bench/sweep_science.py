@@ -23,8 +23,9 @@ docs quote:
    ``bench/sim_delay_models.py`` does (±8 V after a reversal).
 
 Run from the repository root: ``python bench/sweep_science.py OUT`` (``--tables`` only
-prints the tables of an OUT already made). About 2,200 points, ~0.15–0.25 s of CPU each;
-see docs/simulator.md for the time it took.
+prints the tables of an OUT already made). About 2,200 points, 0.15–0.3 s of CPU each:
+537 s CPU in all, 1361 s wall at a load of 6–9 (2026-12-17); about 10 minutes on two quiet
+cores.
 """
 
 from __future__ import annotations
