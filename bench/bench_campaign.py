@@ -2,7 +2,8 @@
 ``trial campaign`` and the dask engine, in wall time and in CPU time.
 
     python bench/bench_campaign.py [--logs 200] [--duration-s 30] [--keep DIR]
-                                   [--overhead-logs 20] [--skip-dask] [--skip-hour]
+                                   [--overhead-logs 20] [--parts overhead,local,...]
+                                   [--skip-dask] [--skip-hour] [--dask-profile]
 
 Makes ``--logs`` logs of ``--duration-s`` with the simulator (paper-fig2: several gains,
 pump speeds and seeds, a step every 5 s; on every core; ``--keep DIR`` keeps and reuses
@@ -20,6 +21,12 @@ them), then:
   the connection with its views, ``trial query`` and ``trial campaign`` as processes;
 - a worker's peak memory (``ru_maxrss``) for a one-hour log (written as
   ``bench_analyse.py`` writes it), on a pool of 2 workers.
+
+``--parts`` runs some of them only (comma-separated, default all: ``overhead``,
+``local`` (1 and 2 workers), ``second`` (the second run), ``query``, ``dask``, ``hour``);
+a part that needs a store or the pool of 2's figure for its comparison makes it first
+(``second``, ``query``, ``dask``: a 2-worker batch, reported as such).
+``--dask-profile`` leaves the dask workers' statistical profiler on.
 
 Prints the figures with the load average; not a timed test.
 """
@@ -56,9 +63,15 @@ print(json.dumps({"wall_s": wall, "cpu_s": use.ru_utime + use.ru_stime,
 """
 
 #: Starts a LocalCluster of 2 single-thread workers, runs ``trial batch --dask`` on it.
+#: The workers' statistical profiler is off unless BENCH_DASK_PROFILE=1, as
+#: docs/campaigns.md says to start a cluster's workers (it samples the task's stack every
+#: 10 ms on the worker's event loop, taking the GIL from the task).
 _DASK = """
-import json, resource, subprocess, sys, time
+import json, os, resource, subprocess, sys, time
+import dask
 from distributed import LocalCluster
+profile = os.environ.get("BENCH_DASK_PROFILE") == "1"
+dask.config.set({"distributed.worker.profile.enabled": profile})
 with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
     t0 = time.perf_counter()
     done = subprocess.run([*sys.argv[1:], "--dask", cluster.scheduler_address],
@@ -266,15 +279,25 @@ def _cpu_line(label: str, r: dict[str, Any], n: int) -> str:
     )
 
 
+PARTS = ("overhead", "local", "second", "query", "dask", "hour")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=200)
     ap.add_argument("--duration-s", type=float, default=30.0)
     ap.add_argument("--keep", type=Path, default=None, help="Keep (and reuse) logs here.")
     ap.add_argument("--overhead-logs", type=int, default=20)
+    ap.add_argument("--parts", default=",".join(PARTS), help="Comma-separated: " + ",".join(PARTS))
     ap.add_argument("--skip-dask", action="store_true")
     ap.add_argument("--skip-hour", action="store_true")
+    ap.add_argument("--dask-profile", action="store_true", help="Keep dask's profiler on.")
     args = ap.parse_args()
+    parts = set(args.parts.split(","))
+    if unknown := parts - set(PARTS):
+        sys.exit(f"--parts: unknown {', '.join(sorted(unknown))} (known: {', '.join(PARTS)})")
+    parts -= {"dask"} if args.skip_dask else set()
+    parts -= {"hour"} if args.skip_hour else set()
     t_start = time.perf_counter()
     work = Path(tempfile.mkdtemp(prefix="bench_campaign_"))
     logs = args.keep or work / "logs"
@@ -289,61 +312,73 @@ def main() -> None:
         os.link(p, logs / p.name)
     print(f"{n} logs of {args.duration_s:g} s ready in {time.perf_counter() - t0:.1f} s")
 
-    o = overhead(found[: args.overhead_logs], work / "overhead" / "store")
-    print(
-        f"overhead per log (all but load + analysis; floor < 50 ms), {args.overhead_logs} "
-        f"logs in-process: {o['wall_ms']:.1f} ms wall, {o['cpu_ms']:.1f} ms CPU; load + "
-        f"analysis {o['analysis_wall_s'] * 1000:.0f} ms wall, "
-        f"{o['analysis_cpu_s'] * 1000:.0f} ms CPU a log"
-    )
-
-    pair = work / "pair"  # two logs: the start of a batch (with a pool of 2: its workers)
-    pair.mkdir()
-    for p in found[:2]:
-        os.link(p, pair / p.name)
-    marginal, whole_of = {}, {}
-    for workers in ("1", "2"):
-        start = batch(pair, work / f"pair{workers}", "--workers", workers)
-        whole = batch(logs, work / f"batch{workers}", "--workers", workers)
-        marginal[workers] = (whole["cpu_s"] - start["cpu_s"]) / (n - 2)
+    if "overhead" in parts:
+        o = overhead(found[: args.overhead_logs], work / "overhead" / "store")
         print(
-            _cpu_line(f"batch of {n}, {workers} local worker(s)", whole, n)
-            + f"; {marginal[workers] * 1000:.0f} CPU ms a log past the start (the batch "
-            f"of 2 logs: {start['wall_s']:.1f} s wall, {start['cpu_s']:.1f} CPU s)"
+            f"overhead per log (all but load + analysis; floor < 50 ms), {args.overhead_logs} "
+            f"logs in-process: {o['wall_ms']:.1f} ms wall, {o['cpu_ms']:.1f} ms CPU; load + "
+            f"analysis {o['analysis_wall_s'] * 1000:.0f} ms wall, "
+            f"{o['analysis_cpu_s'] * 1000:.0f} ms CPU a log"
         )
-        whole_of[workers] = whole
-    one, two = whole_of["1"], whole_of["2"]
-    print(
-        f"  speed-up {one['wall_s'] / two['wall_s']:.2f}x (floor >= 1.8x); CPU a log past the "
-        f"start, 2 workers / 1 worker: {marginal['2'] / marginal['1']:.2f} (1.00: nothing is "
-        f"serialised or spent twice, so the wall floor holds where two cores are free)"
-    )
-    again = batch(logs, work / "batch2", "--workers", "2")
-    start = wrapped(sys.executable, "-c", "import trials.cli")
-    print(
-        f"second run, unchanged (floor < 2 s in all): {again['wall_s']:.2f} s wall, CPU "
-        f"{again['cpu_s']:.2f} s, of which the interpreter and `import trials.cli` "
-        f"{start['wall_s']:.2f} s wall, CPU {start['cpu_s']:.2f} s  ({_last_line(again)})"
-    )
+
+    whole_of: dict[str, dict[str, Any]] = {}
+    if "local" in parts:
+        pair = work / "pair"  # two logs: the start of a batch (with a pool of 2: its workers)
+        pair.mkdir()
+        for p in found[:2]:
+            os.link(p, pair / p.name)
+        marginal = {}
+        for workers in ("1", "2"):
+            start = batch(pair, work / f"pair{workers}", "--workers", workers)
+            whole = batch(logs, work / f"batch{workers}", "--workers", workers)
+            marginal[workers] = (whole["cpu_s"] - start["cpu_s"]) / (n - 2)
+            print(
+                _cpu_line(f"batch of {n}, {workers} local worker(s)", whole, n)
+                + f"; {marginal[workers] * 1000:.0f} CPU ms a log past the start (the batch "
+                f"of 2 logs: {start['wall_s']:.1f} s wall, {start['cpu_s']:.1f} CPU s)"
+            )
+            whole_of[workers] = whole
+        one, two = whole_of["1"], whole_of["2"]
+        print(
+            f"  speed-up {one['wall_s'] / two['wall_s']:.2f}x (floor >= 1.8x); CPU a log past "
+            f"the start, 2 workers / 1 worker: {marginal['2'] / marginal['1']:.2f} (1.00: "
+            "nothing is serialised or spent twice, so the wall floor holds where two cores "
+            "are free)"
+        )
+    elif parts & {"second", "query", "dask"}:
+        whole_of["2"] = batch(logs, work / "batch2", "--workers", "2")
+        print(_cpu_line(f"batch of {n}, 2 local workers (for the parts below)", whole_of["2"], n))
+    if "second" in parts:
+        again = batch(logs, work / "batch2", "--workers", "2")
+        start = wrapped(sys.executable, "-c", "import trials.cli")
+        print(
+            f"second run, unchanged (floor < 2 s in all): {again['wall_s']:.2f} s wall, CPU "
+            f"{again['cpu_s']:.2f} s, of which the interpreter and `import trials.cli` "
+            f"{start['wall_s']:.2f} s wall, CPU {start['cpu_s']:.2f} s  ({_last_line(again)})"
+        )
     print(f"load average now {os.getloadavg()[0]:.1f}")
 
-    synthetic_store(work / "batch1", work / "big", 5000)
-    query_figures(work / "big")
+    if "query" in parts:
+        synthetic_store(work / ("batch1" if "local" in parts else "batch2"), work / "big", 5000)
+        query_figures(work / "big")
 
-    if not args.skip_dask:
+    if "dask" in parts:
+        two = whole_of["2"]
         cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store", str(work / "dask")]
+        env = {**_env(), "BENCH_DASK_PROFILE": "1" if args.dask_profile else "0"}
         out = subprocess.run(
-            [sys.executable, "-c", _DASK, *cmd], capture_output=True, text=True, env=_env()
+            [sys.executable, "-c", _DASK, *cmd], capture_output=True, text=True, env=env
         )
         d = json.loads(out.stdout.strip().splitlines()[-1])
         if d["code"] != 0:
             sys.exit(f"dask batch failed:\n{d['stderr']}")
+        profiler = "on" if args.dask_profile else "off"
         print(
-            _cpu_line("batch, dask LocalCluster of 2", d, n)
+            _cpu_line(f"batch, dask LocalCluster of 2 (profiler {profiler})", d, n)
             + f" (with the cluster's own); {d['wall_s'] / two['wall_s']:.2f}x the local "
-            "pool of 2's wall (floor <= 1.2x)"
+            f"pool of 2's wall (floor <= 1.2x), {d['cpu_s'] / two['cpu_s']:.2f}x its CPU"
         )
-    if not args.skip_hour:
+    if "hour" in parts:
         hour_memory(work, found[0])
     print(
         f"load average at the end {os.getloadavg()[0]:.1f}; bench took "

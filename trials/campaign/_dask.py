@@ -7,24 +7,82 @@ task every worker imports the pipeline once (:func:`~trials.campaign._work.warm`
 whose task kills its worker every time dask retries it (out of memory, say) becomes an
 error row, as a log that does not load does; a scheduler that goes away mid-batch stops
 the batch with what was done kept.
+
+Every worker process is prepared once (:func:`prepare_worker`), by ``client.run`` when
+the batch connects and again by its first task if it joined later or was restarted:
+the task's warm-up, and glibc's allocator given back its reuse of freed memory. A dask
+nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (its
+``distributed.nanny.pre-spawn-environ``, to hand memory back to the OS early); setting
+that variable also fixes glibc's mmap threshold at 128 kB, so every array over 128 kB is
+a fresh ``mmap`` whose pages fault in one by one and go back at ``free``. A 30 s log's
+analysis allocates a few hundred such arrays: 53,000 page faults a log against 1,300 in
+a pool worker, 1.4x its CPU time (measured, bench/README.md). The worker's memory is
+still bounded: freed blocks over 32 MiB are unmapped, and a heap whose free top passes
+64 MiB is trimmed.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import uuid
-from collections.abc import Generator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from typing import Any, Final
 
 from trials.campaign._local import LOG_TASK, EngineFault, Task
 from trials.errors import TrialError
 
-__all__ = ["DaskEngine"]
+__all__ = ["DaskEngine", "prepare_worker"]
 
 _ADDRESS: Final = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+$")
 #: How long to wait for the scheduler to answer, and then for a worker to join it.
 CONNECT_TIMEOUT_S: Final = 5.0
 WORKER_TIMEOUT_S: Final = 60.0
+
+#: glibc's mallopt parameters (malloc.h) and the values a prepared worker runs with: the
+#: ceiling glibc's own adaptive mmap threshold reaches (32 MiB on 64-bit) and twice it.
+_M_TRIM_THRESHOLD: Final = -1
+_M_MMAP_THRESHOLD: Final = -3
+MMAP_THRESHOLD_BYTES: Final = 32 * 1024 * 1024
+TRIM_THRESHOLD_BYTES: Final = 2 * MMAP_THRESHOLD_BYTES
+
+#: Whether this process (a dask worker) has been prepared: set by prepare_worker.
+_prepared = False
+
+
+def _reuse_freed_memory() -> bool:
+    """Undo what ``MALLOC_TRIM_THRESHOLD_`` does to glibc's allocator (see the module
+    docstring); True when done. Nothing to undo without the variable, and nothing to do
+    on a C library without ``mallopt``."""
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ:
+        return False
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt  # the C library this process runs on
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(
+        mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES)
+    )
+
+
+def prepare_worker(warm: Callable[[], None]) -> None:
+    """Prepare this worker process for tasks, once: its allocator (see the module
+    docstring), then ``warm``."""
+    global _prepared
+    if not _prepared:
+        _reuse_freed_memory()
+        warm()
+        _prepared = True
+
+
+def _run_task(task: Task, key: Any, provenance: dict[str, Any]) -> Any:
+    # A worker that joined after the batch connected, or that its nanny restarted (a
+    # killed task), was not prepared by client.run: its first task prepares it.
+    prepare_worker(task.warm)
+    return task.work(key, provenance)
 
 
 class DaskEngine:
@@ -62,7 +120,7 @@ class DaskEngine:
             raise TrialError(
                 f"--dask {self.address}: no worker joined in {WORKER_TIMEOUT_S:g} s"
             ) from None
-        self._client.run(self.task.warm)
+        self._client.run(prepare_worker, self.task.warm)
         info = self._client.scheduler_info(n_workers=-1)
         self._threads = sum(w.get("nthreads", 1) for w in info["workers"].values())
 
@@ -91,7 +149,12 @@ class DaskEngine:
         def submit() -> Any:
             key = todo.pop()
             fut = client.submit(
-                task.work, key, provenance, pure=False, key=f"trial-{task.noun}-{uuid.uuid4().hex}"
+                _run_task,
+                task,
+                key,
+                provenance,
+                pure=False,
+                key=f"trial-{task.noun}-{uuid.uuid4().hex}",
             )
             by_future[fut] = key
             return fut

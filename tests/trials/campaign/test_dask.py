@@ -12,6 +12,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Final
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -19,6 +20,9 @@ import pytest
 
 from tests.support import simulated as C
 from tests.support.cli import invoke
+from trials.campaign import DaskEngine
+from trials.campaign._dask import _run_task
+from trials.campaign._local import Task
 
 distributed = pytest.importorskip("distributed")
 
@@ -186,3 +190,61 @@ def test_bad_dask_options(
     logs, _one = campaign
     code, _out, err = invoke("batch", str(logs), "--store", str(tmp_path / "s"), *args)
     assert code == 2 and words in err and len(err.strip().splitlines()) == 1
+
+
+#: 512 kB arrays (a 30 s log's column is 240 kB; numpy asks huge pages from 4 MB on)
+#: allocated and freed in turn: each a fresh mmap (128 pages faulted in) under dask's
+#: MALLOC_TRIM_THRESHOLD_, the same heap block again once that is undone.
+_ARRAYS = 32
+_PAGES_EACH = (512 << 10) // 4096
+
+
+def _faults_of_freed_arrays(_key: object = None, _provenance: object = None) -> int:
+    """Minor page faults of allocating (and filling) ``_ARRAYS`` arrays in turn."""
+    import resource
+
+    import numpy as np
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(_ARRAYS):
+        block = np.ones(_PAGES_EACH * 512)  # float64: 512 a page
+        del block
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+def _no_warm_up() -> None:
+    pass
+
+
+def _never_killed(key: object, message: str, _provenance: object) -> object:
+    raise AssertionError(f"{key}: {message}")
+
+
+_PROBE: Final = Task(_faults_of_freed_arrays, _no_warm_up, _never_killed, "probe")
+
+
+def test_the_engine_gives_a_dask_worker_back_its_reuse_of_freed_memory() -> None:
+    """A nanny's MALLOC_TRIM_THRESHOLD_ makes every large array a fresh mmap (the cause of
+    the dask workers' 1.4x CPU a log); the engine undoes it in every worker: those it
+    prepares when it connects, and one that restarted (prepared by its first task)."""
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, dashboard_address=None, host="127.0.0.1"
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+        assert set(env.values()) == {"65536"}, "dask's nanny no longer sets it: see _dask.py"
+        workers = list(env)
+        raw = [client.submit(_faults_of_freed_arrays, workers=[w], pure=False) for w in workers]
+        assert min(client.gather(raw)) >= _ARRAYS * _PAGES_EACH * 0.9
+
+        engine = DaskEngine(cluster.scheduler_address, task=_PROBE)
+        prepared = list(engine.run(list(range(6)), {}))
+        assert len(prepared) == 6 and max(prepared) < 2 * _PAGES_EACH
+
+        client.restart()  # fresh worker processes, not prepared by any client.run
+        workers = list(client.scheduler_info(n_workers=-1)["workers"])  # their new addresses
+        assert len(workers) == 2
+        again = [client.submit(_run_task, _PROBE, 0, {}, workers=[w], pure=False) for w in workers]
+        assert max(client.gather(again)) < 2 * _PAGES_EACH
