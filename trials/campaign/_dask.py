@@ -27,13 +27,14 @@ import os
 import re
 import uuid
 from collections.abc import Callable, Generator, Sequence
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 from trials.campaign._local import LOG_TASK, EngineFault, Task
 from trials.errors import TrialError
 
 __all__ = ["DaskEngine", "prepare_worker"]
 
+_T = TypeVar("_T")
 _ADDRESS: Final = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+$")
 #: How long to wait for the scheduler to answer, and then for a worker to join it.
 CONNECT_TIMEOUT_S: Final = 5.0
@@ -131,6 +132,14 @@ class DaskEngine:
 
     def describe(self) -> str:
         return f"dask {self.address}, {self._threads} worker threads"
+
+    def start(self) -> None:
+        """Nothing to start: the cluster's workers run already (:meth:`connect` warms
+        them)."""
+
+    def call(self, fn: Callable[[], _T]) -> _T:
+        """``fn()`` here: a round trip to a worker would save nothing."""
+        return fn()
 
     def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
         if not keys:

@@ -12,13 +12,15 @@ import signal
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Final, NamedTuple
+from typing import Any, Final, NamedTuple, TypeVar
 
 from trials.campaign._rows import FileKey, LogRows, error_rows
 from trials.campaign._work import analyse_log, warm
 from trials.errors import EXIT_FAULT, TrialError
 
 __all__ = ["LOG_TASK", "EngineFault", "LocalEngine", "Task"]
+
+_T = TypeVar("_T")
 
 #: The variables that size the BLAS/OpenMP thread pools of numpy and scipy.
 _BLAS_THREADS: Final = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -50,6 +52,10 @@ class EngineFault(TrialError, RuntimeError):
     exit_code = EXIT_FAULT
 
 
+def _started() -> None:
+    """A no-op call: submitted once a worker, it makes the pool start them all."""
+
+
 def _init_worker(warm_up: Callable[[], None]) -> None:
     # Ctrl-C reaches the whole process group: only the parent acts on it (it keeps what
     # is done and stops the pool); a worker interrupted mid-log would break the pool.
@@ -66,22 +72,25 @@ class LocalEngine:
             raise TrialError(f"--workers {workers}: must be at least 1")
         self.workers = workers
         self.task = task
+        self._pool: ProcessPoolExecutor | None = None
 
     def close(self) -> None:
-        """Nothing to release: the pool lives only while :meth:`run` runs."""
+        """Stop the pool if :meth:`start` started one that :meth:`run` did not use."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
     def describe(self) -> str:
         return f"{self.workers} local worker{'s' if self.workers != 1 else ''}"
 
-    def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
-        if not keys:
-            return
-        task = self.task
-        if self.workers == 1 or len(keys) == 1:
-            task.warm()
-            for key in keys:
-                yield task.work(key, provenance)
-            return
+    def start(self) -> None:
+        """Start every worker now, so that they import the pipeline while the caller goes
+        on (it hashes, reads the store, waits for :meth:`call`); :meth:`run` uses them.
+        Nothing to start for one worker (the calling process does the work)."""
+        if self.workers > 1 and self._pool is None:
+            self._pool = self._start(self.workers)
+
+    def _start(self, workers: int) -> ProcessPoolExecutor:
         # One BLAS thread a worker, set before the workers start: a spawned worker loads
         # numpy (and OpenBLAS, which reads these once) while it unpickles its first call,
         # before warm() runs; two workers of two BLAS threads each oversubscribe the cores.
@@ -89,11 +98,38 @@ class LocalEngine:
             os.environ.setdefault(var, "1")
         context = multiprocessing.get_context("spawn")  # no fork of a threaded parent
         pool = ProcessPoolExecutor(
-            max_workers=min(self.workers, len(keys)),
+            max_workers=workers,
             mp_context=context,
             initializer=_init_worker,
-            initargs=(task.warm,),
+            initargs=(self.task.warm,),
         )
+        # A spawning pool starts a process per submit while none is idle (Python >= 3.9):
+        # one call each starts them all at once, not one by one as tasks come.
+        for _ in range(workers):
+            pool.submit(_started)
+        return pool
+
+    def call(self, fn: Callable[[], _T]) -> _T:
+        """``fn()`` in a worker of the started pool (the first one warm), else here."""
+        if self._pool is None:
+            return fn()
+        try:
+            return self._pool.submit(fn).result()
+        except BrokenProcessPool:
+            raise EngineFault("a worker process died while it started") from None
+
+    def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
+        if not keys:
+            return
+        task = self.task
+        if self._pool is None and (self.workers == 1 or len(keys) == 1):
+            task.warm()
+            for key in keys:
+                yield task.work(key, provenance)
+            return
+        # the started pool, or one of no more workers than keys; this run shuts it down
+        pool = self._pool or self._start(min(self.workers, len(keys)))
+        self._pool = None
         todo = list(reversed(keys))
         running: set[Future[Any]] = set()
         try:

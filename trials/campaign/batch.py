@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import trials
 from trials.campaign._rows import FileKey
@@ -30,6 +30,8 @@ from trials.campaign.store import Store
 from trials.errors import TrialError
 
 __all__ = ["BatchSummary", "Engine", "drain", "find_logs", "hash_file", "run_batch"]
+
+_T = TypeVar("_T")
 
 #: Results buffered before they are written as a fragment (and after at most this long).
 FLUSH_EVERY = 32
@@ -41,6 +43,14 @@ class Engine(Protocol):
 
     def close(self) -> None:
         """Release the engine (a cluster connection); :meth:`run` also does at its end."""
+        ...
+
+    def start(self) -> None:
+        """Start the workers ahead of :meth:`run`, if the engine has any to start."""
+        ...
+
+    def call(self, fn: Callable[[], _T]) -> _T:
+        """``fn()`` where the work runs (a started worker), or here."""
         ...
 
     def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
@@ -108,6 +118,15 @@ def _keys(logs: Sequence[Path], known: dict[str, tuple[str, int, int]]) -> list[
             continue
         keys.append(FileKey(str(path), digest, st.st_size, st.st_mtime_ns))
     return keys
+
+
+def _changed(key: FileKey, by_path: dict[str, dict[str, Any]]) -> bool:
+    """Whether ``key`` is new to the store or its content changed (by its hash)."""
+    return (
+        not key.content_hash  # new, or one its worker could not hash: its worker hashes it
+        or key.path not in by_path
+        or by_path[key.path]["content_hash"] != key.content_hash
+    )
 
 
 class _Interrupted(Exception):
@@ -192,17 +211,21 @@ def run_batch(
     known = {p: (r["content_hash"], r["size_bytes"], r["mtime_ns"]) for p, r in by_path.items()}
     keys = _keys(logs, known)
     fingerprint = code_fingerprint()
-    current = store.known_params_hash(fingerprint) or params_hash()
-    store.remember_params_hash(fingerprint, current)
+    current = store.known_params_hash(fingerprint)
+    if current is None:  # the analysis code changed, or a new store
+        if force or any(_changed(k, by_path) for k in keys):
+            # There is work: the workers start (importing the pipeline, seconds) while
+            # the first of them computes the parameters' hash; the parent never imports
+            # the stages for it.
+            engine.start()
+        current = engine.call(params_hash)
+        store.remember_params_hash(fingerprint, current)
     todo = [
         k
         for k in keys
-        if force
-        or not k.content_hash  # new, or one its worker could not hash: its worker hashes it
-        or k.path not in by_path
-        or by_path[k.path]["content_hash"] != k.content_hash
-        or by_path[k.path]["params_hash"] != current
+        if force or _changed(k, by_path) or by_path[k.path]["params_hash"] != current
     ]
+    todo.sort(key=lambda k: -k.size_bytes)  # the largest first: the shortest tail
     provenance = {"software_version": trials.__version__, "params_hash": current}
     analysed, interrupted = 0, False
     final = by_path

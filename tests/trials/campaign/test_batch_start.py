@@ -1,0 +1,94 @@
+"""How a pool batch starts (``docs/campaigns.md``, "Engines"): every worker starts at
+once, before the first task; the analysis parameters' hash of a new store is computed
+in a worker, so the ``trial`` process never imports the stages; the largest logs go
+first, so that the batch does not end on one worker analysing a long log alone."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Generator, Sequence
+from pathlib import Path
+from typing import Any
+
+from tests.support import simulated as C
+from tests.support.paths import ROOT
+from trials.campaign import LocalEngine, Store, run_batch
+
+#: Generous: two workers importing the pipeline on a machine whose cores are busy.
+_START_TIMEOUT_S = 300.0
+
+
+def test_start_starts_every_worker_and_call_runs_in_one() -> None:
+    engine = LocalEngine(2)
+    try:
+        engine.start()
+        deadline = time.monotonic() + _START_TIMEOUT_S
+        while len(multiprocessing.active_children()) < 2:  # no task submitted yet
+            assert time.monotonic() < deadline, "the pool never started its two workers"
+            time.sleep(0.05)
+        children = {p.pid for p in multiprocessing.active_children()}
+        assert len(children) == 2
+        assert engine.call(os.getpid) in children
+    finally:
+        engine.close()
+    assert LocalEngine(1).call(os.getpid) == os.getpid()  # one worker: this process
+
+
+_NEW_STORE_ON_A_POOL = """
+import sys
+from pathlib import Path
+from trials.campaign import LocalEngine, Store, run_batch
+summary = run_batch([Path(sys.argv[1])], Store.open(sys.argv[2], create=True), LocalEngine(2))
+print(summary.analysed, "pipeline.analyse" in sys.modules, "scipy" in sys.modules)
+"""
+
+
+def test_a_pool_batch_into_a_new_store_imports_no_stage_here(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    C.record_short(logs / "a.mcap")
+    C.record_short(logs / "b.mcap", controller__E=5)
+    done = subprocess.run(
+        [sys.executable, "-c", _NEW_STORE_ON_A_POOL, str(logs), str(tmp_path / "store")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["2", "False", "False"]
+    # and the hash a worker computed is the one this process computes
+    from trials.campaign._work import code_fingerprint, params_hash
+
+    store = Store.open(tmp_path / "store")
+    assert store.known_params_hash(code_fingerprint()) == params_hash()
+    assert set(store.read("runs", ["params_hash"]).column(0).to_pylist()) == {params_hash()}
+
+
+class _Recording(LocalEngine):
+    """The local engine, keeping the order its keys came in."""
+
+    def __init__(self, workers: int) -> None:
+        super().__init__(workers)
+        self.sizes: list[int] = []
+
+    def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
+        self.sizes = [k.size_bytes for k in keys]
+        yield from super().run(keys, provenance)
+
+
+def test_the_largest_logs_go_first(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    # named so that path order is not size order
+    C.record_short(logs / "a.mcap", duration_s=2.0)
+    C.record_short(logs / "b.mcap", duration_s=6.0)
+    C.record_short(logs / "c.mcap", duration_s=4.0)
+    engine = _Recording(1)
+    summary = run_batch([logs], Store.open(tmp_path / "store", create=True), engine)
+    assert summary.analysed == 3
+    by_name = {p.name: p.stat().st_size for p in logs.iterdir()}
+    assert by_name["b.mcap"] > by_name["c.mcap"] > by_name["a.mcap"]
+    assert engine.sizes == [by_name["b.mcap"], by_name["c.mcap"], by_name["a.mcap"]]
