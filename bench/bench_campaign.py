@@ -72,7 +72,7 @@ import dask
 from distributed import LocalCluster
 profile = os.environ.get("BENCH_DASK_PROFILE") == "1"
 dask.config.set({"distributed.worker.profile.enabled": profile})
-with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
     t0 = time.perf_counter()
     done = subprocess.run([*sys.argv[1:], "--dask", cluster.scheduler_address],
                           capture_output=True, text=True)

@@ -12,6 +12,10 @@ store's: an edit that keeps both is not noticed without ``--force``. A log the s
 does not hold yet is hashed by the worker that analyses it (``_work``), not here: the
 parent only hashes a known log whose size or time changed, to tell an edit from a touch.
 A batch with nothing to analyse reads a few columns of ``runs`` and starts no worker.
+One with work starts the engine's workers as soon as it knows (they import the
+pipeline meanwhile), largest log first; the parameters' hash, when the manifest does
+not hold it for this code, comes from a worker (:meth:`Engine.call`), so that the parent
+does not import the stages for it.
 """
 
 from __future__ import annotations

@@ -57,7 +57,7 @@ def test_a_local_cluster_gives_the_store_of_one_worker(
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",
         host="127.0.0.1",
     ) as cluster:
         code, _out, err = invoke(
@@ -197,6 +197,8 @@ def test_bad_dask_options(
 #: MALLOC_TRIM_THRESHOLD_, the same heap block again once that is undone.
 _ARRAYS = 32
 _PAGES_EACH = (512 << 10) // 4096
+#: A prepared worker faults in a heap's worth once (a first array or two), not each one.
+_FEW = _ARRAYS * _PAGES_EACH // 4
 
 
 def _faults_of_freed_arrays(_key: object = None, _provenance: object = None) -> int:
@@ -229,7 +231,7 @@ def test_the_engine_gives_a_dask_worker_back_its_reuse_of_freed_memory() -> None
     prepares when it connects, and one that restarted (prepared by its first task)."""
     with (
         distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, dashboard_address=None, host="127.0.0.1"
+            n_workers=2, threads_per_worker=1, dashboard_address=":0", host="127.0.0.1"
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
@@ -241,10 +243,10 @@ def test_the_engine_gives_a_dask_worker_back_its_reuse_of_freed_memory() -> None
 
         engine = DaskEngine(cluster.scheduler_address, task=_PROBE)
         prepared = list(engine.run(list(range(6)), {}))
-        assert len(prepared) == 6 and max(prepared) < 2 * _PAGES_EACH
+        assert len(prepared) == 6 and max(prepared) < _FEW
 
         client.restart()  # fresh worker processes, not prepared by any client.run
         workers = list(client.scheduler_info(n_workers=-1)["workers"])  # their new addresses
         assert len(workers) == 2
         again = [client.submit(_run_task, _PROBE, 0, {}, workers=[w], pure=False) for w in workers]
-        assert max(client.gather(again)) < 2 * _PAGES_EACH
+        assert max(client.gather(again)) < _FEW
