@@ -53,7 +53,9 @@ def test_a_local_cluster_gives_the_store_of_one_worker(
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        # None still serves the HTTP routes on 8787 (and warns, an error here, when another
+        # cluster on the machine holds it): a port of the system's choosing instead.
+        dashboard_address="127.0.0.1:0",
         host="127.0.0.1",
     ) as cluster:
         code, _out, err = invoke(
@@ -93,6 +95,8 @@ def scheduler(tmp_path: Path) -> Iterator[str]:
                 "--port",
                 str(_free_port()),
                 "--no-dashboard",
+                "--dashboard-address",  # its HTTP routes even so: not on the fixed 8787
+                "127.0.0.1:0",
                 "--scheduler-file",
                 str(info),
             ],
