@@ -8,13 +8,13 @@ from __future__ import annotations
 import fcntl
 import os
 import pty
-import select
 import signal
 import socket
 import struct
 import subprocess
 import sys
 import termios
+import threading
 import time
 from pathlib import Path
 
@@ -29,7 +29,11 @@ runner = CliRunner()
 
 
 class OnTerminal:
-    """``python -m trials ARGS`` with stdout piped and stderr on a pseudo-terminal."""
+    """``python -m trials ARGS`` with stdout piped and stderr on a pseudo-terminal.
+
+    A thread reads the terminal all the time, as a terminal emulator does: a terminal
+    nobody reads fills up, and the command then blocks in its next progress redraw (a
+    replay stopped by Ctrl-C hung so, in its last redraws)."""
 
     def __init__(self, *args: str, cwd: Path) -> None:
         self.master, slave = pty.openpty()
@@ -41,30 +45,39 @@ class OnTerminal:
         )  # fmt: skip
         os.close(slave)
         self.seen = b""
+        self._arrived = threading.Condition()
+        self._reader = threading.Thread(target=self._read_all, daemon=True)
+        self._reader.start()
 
-    def _read(self, timeout_s: float) -> bool:
-        ready, _, _ = select.select([self.master], [], [], timeout_s)
-        if not ready:
-            return True
-        try:
-            chunk = os.read(self.master, 65536)
-        except OSError:  # EIO: the child closed the terminal
-            return False
-        self.seen += chunk
-        return bool(chunk)
+    def _read_all(self) -> None:
+        while True:
+            try:
+                chunk = os.read(self.master, 65536)
+            except OSError:  # EIO: the child closed the terminal
+                chunk = b""
+            with self._arrived:
+                self.seen += chunk
+                self._arrived.notify_all()
+            if not chunk:
+                return
 
     def wait_for(self, text: str, timeout_s: float = 120.0) -> None:
         deadline = time.monotonic() + timeout_s
-        while text.encode() not in self.seen:
-            if time.monotonic() > deadline or not self._read(0.2):
-                self.proc.kill()
-                self.finish()
-                raise AssertionError(f"{text!r} never appeared on the terminal: {self.seen!r}")
+        with self._arrived:
+            while text.encode() not in self.seen:
+                left = deadline - time.monotonic()
+                if left <= 0 or not self._reader.is_alive():
+                    break
+                self._arrived.wait(min(left, 0.2))
+            found = text.encode() in self.seen
+        if not found:
+            self.proc.kill()
+            self.finish()
+            raise AssertionError(f"{text!r} never appeared on the terminal: {self.seen!r}")
 
     def finish(self, timeout_s: float = 120.0) -> tuple[int, str, str]:
         stdout, _ = self.proc.communicate(timeout=timeout_s)
-        while self._read(0.0):
-            pass
+        self._reader.join(timeout_s)  # the terminal's last output, up to its close
         os.close(self.master)
         return self.proc.returncode, stdout.decode(), self.seen.decode(errors="replace")
 
