@@ -242,7 +242,12 @@ def _batch_past_its_first_fragment(
     folder: Path, tmp_path: Path, *, workers: int
 ) -> tuple[subprocess.Popen[str], Path, Path]:
     """A ``trial batch`` process over ``_COPIES`` copies of a log (copies are distinct logs
-    to the store: their path is the key), once it has written its first fragment."""
+    to the store: their path is the key), once it has written its first fragment, and
+    stopped (SIGSTOP, its workers too): the caller signals it, then ``_resume`` s it.
+
+    It runs in short slices and is looked at only while stopped, so it cannot finish
+    between the look that finds the fragment and the caller's signal (a whole batch of
+    cheap logs did, on a loaded machine, when it ran free)."""
     logs = tmp_path / "logs"
     logs.mkdir()
     for i in range(_COPIES):
@@ -250,17 +255,31 @@ def _batch_past_its_first_fragment(
     store = tmp_path / "store"
     cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store", str(store)]
     cmd += ["--workers", str(workers), "--flush-every", "1"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
-    deadline = time.monotonic() + 180
-    while not list((store / "fragments").glob("*.runs.parquet")) and proc.poll() is None:
-        assert time.monotonic() < deadline, "no fragment written"
-        time.sleep(0.02)
-    return proc, logs, store
+    proc = subprocess.Popen(
+        cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy(), start_new_session=True
+    )
+    deadline = time.monotonic() + 300
+    while True:
+        os.killpg(proc.pid, signal.SIGSTOP)
+        if list((store / "fragments").glob("*.runs.parquet")):
+            return proc, logs, store
+        assert proc.poll() is None, "the batch ended before its first fragment"
+        if time.monotonic() > deadline:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            pytest.fail("no fragment written")
+        _resume(proc)
+        time.sleep(0.02)  # a slice: far less than the rest of the batch needs
+
+
+def _resume(proc: subprocess.Popen[str]) -> None:
+    os.killpg(proc.pid, signal.SIGCONT)
 
 
 def test_ctrl_c_keeps_what_is_done_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
     proc, logs, store = _batch_past_its_first_fragment(folder, tmp_path, workers=1)
     proc.send_signal(signal.SIGINT)
+    _resume(proc)
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
@@ -292,6 +311,7 @@ def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_pa
     workers = _pool_workers(proc.pid)
     assert workers, "no pool worker found"
     os.kill(workers[0], signal.SIGKILL)  # as the kernel's OOM killer would
+    _resume(proc)
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode == 3, err
     assert "worker process died" in err and "Traceback" not in err
