@@ -406,8 +406,12 @@ def test_cli_replay_to_can_puts_the_frames_back_on_the_bus(
             "virtual",
             "--channel",
             channel,
+            # Far faster than the rig: a replayer starved of CPU on a loaded machine still
+            # sends its first 500 ticks well off the rig's pace, so the clock keeps the
+            # rig's time from the first row (at x4 a starved start looked like x1, and
+            # rows before the switch had 0.5 ms steps, the half-period floor).
             "--speed",
-            "4",
+            "50",
         ],
     )
     th.join(timeout=60)
@@ -417,7 +421,7 @@ def test_cli_replay_to_can_puts_the_frames_back_on_the_bus(
     assert f"replayed {n} frames" in res.output
     again, original = load(tmp_path / "r.mcap"), load(recorded["can"])
     assert again.state["tick"].tolist() == original.state["tick"].tolist()
-    # replayed at ×4, recorded in the rig's time: the same 1 ms steps, and a note why
+    # replayed at ×50, recorded in the rig's time: the same 1 ms steps, and a note why
     assert np.diff(again.state.time_ns.astype(np.int64)).tolist() == [1_000_000] * (
         len(again.state) - 1
     )
