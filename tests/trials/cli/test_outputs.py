@@ -1,7 +1,12 @@
 """Outputs and arguments of the commands, as a user meets them: a log is never written
 over (not even with --force when it is the command's own input), an existing output
 needs --force, a bad argument is one line and exit 2, a full disk is one line and exit 3,
-all checked before any slow work starts."""
+all checked before any slow work starts.
+
+What a command checks and refuses runs in-process (``run_in_process``: the same exit
+code and streams, without a process's ~2 s of imports); what only a process shows stays
+one: usage errors (``trials.cli.main`` turns them into one line), ``trial`` alone, a
+signal, JSON on the real stdout."""
 
 from __future__ import annotations
 
@@ -13,6 +18,7 @@ import pytest
 
 from recorder.record import record
 from recorder.sim import SimSource
+from tests.support.cli import run_in_process
 from tests.support.processes import one_error_line, run_trial
 from trials.plans import load_plan
 
@@ -38,7 +44,7 @@ def test_an_output_that_is_the_input_log_is_refused_even_with_force(
     log: Path, args: list[str]
 ) -> None:
     before = log.read_bytes()
-    res = run_trial(*(a.format(log=log) for a in args), cwd=log.parent)
+    res = run_in_process(*(a.format(log=log) for a in args), cwd=log.parent)
     one_error_line(res, 2, "is the log being read")
     assert log.read_bytes() == before
     assert res.stdout == ""  # refused before the analysis ran
@@ -48,20 +54,22 @@ def test_existing_outputs_need_force_and_bad_folders_are_one_line(log: Path) -> 
     report = log.parent / "report.json"
     report.write_text("{}")
     one_error_line(
-        run_trial("analyse", str(log), "--json", str(report), cwd=log.parent), 2, "exists"
+        run_in_process("analyse", str(log), "--json", str(report), cwd=log.parent), 2, "exists"
     )
     assert report.read_text() == "{}"
-    res = run_trial("analyse", str(log), "--json", str(report), "--force", cwd=log.parent)
+    res = run_in_process("analyse", str(log), "--json", str(report), "--force", cwd=log.parent)
     assert res.returncode == 0, res.stderr
     assert report.read_text().startswith("{\n")
     rrd = log.parent / "a.rrd"
     rrd.write_bytes(b"x")
-    one_error_line(run_trial("analyse", str(log), "--rrd", str(rrd), cwd=log.parent), 2, "exists")
+    one_error_line(
+        run_in_process("analyse", str(log), "--rrd", str(rrd), cwd=log.parent), 2, "exists"
+    )
     for bad, says in (
         ("/proc/trial-cannot.rrd", "cannot write it"),
         (str(log.parent / "no-such-folder" / "a.rrd"), "cannot create it"),
     ):
-        res = run_trial("analyse", str(log), "--rrd", bad, cwd=log.parent)
+        res = run_in_process("analyse", str(log), "--rrd", bad, cwd=log.parent)
         one_error_line(res, 2, says)
         assert res.stdout == ""
 
@@ -82,8 +90,8 @@ def test_existing_outputs_need_force_and_bad_folders_are_one_line(log: Path) -> 
 )
 def test_replay_arguments(log: Path, extra: list[str], says: str | None) -> None:
     out = log.parent / "replay.rrd"
-    res = run_trial("replay", str(log), "--rrd", str(out), "--force", "--speed", "1000", *extra,
-                 cwd=log.parent)  # fmt: skip
+    args = ("replay", str(log), "--rrd", str(out), "--force", "--speed", "1000", *extra)
+    res = run_in_process(*args, cwd=log.parent)
     if says is None:
         assert res.returncode == 0, res.stderr
         assert "replayed 1.999 s of log" in res.stdout
@@ -110,7 +118,7 @@ def test_replay_arguments(log: Path, extra: list[str], says: str | None) -> None
 def test_outputs_that_would_lose_or_hide_a_file_are_refused(
     log: Path, tmp_path: Path, args: list[str], says: str
 ) -> None:
-    res = run_trial(*(a.format(log=log) for a in args), cwd=tmp_path)
+    res = run_in_process(*(a.format(log=log) for a in args), cwd=tmp_path)
     one_error_line(res, 2, says)
     assert res.stdout == ""  # refused before any work
     assert list(tmp_path.iterdir()) == []  # no "-", no out.json, no run.txt
@@ -125,7 +133,7 @@ def test_json_to_stdout_still_goes_to_stdout_beside_an_rrd(log: Path, tmp_path: 
 
 def test_a_bus_recorder_checks_its_output_before_it_listens(tmp_path: Path) -> None:
     out = tmp_path / "no-such-folder" / "bus.mcap"
-    res = run_trial("record", "--source", "can", "--interface", "udp_multicast", "--channel",
+    res = run_in_process("record", "--source", "can", "--interface", "udp_multicast", "--channel",
                  "239.255.1.1", "-o", str(out), cwd=tmp_path)  # fmt: skip
     one_error_line(res, 2, "does not exist")
     assert "listening" not in res.stderr
@@ -152,7 +160,7 @@ def test_a_log_without_samples_says_how_its_recording_ended(tmp_path: Path) -> N
     out = tmp_path / "silent.mcap"
     with pytest.raises(BusError):
         record(src, out)
-    res = run_trial("info", str(out), cwd=tmp_path)
+    res = run_in_process("info", str(out), cwd=tmp_path)
     one_error_line(res, 2, "no /sprayer/state", "the recording ended: BusFault: no traffic")
 
 
@@ -166,7 +174,7 @@ def test_a_log_without_samples_says_how_its_recording_ended(tmp_path: Path) -> N
 def test_bus_record_arguments_that_would_be_ignored_are_refused(
     tmp_path: Path, args: list[str], says: str
 ) -> None:
-    res = run_trial("record", "--source", "can", "--interface", "virtual", "--channel", "x",
+    res = run_in_process("record", "--source", "can", "--interface", "virtual", "--channel", "x",
                  "-o", str(tmp_path / "x.mcap"), *args, cwd=tmp_path)  # fmt: skip
     one_error_line(res, 2, says)
     assert not (tmp_path / "x.mcap").exists()
@@ -174,7 +182,14 @@ def test_bus_record_arguments_that_would_be_ignored_are_refused(
 
 def test_emulate_without_its_bus_is_one_line(tmp_path: Path) -> None:
     for args in (["--interface", "udp_multicast"], ["--channel", "can0"], []):
-        one_error_line(run_trial("emulate", *args, cwd=tmp_path), 2, "--interface and --channel")
+        one_error_line(
+            run_in_process("emulate", *args, cwd=tmp_path), 2, "--interface and --channel"
+        )
+
+
+#: Errors of the argument parser: ``trials.cli.main`` makes them one line, so only a
+#: process shows it; the plan's own errors are the command's.
+_PARSER_ERRORS = ("Invalid value for", "No such option", "No such command", "Missing argument")
 
 
 @pytest.mark.parametrize(
@@ -193,14 +208,15 @@ def test_emulate_without_its_bus_is_one_line(tmp_path: Path) -> None:
     ],
 )
 def test_usage_and_plan_errors_are_one_line(tmp_path: Path, args: list[str], says: str) -> None:
-    one_error_line(run_trial(*args, cwd=tmp_path), 2, says)
+    run = run_trial if says.startswith(_PARSER_ERRORS) else run_in_process
+    one_error_line(run(*args, cwd=tmp_path), 2, says)
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
 
 
 def test_a_plan_file_that_is_not_text_is_one_line(tmp_path: Path) -> None:
     plan = tmp_path / "binary.toml"
     plan.write_bytes(b"\xff\xfe\x00garbage")
-    res = run_trial("record", "--plan", str(plan), "--duration", "1", cwd=tmp_path)
+    res = run_in_process("record", "--plan", str(plan), "--duration", "1", cwd=tmp_path)
     one_error_line(res, 2, "not UTF-8 text")
 
 
@@ -240,7 +256,7 @@ def test_a_planned_trial_stopped_by_a_signal_says_how_much_is_missing(tmp_path: 
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, stderr
-    res = run_trial("analyse", str(out), "--json", "-", cwd=tmp_path)
+    res = run_in_process("analyse", str(out), "--json", "-", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     import json
 
@@ -255,7 +271,7 @@ def test_compare_shows_a_damaged_log_and_tells_same_names_apart(log: Path) -> No
     damaged = log.parent / "cut" / log.name
     damaged.parent.mkdir(exist_ok=True)
     damaged.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
-    res = run_trial("compare", log.name, f"cut/{log.name}", cwd=log.parent)
+    res = run_in_process("compare", log.name, f"cut/{log.name}", cwd=log.parent)
     assert res.returncode == 0, res.stderr
     assert f"cut/{log.name}" in res.stdout  # the column titles differ
     assert f"warning: cut/{log.name}: unfinished file" in res.stderr
@@ -264,7 +280,7 @@ def test_compare_shows_a_damaged_log_and_tells_same_names_apart(log: Path) -> No
 def test_a_dangling_link_is_an_existing_output(tmp_path: Path) -> None:
     link = tmp_path / "link.mcap"
     link.symlink_to(tmp_path / "nowhere.mcap")
-    res = run_trial("record", "--plan", "paper-fig2", "--duration", "1", "-o", str(link),
+    res = run_in_process("record", "--plan", "paper-fig2", "--duration", "1", "-o", str(link),
                  cwd=tmp_path)  # fmt: skip
     one_error_line(res, 2, "exists")
 
@@ -275,7 +291,7 @@ def test_trial_alone_shows_its_help_and_exits_0(tmp_path: Path) -> None:
 
 
 def test_emulate_checks_its_bus_before_it_says_it_emulates(tmp_path: Path) -> None:
-    res = run_trial("emulate", "--interface", "nosuchif", "--channel", "x", cwd=tmp_path)
+    res = run_in_process("emulate", "--interface", "nosuchif", "--channel", "x", cwd=tmp_path)
     one_error_line(res, 2, "unknown CAN interface 'nosuchif'")
 
 
@@ -283,7 +299,7 @@ def test_demo_checks_all_its_outputs_before_it_records(tmp_path: Path) -> None:
     earlier = tmp_path / "trial-demo" / "paper-fig2.report.json"
     earlier.parent.mkdir()
     earlier.write_text("{}")
-    res = run_trial("demo", cwd=tmp_path)
+    res = run_in_process("demo", cwd=tmp_path)
     one_error_line(res, 2, f"{earlier.relative_to(tmp_path)}: exists", "--force")
     assert earlier.read_text() == "{}"
     assert sorted(p.name for p in earlier.parent.iterdir()) == ["paper-fig2.report.json"]
