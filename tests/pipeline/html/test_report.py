@@ -1,14 +1,16 @@
 """The HTML report without a browser: what the page is made of, the packed full data
 decoded as the page decodes it, and the commands' outputs (one line and exit 2 on bad
-input, no overwrite without --force). The browser side is tests/pipeline/html/test_browser.py."""
+input, no overwrite without --force), the commands run in-process (``run_in_process``: what
+they refuse is the subject, not the process). The browser side is
+tests/pipeline/html/test_browser.py."""
 
 from __future__ import annotations
 
 import base64
 import json
 import re
+import shutil
 import subprocess
-import sys
 import zlib
 from pathlib import Path
 
@@ -19,10 +21,8 @@ from pipeline.analyse import analyse
 from pipeline.html import compare_page, render_trial, trial_page
 from pipeline.html._series import Packed, overview_indices, pack
 from pipeline.loader import load
-from recorder.record import record
-from recorder.sim import SimSource
+from tests.support.cli import run_in_process
 from tests.support.paths import DOCS
-from trials.plans import load_plan
 
 
 def _unpack(p: Packed) -> np.ndarray:
@@ -62,9 +62,11 @@ def test_the_overview_keeps_every_extreme() -> None:
 
 
 @pytest.fixture(scope="module")
-def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def log(tmp_path_factory: pytest.TempPathFactory, short_log: Path) -> Path:
+    """The session's 4 s recording (one step), in a folder of this module's own: the
+    tests write their pages beside it."""
     path = tmp_path_factory.mktemp("html") / "run.mcap"
-    record(SimSource(load_plan("paper-fig2", ["duration_s=14"])), path)
+    shutil.copy(short_log, path)
     return path
 
 
@@ -102,10 +104,7 @@ def test_the_page_shows_the_stages_numbers_not_its_own(log: Path) -> None:
 
 
 def _trial(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "trials", *args], capture_output=True, text=True, cwd=cwd,
-        timeout=300,
-    )  # fmt: skip
+    return run_in_process(*args, cwd=cwd)
 
 
 def _one_error_line(res: subprocess.CompletedProcess[str], *parts: str) -> None:
