@@ -3,8 +3,8 @@
 A viewer runs here under Xvfb on Mesa's software Vulkan driver (Debian's ``xvfb`` and
 ``mesa-vulkan-drivers``; ``.ci/run`` installs them). Xvfb runs without its Composite
 extension: with it, the server redirects the viewer's 32-bit window off screen and,
-with no compositor, a screenshot of the display is black. Each test runs ``trial`` as
-a real process on a port of its own (never Rerun's 9876, which another viewer on the
+with no compositor, a screenshot of the display is black. Each test that meets a viewer
+runs ``trial`` as a real process (the refusals before any viewer starts run in-process) on a port of its own (never Rerun's 9876, which another viewer on the
 machine may hold), waits for it to exit (its pipes closing proves the viewer left them
 alone), then asks the viewer itself, through Rerun's viewer-control service
 (``rerun.experimental.ViewerClient``), what recordings it holds: their timelines reach
@@ -32,6 +32,7 @@ from rerun.experimental import Recording, ViewerClient, ViewerState
 from pipeline.loader import load
 from pipeline.viewer import TIME_VIEWS
 from pipeline.viewer._spawn import viewer_executable, viewer_url
+from tests.support.cli import invoke
 from tests.support.paths import ROOT
 from tests.support.processes import finish
 from trials.errors import TrialError
@@ -252,11 +253,26 @@ COMMANDS = {
 }
 
 
+def _in_process(
+    *args: str, display: str | None, monkeypatch: pytest.MonkeyPatch
+) -> tuple[int, str, str]:
+    """``trial ARGS`` in-process, for the refusals that come before any viewer starts
+    (what the command checks is the subject; a process would only add its imports)."""
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    if display is not None:
+        monkeypatch.setenv("DISPLAY", display)
+    return invoke(*args)
+
+
 @pytest.mark.parametrize("name", COMMANDS)
-def test_no_display_is_one_line_and_exit_2(name: str, port: int, tmp_path: Path) -> None:
+def test_no_display_is_one_line_and_exit_2(
+    name: str, port: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     out = tmp_path / "never.mcap"
     extra = ("-o", str(out)) if name.startswith("record") else ()
-    code, stdout, err = _trial(*COMMANDS[name], *extra, "--viewer-port", str(port), display=None)
+    args = (*COMMANDS[name], *extra, "--viewer-port", str(port))
+    code, stdout, err = _in_process(*args, display=None, monkeypatch=monkeypatch)
     assert code == 2
     assert err.count("\n") == 1 and "no display to open the Rerun viewer on" in err, err
     assert stdout == ""  # refused before the log was analysed or recorded
@@ -272,9 +288,12 @@ def test_a_viewer_that_dies_at_start_is_its_own_error_line(port: int, tmp_path: 
     assert "X server" in err, err  # the viewer's own reason, not a gRPC timeout
 
 
-def test_a_port_held_by_another_program_is_refused(port: int) -> None:
+def test_a_port_held_by_another_program_is_refused(
+    port: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    args = ("view", str(SAMPLE), "--viewer-port", str(port))
     with socket.create_server(("127.0.0.1", port)):  # listens, never answers
-        code, _, err = _trial("view", str(SAMPLE), "--viewer-port", str(port), display=":0")
+        code, _, err = _in_process(*args, display=":0", monkeypatch=monkeypatch)
     assert code == 2
     assert "is taken by something that is not a Rerun viewer" in err and err.count("\n") == 1
 
