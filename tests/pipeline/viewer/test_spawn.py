@@ -4,8 +4,9 @@ A viewer runs here under Xvfb on Mesa's software Vulkan driver (Debian's ``xvfb`
 ``mesa-vulkan-drivers``; ``.ci/run`` installs them). Xvfb runs without its Composite
 extension: with it, the server redirects the viewer's 32-bit window off screen and,
 with no compositor, a screenshot of the display is black. Each test that meets a viewer
-runs ``trial`` as a real process (the refusals before any viewer starts run in-process) on a port of its own (never Rerun's 9876, which another viewer on the
-machine may hold), waits for it to exit (its pipes closing proves the viewer left them
+runs ``trial`` as a real process (the refusals before any viewer starts run in-process)
+on a port of its own (never Rerun's 9876, which another viewer on the machine may
+hold), waits for it to exit (its pipes closing proves the viewer left them
 alone), then asks the viewer itself, through Rerun's viewer-control service
 (``rerun.experimental.ViewerClient``), what recordings it holds: their timelines reach
 the log's last sample, their entities and views are the project's. Every viewer the
