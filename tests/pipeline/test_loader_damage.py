@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import random
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -19,6 +18,7 @@ from pipeline.analyse import analyse
 from pipeline.loader import load
 from recorder.sim import SimSource
 from recorder.writer import write_log
+from tests.support.cli import run_in_process
 from trials.errors import TrialError
 from trials.plans import load_plan
 
@@ -118,8 +118,8 @@ def _mcap_state_count(path: Path) -> int:
 
 
 def _trial(*args: str) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "trials", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    """In-process: the commands' one line is the subject, not the process."""
+    return run_in_process(*args, cwd=Path.cwd())
 
 
 def test_a_zeroed_first_chunk_header_loses_nothing(good_log: bytes, tmp_path: Path) -> None:
