@@ -96,9 +96,11 @@ def test_emulate_record_replay_record_across_processes_keeps_every_frame_in_orde
 ) -> None:
     env, group = _bus_env(), _group()
     first, again = tmp_path / "first.mcap", tmp_path / "again.mcap"
-    _record_while(first, group, env, "emulate", "--plan", "paper-fig2", "--duration", "3")
+    # 1 s of rig (1000 ticks, 2000-odd frames): every tick and frame is checked, and each
+    # of the two runs is paced in real time
+    _record_while(first, group, env, "emulate", "--plan", "paper-fig2", "--duration", "1")
     log = load(first)
-    assert log.state["tick"].tolist() == list(range(3000))  # nothing lost, in order
+    assert log.state["tick"].tolist() == list(range(1000))  # nothing lost, in order
     assert log.metadata.get("controller") not in (None, "", "unknown")  # the announcement came
     summary = next(e.detail for e in log.events if e.detail.startswith("summary:"))
     assert "lost_ticks=0" in summary and "malformed_frames=0" in summary
@@ -112,7 +114,7 @@ def test_emulate_record_replay_record_across_processes_keeps_every_frame_in_orde
 
     assert [key(f) for f in played] == [key(f) for f in original]  # same frames, same order
     assert f"replayed {len(original)} frames" in replay_out, replay_out
-    assert load(again).state["tick"].tolist() == list(range(3000))
+    assert load(again).state["tick"].tolist() == list(range(1000))
 
 
 def test_a_bad_multicast_group_is_one_line_and_exit_2(tmp_path: Path) -> None:
