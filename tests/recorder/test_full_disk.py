@@ -3,7 +3,8 @@ each test leaves free.
 
 Every command that writes a file meets it the same way: one line on stderr, exit 3, and
 no 0-byte or half-written file left (so the retry needs no --force). A recording keeps
-what reached the disk, readable, and says so only when it is true.
+what reached the disk, readable, and says so only when it is true. The commands run
+in-process (the disk, not the process, is the subject).
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from pathlib import Path
 import pytest
 
 from pipeline.loader import load
-from tests.support.processes import one_error_line, run_trial
+from tests.support.cli import run_in_process
+from tests.support.processes import one_error_line
 
 
 class SmallDisk:
@@ -74,11 +76,11 @@ def test_repair_on_a_full_disk_is_one_line_exit_3_and_leaves_no_file(
 ) -> None:
     disk.leave(64 * 1024)
     out = disk.path / "fixed.mcap"
-    res = run_trial("repair", str(log), "-o", str(out), cwd=log.parent)
+    res = run_in_process("repair", str(log), "-o", str(out), cwd=log.parent)
     one_error_line(res, 3, f"writing {out} failed", "No space left on device")
     assert disk.files() == []  # neither the output nor its temporary file
     disk.filler.unlink()  # room again: the retry needs no --force
-    res = run_trial("repair", str(log), "-o", str(out), cwd=log.parent)
+    res = run_in_process("repair", str(log), "-o", str(out), cwd=log.parent)
     assert res.returncode == 0, res.stderr
     assert len(load(out).state) == len(load(log).state)
     assert disk.files() == ["fixed.mcap"]
@@ -97,7 +99,7 @@ def test_a_json_report_on_a_full_disk_is_exit_3_and_leaves_no_file(
 ) -> None:
     disk.leave(0)
     out = disk.path / "report.json"
-    res = run_trial(*(a.format(log=log, out=out) for a in args), cwd=log.parent)
+    res = run_in_process(*(a.format(log=log, out=out) for a in args), cwd=log.parent)
     one_error_line(res, 3, f"writing {out} failed", "No space left on device")
     assert disk.files() == []
 
@@ -105,7 +107,7 @@ def test_a_json_report_on_a_full_disk_is_exit_3_and_leaves_no_file(
 def test_a_recording_that_gets_no_chunk_onto_the_disk_leaves_no_file(disk: SmallDisk) -> None:
     disk.leave(0)
     out = disk.path / "run.mcap"
-    res = run_trial("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(out),
+    res = run_in_process("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(out),
                  cwd=disk.path)  # fmt: skip
     line = one_error_line(res, 3, "No space left on device", "nothing was recorded")
     assert "readable" not in line
@@ -115,7 +117,7 @@ def test_a_recording_that_gets_no_chunk_onto_the_disk_leaves_no_file(disk: Small
 def test_a_recording_that_fills_the_disk_keeps_what_reached_it(disk: SmallDisk) -> None:
     disk.leave(200 * 1024)
     out = disk.path / "run.mcap"
-    res = run_trial("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(out),
+    res = run_in_process("record", "--plan", "paper-fig2", "--duration", "3", "-o", str(out),
                  cwd=disk.path)  # fmt: skip
     one_error_line(res, 3, "No space left on device", f"trial info {out}")
     kept = load(out)  # readable up to its last whole chunk
@@ -130,7 +132,7 @@ def test_regress_update_on_a_full_disk_writes_no_golden_cut_short(
     folder.mkdir()
     shutil.copy(log, folder / "run.mcap")
     disk.leave(0)
-    res = run_trial("regress", str(folder), "--update", cwd=disk.path)
+    res = run_in_process("regress", str(folder), "--update", cwd=disk.path)
     assert res.returncode == 3, res.stdout + res.stderr
     assert "error: writing" in res.stderr and "No space left on device" in res.stderr
     assert sorted(p.name for p in folder.iterdir()) == ["run.mcap"]  # no golden, no temp

@@ -8,7 +8,6 @@ import json
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -23,20 +22,15 @@ from pipeline.report_table import render_compare
 from pipeline.stages.design import PlantDelay, design_check
 from recorder.writer import write_log
 from tests.support import written_logs as L
+from tests.support.cli import run_in_process
 from tests.support.paths import SAMPLES
 from trials.source import Block
 from trials.wording import amount, count
 
 
 def _trial(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "trials", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=300,  # a bound on a hang, not a speed check
-        check=False,
-    )
+    """In-process: the words the commands say are the subject, not the process."""
+    return run_in_process(*args, cwd=cwd)
 
 
 def _checks(doc: dict[str, Any]) -> dict[str, tuple[str, str]]:

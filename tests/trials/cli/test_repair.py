@@ -4,7 +4,6 @@ public readers with every message the project's loader read from it."""
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,12 +12,13 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from pipeline.loader import attachments, load, load_topic
+from tests.support.cli import run_in_process
 from tests.support.paths import SAMPLES
 
 
 def _repair(src: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "trials", "repair", str(src), "-o", str(out), *extra]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    """``trial repair`` in-process: what it writes and refuses is the subject."""
+    return run_in_process("repair", str(src), "-o", str(out), *extra, cwd=out.parent)
 
 
 def _same_series(a: object, b: object) -> None:
