@@ -1,4 +1,6 @@
-"""The sample logs: the regression against their goldens, their sizes, and determinism.
+"""The sample logs: their sizes, and determinism. The regression against their goldens
+(``trial regress`` passes on them) is tests/trials/cli/test_regress_default.py's first
+test: one run, as a process from another directory (it was run twice, once in-process).
 
 Re-recording a simulator sample from the plan attached to it (and the seed in it) must
 give the same ``/sprayer/state`` and ``/sprayer/plant`` bit for bit, on this machine or any
@@ -15,13 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 from pipeline.loader import load
 from pipeline.log import TrialLog
 from recorder.sim import SimSource
 from tests.support.paths import SAMPLES
-from trials.cli import app
 from trials.plans import parse_plan
 from trials.source import Block
 
@@ -58,11 +58,6 @@ def test_every_sample_is_documented() -> None:
     readme = (SAMPLES / "README.md").read_text(encoding="utf-8")
     for log in LOGS:
         assert f"`{log.name}`" in readme, log.name
-
-
-def test_regression_on_the_sample_logs_passes() -> None:
-    result = CliRunner().invoke(app, ["regress", str(SAMPLES)])
-    assert result.exit_code == 0, result.output
 
 
 @cache

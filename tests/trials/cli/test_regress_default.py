@@ -1,5 +1,6 @@
-"""`trial regress` without a folder: the clone's sample logs, from any directory; an
-installation without them says so in one line."""
+"""`trial regress` without a folder: the clone's sample logs, from any directory (the
+suite's one regression of the sample logs against their goldens); an installation without
+them says so in one line."""
 
 from __future__ import annotations
 
