@@ -39,6 +39,7 @@ __all__ = [
     "check_outputs",
     "check_speed",
     "handles_errors",
+    "require_logs",
 ]
 
 EXIT_OK = 0
@@ -102,6 +103,14 @@ def check_speed(speed: float) -> None:
     low, high = SPEED_RANGE
     if not (math.isfinite(speed) and low <= speed <= high):
         raise TrialError(f"--speed {speed:g}: must be between {low:g} and {high:g}.")
+
+
+def require_logs(paths: Sequence[Path]) -> None:
+    """Refuse a log that is not there before a command imports the analysis (scipy: about
+    2 s of CPU), with the loader's own wording."""
+    for path in paths:
+        if not path.exists():
+            raise TrialError(f"{path}: no such file")
 
 
 def analysis_params(set_: Sequence[str] | None, params_file: Path | None) -> AnalysisParams:

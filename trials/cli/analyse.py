@@ -23,6 +23,7 @@ from trials.cli._common import (
     ViewerPortOption,
     analysis_params,
     check_outputs,
+    require_logs,
 )
 from trials.cli._feedback import interruptible, sent_to_viewers, status, wrote
 from trials.cli.report import HtmlOption, write_compare_html, write_trial_html
@@ -83,6 +84,7 @@ def analyse(
     Every stage's parameters can be set (--set STAGE.KEY=VALUE, --params FILE.toml); the
     report records them (docs/analysis.md, "Analysis parameters").
     """
+    require_logs([log])
     from pipeline.analyse import analyse_file
     from pipeline.report_table import render_report
 
@@ -169,6 +171,7 @@ def compare(
     a self-contained page: each step of every log overlaid from its onset, and the
     metrics in a table.
     """
+    require_logs(logs)
     from pipeline.analyse import analyse_file
     from pipeline.report_table import compare_rows, render_compare
 
@@ -213,6 +216,7 @@ def info(
     force: ForceOption = False,
 ) -> None:
     """Topics, message counts, duration, gaps, data quality and metadata of a log."""
+    require_logs([log])
     from pipeline.loginfo import inspect
     from pipeline.report import jsonable
     from pipeline.report_table import render_info

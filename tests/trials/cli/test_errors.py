@@ -96,3 +96,36 @@ def test_a_bus_option_missing_is_bad_input_not_a_fault(tmp_path: Path) -> None:
     assert result.stderr.splitlines() == [
         "error: --source can needs --interface (and --channel), e.g. socketcan can0"
     ]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["info", "{missing}"], ["analyse", "{missing}"], ["compare", "{present}", "{missing}"]],
+)
+def test_a_missing_log_is_refused_before_the_analysis_is_imported(
+    argv: list[str], tmp_path: Path
+) -> None:
+    """The check comes first: a typo costs a line, not the ~2 s of CPU of importing scipy.
+    Run in a fresh interpreter, which is the only place an import can be seen not to
+    happen."""
+    import subprocess
+    import sys
+
+    present = tmp_path / "present.mcap"
+    present.write_bytes(b"")
+    missing = tmp_path / "missing.mcap"
+    args = [a.format(missing=missing, present=present) for a in argv]
+    probe = (
+        "import sys\n"
+        "from trials.cli import main\n"
+        f"sys.argv = ['trial', *{args!r}]\n"
+        "try:\n"
+        "    main()\n"
+        "except SystemExit as stop:\n"
+        "    print('exit', stop.code, 'scipy' in sys.modules)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120
+    )
+    assert done.stdout.split() == ["exit", "2", "False"], done.stderr
+    assert done.stderr.strip() == f"error: {missing}: no such file"
