@@ -72,6 +72,22 @@ class Slots:
         return self._size
 
 
+# --- one direction's linear system of the motor alone in the play (motor._gap_motion) --
+# w' = A·w + b for (i, w), with what its closed form e^{At} needs that does not depend on
+# t, and e^{A·dt} for one whole hydraulic sub-step, so that a sub-step without an event
+# needs no exp, sin or cos. Offsets within a block P_GAP_UP or P_GAP_DOWN.
+_g = Slots()
+G_A11: Final = _g.take()
+G_A12: Final = _g.take()
+G_A21: Final = _g.take()
+G_A22: Final = _g.take()
+G_S: Final = _g.take()  # tr A / 2
+G_Q: Final = _g.take()  # √|disc|, disc = ((a11 − a22)/2)² + a12·a21
+G_DISC: Final = _g.take()  # sign of disc: −1 complex eigenvalues (cos, sin), +1 real, 0
+G_DET: Final = _g.take()
+G_E: Final = _g.take(4)  # e^{A·dt} for dt = P_DT_SUB (row major)
+N_GAP: Final = _g.close()
+
 # --- packed parameter vector (source.pack_params) ---------------------------------------
 _p = Slots()
 P_FULL: Final = _p.take()  # 1: full plant (eqs 1–14), 0: reduced (eqs 16, 20)
@@ -133,6 +149,10 @@ P_GAP_K_AFTER_DOWN: Final = _p.take()
 P_BACKLASH_EXACT: Final = _p.take()  # 1: the backlash phases are integrated exactly (motor.py)
 P_TAU_E: Final = _p.take()  # L/R [s], packed so the exact motor step divides once per trial
 P_I_STICK: Final = _p.take()  # Fs/Bl [A]: the current at which a stuck ball breaks away
+P_GAP_UP: Final = _p.take(N_GAP)  # backlash: the play's linear system after an up motion
+P_GAP_DOWN: Final = _p.take(N_GAP)  # ... after a down motion
+P_GAP_I_S: Final = _p.take()  # Fg/Bl [A]: the current at which the held motor breaks away
+P_GAP_F_I: Final = _p.take()  # Fg/I [rad/s²]: the motor's friction as an acceleration
 N_PARAMS: Final = _p.close()
 
 # --- packed controller vector (source.controller_vector) --------------------------------

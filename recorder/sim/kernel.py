@@ -112,7 +112,7 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "c2b9cbb041eb4052"
+DEPENDENCY_STAMP = "d4d8a6c0f6990663"
 
 _DEG = math.pi / 180.0
 _LPM = 60_000.0

@@ -16,6 +16,15 @@ import numpy as np
 from numba import njit
 
 from recorder.sim._layout import (
+    G_A11,
+    G_A12,
+    G_A21,
+    G_A22,
+    G_DET,
+    G_DISC,
+    G_E,
+    G_Q,
+    G_S,
     I_DIR,
     I_ENGAGED,
     I_SLIDE_DIR,
@@ -33,7 +42,12 @@ from recorder.sim._layout import (
     P_G2,
     P_GAP_C_AFTER_DOWN,
     P_GAP_C_AFTER_UP,
+    P_DT_SUB,
+    P_GAP_DOWN,
     P_GAP_F,
+    P_GAP_F_I,
+    P_GAP_I_S,
+    P_GAP_UP,
     P_I,
     P_I_STICK,
     P_K_SUP,
@@ -388,42 +402,48 @@ def motor_step_backlash(
 
 
 @njit(cache=True)
+def _lin2_dx(y1: float, y2: float, z1: float, z2: float, p: np.ndarray, g: int) -> float:
+    # second row of A⁻¹ = (−a21, a11)/det, applied to (e^{At} − I)·z
+    return float((-p[g + G_A21] * (y1 - z1) + p[g + G_A11] * (y2 - z2)) / p[g + G_DET])
+
+
+@njit(cache=True)
 def _lin2_at(
-    t: float,
-    z1: float,
-    z2: float,
-    a11: float,
-    a12: float,
-    a21: float,
-    a22: float,
-) -> tuple[float, float, float, float]:
-    """e^{At}·z and the second row of A⁻¹(e^{At} − I)·z for a 2×2 A (real or complex
-    eigenvalues), closed form: e^{At} = e^{st}(c·I + sn·(A − s·I)), s = tr A / 2."""
-    s = 0.5 * (a11 + a22)
-    h = 0.5 * (a11 - a22)
-    disc = h * h + a12 * a21
-    if disc < 0.0:
-        q = math.sqrt(-disc)
+    t: float, z1: float, z2: float, p: np.ndarray, g: int
+) -> tuple[float, float, float]:
+    """e^{At}·z and the second row of A⁻¹(e^{At} − I)·z for the play's 2×2 A (real or
+    complex eigenvalues) packed at ``g``, closed form: e^{At} = e^{st}(c·I + sn·(A − s·I)),
+    s = tr A / 2."""
+    s = p[g + G_S]
+    kind = p[g + G_DISC]
+    if kind < 0.0:
+        q = p[g + G_Q]
         c = math.cos(q * t)
         sn = math.sin(q * t) / q
-    elif disc > 0.0:
-        q = math.sqrt(disc)
+    elif kind > 0.0:
+        q = p[g + G_Q]
         c = math.cosh(q * t)
         sn = math.sinh(q * t) / q
     else:
         c = 1.0
         sn = t
     es = math.exp(s * t)
-    e11 = es * (c + sn * (a11 - s))
-    e12 = es * sn * a12
-    e21 = es * sn * a21
-    e22 = es * (c + sn * (a22 - s))
+    e11 = es * (c + sn * (p[g + G_A11] - s))
+    e12 = es * sn * p[g + G_A12]
+    e21 = es * sn * p[g + G_A21]
+    e22 = es * (c + sn * (p[g + G_A22] - s))
     y1 = e11 * z1 + e12 * z2
     y2 = e21 * z1 + e22 * z2
-    det = a11 * a22 - a12 * a21
-    # second row of A⁻¹ = (−a21, a11)/det, applied to (e^{At} − I)·z
-    dx = (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
-    return y1, y2, dx, es
+    return y1, y2, _lin2_dx(y1, y2, z1, z2, p, g)
+
+
+@njit(cache=True)
+def _lin2_step(z1: float, z2: float, p: np.ndarray, g: int) -> tuple[float, float, float]:
+    """:func:`_lin2_at` at t = one hydraulic sub-step, from its packed e^{A·dt}: the same
+    bits without exp, sin or cos."""
+    y1 = p[g + G_E] * z1 + p[g + G_E + 1] * z2
+    y2 = p[g + G_E + 2] * z1 + p[g + G_E + 3] * z2
+    return y1, y2, _lin2_dx(y1, y2, z1, z2, p, g)
 
 
 @njit(cache=True)
@@ -434,20 +454,17 @@ def _gap_motion(
     Coulomb friction Fg and damping C + the extra of the last macroscopic direction):
     held while |Bl·i| ≤ Fg, else linear in (i, w) between events. Returns the time left
     after it reaches a stop of the play (0: no contact in the step)."""
-    bl = p[P_BL]
-    r = p[P_R]
+    g = P_GAP_UP if ist[I_DIR] > 0 else P_GAP_DOWN
+    a11 = p[g + G_A11]
+    a12 = p[g + G_A12]
+    a21 = p[g + G_A21]
+    a22 = p[g + G_A22]
+    det = p[g + G_DET]
+    dt_sub = p[P_DT_SUB]
     ind = p[P_L]
-    inertia = p[P_I]
-    f = p[P_GAP_F]
-    cx = p[P_GAP_C_AFTER_UP] if ist[I_DIR] > 0 else p[P_GAP_C_AFTER_DOWN]
-    a11 = -r / ind
-    a12 = -bl / ind
-    a21 = bl / inertia
-    a22 = -(p[P_C] + cx) / inertia
-    det = a11 * a22 - a12 * a21
-    tau_e = ind / r
-    i_s = f / bl
-    i_inf = u / r
+    tau_e = p[P_TAU_E]
+    i_s = p[P_GAP_I_S]
+    i_inf = u / p[P_R]
     remaining = dt
     i = st[S_I]
     w = st[S_VM]
@@ -475,13 +492,16 @@ def _gap_motion(
             mdir = 1 if w > 0.0 else -1
         # moving: w' = A·w + b, b = (u/L, −Fg·dir/I); equilibrium −A⁻¹·b
         b1 = u / ind
-        b2 = -f * mdir / inertia
+        b2 = -p[P_GAP_F_I] * mdir
         i_eq = -(a22 * b1 - a12 * b2) / det
         w_eq = -(-a21 * b1 + a11 * b2) / det
         z1 = i - i_eq
         z2 = w - w_eq
         t_end = remaining
-        y1, y2, dx, _es = _lin2_at(t_end, z1, z2, a11, a12, a21, a22)
+        if t_end == dt_sub:
+            y1, y2, dx = _lin2_step(z1, z2, p, g)
+        else:
+            y1, y2, dx = _lin2_at(t_end, z1, z2, p, g)
         stops = (w_eq + y2) * mdir <= 0.0
         if stops:
             # the speed's zero, by Newton kept inside the bracket
@@ -489,20 +509,23 @@ def _gap_motion(
             g0 = w * mdir
             g1 = (w_eq + y2) * mdir
             tc = t_end * g0 / (g0 - g1) if g0 > g1 and g0 > 0.0 else 0.5 * t_end
+            at_tc = False  # (y1, y2, dx) are those at tc
             for _it in range(30):
-                y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
-                g = (w_eq + y2) * mdir
-                if g > 0.0:
+                y1, y2, dx = _lin2_at(tc, z1, z2, p, g)
+                gv = (w_eq + y2) * mdir
+                if gv > 0.0:
                     ta = tc
                 else:
                     tb = tc
-                if abs(g) < 1e-9 or tb - ta < 1e-9:
+                if abs(gv) < 1e-9 or tb - ta < 1e-9:
+                    at_tc = True
                     break
                 dg = (a21 * y1 + a22 * y2) * mdir
-                tn = tc - g / dg if dg != 0.0 else -1.0
+                tn = tc - gv / dg if dg != 0.0 else -1.0
                 tc = tn if ta < tn < tb else 0.5 * (ta + tb)
             t_end = tc
-            y1, y2, dx, _es = _lin2_at(t_end, z1, z2, a11, a12, a21, a22)
+            if not at_tc:
+                y1, y2, dx = _lin2_at(t_end, z1, z2, p, g)
         d_end = d + w_eq * t_end + dx
         side = 1 if d_end >= half else (-1 if d_end <= -half else 0)
         if side != 0:
@@ -510,19 +533,22 @@ def _gap_motion(
             target = side * half
             ta, tb = 0.0, t_end
             tc = t_end * (target - d) / (d_end - d) if d_end != d else t_end
+            at_tc = False
             for _it in range(30):
-                y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
-                g = (d + w_eq * tc + dx - target) * side
-                if g < 0.0:
+                y1, y2, dx = _lin2_at(tc, z1, z2, p, g)
+                gv = (d + w_eq * tc + dx - target) * side
+                if gv < 0.0:
                     ta = tc
                 else:
                     tb = tc
-                if abs(g) < 1e-11 or tb - ta < 1e-9:
+                if abs(gv) < 1e-11 or tb - ta < 1e-9:
+                    at_tc = True
                     break
                 dg = (w_eq + y2) * side
-                tn = tc - g / dg if dg != 0.0 else -1.0
+                tn = tc - gv / dg if dg != 0.0 else -1.0
                 tc = tn if ta < tn < tb else 0.5 * (ta + tb)
-            y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
+            if not at_tc:
+                y1, y2, dx = _lin2_at(tc, z1, z2, p, g)
             st[S_PHI] = target
             st[S_VM] = w_eq + y2
             st[S_I] = i_eq + y1

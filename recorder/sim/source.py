@@ -162,7 +162,49 @@ def pack_params(params: PlantParams, *, full: bool, sample_rate_hz: float) -> np
         # the compliance's quasi-static play on the reduced plant: no extra damping
         p[K.P_GAP_K_AFTER_UP] = 1.0
         p[K.P_GAP_K_AFTER_DOWN] = 1.0
+    _pack_gap(p)
     return p
+
+
+def _pack_gap(p: np.ndarray) -> None:
+    """The play's linear systems (``motor._gap_motion``), one per direction of the last
+    macroscopic motion, from the parameters already packed.
+
+    Each operation is the one the kernel's closed form would do, in its order (IEEE, no
+    fused multiply-add), so a whole sub-step from these constants has the bits of the
+    general-time evaluation at t = dt.
+    """
+    r, ind, inertia = float(p[K.P_R]), float(p[K.P_L]), float(p[K.P_I])
+    bl, c, dt = float(p[K.P_BL]), float(p[K.P_C]), float(p[K.P_DT_SUB])
+    p[K.P_GAP_I_S] = float(p[K.P_GAP_F]) / bl
+    p[K.P_GAP_F_I] = float(p[K.P_GAP_F]) / inertia
+    for block, c_extra in (
+        (K.P_GAP_UP, float(p[K.P_GAP_C_AFTER_UP])),
+        (K.P_GAP_DOWN, float(p[K.P_GAP_C_AFTER_DOWN])),
+    ):
+        a11, a12, a21, a22 = -r / ind, -bl / ind, bl / inertia, -(c + c_extra) / inertia
+        s = 0.5 * (a11 + a22)
+        h = 0.5 * (a11 - a22)
+        disc = h * h + a12 * a21
+        if disc < 0.0:
+            q = math.sqrt(-disc)
+            cq, sn, kind = math.cos(q * dt), math.sin(q * dt) / q, -1.0
+        elif disc > 0.0:
+            q = math.sqrt(disc)
+            cq, sn, kind = math.cosh(q * dt), math.sinh(q * dt) / q, 1.0
+        else:
+            q, cq, sn, kind = 0.0, 1.0, dt, 0.0
+        es = math.exp(s * dt)
+        e = (es * (cq + sn * (a11 - s)), es * sn * a12, es * sn * a21, es * (cq + sn * (a22 - s)))
+        p[block + K.G_A11] = a11
+        p[block + K.G_A12] = a12
+        p[block + K.G_A21] = a21
+        p[block + K.G_A22] = a22
+        p[block + K.G_S] = s
+        p[block + K.G_Q] = q
+        p[block + K.G_DISC] = kind
+        p[block + K.G_DET] = a11 * a22 - a12 * a21
+        p[block + K.G_E : block + K.G_E + 4] = e
 
 
 def controller_vector(
