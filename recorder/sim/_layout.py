@@ -153,6 +153,7 @@ P_GAP_UP: Final = _p.take(N_GAP)  # backlash: the play's linear system after an 
 P_GAP_DOWN: Final = _p.take(N_GAP)  # ... after a down motion
 P_GAP_I_S: Final = _p.take()  # Fg/Bl [A]: the current at which the held motor breaks away
 P_GAP_F_I: Final = _p.take()  # Fg/I [rad/s²]: the motor's friction as an acceleration
+P_HALF_PLAY_RAD: Final = _p.take()  # backlash: half the play [rad]
 N_PARAMS: Final = _p.close()
 
 # --- packed controller vector (source.controller_vector) --------------------------------

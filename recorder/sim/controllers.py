@@ -57,7 +57,10 @@ def smc_step(
     """One SMC sample: (applied voltage, x̂1, s). Advances x̂1 and its delay ring."""
     nh_ring = hbuf.shape[0]
     xhat = st[S_XHAT]
-    xhat_del = hbuf[(ist[I_HW] - 1 - int(ctrl[C_HHAT_TICKS])) % nh_ring]
+    # the ring is h_hat + 2 long, so the read index is within one length below 0: a
+    # compare, not the integer division of %
+    i_del = ist[I_HW] - 1 - int(ctrl[C_HHAT_TICKS])
+    xhat_del = hbuf[i_del + nh_ring if i_del < 0 else i_del]
     s = xhat - xdes
     if s > 0.0:
         sg = 1.0
@@ -74,7 +77,8 @@ def smc_step(
     xhat_next = xhat + T * (km * dead_zone(u, c0, c1) + ctrl[C_E] * corr)
     st[S_XHAT] = xhat_next
     hbuf[ist[I_HW]] = xhat_next
-    ist[I_HW] = (ist[I_HW] + 1) % nh_ring
+    i_next = ist[I_HW] + 1
+    ist[I_HW] = 0 if i_next >= nh_ring else i_next
     return float(u), float(xhat), float(s)
 
 

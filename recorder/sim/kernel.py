@@ -112,9 +112,11 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "d4d8a6c0f6990663"
+DEPENDENCY_STAMP = "fcea17f09a9c2529"
 
 _DEG = math.pi / 180.0
+#: degrees per radian: the angle in degrees by a product, not a division, 5 times a tick
+_DEG_PER_RAD = 180.0 / math.pi
 _LPM = 60_000.0
 
 
@@ -155,22 +157,32 @@ def _hydraulic_derivs(
     d1: float,
     d2: float,
     q_pump: float,
-    f_ret: float,
-    noz_frac: float,
+    inv_f_ret: float,
+    noz_per_rn: float,
     k_acc: float,
-    p: np.ndarray,
+    hc: tuple[float, float, float, float, float],
 ) -> tuple[float, float, float]:
-    """Eqs 5–14: (dx3, dd1, dd2) with the relief valve."""
-    eps = p[P_SQRT_EPS]
-    q_ret = _sqrt_reg(x3, eps) / f_ret
-    q_noz = noz_frac * _sqrt_reg(d1, eps) / p[P_RN]
-    q_rel = p[P_RELIEF_G] * max(x3 - p[P_RELIEF_PA], 0.0)
+    """Eqs 5–14: (dx3, dd1, dd2) with the relief valve; ``hc`` the constants of
+    :func:`_hydraulic_consts`, the resistances as reciprocals (a product, not a division,
+    four times a sub-step)."""
+    eps, relief_g, relief_pa, w2, damp = hc
+    q_ret = _sqrt_reg(x3, eps) * inv_f_ret
+    q_noz = noz_per_rn * _sqrt_reg(d1, eps)
+    q_rel = relief_g * max(x3 - relief_pa, 0.0)
     q_acc = q_pump - q_ret - q_noz - q_rel
     # eq 10: ẋ3 = K_acc (10⁵ + x3)^(1/κ + 1) q_acc, the stiffness k_acc given by the caller
     dx3 = k_acc * q_acc
-    w = p[P_DUCT_W]
-    dd2 = w * w * (x3 - d1) - 2.0 * p[P_DUCT_Z] * w * d2
+    dd2 = w2 * (x3 - d1) - damp * d2
     return dx3, d2, dd2
+
+
+@njit(cache=True)
+def _hydraulic_consts(p: np.ndarray) -> tuple[float, float, float, float, float]:
+    """(√ linearisation bound, relief conductance, relief pressure, ω², 2ζω) of the
+    hydraulics, read once a call: the kernel's stores to its state arrays would otherwise
+    make LLVM reload them from ``p`` at every use."""
+    w = p[P_DUCT_W]
+    return (p[P_SQRT_EPS], p[P_RELIEF_G], p[P_RELIEF_PA], w * w, 2.0 * p[P_DUCT_Z] * w)
 
 
 @njit(cache=True)
@@ -186,7 +198,7 @@ def _write_angle(
     hyst: float,
 ) -> None:
     """Append the valve angle to the delay line and update the delay (in line entries)."""
-    x1_deg = st[S_X1] / _DEG
+    x1_deg = st[S_X1] * _DEG_PER_RAD
     nx = xbuf.shape[0]
     xbuf[ist[I_XW]] = x1_deg
     ist[I_XW] = _ring(ist[I_XW] + 1, nx)
@@ -259,11 +271,15 @@ def run_ticks(
     hyst = p[P_HYST_DEG]
     half_w = 0.5 * p[P_WINDUP_DEG] * _DEG
     eps = p[P_SQRT_EPS]
+    hc = _hydraulic_consts(p)
+    inv_rn = 1.0 / p[P_RN]
     lags = np.zeros(nh, dtype=np.int64)
     h2 = 0.5 * dt
     # the pump's rotation over half a sub-step, recomputed only when the speed changes
     rpm_rot = math.nan
     omega = rc = rs = 0.0
+    sp_prev = math.nan
+    xdes = 0.0
     for k in range(n):
         rpm = pump_rpm[k]
         gfrac = nozzle_frac[k]
@@ -292,7 +308,10 @@ def run_ticks(
         r_meas = math.sqrt(max(y_bar, 0.0) * 1e5)
         x1m = _angle_from_sqrt_p(r_meas, alpha, beta, gamma)
         sp = setpoint_bar[k]
-        xdes = _angle_from_sqrt_p(math.sqrt(max(sp, 0.0) * 1e5), alpha, beta, gamma)
+        if sp != sp_prev:
+            # the set point's angle (a square root and a division) only when it changes
+            sp_prev = sp
+            xdes = _angle_from_sqrt_p(math.sqrt(max(sp, 0.0) * 1e5), alpha, beta, gamma)
         # ---- the controller ---------------------------------------------------------
         if kind == ControllerKind.SMC:
             u, xhat_out, s_out = smc_step(st, ist, hbuf, ctrl, x1m, xdes, km, c0, c1, T)
@@ -328,7 +347,7 @@ def run_ticks(
         out[k, O_XHAT] = xhat_out
         out[k, O_X1MEAS] = x1m
         out[k, O_SLIDING] = s_out
-        out[k, O_ANGLE] = st[S_X1] / _DEG
+        out[k, O_ANGLE] = st[S_X1] * _DEG_PER_RAD
         out[k, O_DELAY] = lags[0] * dt
         out[k, O_P_VALVE] = st[S_X3] * 1e-5
         out[k, O_CURRENT] = current
@@ -384,15 +403,16 @@ def run_ticks(
             k0 = p[P_KAPPA] * pabs0 * (pabs0 / p[P_ACC_CONST]) ** inv_kappa
             k_slope = k0 * (1.0 + inv_kappa) / pabs0
             x3_ref = st[S_X3]
+            noz_per_rn = gfrac * inv_rn
             for j in range(nh):
                 xd_deg = xbuf[_ring(base + j - lags[j], nx)]
-                f_ret = _return_resistance(xd_deg, p)
+                inv_f_ret = 1.0 / _return_resistance(xd_deg, p)
                 x30 = st[S_X3]
                 d10 = st[S_D1]
                 d20 = st[S_D2]
                 k_acc = max(k0 + k_slope * (x30 - x3_ref), 0.0)
                 a3, ad1, ad2 = _hydraulic_derivs(
-                    x30, d10, d20, q_scale * abs(sn), f_ret, gfrac, k_acc, p
+                    x30, d10, d20, q_scale * abs(sn), inv_f_ret, noz_per_rn, k_acc, hc
                 )
                 sn_m = sn * rc + cs * rs
                 cs_m = cs * rc - sn * rs
@@ -403,10 +423,10 @@ def run_ticks(
                     d10 + h2 * ad1,
                     d20 + h2 * ad2,
                     q_scale * abs(sn_m),
-                    f_ret,
-                    gfrac,
+                    inv_f_ret,
+                    noz_per_rn,
                     k_mid,
-                    p,
+                    hc,
                 )
                 sn = sn_m * rc + cs_m * rs
                 cs = cs_m * rc - sn_m * rs

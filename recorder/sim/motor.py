@@ -34,6 +34,7 @@ from recorder.sim._layout import (
     P_C_SUP,
     P_DECAY,
     P_DELAY_MODEL,
+    P_DT_SUB,
     P_E1,
     P_E2,
     P_FC,
@@ -42,12 +43,12 @@ from recorder.sim._layout import (
     P_G2,
     P_GAP_C_AFTER_DOWN,
     P_GAP_C_AFTER_UP,
-    P_DT_SUB,
     P_GAP_DOWN,
     P_GAP_F,
     P_GAP_F_I,
     P_GAP_I_S,
     P_GAP_UP,
+    P_HALF_PLAY_RAD,
     P_I,
     P_I_STICK,
     P_K_SUP,
@@ -402,48 +403,79 @@ def motor_step_backlash(
 
 
 @njit(cache=True)
-def _lin2_dx(y1: float, y2: float, z1: float, z2: float, p: np.ndarray, g: int) -> float:
-    # second row of A⁻¹ = (−a21, a11)/det, applied to (e^{At} − I)·z
-    return float((-p[g + G_A21] * (y1 - z1) + p[g + G_A11] * (y2 - z2)) / p[g + G_DET])
-
-
-@njit(cache=True)
 def _lin2_at(
-    t: float, z1: float, z2: float, p: np.ndarray, g: int
+    t: float,
+    z1: float,
+    z2: float,
+    a11: float,
+    a12: float,
+    a21: float,
+    a22: float,
+    s: float,
+    q: float,
+    kind: float,
+    det: float,
 ) -> tuple[float, float, float]:
-    """e^{At}·z and the second row of A⁻¹(e^{At} − I)·z for the play's 2×2 A (real or
-    complex eigenvalues) packed at ``g``, closed form: e^{At} = e^{st}(c·I + sn·(A − s·I)),
-    s = tr A / 2."""
-    s = p[g + G_S]
-    kind = p[g + G_DISC]
+    """e^{At}·z and the second row of A⁻¹(e^{At} − I)·z for a 2×2 A (real or complex
+    eigenvalues), closed form: e^{At} = e^{st}(c·I + sn·(A − s·I)), s = tr A / 2, with q
+    and the sign ``kind`` of the discriminant as packed (``G_*``). Scalars only: an array
+    argument would cost numba two reference-count calls per call."""
     if kind < 0.0:
-        q = p[g + G_Q]
         c = math.cos(q * t)
         sn = math.sin(q * t) / q
     elif kind > 0.0:
-        q = p[g + G_Q]
         c = math.cosh(q * t)
         sn = math.sinh(q * t) / q
     else:
         c = 1.0
         sn = t
     es = math.exp(s * t)
-    e11 = es * (c + sn * (p[g + G_A11] - s))
-    e12 = es * sn * p[g + G_A12]
-    e21 = es * sn * p[g + G_A21]
-    e22 = es * (c + sn * (p[g + G_A22] - s))
+    e11 = es * (c + sn * (a11 - s))
+    e12 = es * sn * a12
+    e21 = es * sn * a21
+    e22 = es * (c + sn * (a22 - s))
     y1 = e11 * z1 + e12 * z2
     y2 = e21 * z1 + e22 * z2
-    return y1, y2, _lin2_dx(y1, y2, z1, z2, p, g)
+    # second row of A⁻¹ = (−a21, a11)/det, applied to (e^{At} − I)·z
+    return y1, y2, (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
+
+
+#: |speed| [rad/s] at which the located stop of the motor in the play is accepted
+GAP_STOP_TOL: Final = 1e-6
 
 
 @njit(cache=True)
-def _lin2_step(z1: float, z2: float, p: np.ndarray, g: int) -> tuple[float, float, float]:
-    """:func:`_lin2_at` at t = one hydraulic sub-step, from its packed e^{A·dt}: the same
-    bits without exp, sin or cos."""
-    y1 = p[g + G_E] * z1 + p[g + G_E + 1] * z2
-    y2 = p[g + G_E + 2] * z1 + p[g + G_E + 3] * z2
-    return y1, y2, _lin2_dx(y1, y2, z1, z2, p, g)
+def _hermite_zero(
+    f0: float, df0: float, ddf0: float, f1: float, df1: float, ddf1: float, t1: float
+) -> float:
+    """The zero in (0, t1) of the quintic with values f0 > 0 ≥ f1 and first and second
+    derivatives (df, ddf) at 0 and t1: Newton on the quintic from the secant's zero, kept
+    inside the interval; the middle of the interval unless f0 > 0 (a motor that starts
+    from rest has a zero at 0 too)."""
+    if not (f0 > f1 and f0 > 0.0):
+        return 0.5 * t1
+    # in x = t/t1: c(x) = f0 + m0·x + h0·x² + k3·x³ + k4·x⁴ + k5·x⁵
+    m0 = df0 * t1
+    m1 = df1 * t1
+    c0 = ddf0 * t1 * t1
+    c1 = ddf1 * t1 * t1
+    df = f1 - f0
+    h0 = 0.5 * c0
+    k3 = 10.0 * df - 6.0 * m0 - 4.0 * m1 - 1.5 * c0 + 0.5 * c1
+    k4 = -15.0 * df + 8.0 * m0 + 7.0 * m1 + 1.5 * c0 - c1
+    k5 = 6.0 * df - 3.0 * m0 - 3.0 * m1 - 0.5 * c0 + 0.5 * c1
+    x = f0 / (f0 - f1)
+    for _it in range(6):
+        cx = f0 + x * (m0 + x * (h0 + x * (k3 + x * (k4 + x * k5))))
+        dcx = m0 + x * (c0 + x * (3.0 * k3 + x * (4.0 * k4 + x * 5.0 * k5)))
+        xn = x - cx / dcx if dcx != 0.0 else -1.0
+        if not 0.0 < xn < 1.0:
+            # left the interval (a quintic far from the speed): the secant's zero
+            return t1 * f0 / (f0 - f1)
+        if abs(xn - x) < 1e-12:
+            return xn * t1
+        x = xn
+    return x * t1
 
 
 @njit(cache=True)
@@ -460,6 +492,14 @@ def _gap_motion(
     a21 = p[g + G_A21]
     a22 = p[g + G_A22]
     det = p[g + G_DET]
+    s_half_tr = p[g + G_S]
+    q = p[g + G_Q]
+    kind = p[g + G_DISC]
+    # e^{A·dt} of one whole sub-step
+    e11 = p[g + G_E]
+    e12 = p[g + G_E + 1]
+    e21 = p[g + G_E + 2]
+    e22 = p[g + G_E + 3]
     dt_sub = p[P_DT_SUB]
     ind = p[P_L]
     tau_e = p[P_TAU_E]
@@ -499,33 +539,59 @@ def _gap_motion(
         z2 = w - w_eq
         t_end = remaining
         if t_end == dt_sub:
-            y1, y2, dx = _lin2_step(z1, z2, p, g)
+            # the same bits as _lin2_at at dt, without exp, sin or cos
+            y1 = e11 * z1 + e12 * z2
+            y2 = e21 * z1 + e22 * z2
+            dx = (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
         else:
-            y1, y2, dx = _lin2_at(t_end, z1, z2, p, g)
+            y1, y2, dx = _lin2_at(t_end, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
         stops = (w_eq + y2) * mdir <= 0.0
         if stops:
-            # the speed's zero, by Newton kept inside the bracket
+            # the speed's zero, by Halley's method kept inside the bracket, from the zero
+            # of the quintic through the speed and its first two derivatives at both ends
+            # (A·z, A·A·z: no closed-form evaluation), within ~0.4 µs of the stop: one
+            # Halley step and two closed-form evaluations a stop (Newton from the secant
+            # took five)
             ta, tb = 0.0, t_end
             g0 = w * mdir
             g1 = (w_eq + y2) * mdir
-            tc = t_end * g0 / (g0 - g1) if g0 > g1 and g0 > 0.0 else 0.5 * t_end
+            v1 = a11 * z1 + a12 * z2
+            v2 = a21 * z1 + a22 * z2
+            u1 = a11 * y1 + a12 * y2
+            u2 = a21 * y1 + a22 * y2
+            tc = _hermite_zero(
+                g0,
+                v2 * mdir,
+                (a21 * v1 + a22 * v2) * mdir,
+                g1,
+                u2 * mdir,
+                (a21 * u1 + a22 * u2) * mdir,
+                t_end,
+            )
             at_tc = False  # (y1, y2, dx) are those at tc
             for _it in range(30):
-                y1, y2, dx = _lin2_at(tc, z1, z2, p, g)
+                y1, y2, dx = _lin2_at(tc, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
                 gv = (w_eq + y2) * mdir
                 if gv > 0.0:
                     ta = tc
                 else:
                     tb = tc
-                if abs(gv) < 1e-9 or tb - ta < 1e-9:
+                # the motor is held from the stop on, so an error δt in its time moves the
+                # state by the speed times δt: second order, ~1e-15 rad and A at GAP_STOP_TOL
+                if abs(gv) < GAP_STOP_TOL or tb - ta < 1e-9:
                     at_tc = True
                     break
-                dg = (a21 * y1 + a22 * y2) * mdir
-                tn = tc - gv / dg if dg != 0.0 else -1.0
+                # Halley's step (the derivatives are A·y and A·A·y): cubic convergence
+                v1 = a11 * y1 + a12 * y2
+                v2 = a21 * y1 + a22 * y2
+                dg = v2 * mdir
+                ddg = (a21 * v1 + a22 * v2) * mdir
+                den = 2.0 * dg * dg - gv * ddg
+                tn = tc - 2.0 * gv * dg / den if den != 0.0 else -1.0
                 tc = tn if ta < tn < tb else 0.5 * (ta + tb)
             t_end = tc
             if not at_tc:
-                y1, y2, dx = _lin2_at(t_end, z1, z2, p, g)
+                y1, y2, dx = _lin2_at(t_end, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
         d_end = d + w_eq * t_end + dx
         side = 1 if d_end >= half else (-1 if d_end <= -half else 0)
         if side != 0:
@@ -535,7 +601,7 @@ def _gap_motion(
             tc = t_end * (target - d) / (d_end - d) if d_end != d else t_end
             at_tc = False
             for _it in range(30):
-                y1, y2, dx = _lin2_at(tc, z1, z2, p, g)
+                y1, y2, dx = _lin2_at(tc, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
                 gv = (d + w_eq * tc + dx - target) * side
                 if gv < 0.0:
                     ta = tc
@@ -548,7 +614,7 @@ def _gap_motion(
                 tn = tc - gv / dg if dg != 0.0 else -1.0
                 tc = tn if ta < tn < tb else 0.5 * (ta + tb)
             if not at_tc:
-                y1, y2, dx = _lin2_at(tc, z1, z2, p, g)
+                y1, y2, dx = _lin2_at(tc, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
             st[S_PHI] = target
             st[S_VM] = w_eq + y2
             st[S_I] = i_eq + y1
@@ -571,7 +637,7 @@ def motor_step_backlash_exact(
     motor and ball are the direct drive (:func:`motor_step_exact`), leaving it where the
     current of the stuck ball crosses zero; in the play the first-order motion of
     :func:`_gap_motion`, entering the contact where the offset reaches the stop."""
-    half = 0.5 * p[P_WINDUP_DEG] * math.pi / 180.0
+    half = p[P_HALF_PLAY_RAD]
     remaining = dt
     for _phase in range(4):
         if remaining <= 0.0:

@@ -152,6 +152,7 @@ def pack_params(params: PlantParams, *, full: bool, sample_rate_hz: float) -> np
     p[K.P_DT_SUB] = dt_tick / params.substeps_per_tick
     p[K.P_DT_TICK] = dt_tick
     p[K.P_WINDUP_DEG] = params.play_deg
+    p[K.P_HALF_PLAY_RAD] = 0.5 * params.play_deg * math.pi / 180.0
     p[K.P_GAP_F] = params.gap_friction_v * params.Bl_nm_per_a / params.motor_resistance_ohm
     p[K.P_GAP_C_AFTER_UP] = params.gap_damping_after_up_nms_per_rad
     p[K.P_GAP_C_AFTER_DOWN] = params.gap_damping_after_down_nms_per_rad
