@@ -112,7 +112,7 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "fcea17f09a9c2529"
+DEPENDENCY_STAMP = "5bae85eddd2f814b"
 
 _DEG = math.pi / 180.0
 #: degrees per radian: the angle in degrees by a product, not a division, 5 times a tick
@@ -185,7 +185,7 @@ def _hydraulic_consts(p: np.ndarray) -> tuple[float, float, float, float, float]
     return (p[P_SQRT_EPS], p[P_RELIEF_G], p[P_RELIEF_PA], w * w, 2.0 * p[P_DUCT_Z] * w)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _write_angle(
     st: np.ndarray,
     ist: np.ndarray,

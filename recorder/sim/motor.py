@@ -444,7 +444,7 @@ def _lin2_at(
 GAP_STOP_TOL: Final = 1e-6
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _hermite_zero(
     f0: float, df0: float, ddf0: float, f1: float, df1: float, ddf1: float, t1: float
 ) -> float:
@@ -478,7 +478,7 @@ def _hermite_zero(
     return x * t1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _gap_motion(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray, half: float
 ) -> float:
@@ -629,7 +629,7 @@ def _gap_motion(
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def motor_step_backlash_exact(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:
