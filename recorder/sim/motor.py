@@ -440,6 +440,34 @@ def _lin2_at(
     return y1, y2, (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
 
 
+@njit(cache=True)
+def _lin2_shift(
+    delta: float,
+    y1: float,
+    y2: float,
+    dx: float,
+    a11: float,
+    a12: float,
+    a21: float,
+    a22: float,
+) -> tuple[float, float, float]:
+    """:func:`_lin2_at`'s (y1, y2, dx) moved from t to t + ``delta`` by the Taylor series
+    of e^{A·delta} (y' = A·y, dx' = y2), to the term in delta⁷: for |delta| ≤ GAP_SHIFT_S
+    the first term left out is below 1e-15 of |y| (‖A‖·GAP_SHIFT_S ≈ 0.02)."""
+    t1 = y1
+    t2 = y2
+    for k in range(1, 7):
+        f = delta / k
+        dx += t2 * f
+        t1, t2 = (a11 * t1 + a12 * t2) * f, (a21 * t1 + a22 * t2) * f
+        y1 += t1
+        y2 += t2
+    return y1, y2, dx + t2 * (delta / 7.0)
+
+
+#: the longest shift [s] of a located stop done by :func:`_lin2_shift`, not the closed form
+GAP_SHIFT_S: Final = 5e-7
+
 #: |speed| [rad/s] at which the located stop of the motor in the play is accepted
 GAP_STOP_TOL: Final = 1e-6
 
@@ -569,8 +597,15 @@ def _gap_motion(
                 t_end,
             )
             at_tc = False  # (y1, y2, dx) are those at tc
+            t_prev = -1.0  # where (y1, y2, dx) were evaluated, −1: not yet
             for _it in range(30):
-                y1, y2, dx = _lin2_at(tc, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
+                if t_prev >= 0.0 and abs(tc - t_prev) <= GAP_SHIFT_S:
+                    # Halley's correction is small: shift the last evaluation instead of
+                    # a new closed form (exp, sin, cos)
+                    y1, y2, dx = _lin2_shift(tc - t_prev, y1, y2, dx, a11, a12, a21, a22)
+                else:
+                    y1, y2, dx = _lin2_at(tc, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
+                t_prev = tc
                 gv = (w_eq + y2) * mdir
                 if gv > 0.0:
                     ta = tc
