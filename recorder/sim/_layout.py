@@ -86,6 +86,11 @@ G_Q: Final = _g.take()  # √|disc|, disc = ((a11 − a22)/2)² + a12·a21
 G_DISC: Final = _g.take()  # sign of disc: −1 complex eigenvalues (cos, sin), +1 real, 0
 G_DET: Final = _g.take()
 G_E: Final = _g.take(4)  # e^{A·dt} for dt = P_DT_SUB (row major)
+# the equilibrium −A⁻¹·b, b = (u/L, −Fg·dir/I): i_eq = G_IEQ_U·u + G_IEQ_F·dir, w_eq alike
+G_IEQ_U: Final = _g.take()
+G_IEQ_F: Final = _g.take()
+G_WEQ_U: Final = _g.take()
+G_WEQ_F: Final = _g.take()
 N_GAP: Final = _g.close()
 
 # --- packed parameter vector (source.pack_params) ---------------------------------------

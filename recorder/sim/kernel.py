@@ -112,7 +112,7 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "7099ca75c30de2dc"
+DEPENDENCY_STAMP = "0292eabdb7a7b379"
 
 _DEG = math.pi / 180.0
 #: degrees per radian: the angle in degrees by a product, not a division, 5 times a tick

@@ -23,8 +23,12 @@ from recorder.sim._layout import (
     G_DET,
     G_DISC,
     G_E,
+    G_IEQ_F,
+    G_IEQ_U,
     G_Q,
     G_S,
+    G_WEQ_F,
+    G_WEQ_U,
     I_DIR,
     I_ENGAGED,
     I_SLIDE_DIR,
@@ -45,7 +49,6 @@ from recorder.sim._layout import (
     P_GAP_C_AFTER_UP,
     P_GAP_DOWN,
     P_GAP_F,
-    P_GAP_F_I,
     P_GAP_I_S,
     P_GAP_UP,
     P_HALF_PLAY_RAD,
@@ -529,10 +532,11 @@ def _gap_motion(
     e21 = p[g + G_E + 2]
     e22 = p[g + G_E + 3]
     dt_sub = p[P_DT_SUB]
-    ind = p[P_L]
     tau_e = p[P_TAU_E]
     i_s = p[P_GAP_I_S]
     i_inf = u / p[P_R]
+    i_eq_u = p[g + G_IEQ_U] * u
+    w_eq_u = p[g + G_WEQ_U] * u
     remaining = dt
     i = st[S_I]
     w = st[S_VM]
@@ -558,11 +562,9 @@ def _gap_motion(
             remaining -= t_b
         else:
             mdir = 1 if w > 0.0 else -1
-        # moving: w' = A·w + b, b = (u/L, −Fg·dir/I); equilibrium −A⁻¹·b
-        b1 = u / ind
-        b2 = -p[P_GAP_F_I] * mdir
-        i_eq = -(a22 * b1 - a12 * b2) / det
-        w_eq = -(-a21 * b1 + a11 * b2) / det
+        # moving: w' = A·w + b, b = (u/L, −Fg·dir/I); equilibrium −A⁻¹·b (packed)
+        i_eq = i_eq_u + p[g + G_IEQ_F] * mdir
+        w_eq = w_eq_u + p[g + G_WEQ_F] * mdir
         z1 = i - i_eq
         z2 = w - w_eq
         t_end = remaining

@@ -204,7 +204,13 @@ def _pack_gap(p: np.ndarray) -> None:
         p[block + K.G_S] = s
         p[block + K.G_Q] = q
         p[block + K.G_DISC] = kind
-        p[block + K.G_DET] = a11 * a22 - a12 * a21
+        det = a11 * a22 - a12 * a21
+        p[block + K.G_DET] = det
+        f_i = float(p[K.P_GAP_F_I])
+        p[block + K.G_IEQ_U] = -a22 / (ind * det)
+        p[block + K.G_IEQ_F] = -a12 * f_i / det
+        p[block + K.G_WEQ_U] = a21 / (ind * det)
+        p[block + K.G_WEQ_F] = a11 * f_i / det
         p[block + K.G_E : block + K.G_E + 4] = e
 
 
