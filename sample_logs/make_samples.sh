@@ -14,11 +14,15 @@ trial record --plan site-specific --duration 40 -o "$out/site-specific.mcap"
 trial record --plan theorem2 --duration 45 -o "$out/theorem2.mcap"
 trial record --plan theorem2-above --duration 45 -o "$out/theorem2-above.mcap"
 
-# A recording cut short: paced as live, killed with SIGKILL after 20 s (an unfinished file that
-# holds the first step at 10 s and its settling, even when start-up is slow on a busy machine).
+# A recording cut short: paced as live, killed with SIGKILL once the file holds 13 s of the
+# trial (an unfinished file with the first step at 10 s and its settling; a fixed wait gave
+# as little as 1 s when start-up was slow on a busy machine).
 trial record --plan paper-fig2 --speed 1 -o "$out/killed-paper-fig2.mcap" &
 pid=$!
-sleep 20
+until python -c "import sys; from pipeline.loader import load
+sys.exit(len(load(sys.argv[1]).state) < 13000)" "$out/killed-paper-fig2.mcap" 2>/dev/null; do
+    sleep 1
+done
 kill -KILL "$pid"
 wait "$pid" || true
 
