@@ -33,7 +33,7 @@ from recorder.sim._layout import (
 )
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def dead_zone(u: float, c0: float, c1: float) -> float:
     """f_d of eq 17."""
     if abs(u) < c1:
@@ -41,7 +41,7 @@ def dead_zone(u: float, c0: float, c1: float) -> float:
     return u - c0 if u > 0.0 else u + c0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def smc_step(
     st: np.ndarray,
     ist: np.ndarray,
@@ -82,7 +82,7 @@ def smc_step(
     return float(u), float(xhat), float(s)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def pid_step(
     st: np.ndarray,
     ist: np.ndarray,

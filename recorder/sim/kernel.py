@@ -8,6 +8,11 @@ tick first runs them alone on fine RK2 steps (the stick/slip events located insi
 speed zero crossing → stick, |torque| crossing Fs → slip), writing the valve angle into
 the delay line, then the hydraulics (eqs 5–14) on coarser RK2 steps read the delayed angle.
 
+Every function here, in ``motor.py`` and in ``controllers.py`` is compiled without numba's
+runtime (``_nrt=False``): it allocates nothing, and numba then emits no reference counting
+for its array arguments, which with the inlined helpers was 64 calls a tick, 8 % of the
+instructions (about a quarter of the CPU time; ``bench/README.md``).
+
 No function here, in ``motor.py`` or in ``controllers.py`` uses numba's ``fastmath``: every
 floating-point operation is IEEE as written, so the same plan gives the same bits on any
 x86-64 CPU with FMA and whether the kernel was compiled in the process or loaded from
@@ -112,7 +117,7 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "0292eabdb7a7b379"
+DEPENDENCY_STAMP = "133f54c41a89d422"
 
 _DEG = math.pi / 180.0
 #: degrees per radian: the angle in degrees by a product, not a division, 5 times a tick
@@ -120,7 +125,7 @@ _DEG_PER_RAD = 180.0 / math.pi
 _LPM = 60_000.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _ring(i: int, n: int) -> int:
     # i mod n for −n <= i < 2n (every index into the delay line: the line is longer than
     # the longest delay plus a tick), without the integer division of Python's %
@@ -131,7 +136,7 @@ def _ring(i: int, n: int) -> int:
     return i
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _sqrt_reg(p: float, eps: float) -> float:
     # √p has an infinite slope at 0; below eps use the line through 0 and (eps, √eps).
     if p >= eps:
@@ -139,19 +144,19 @@ def _sqrt_reg(p: float, eps: float) -> float:
     return p / math.sqrt(eps)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _angle_from_sqrt_p(r: float, alpha: float, beta: float, gamma: float) -> float:
     # eq 20 inverted (eq 23)
     return (beta - gamma * r) / (r - alpha)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _return_resistance(xd_deg: float, p: np.ndarray) -> float:
     # eq 19, clamped at a residual opening so the fully open valve keeps a resistance
     return float(p[P_RET_B] * max(xd_deg - p[P_X1_ZERO], p[P_RET_MIN]))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _hydraulic_derivs(
     x3: float,
     d1: float,
@@ -176,7 +181,7 @@ def _hydraulic_derivs(
     return dx3, d2, dd2
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _hydraulic_consts(p: np.ndarray) -> tuple[float, float, float, float, float]:
     """(√ linearisation bound, relief conductance, relief pressure, ω², 2ζω) of the
     hydraulics, read once a call: the kernel's stores to its state arrays would otherwise
@@ -185,7 +190,7 @@ def _hydraulic_consts(p: np.ndarray) -> tuple[float, float, float, float, float]
     return (p[P_SQRT_EPS], p[P_RELIEF_G], p[P_RELIEF_PA], w * w, 2.0 * p[P_DUCT_Z] * w)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", _nrt=False)
 def _write_angle(
     st: np.ndarray,
     ist: np.ndarray,
@@ -230,7 +235,7 @@ def _write_angle(
         ist[I_LAG] = target
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def run_ticks(
     p: np.ndarray,
     ctrl: np.ndarray,
@@ -244,8 +249,12 @@ def run_ticks(
     xbuf: np.ndarray,
     hbuf: np.ndarray,
     out: np.ndarray,
+    lags: np.ndarray,
 ) -> int:
-    """Advance ``len(setpoint_bar)`` ticks; fill ``out`` (n, N_OUT). Returns 0, or 1 on NaN."""
+    """Advance ``len(setpoint_bar)`` ticks; fill ``out`` (n, N_OUT). Returns 0, or 1 on NaN.
+
+    ``lags`` (int64, at least ``P_NSUB`` long) is scratch for the delay of each sub-step of
+    a tick: the kernel allocates nothing (it is compiled without numba's runtime)."""
     n = setpoint_bar.shape[0]
     nh = int(p[P_NSUB])
     mph = int(p[P_MSUB])
@@ -273,7 +282,6 @@ def run_ticks(
     eps = p[P_SQRT_EPS]
     hc = _hydraulic_consts(p)
     inv_rn = 1.0 / p[P_RN]
-    lags = np.zeros(nh, dtype=np.int64)
     h2 = 0.5 * dt
     # the pump's rotation over half a sub-step, recomputed only when the speed changes
     rpm_rot = math.nan

@@ -336,6 +336,8 @@ class SimSource:
             )
         self._full = plan.plant_model == "full"
         self._p = pack_params(self.params, full=self._full, sample_rate_hz=plan.sample_rate_hz)
+        # the kernel's scratch for the delay of each sub-step (it allocates nothing itself)
+        self._lags = np.zeros(self.params.substeps_per_tick, dtype=np.int64)
         self._c = controller_vector(plan.gains, self.params, sample_rate_hz=plan.sample_rate_hz)
         self.expected_ticks: int | None = plan.ticks
         self._period_ns = round(1e9 / plan.sample_rate_hz)
@@ -505,6 +507,7 @@ class SimSource:
                 ks.xbuf,
                 ks.hbuf,
                 out,
+                self._lags,
             )
             if bad:
                 raise SimulationError(
