@@ -1,5 +1,5 @@
-"""The kernel's codes and the index layout of the arrays it shares with Python
-(parameters, controller, float and integer state, per-tick outputs).
+"""The kernel's codes, its numba decorators and the index layout of the arrays it shares
+with Python (parameters, controller, float and integer state, per-tick outputs).
 
 Each array's slots are declared once below, in order, each with its size: a slot's index
 is the running total of the sizes before it (:class:`Slots`), never a number typed by
@@ -15,8 +15,28 @@ numba's on-disk cache does not see a change here: ``kernel.DEPENDENCY_STAMP`` mu
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from enum import IntEnum
-from typing import Final
+from typing import Any, Final, TypeVar, cast
+
+from numba import njit
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+# ``_nrt`` is numba's switch for its runtime (not in its type stubs)
+_NJIT: Final[dict[str, Any]] = {"cache": True, "_nrt": False}
+
+
+def kernel_jit(func: _F) -> _F:
+    """numba's ``njit`` as every function of the kernel takes it: cached, and compiled
+    without numba's runtime (the kernel allocates nothing, so numba then counts no
+    references to its array arguments: 64 calls a tick with the helpers inlined)."""
+    return cast(_F, njit(**_NJIT)(func))
+
+
+def kernel_jit_inline(func: _F) -> _F:
+    """:func:`kernel_jit` for a helper inlined into its one caller (``inline="always"``:
+    its array arguments would cost a compiled call their copying)."""
+    return cast(_F, njit(**_NJIT, inline="always")(func))
 
 
 class DelayModel(IntEnum):

@@ -10,7 +10,6 @@ The open loop is a schedule of voltages and needs no code here.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from recorder.sim._layout import (
     C_A,
@@ -30,10 +29,11 @@ from recorder.sim._layout import (
     S_PID_I,
     S_XHAT,
     S_YPREV,
+    kernel_jit,
 )
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def dead_zone(u: float, c0: float, c1: float) -> float:
     """f_d of eq 17."""
     if abs(u) < c1:
@@ -41,7 +41,7 @@ def dead_zone(u: float, c0: float, c1: float) -> float:
     return u - c0 if u > 0.0 else u + c0
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def smc_step(
     st: np.ndarray,
     ist: np.ndarray,
@@ -82,7 +82,7 @@ def smc_step(
     return float(u), float(xhat), float(s)
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def pid_step(
     st: np.ndarray,
     ist: np.ndarray,

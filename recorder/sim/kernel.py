@@ -9,9 +9,10 @@ speed zero crossing → stick, |torque| crossing Fs → slip), writing the valve
 the delay line, then the hydraulics (eqs 5–14) on coarser RK2 steps read the delayed angle.
 
 Every function here, in ``motor.py`` and in ``controllers.py`` is compiled without numba's
-runtime (``_nrt=False``): it allocates nothing, and numba then emits no reference counting
-for its array arguments, which with the inlined helpers was 64 calls a tick, 8 % of the
-instructions (about a quarter of the CPU time; ``bench/README.md``).
+runtime (``_layout.kernel_jit``, numba's ``_nrt=False``): it allocates nothing, and numba
+then emits no reference counting for its array arguments, which with the inlined helpers
+was 64 calls a tick, 8 % of the instructions (about a quarter of the CPU time;
+``bench/README.md``).
 
 No function here, in ``motor.py`` or in ``controllers.py`` uses numba's ``fastmath``: every
 floating-point operation is IEEE as written, so the same plan gives the same bits on any
@@ -34,7 +35,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from recorder.sim._layout import (
     C_KIND,
@@ -103,6 +103,8 @@ from recorder.sim._layout import (
     S_YPREV,
     ControllerKind,
     DelayModel,
+    kernel_jit,
+    kernel_jit_inline,
 )
 from recorder.sim.controllers import dead_zone, pid_step, smc_step
 from recorder.sim.motor import (
@@ -117,7 +119,7 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "133f54c41a89d422"
+DEPENDENCY_STAMP = "a48dce517c66ce89"
 
 _DEG = math.pi / 180.0
 #: degrees per radian: the angle in degrees by a product, not a division, 5 times a tick
@@ -125,7 +127,7 @@ _DEG_PER_RAD = 180.0 / math.pi
 _LPM = 60_000.0
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _ring(i: int, n: int) -> int:
     # i mod n for −n <= i < 2n (every index into the delay line: the line is longer than
     # the longest delay plus a tick), without the integer division of Python's %
@@ -136,7 +138,7 @@ def _ring(i: int, n: int) -> int:
     return i
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _sqrt_reg(p: float, eps: float) -> float:
     # √p has an infinite slope at 0; below eps use the line through 0 and (eps, √eps).
     if p >= eps:
@@ -144,19 +146,19 @@ def _sqrt_reg(p: float, eps: float) -> float:
     return p / math.sqrt(eps)
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _angle_from_sqrt_p(r: float, alpha: float, beta: float, gamma: float) -> float:
     # eq 20 inverted (eq 23)
     return (beta - gamma * r) / (r - alpha)
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _return_resistance(xd_deg: float, p: np.ndarray) -> float:
     # eq 19, clamped at a residual opening so the fully open valve keeps a resistance
     return float(p[P_RET_B] * max(xd_deg - p[P_X1_ZERO], p[P_RET_MIN]))
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _hydraulic_derivs(
     x3: float,
     d1: float,
@@ -181,7 +183,7 @@ def _hydraulic_derivs(
     return dx3, d2, dd2
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _hydraulic_consts(p: np.ndarray) -> tuple[float, float, float, float, float]:
     """(√ linearisation bound, relief conductance, relief pressure, ω², 2ζω) of the
     hydraulics, read once a call: the kernel's stores to its state arrays would otherwise
@@ -190,7 +192,7 @@ def _hydraulic_consts(p: np.ndarray) -> tuple[float, float, float, float, float]
     return (p[P_SQRT_EPS], p[P_RELIEF_G], p[P_RELIEF_PA], w * w, 2.0 * p[P_DUCT_Z] * w)
 
 
-@njit(cache=True, inline="always", _nrt=False)
+@kernel_jit_inline
 def _write_angle(
     st: np.ndarray,
     ist: np.ndarray,
@@ -235,7 +237,7 @@ def _write_angle(
         ist[I_LAG] = target
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def run_ticks(
     p: np.ndarray,
     ctrl: np.ndarray,

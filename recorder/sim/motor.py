@@ -13,7 +13,6 @@ import math
 from typing import Final
 
 import numpy as np
-from numba import njit
 
 from recorder.sim._layout import (
     G_A11,
@@ -70,6 +69,8 @@ from recorder.sim._layout import (
     S_VM,
     S_X1,
     DelayModel,
+    kernel_jit,
+    kernel_jit_inline,
 )
 
 # the packed vector holds the delay model as a float, which numba does not compare with an
@@ -77,7 +78,7 @@ from recorder.sim._layout import (
 _COMPLIANCE: Final = float(DelayModel.COMPLIANCE)
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _motor_derivs(
     i: float, v1: float, phi: float, stuck: int, sdir: int, u: float, p: np.ndarray
 ) -> tuple[float, float, float, float]:
@@ -98,7 +99,7 @@ def _motor_derivs(
     return di, dv1, dphi, torque
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     bl = p[P_BL]
     if p[P_DELAY_MODEL] == _COMPLIANCE:
@@ -107,7 +108,7 @@ def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     return float(bl * i)
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """One RK2 step of motor and ball; stick/slip events located inside the step."""
     i0 = st[S_I]
@@ -153,7 +154,7 @@ def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.n
             st[S_V1] = v1
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _slide_coeffs(
     i0: float, v0: float, u: float, sd: int, p: np.ndarray, b: int, fc: float
 ) -> tuple[float, float, float, float]:
@@ -170,7 +171,7 @@ def _slide_coeffs(
     return i_eq, v_eq, q1, q2
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _slide_eval(
     i_eq: float,
     v_eq: float,
@@ -191,7 +192,7 @@ def _slide_eval(
     return i1, v1, dx
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _slide_at(
     i_eq: float, v_eq: float, q1: float, q2: float, t: float, p: np.ndarray, b: int
 ) -> tuple[float, float, float]:
@@ -202,14 +203,14 @@ def _slide_at(
     return _slide_eval(i_eq, v_eq, q1, q2, t, e1, e2, (e1 - 1.0) / l1, (e2 - 1.0) / l2, p, b)
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """Motor and ball over ``dt``, exact between stick/slip events, events located exactly
     (breakaway: where Bl·i reaches Fs; stop: the speed's zero crossing, by regula falsi)."""
     motor_step_exact_at(st, ist, u, dt, p, 0, p[P_FC], 0)
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def motor_step_exact_at(
     st: np.ndarray,
     ist: np.ndarray,
@@ -312,7 +313,7 @@ def motor_step_exact_at(
     return 0.0
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def motor_step_backlash(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:
@@ -405,7 +406,7 @@ def motor_step_backlash(
         st[S_PHI] = d1
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _lin2_at(
     t: float,
     z1: float,
@@ -443,7 +444,7 @@ def _lin2_at(
     return y1, y2, (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
 
 
-@njit(cache=True, _nrt=False)
+@kernel_jit
 def _lin2_shift(
     delta: float,
     y1: float,
@@ -475,7 +476,7 @@ GAP_SHIFT_S: Final = 5e-7
 GAP_STOP_TOL: Final = 1e-6
 
 
-@njit(cache=True, inline="always", _nrt=False)
+@kernel_jit_inline
 def _hermite_zero(
     f0: float, df0: float, ddf0: float, f1: float, df1: float, ddf1: float, t1: float
 ) -> float:
@@ -509,7 +510,7 @@ def _hermite_zero(
     return x * t1
 
 
-@njit(cache=True, inline="always", _nrt=False)
+@kernel_jit_inline
 def _gap_motion(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray, half: float
 ) -> float:
@@ -666,7 +667,7 @@ def _gap_motion(
     return 0.0
 
 
-@njit(cache=True, inline="always", _nrt=False)
+@kernel_jit_inline
 def motor_step_backlash_exact(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:
