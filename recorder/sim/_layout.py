@@ -1,5 +1,5 @@
-"""The kernel's codes and the index layout of the arrays it shares with Python
-(parameters, controller, float and integer state, per-tick outputs).
+"""The kernel's codes, its numba decorators and the index layout of the arrays it shares
+with Python (parameters, controller, float and integer state, per-tick outputs).
 
 Each array's slots are declared once below, in order, each with its size: a slot's index
 is the running total of the sizes before it (:class:`Slots`), never a number typed by
@@ -15,8 +15,28 @@ numba's on-disk cache does not see a change here: ``kernel.DEPENDENCY_STAMP`` mu
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from enum import IntEnum
-from typing import Final
+from typing import Any, Final, TypeVar, cast
+
+from numba import njit
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+# ``_nrt`` is numba's switch for its runtime (not in its type stubs)
+_NJIT: Final[dict[str, Any]] = {"cache": True, "_nrt": False}
+
+
+def kernel_jit(func: _F) -> _F:
+    """numba's ``njit`` as every function of the kernel takes it: cached, and compiled
+    without numba's runtime (the kernel allocates nothing, so numba then counts no
+    references to its array arguments: 64 calls a tick with the helpers inlined)."""
+    return cast(_F, njit(**_NJIT)(func))
+
+
+def kernel_jit_inline(func: _F) -> _F:
+    """:func:`kernel_jit` for a helper inlined into its one caller (``inline="always"``:
+    its array arguments would cost a compiled call their copying)."""
+    return cast(_F, njit(**_NJIT, inline="always")(func))
 
 
 class DelayModel(IntEnum):
@@ -71,6 +91,27 @@ class Slots:
         self._closed = True
         return self._size
 
+
+# --- one direction's linear system of the motor alone in the play (motor._gap_motion) --
+# w' = A·w + b for (i, w), with what its closed form e^{At} needs that does not depend on
+# t, and e^{A·dt} for one whole hydraulic sub-step, so that a sub-step without an event
+# needs no exp, sin or cos. Offsets within a block P_GAP_UP or P_GAP_DOWN.
+_g = Slots()
+G_A11: Final = _g.take()
+G_A12: Final = _g.take()
+G_A21: Final = _g.take()
+G_A22: Final = _g.take()
+G_S: Final = _g.take()  # tr A / 2
+G_Q: Final = _g.take()  # √|disc|, disc = ((a11 − a22)/2)² + a12·a21
+G_DISC: Final = _g.take()  # sign of disc: −1 complex eigenvalues (cos, sin), +1 real, 0
+G_DET: Final = _g.take()
+G_E: Final = _g.take(4)  # e^{A·dt} for dt = P_DT_SUB (row major)
+# the equilibrium −A⁻¹·b, b = (u/L, −Fg·dir/I): i_eq = G_IEQ_U·u + G_IEQ_F·dir, w_eq alike
+G_IEQ_U: Final = _g.take()
+G_IEQ_F: Final = _g.take()
+G_WEQ_U: Final = _g.take()
+G_WEQ_F: Final = _g.take()
+N_GAP: Final = _g.close()
 
 # --- packed parameter vector (source.pack_params) ---------------------------------------
 _p = Slots()
@@ -133,6 +174,11 @@ P_GAP_K_AFTER_DOWN: Final = _p.take()
 P_BACKLASH_EXACT: Final = _p.take()  # 1: the backlash phases are integrated exactly (motor.py)
 P_TAU_E: Final = _p.take()  # L/R [s], packed so the exact motor step divides once per trial
 P_I_STICK: Final = _p.take()  # Fs/Bl [A]: the current at which a stuck ball breaks away
+P_GAP_UP: Final = _p.take(N_GAP)  # backlash: the play's linear system after an up motion
+P_GAP_DOWN: Final = _p.take(N_GAP)  # ... after a down motion
+P_GAP_I_S: Final = _p.take()  # Fg/Bl [A]: the current at which the held motor breaks away
+P_GAP_F_I: Final = _p.take()  # Fg/I [rad/s²]: the motor's friction as an acceleration
+P_HALF_PLAY_RAD: Final = _p.take()  # backlash: half the play [rad]
 N_PARAMS: Final = _p.close()
 
 # --- packed controller vector (source.controller_vector) --------------------------------

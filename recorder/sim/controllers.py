@@ -10,7 +10,6 @@ The open loop is a schedule of voltages and needs no code here.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from recorder.sim._layout import (
     C_A,
@@ -30,10 +29,11 @@ from recorder.sim._layout import (
     S_PID_I,
     S_XHAT,
     S_YPREV,
+    kernel_jit,
 )
 
 
-@njit(cache=True)
+@kernel_jit
 def dead_zone(u: float, c0: float, c1: float) -> float:
     """f_d of eq 17."""
     if abs(u) < c1:
@@ -41,7 +41,7 @@ def dead_zone(u: float, c0: float, c1: float) -> float:
     return u - c0 if u > 0.0 else u + c0
 
 
-@njit(cache=True)
+@kernel_jit
 def smc_step(
     st: np.ndarray,
     ist: np.ndarray,
@@ -57,7 +57,10 @@ def smc_step(
     """One SMC sample: (applied voltage, x̂1, s). Advances x̂1 and its delay ring."""
     nh_ring = hbuf.shape[0]
     xhat = st[S_XHAT]
-    xhat_del = hbuf[(ist[I_HW] - 1 - int(ctrl[C_HHAT_TICKS])) % nh_ring]
+    # the ring is h_hat + 2 long, so the read index is within one length below 0: a
+    # compare, not the integer division of %
+    i_del = ist[I_HW] - 1 - int(ctrl[C_HHAT_TICKS])
+    xhat_del = hbuf[i_del + nh_ring if i_del < 0 else i_del]
     s = xhat - xdes
     if s > 0.0:
         sg = 1.0
@@ -74,11 +77,12 @@ def smc_step(
     xhat_next = xhat + T * (km * dead_zone(u, c0, c1) + ctrl[C_E] * corr)
     st[S_XHAT] = xhat_next
     hbuf[ist[I_HW]] = xhat_next
-    ist[I_HW] = (ist[I_HW] + 1) % nh_ring
+    i_next = ist[I_HW] + 1
+    ist[I_HW] = 0 if i_next >= nh_ring else i_next
     return float(u), float(xhat), float(s)
 
 
-@njit(cache=True)
+@kernel_jit
 def pid_step(
     st: np.ndarray,
     ist: np.ndarray,

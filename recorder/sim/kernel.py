@@ -8,6 +8,12 @@ tick first runs them alone on fine RK2 steps (the stick/slip events located insi
 speed zero crossing → stick, |torque| crossing Fs → slip), writing the valve angle into
 the delay line, then the hydraulics (eqs 5–14) on coarser RK2 steps read the delayed angle.
 
+Every function here, in ``motor.py`` and in ``controllers.py`` is compiled without numba's
+runtime (``_layout.kernel_jit``, numba's ``_nrt=False``): it allocates nothing, and numba
+then emits no reference counting for its array arguments, which with the inlined helpers
+was 64 calls a tick, 8 % of the instructions (about a quarter of the CPU time;
+``bench/README.md``).
+
 No function here, in ``motor.py`` or in ``controllers.py`` uses numba's ``fastmath``: every
 floating-point operation is IEEE as written, so the same plan gives the same bits on any
 x86-64 CPU with FMA and whether the kernel was compiled in the process or loaded from
@@ -29,7 +35,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from recorder.sim._layout import (
     C_KIND,
@@ -98,6 +103,8 @@ from recorder.sim._layout import (
     S_YPREV,
     ControllerKind,
     DelayModel,
+    kernel_jit,
+    kernel_jit_inline,
 )
 from recorder.sim.controllers import dead_zone, pid_step, smc_step
 from recorder.sim.motor import (
@@ -112,13 +119,15 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "c2b9cbb041eb4052"
+DEPENDENCY_STAMP = "a48dce517c66ce89"
 
 _DEG = math.pi / 180.0
+#: degrees per radian: the angle in degrees by a product, not a division, 5 times a tick
+_DEG_PER_RAD = 180.0 / math.pi
 _LPM = 60_000.0
 
 
-@njit(cache=True)
+@kernel_jit
 def _ring(i: int, n: int) -> int:
     # i mod n for −n <= i < 2n (every index into the delay line: the line is longer than
     # the longest delay plus a tick), without the integer division of Python's %
@@ -129,7 +138,7 @@ def _ring(i: int, n: int) -> int:
     return i
 
 
-@njit(cache=True)
+@kernel_jit
 def _sqrt_reg(p: float, eps: float) -> float:
     # √p has an infinite slope at 0; below eps use the line through 0 and (eps, √eps).
     if p >= eps:
@@ -137,43 +146,53 @@ def _sqrt_reg(p: float, eps: float) -> float:
     return p / math.sqrt(eps)
 
 
-@njit(cache=True)
+@kernel_jit
 def _angle_from_sqrt_p(r: float, alpha: float, beta: float, gamma: float) -> float:
     # eq 20 inverted (eq 23)
     return (beta - gamma * r) / (r - alpha)
 
 
-@njit(cache=True)
+@kernel_jit
 def _return_resistance(xd_deg: float, p: np.ndarray) -> float:
     # eq 19, clamped at a residual opening so the fully open valve keeps a resistance
     return float(p[P_RET_B] * max(xd_deg - p[P_X1_ZERO], p[P_RET_MIN]))
 
 
-@njit(cache=True)
+@kernel_jit
 def _hydraulic_derivs(
     x3: float,
     d1: float,
     d2: float,
     q_pump: float,
-    f_ret: float,
-    noz_frac: float,
+    inv_f_ret: float,
+    noz_per_rn: float,
     k_acc: float,
-    p: np.ndarray,
+    hc: tuple[float, float, float, float, float],
 ) -> tuple[float, float, float]:
-    """Eqs 5–14: (dx3, dd1, dd2) with the relief valve."""
-    eps = p[P_SQRT_EPS]
-    q_ret = _sqrt_reg(x3, eps) / f_ret
-    q_noz = noz_frac * _sqrt_reg(d1, eps) / p[P_RN]
-    q_rel = p[P_RELIEF_G] * max(x3 - p[P_RELIEF_PA], 0.0)
+    """Eqs 5–14: (dx3, dd1, dd2) with the relief valve; ``hc`` the constants of
+    :func:`_hydraulic_consts`, the resistances as reciprocals (a product, not a division,
+    four times a sub-step)."""
+    eps, relief_g, relief_pa, w2, damp = hc
+    q_ret = _sqrt_reg(x3, eps) * inv_f_ret
+    q_noz = noz_per_rn * _sqrt_reg(d1, eps)
+    q_rel = relief_g * max(x3 - relief_pa, 0.0)
     q_acc = q_pump - q_ret - q_noz - q_rel
     # eq 10: ẋ3 = K_acc (10⁵ + x3)^(1/κ + 1) q_acc, the stiffness k_acc given by the caller
     dx3 = k_acc * q_acc
-    w = p[P_DUCT_W]
-    dd2 = w * w * (x3 - d1) - 2.0 * p[P_DUCT_Z] * w * d2
+    dd2 = w2 * (x3 - d1) - damp * d2
     return dx3, d2, dd2
 
 
-@njit(cache=True)
+@kernel_jit
+def _hydraulic_consts(p: np.ndarray) -> tuple[float, float, float, float, float]:
+    """(√ linearisation bound, relief conductance, relief pressure, ω², 2ζω) of the
+    hydraulics, read once a call: the kernel's stores to its state arrays would otherwise
+    make LLVM reload them from ``p`` at every use."""
+    w = p[P_DUCT_W]
+    return (p[P_SQRT_EPS], p[P_RELIEF_G], p[P_RELIEF_PA], w * w, 2.0 * p[P_DUCT_Z] * w)
+
+
+@kernel_jit_inline
 def _write_angle(
     st: np.ndarray,
     ist: np.ndarray,
@@ -186,7 +205,7 @@ def _write_angle(
     hyst: float,
 ) -> None:
     """Append the valve angle to the delay line and update the delay (in line entries)."""
-    x1_deg = st[S_X1] / _DEG
+    x1_deg = st[S_X1] * _DEG_PER_RAD
     nx = xbuf.shape[0]
     xbuf[ist[I_XW]] = x1_deg
     ist[I_XW] = _ring(ist[I_XW] + 1, nx)
@@ -218,7 +237,7 @@ def _write_angle(
         ist[I_LAG] = target
 
 
-@njit(cache=True)
+@kernel_jit
 def run_ticks(
     p: np.ndarray,
     ctrl: np.ndarray,
@@ -232,8 +251,12 @@ def run_ticks(
     xbuf: np.ndarray,
     hbuf: np.ndarray,
     out: np.ndarray,
+    lags: np.ndarray,
 ) -> int:
-    """Advance ``len(setpoint_bar)`` ticks; fill ``out`` (n, N_OUT). Returns 0, or 1 on NaN."""
+    """Advance ``len(setpoint_bar)`` ticks; fill ``out`` (n, N_OUT). Returns 0, or 1 on NaN.
+
+    ``lags`` (int64, at least ``P_NSUB`` long) is scratch for the delay of each sub-step of
+    a tick: the kernel allocates nothing (it is compiled without numba's runtime)."""
     n = setpoint_bar.shape[0]
     nh = int(p[P_NSUB])
     mph = int(p[P_MSUB])
@@ -259,11 +282,14 @@ def run_ticks(
     hyst = p[P_HYST_DEG]
     half_w = 0.5 * p[P_WINDUP_DEG] * _DEG
     eps = p[P_SQRT_EPS]
-    lags = np.zeros(nh, dtype=np.int64)
+    hc = _hydraulic_consts(p)
+    inv_rn = 1.0 / p[P_RN]
     h2 = 0.5 * dt
     # the pump's rotation over half a sub-step, recomputed only when the speed changes
     rpm_rot = math.nan
     omega = rc = rs = 0.0
+    sp_prev = math.nan
+    xdes = 0.0
     for k in range(n):
         rpm = pump_rpm[k]
         gfrac = nozzle_frac[k]
@@ -292,7 +318,10 @@ def run_ticks(
         r_meas = math.sqrt(max(y_bar, 0.0) * 1e5)
         x1m = _angle_from_sqrt_p(r_meas, alpha, beta, gamma)
         sp = setpoint_bar[k]
-        xdes = _angle_from_sqrt_p(math.sqrt(max(sp, 0.0) * 1e5), alpha, beta, gamma)
+        if sp != sp_prev:
+            # the set point's angle (a square root and a division) only when it changes
+            sp_prev = sp
+            xdes = _angle_from_sqrt_p(math.sqrt(max(sp, 0.0) * 1e5), alpha, beta, gamma)
         # ---- the controller ---------------------------------------------------------
         if kind == ControllerKind.SMC:
             u, xhat_out, s_out = smc_step(st, ist, hbuf, ctrl, x1m, xdes, km, c0, c1, T)
@@ -328,7 +357,7 @@ def run_ticks(
         out[k, O_XHAT] = xhat_out
         out[k, O_X1MEAS] = x1m
         out[k, O_SLIDING] = s_out
-        out[k, O_ANGLE] = st[S_X1] / _DEG
+        out[k, O_ANGLE] = st[S_X1] * _DEG_PER_RAD
         out[k, O_DELAY] = lags[0] * dt
         out[k, O_P_VALVE] = st[S_X3] * 1e-5
         out[k, O_CURRENT] = current
@@ -384,15 +413,16 @@ def run_ticks(
             k0 = p[P_KAPPA] * pabs0 * (pabs0 / p[P_ACC_CONST]) ** inv_kappa
             k_slope = k0 * (1.0 + inv_kappa) / pabs0
             x3_ref = st[S_X3]
+            noz_per_rn = gfrac * inv_rn
             for j in range(nh):
                 xd_deg = xbuf[_ring(base + j - lags[j], nx)]
-                f_ret = _return_resistance(xd_deg, p)
+                inv_f_ret = 1.0 / _return_resistance(xd_deg, p)
                 x30 = st[S_X3]
                 d10 = st[S_D1]
                 d20 = st[S_D2]
                 k_acc = max(k0 + k_slope * (x30 - x3_ref), 0.0)
                 a3, ad1, ad2 = _hydraulic_derivs(
-                    x30, d10, d20, q_scale * abs(sn), f_ret, gfrac, k_acc, p
+                    x30, d10, d20, q_scale * abs(sn), inv_f_ret, noz_per_rn, k_acc, hc
                 )
                 sn_m = sn * rc + cs * rs
                 cs_m = cs * rc - sn * rs
@@ -403,10 +433,10 @@ def run_ticks(
                     d10 + h2 * ad1,
                     d20 + h2 * ad2,
                     q_scale * abs(sn_m),
-                    f_ret,
-                    gfrac,
+                    inv_f_ret,
+                    noz_per_rn,
                     k_mid,
-                    p,
+                    hc,
                 )
                 sn = sn_m * rc + cs_m * rs
                 cs = cs_m * rc - sn_m * rs

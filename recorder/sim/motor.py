@@ -13,9 +13,21 @@ import math
 from typing import Final
 
 import numpy as np
-from numba import njit
 
 from recorder.sim._layout import (
+    G_A11,
+    G_A12,
+    G_A21,
+    G_A22,
+    G_DET,
+    G_DISC,
+    G_E,
+    G_IEQ_F,
+    G_IEQ_U,
+    G_Q,
+    G_S,
+    G_WEQ_F,
+    G_WEQ_U,
     I_DIR,
     I_ENGAGED,
     I_SLIDE_DIR,
@@ -25,6 +37,7 @@ from recorder.sim._layout import (
     P_C_SUP,
     P_DECAY,
     P_DELAY_MODEL,
+    P_DT_SUB,
     P_E1,
     P_E2,
     P_FC,
@@ -33,7 +46,11 @@ from recorder.sim._layout import (
     P_G2,
     P_GAP_C_AFTER_DOWN,
     P_GAP_C_AFTER_UP,
+    P_GAP_DOWN,
     P_GAP_F,
+    P_GAP_I_S,
+    P_GAP_UP,
+    P_HALF_PLAY_RAD,
     P_I,
     P_I_STICK,
     P_K_SUP,
@@ -52,6 +69,8 @@ from recorder.sim._layout import (
     S_VM,
     S_X1,
     DelayModel,
+    kernel_jit,
+    kernel_jit_inline,
 )
 
 # the packed vector holds the delay model as a float, which numba does not compare with an
@@ -59,7 +78,7 @@ from recorder.sim._layout import (
 _COMPLIANCE: Final = float(DelayModel.COMPLIANCE)
 
 
-@njit(cache=True)
+@kernel_jit
 def _motor_derivs(
     i: float, v1: float, phi: float, stuck: int, sdir: int, u: float, p: np.ndarray
 ) -> tuple[float, float, float, float]:
@@ -80,7 +99,7 @@ def _motor_derivs(
     return di, dv1, dphi, torque
 
 
-@njit(cache=True)
+@kernel_jit
 def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     bl = p[P_BL]
     if p[P_DELAY_MODEL] == _COMPLIANCE:
@@ -89,7 +108,7 @@ def _stuck_torque(i: float, phi: float, p: np.ndarray) -> float:
     return float(bl * i)
 
 
-@njit(cache=True)
+@kernel_jit
 def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """One RK2 step of motor and ball; stick/slip events located inside the step."""
     i0 = st[S_I]
@@ -135,7 +154,7 @@ def motor_step_rk2(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.n
             st[S_V1] = v1
 
 
-@njit(cache=True)
+@kernel_jit
 def _slide_coeffs(
     i0: float, v0: float, u: float, sd: int, p: np.ndarray, b: int, fc: float
 ) -> tuple[float, float, float, float]:
@@ -152,7 +171,7 @@ def _slide_coeffs(
     return i_eq, v_eq, q1, q2
 
 
-@njit(cache=True)
+@kernel_jit
 def _slide_eval(
     i_eq: float,
     v_eq: float,
@@ -173,7 +192,7 @@ def _slide_eval(
     return i1, v1, dx
 
 
-@njit(cache=True)
+@kernel_jit
 def _slide_at(
     i_eq: float, v_eq: float, q1: float, q2: float, t: float, p: np.ndarray, b: int
 ) -> tuple[float, float, float]:
@@ -184,14 +203,14 @@ def _slide_at(
     return _slide_eval(i_eq, v_eq, q1, q2, t, e1, e2, (e1 - 1.0) / l1, (e2 - 1.0) / l2, p, b)
 
 
-@njit(cache=True)
+@kernel_jit
 def motor_step_exact(st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray) -> None:
     """Motor and ball over ``dt``, exact between stick/slip events, events located exactly
     (breakaway: where Bl·i reaches Fs; stop: the speed's zero crossing, by regula falsi)."""
     motor_step_exact_at(st, ist, u, dt, p, 0, p[P_FC], 0)
 
 
-@njit(cache=True)
+@kernel_jit
 def motor_step_exact_at(
     st: np.ndarray,
     ist: np.ndarray,
@@ -294,7 +313,7 @@ def motor_step_exact_at(
     return 0.0
 
 
-@njit(cache=True)
+@kernel_jit
 def motor_step_backlash(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:
@@ -387,7 +406,7 @@ def motor_step_backlash(
         st[S_PHI] = d1
 
 
-@njit(cache=True)
+@kernel_jit
 def _lin2_at(
     t: float,
     z1: float,
@@ -396,18 +415,19 @@ def _lin2_at(
     a12: float,
     a21: float,
     a22: float,
-) -> tuple[float, float, float, float]:
+    s: float,
+    q: float,
+    kind: float,
+    det: float,
+) -> tuple[float, float, float]:
     """e^{At}·z and the second row of A⁻¹(e^{At} − I)·z for a 2×2 A (real or complex
-    eigenvalues), closed form: e^{At} = e^{st}(c·I + sn·(A − s·I)), s = tr A / 2."""
-    s = 0.5 * (a11 + a22)
-    h = 0.5 * (a11 - a22)
-    disc = h * h + a12 * a21
-    if disc < 0.0:
-        q = math.sqrt(-disc)
+    eigenvalues), closed form: e^{At} = e^{st}(c·I + sn·(A − s·I)), s = tr A / 2, with q
+    and the sign ``kind`` of the discriminant as packed (``G_*``). Scalars only: an array
+    argument would cost numba two reference-count calls per call."""
+    if kind < 0.0:
         c = math.cos(q * t)
         sn = math.sin(q * t) / q
-    elif disc > 0.0:
-        q = math.sqrt(disc)
+    elif kind > 0.0:
         c = math.cosh(q * t)
         sn = math.sinh(q * t) / q
     else:
@@ -420,13 +440,77 @@ def _lin2_at(
     e22 = es * (c + sn * (a22 - s))
     y1 = e11 * z1 + e12 * z2
     y2 = e21 * z1 + e22 * z2
-    det = a11 * a22 - a12 * a21
     # second row of A⁻¹ = (−a21, a11)/det, applied to (e^{At} − I)·z
-    dx = (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
-    return y1, y2, dx, es
+    return y1, y2, (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
 
 
-@njit(cache=True)
+@kernel_jit
+def _lin2_shift(
+    delta: float,
+    y1: float,
+    y2: float,
+    dx: float,
+    a11: float,
+    a12: float,
+    a21: float,
+    a22: float,
+) -> tuple[float, float, float]:
+    """:func:`_lin2_at`'s (y1, y2, dx) moved from t to t + ``delta`` by the Taylor series
+    of e^{A·delta} (y' = A·y, dx' = y2), to the term in delta⁷: for |delta| ≤ GAP_SHIFT_S
+    the first term left out is below 1e-15 of |y| (‖A‖·GAP_SHIFT_S ≈ 0.02)."""
+    t1 = y1
+    t2 = y2
+    for k in range(1, 7):
+        f = delta / k
+        dx += t2 * f
+        t1, t2 = (a11 * t1 + a12 * t2) * f, (a21 * t1 + a22 * t2) * f
+        y1 += t1
+        y2 += t2
+    return y1, y2, dx + t2 * (delta / 7.0)
+
+
+#: the longest shift [s] of a located stop done by :func:`_lin2_shift`, not the closed form
+GAP_SHIFT_S: Final = 5e-7
+
+#: |speed| [rad/s] at which the located stop of the motor in the play is accepted
+GAP_STOP_TOL: Final = 1e-6
+
+
+@kernel_jit_inline
+def _hermite_zero(
+    f0: float, df0: float, ddf0: float, f1: float, df1: float, ddf1: float, t1: float
+) -> float:
+    """The zero in (0, t1) of the quintic with values f0 > 0 ≥ f1 and first and second
+    derivatives (df, ddf) at 0 and t1: Newton on the quintic from the secant's zero, kept
+    inside the interval; the middle of the interval unless f0 > 0 (a motor that starts
+    from rest has a zero at 0 too)."""
+    if not (f0 > f1 and f0 > 0.0):
+        return 0.5 * t1
+    # in x = t/t1: c(x) = f0 + m0·x + h0·x² + k3·x³ + k4·x⁴ + k5·x⁵
+    m0 = df0 * t1
+    m1 = df1 * t1
+    c0 = ddf0 * t1 * t1
+    c1 = ddf1 * t1 * t1
+    df = f1 - f0
+    h0 = 0.5 * c0
+    k3 = 10.0 * df - 6.0 * m0 - 4.0 * m1 - 1.5 * c0 + 0.5 * c1
+    k4 = -15.0 * df + 8.0 * m0 + 7.0 * m1 + 1.5 * c0 - c1
+    k5 = 6.0 * df - 3.0 * m0 - 3.0 * m1 - 0.5 * c0 + 0.5 * c1
+    x = f0 / (f0 - f1)
+    for _it in range(6):
+        cx = f0 + x * (m0 + x * (h0 + x * (k3 + x * (k4 + x * k5))))
+        dcx = m0 + x * (c0 + x * (3.0 * k3 + x * (4.0 * k4 + x * 5.0 * k5)))
+        xn = x - cx / dcx if dcx != 0.0 else -1.0
+        if not 0.0 < xn < 1.0:
+            # left the interval (a quintic far from the speed): the secant's zero
+            return t1 * f0 / (f0 - f1)
+        if abs(xn - x) < 1e-12:
+            return xn * t1
+        x = xn
+    return x * t1
+
+
+@kernel_jit_inline
 def _gap_motion(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray, half: float
 ) -> float:
@@ -434,20 +518,26 @@ def _gap_motion(
     Coulomb friction Fg and damping C + the extra of the last macroscopic direction):
     held while |Bl·i| ≤ Fg, else linear in (i, w) between events. Returns the time left
     after it reaches a stop of the play (0: no contact in the step)."""
-    bl = p[P_BL]
-    r = p[P_R]
-    ind = p[P_L]
-    inertia = p[P_I]
-    f = p[P_GAP_F]
-    cx = p[P_GAP_C_AFTER_UP] if ist[I_DIR] > 0 else p[P_GAP_C_AFTER_DOWN]
-    a11 = -r / ind
-    a12 = -bl / ind
-    a21 = bl / inertia
-    a22 = -(p[P_C] + cx) / inertia
-    det = a11 * a22 - a12 * a21
-    tau_e = ind / r
-    i_s = f / bl
-    i_inf = u / r
+    g = P_GAP_UP if ist[I_DIR] > 0 else P_GAP_DOWN
+    a11 = p[g + G_A11]
+    a12 = p[g + G_A12]
+    a21 = p[g + G_A21]
+    a22 = p[g + G_A22]
+    det = p[g + G_DET]
+    s_half_tr = p[g + G_S]
+    q = p[g + G_Q]
+    kind = p[g + G_DISC]
+    # e^{A·dt} of one whole sub-step
+    e11 = p[g + G_E]
+    e12 = p[g + G_E + 1]
+    e21 = p[g + G_E + 2]
+    e22 = p[g + G_E + 3]
+    dt_sub = p[P_DT_SUB]
+    tau_e = p[P_TAU_E]
+    i_s = p[P_GAP_I_S]
+    i_inf = u / p[P_R]
+    i_eq_u = p[g + G_IEQ_U] * u
+    w_eq_u = p[g + G_WEQ_U] * u
     remaining = dt
     i = st[S_I]
     w = st[S_VM]
@@ -473,36 +563,73 @@ def _gap_motion(
             remaining -= t_b
         else:
             mdir = 1 if w > 0.0 else -1
-        # moving: w' = A·w + b, b = (u/L, −Fg·dir/I); equilibrium −A⁻¹·b
-        b1 = u / ind
-        b2 = -f * mdir / inertia
-        i_eq = -(a22 * b1 - a12 * b2) / det
-        w_eq = -(-a21 * b1 + a11 * b2) / det
+        # moving: w' = A·w + b, b = (u/L, −Fg·dir/I); equilibrium −A⁻¹·b (packed)
+        i_eq = i_eq_u + p[g + G_IEQ_F] * mdir
+        w_eq = w_eq_u + p[g + G_WEQ_F] * mdir
         z1 = i - i_eq
         z2 = w - w_eq
         t_end = remaining
-        y1, y2, dx, _es = _lin2_at(t_end, z1, z2, a11, a12, a21, a22)
+        if t_end == dt_sub:
+            # the same bits as _lin2_at at dt, without exp, sin or cos
+            y1 = e11 * z1 + e12 * z2
+            y2 = e21 * z1 + e22 * z2
+            dx = (-a21 * (y1 - z1) + a11 * (y2 - z2)) / det
+        else:
+            y1, y2, dx = _lin2_at(t_end, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
         stops = (w_eq + y2) * mdir <= 0.0
         if stops:
-            # the speed's zero, by Newton kept inside the bracket
+            # the speed's zero, by Halley's method kept inside the bracket, from the zero
+            # of the quintic through the speed and its first two derivatives at both ends
+            # (A·z, A·A·z: no closed-form evaluation), within ~0.4 µs of the stop: one
+            # Halley step and two closed-form evaluations a stop (Newton from the secant
+            # took five)
             ta, tb = 0.0, t_end
             g0 = w * mdir
             g1 = (w_eq + y2) * mdir
-            tc = t_end * g0 / (g0 - g1) if g0 > g1 and g0 > 0.0 else 0.5 * t_end
+            v1 = a11 * z1 + a12 * z2
+            v2 = a21 * z1 + a22 * z2
+            u1 = a11 * y1 + a12 * y2
+            u2 = a21 * y1 + a22 * y2
+            tc = _hermite_zero(
+                g0,
+                v2 * mdir,
+                (a21 * v1 + a22 * v2) * mdir,
+                g1,
+                u2 * mdir,
+                (a21 * u1 + a22 * u2) * mdir,
+                t_end,
+            )
+            at_tc = False  # (y1, y2, dx) are those at tc
+            t_prev = -1.0  # where (y1, y2, dx) were evaluated, −1: not yet
             for _it in range(30):
-                y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
-                g = (w_eq + y2) * mdir
-                if g > 0.0:
+                if t_prev >= 0.0 and abs(tc - t_prev) <= GAP_SHIFT_S:
+                    # Halley's correction is small: shift the last evaluation instead of
+                    # a new closed form (exp, sin, cos)
+                    y1, y2, dx = _lin2_shift(tc - t_prev, y1, y2, dx, a11, a12, a21, a22)
+                else:
+                    y1, y2, dx = _lin2_at(tc, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
+                t_prev = tc
+                gv = (w_eq + y2) * mdir
+                if gv > 0.0:
                     ta = tc
                 else:
                     tb = tc
-                if abs(g) < 1e-9 or tb - ta < 1e-9:
+                # the motor is held from the stop on, so an error δt in its time moves the
+                # state by the speed times δt: second order, ~1e-15 rad and A at GAP_STOP_TOL
+                if abs(gv) < GAP_STOP_TOL or tb - ta < 1e-9:
+                    at_tc = True
                     break
-                dg = (a21 * y1 + a22 * y2) * mdir
-                tn = tc - g / dg if dg != 0.0 else -1.0
+                # Halley's step (the derivatives are A·y and A·A·y): cubic convergence
+                v1 = a11 * y1 + a12 * y2
+                v2 = a21 * y1 + a22 * y2
+                dg = v2 * mdir
+                ddg = (a21 * v1 + a22 * v2) * mdir
+                den = 2.0 * dg * dg - gv * ddg
+                tn = tc - 2.0 * gv * dg / den if den != 0.0 else -1.0
                 tc = tn if ta < tn < tb else 0.5 * (ta + tb)
             t_end = tc
-            y1, y2, dx, _es = _lin2_at(t_end, z1, z2, a11, a12, a21, a22)
+            if not at_tc:
+                y1, y2, dx = _lin2_at(t_end, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
         d_end = d + w_eq * t_end + dx
         side = 1 if d_end >= half else (-1 if d_end <= -half else 0)
         if side != 0:
@@ -510,19 +637,22 @@ def _gap_motion(
             target = side * half
             ta, tb = 0.0, t_end
             tc = t_end * (target - d) / (d_end - d) if d_end != d else t_end
+            at_tc = False
             for _it in range(30):
-                y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
-                g = (d + w_eq * tc + dx - target) * side
-                if g < 0.0:
+                y1, y2, dx = _lin2_at(tc, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
+                gv = (d + w_eq * tc + dx - target) * side
+                if gv < 0.0:
                     ta = tc
                 else:
                     tb = tc
-                if abs(g) < 1e-11 or tb - ta < 1e-9:
+                if abs(gv) < 1e-11 or tb - ta < 1e-9:
+                    at_tc = True
                     break
                 dg = (w_eq + y2) * side
-                tn = tc - g / dg if dg != 0.0 else -1.0
+                tn = tc - gv / dg if dg != 0.0 else -1.0
                 tc = tn if ta < tn < tb else 0.5 * (ta + tb)
-            y1, y2, dx, _es = _lin2_at(tc, z1, z2, a11, a12, a21, a22)
+            if not at_tc:
+                y1, y2, dx = _lin2_at(tc, z1, z2, a11, a12, a21, a22, s_half_tr, q, kind, det)
             st[S_PHI] = target
             st[S_VM] = w_eq + y2
             st[S_I] = i_eq + y1
@@ -537,7 +667,7 @@ def _gap_motion(
     return 0.0
 
 
-@njit(cache=True)
+@kernel_jit_inline
 def motor_step_backlash_exact(
     st: np.ndarray, ist: np.ndarray, u: float, dt: float, p: np.ndarray
 ) -> None:
@@ -545,7 +675,7 @@ def motor_step_backlash_exact(
     motor and ball are the direct drive (:func:`motor_step_exact`), leaving it where the
     current of the stuck ball crosses zero; in the play the first-order motion of
     :func:`_gap_motion`, entering the contact where the offset reaches the stop."""
-    half = 0.5 * p[P_WINDUP_DEG] * math.pi / 180.0
+    half = p[P_HALF_PLAY_RAD]
     remaining = dt
     for _phase in range(4):
         if remaining <= 0.0:
