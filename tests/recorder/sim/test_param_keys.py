@@ -72,6 +72,7 @@ def _outputs(params: PlantParams, *, full: bool) -> np.ndarray:
     bad = run_ticks(
         p, c, np.full(n, 2.5), np.ones(n), np.full(n, 690.0), volt, np.zeros(n),
         ks.st, ks.ist, ks.xbuf, ks.hbuf, out,
+        np.zeros(params.substeps_per_tick, dtype=np.int64),
     )  # fmt: skip
     assert bad == 0
     return out
