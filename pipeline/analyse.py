@@ -9,6 +9,17 @@ the closed-loop lag is carried along for information only). A stage that raises 
 kill the report: its error becomes a failed check (``stage NAME``) and the stages that
 need its result say so. ``raise_errors=True`` re-raises instead (tests use it, so that a
 bug in a stage shows).
+
+Stage selection (``analyse(log, stages=...)``, :func:`select_stages`): a caller that reads
+only some results (a sweep reads the steps, settling, limit cycle and design check) runs
+only those and what they depend on: the stages a stage cannot run without
+(:data:`STAGE_NEEDS`) and those whose results change its own (:data:`STAGE_USES`: the
+pump's lines are removed before settling, delay, sections, chattering and the limit cycle
+look at the pressure). The closed-loop lag is not pulled in: the limit cycle takes it for
+its prediction only (without it, the plant's delay or ``h_max_s``) and the design check
+carries it for information. A stage left out is None in the report, absent from
+``analysis.stage_seconds`` (the stages that ran) and no error: the selected stages'
+results are the same numbers, bit for bit, as those of a full analysis.
 """
 
 from __future__ import annotations
@@ -16,11 +27,11 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import trials
 from pipeline.log import TrialLog
@@ -46,8 +57,17 @@ from pipeline.stages.limit_cycle import LimitCycleParams
 from pipeline.stages.sections import SectionParams
 from pipeline.stages.settling import SettlingParams
 from pipeline.stages.steps import StepParams
+from trials.errors import AnalysisParamsError
 
-__all__ = ["STAGE_ORDER", "AnalysisParams", "analyse", "analyse_file"]
+__all__ = [
+    "STAGE_NEEDS",
+    "STAGE_ORDER",
+    "STAGE_USES",
+    "AnalysisParams",
+    "analyse",
+    "analyse_file",
+    "select_stages",
+]
 
 #: Stage names in the order they run.
 STAGE_ORDER = (
@@ -60,6 +80,36 @@ STAGE_ORDER = (
     "chattering",
     "design",
 )
+
+#: The stages each stage cannot run without (it is "not run" when one of them failed).
+STAGE_NEEDS: Final[dict[str, tuple[str, ...]]] = {
+    "settling": ("steps",),
+    "limit_cycle": ("steps",),
+}
+#: The stages whose results change a stage's own when they ran (the pump's lines).
+STAGE_USES: Final[dict[str, tuple[str, ...]]] = {
+    name: ("pump",) for name in ("delay", "settling", "sections", "chattering", "limit_cycle")
+}
+
+
+def select_stages(names: Collection[str] | None) -> tuple[str, ...]:
+    """The stages to run for ``names`` (None or ``("all",)``: every stage): those named and
+    every stage they need or use (:data:`STAGE_NEEDS`, :data:`STAGE_USES`), in run order.
+    Raises :class:`~trials.errors.AnalysisParamsError` for a name that is no stage."""
+    if names is None or "all" in names:
+        return STAGE_ORDER
+    unknown = sorted(set(names) - set(STAGE_ORDER))
+    if unknown or not names:
+        what = f"no stage {', '.join(map(repr, unknown))}" if unknown else "no stage named"
+        raise AnalysisParamsError(f"{what} (the stages: all, {', '.join(STAGE_ORDER)})")
+    wanted: set[str] = set()
+    todo = list(names)
+    while todo:
+        name = todo.pop()
+        if name not in wanted:
+            wanted.add(name)
+            todo.extend((*STAGE_NEEDS.get(name, ()), *STAGE_USES.get(name, ())))
+    return tuple(n for n in STAGE_ORDER if n in wanted)
 
 
 @dataclass(frozen=True)
@@ -95,15 +145,19 @@ def analyse(
     file_size_bytes: int | None = None,
     workers: int | None = None,
     plant: PlantDelay | None = None,
+    stages: Collection[str] | None = None,
 ) -> Report:
-    """Analyse ``log`` with every stage; see the module docstring for the flow.
+    """Analyse ``log`` with every stage, or with ``stages`` and what they depend on
+    (:func:`select_stages`); see the module docstring for the flow.
 
     Stages that do not need each other run side by side on ``workers`` threads (default
     min(2, cores)); they are pure functions, and their numpy/scipy work releases the GIL.
     ``workers=1`` runs them one after the other. The results do not depend on it.
     ``plant``: the plant's dead times for the design check (``pipeline.identify``).
+    Raises :class:`~trials.errors.AnalysisParamsError` for an unknown stage name.
     """
     p = params or AnalysisParams()
+    wanted = set(select_stages(stages))
     results: dict[str, Any] = {}
     errors: dict[str, str] = {}
     timings: dict[str, float] = {}
@@ -123,36 +177,32 @@ def analyse(
         found = results.get("delay")
         return None if found is None else found.loop_delay_s
 
-    # (name, stages it cannot run without, call); each wave needs only earlier waves.
-    waves: tuple[tuple[tuple[str, tuple[str, ...], Callable[[], Any]], ...], ...] = (
+    # (name, call); each wave needs (STAGE_NEEDS) and uses (STAGE_USES) only earlier waves.
+    waves: tuple[tuple[tuple[str, Callable[[], Any]], ...], ...] = (
         (
-            ("steps", (), lambda: steps.find_steps(log, params=p.steps)),
-            ("pump", (), lambda: harmonics.pump_harmonics(log, params=p.harmonics)),
+            ("steps", lambda: steps.find_steps(log, params=p.steps)),
+            ("pump", lambda: harmonics.pump_harmonics(log, params=p.harmonics)),
         ),
         (
-            ("delay", (), lambda: delay.estimate_delay(log, params=delay_params())),
+            ("delay", lambda: delay.estimate_delay(log, params=delay_params())),
             (
                 "settling",
-                ("steps",),
                 lambda: settling.settle_all(
                     log, results["steps"], ripple_hz=lines(), params=p.settling
                 ),
             ),
             (
                 "chattering",
-                (),
                 lambda: chattering.chattering(log, pump=results.get("pump"), params=p.chattering),
             ),
             (
                 "sections",
-                (),
                 lambda: sections.section_changes(log, ripple_hz=lines(), params=p.sections),
             ),
         ),
         (
             (
                 "limit_cycle",
-                ("steps",),
                 lambda: limit_cycle.limit_cycle(
                     log,
                     results["steps"],
@@ -163,7 +213,6 @@ def analyse(
             ),
             (
                 "design",
-                (),
                 lambda: design.design_check(
                     log.metadata, closed_loop_lag_s=loop_lag_s(), plant=plant, params=p.design
                 ),
@@ -179,16 +228,24 @@ def analyse(
             return None, exc, time.perf_counter() - t0
 
     n_workers = max(1, workers if workers is not None else min(2, os.cpu_count() or 1))
-    with ThreadPoolExecutor(max_workers=n_workers) as pool:
+    # One worker runs the stages in this thread: no pool to start for every log (a sweep
+    # analyses thousands), and a profiler sees them.
+    pool = ThreadPoolExecutor(max_workers=n_workers) if n_workers > 1 else None
+    try:
         for wave in waves:
             runnable = []
-            for name, needs, fn in wave:
-                missing = [n for n in needs if n not in results]
+            for name, fn in wave:
+                if name not in wanted:
+                    continue
+                missing = [n for n in STAGE_NEEDS.get(name, ()) if n not in results]
                 if missing:
                     errors[name] = f"not run: needs {', '.join(missing)}, which failed"
                 else:
                     runnable.append((name, fn))
-            done = list(pool.map(lambda task: timed(task[1]), runnable))
+            if pool is not None and len(runnable) > 1:
+                done = list(pool.map(lambda task: timed(task[1]), runnable))
+            else:
+                done = [timed(fn) for _name, fn in runnable]
             for (name, _fn), (value, exc, seconds) in zip(runnable, done, strict=True):
                 timings[name] = seconds
                 if exc is None:
@@ -197,6 +254,9 @@ def analyse(
                     raise exc
                 else:
                     errors[name] = f"{type(exc).__name__}: {exc}"
+    finally:
+        if pool is not None:
+            pool.shutdown()
     timings = {k: timings[k] for k in STAGE_ORDER if k in timings}
     analysis = AnalysisInfo(
         software_version=trials.__version__,

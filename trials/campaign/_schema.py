@@ -16,6 +16,7 @@ import pyarrow as pa
 
 __all__ = [
     "CHECK_COLUMNS",
+    "COLUMN_STAGES",
     "KEY_COLUMNS",
     "METADATA_COLUMNS",
     "RUN_COLUMNS",
@@ -113,6 +114,31 @@ RUN_COLUMNS: Final = (
     ("analysis_s", _F),
 )
 
+#: The analysis stage whose result fills each metric column of ``runs`` and ``points``.
+#: ``trial batch`` runs every stage; a sweep may run fewer (``trial sweep --stages``): a
+#: column whose stage did not run is null, and the point's ``stages`` column says why.
+#: The ``checks_*`` counts count the checks of the stages that ran.
+COLUMN_STAGES: Final = {
+    "step_count": "steps",
+    "settled_count": "settling",
+    "settling_time_s": "settling",
+    "settling_time_max_s": "settling",
+    "rise_time_s": "settling",
+    "overshoot_pct": "settling",
+    "loop_delay_s": "delay",
+    "opening_delay_s": "delay",
+    "closing_delay_s": "delay",
+    "pump_fundamental_hz": "pump",
+    "ripple_pp_bar": "pump",
+    "ripple_thd": "pump",
+    "switching_hz": "chattering",
+    "chattering_visible": "chattering",
+    "limit_cycle": "limit_cycle",
+    "limit_cycle_hz": "limit_cycle",
+    "limit_cycle_pp_bar": "limit_cycle",
+    "passes_theorem2": "design",
+}
+
 STEP_COLUMNS: Final = (
     *KEY_COLUMNS,
     ("number", _I),
@@ -198,10 +224,13 @@ POINT_KEY_COLUMNS: Final = (("point", _S),)
 def point_columns(axes: Sequence[tuple[str, pa.DataType]]) -> Columns:
     """``points``: the point's key (blake2b of its plan, overrides and seed), one
     column per swept key (named by the key, ``controller.E``), the seed, then the columns
-    of ``runs`` that a simulated trial fills (status, metrics, verdicts, provenance)."""
+    of ``runs`` that a simulated trial fills (status, metrics, verdicts, provenance), the
+    simulation's time and the analysis stages that ran (``stages``, comma-separated, in
+    run order: the columns of the others are null, :data:`COLUMN_STAGES`)."""
     taken = {name for name, _ in axes}
     rest = [(n, k) for n, k in RUN_COLUMNS if n not in _NOT_A_POINT and n not in taken]
-    return (*POINT_KEY_COLUMNS, *axes, ("seed", _I), *rest, ("simulation_s", _F))
+    tail = (("simulation_s", _F), ("stages", _S))
+    return (*POINT_KEY_COLUMNS, *axes, ("seed", _I), *rest, *tail)
 
 
 def _point_parts(row: Any) -> Mapping[str, Sequence[Mapping[str, Any]]]:

@@ -22,10 +22,13 @@ from trials.campaign._schema import RUN_COLUMNS
 from trials.campaign._work import warm
 from trials.campaign.grid import PointKey
 
-__all__ = ["POINT_TASK", "simulate_point", "warm_sweep"]
+__all__ = ["KEEP_LOGS", "POINT_TASK", "STAGES", "simulate_point", "warm_sweep"]
 
 #: The provenance key naming the folder where ``--keep-logs`` writes each point's MCAP.
 KEEP_LOGS = "keep_logs"
+#: The provenance key (and ``points`` column) naming the analysis stages a point ran,
+#: comma-separated.
+STAGES = "stages"
 
 
 def warm_sweep() -> None:
@@ -44,6 +47,7 @@ def _blank(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {name: None for name, _ in RUN_COLUMNS}
     row.update({k: v for k, v in provenance.items() if k in row})
     row.update(point=key.point, plan=key.plan_name, seed=key.seed, simulation_s=None)
+    row[STAGES] = provenance.get(STAGES)
     row.update(dict(key.values))
     return row
 
@@ -84,7 +88,8 @@ def simulate_point(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
             write_log(target, blocks, metadata=source.metadata, plan_text=plan_text, force=True)
         log = log_of_blocks(blocks, metadata=source.metadata, plan_text=plan_text, name=name)
         # one stage thread: the pool's processes already use every core
-        report = analyse(log, workers=1)
+        stages = provenance.get(STAGES)
+        report = analyse(log, workers=1, stages=stages.split(",") if stages else None)
         t2 = time.perf_counter()
     except Exception as exc:
         text = str(exc).splitlines()[0] if str(exc) else ""

@@ -12,29 +12,42 @@ fails is a row with its error.
 Same plan, grid, samples and seeds give the same rows bit for bit whatever the engine or
 the number of workers, but for the provenance columns that say when and how long
 (``analysed_at``, ``analysis_s``, ``simulation_s``).
+
+A sweep runs only the analysis stages its verdicts read (:data:`SWEEP_STAGES`, and what
+they depend on: :func:`pipeline.analyse.select_stages`), unless asked for more
+(``stages``, ``trial sweep --stages all|LIST``). Each point's ``stages`` column names the
+stages that ran; a metric column of a stage that did not run is null
+(:data:`~trials.campaign._schema.COLUMN_STAGES`). A point already in the store counts as
+done when it ran at least the stages asked for now.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import pyarrow as pa
 
 import trials
 from trials.campaign._schema import StoreKind, sweep_kind
-from trials.campaign._sweepwork import KEEP_LOGS
+from trials.campaign._sweepwork import KEEP_LOGS, STAGES
 from trials.campaign._work import code_fingerprint, params_hash
 from trials.campaign.batch import FLUSH_EVERY, Engine, drain
 from trials.campaign.grid import Sweep
 from trials.campaign.store import Store, StoreError, StoreWriteError
 
-__all__ = ["SweepSummary", "kind_of", "open_sweep_store", "run_sweep"]
+__all__ = ["SWEEP_STAGES", "SweepSummary", "kind_of", "open_sweep_store", "run_sweep"]
 
 _TYPES = {"double": pa.float64(), "string": pa.string()}
+
+#: The stages a sweep runs by default: those that fill what ``points`` is read for (the
+#: verdicts of ``trial stability`` and ``trial robustness``: step and settled counts,
+#: settling times, overshoot, the limit cycle and its amplitude; Theorem 2's check).
+#: With what they use (the pump's lines): steps, pump, settling, limit_cycle, design.
+SWEEP_STAGES: Final = ("steps", "settling", "limit_cycle", "design")
 
 
 def kind_of(sweep: Sweep) -> StoreKind:
@@ -83,22 +96,36 @@ def run_sweep(
     engine: Engine,
     *,
     keep_logs: bool = False,
+    stages: Collection[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
     flush_every: int = FLUSH_EVERY,
 ) -> SweepSummary:
     """Simulate and analyse every point of ``sweep`` not yet in ``store`` (module
-    docstring). ``keep_logs`` also writes each point's MCAP to ``STORE/logs/POINT.mcap``.
-    Raises an engine's fault after keeping what is done."""
+    docstring). ``keep_logs`` also writes each point's MCAP to ``STORE/logs/POINT.mcap``;
+    ``stages``: the analysis stages to run (default :data:`SWEEP_STAGES`; ``("all",)``).
+    Raises :class:`~trials.errors.AnalysisParamsError` for an unknown stage, an engine's
+    fault after keeping what is done."""
+    from pipeline.analyse import select_stages
+
     t0 = time.perf_counter()
+    ran = select_stages(SWEEP_STAGES if stages is None else stages)
     store.compact()  # an interrupted sweep's fragments first: they count as done
     fingerprint = code_fingerprint()
     current = store.known_params_hash(fingerprint) or params_hash()
     store.remember_params_hash(fingerprint, current)
-    held = store.read("points").select(["point", "params_hash"]).to_pylist()
-    done = {r["point"] for r in held if r["params_hash"] == current}
+    held = store.read("points").select(["point", "params_hash", STAGES]).to_pylist()
+    done = {
+        r["point"]
+        for r in held
+        if r["params_hash"] == current and set(ran) <= set((r[STAGES] or "").split(","))
+    }
     points = list(sweep.points())
     todo = [p for p in points if p.point not in done]
-    provenance: dict[str, Any] = {"software_version": trials.__version__, "params_hash": current}
+    provenance: dict[str, Any] = {
+        "software_version": trials.__version__,
+        "params_hash": current,
+        STAGES: ",".join(ran),
+    }
     if keep_logs:
         logs = store.root / "logs"
         try:

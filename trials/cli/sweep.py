@@ -57,6 +57,14 @@ def sweep(
     keep_logs: Annotated[
         bool, typer.Option("--keep-logs", help="Also write each point's MCAP to STORE/logs/.")
     ] = False,
+    stages: Annotated[
+        str | None,
+        typer.Option(
+            "--stages",
+            metavar="all|LIST",
+            help="Analysis stages to run (default: those the verdicts need; all; or a list).",
+        ),
+    ] = None,
     workers: Annotated[
         int | None, typer.Option("--workers", help="Local worker processes (default: cores).")
     ] = None,
@@ -70,11 +78,14 @@ def sweep(
     """Simulate PLAN at every point of a grid and analyse each in memory, into a store.
 
     One row per point in STORE/points.parquet: the swept keys, the seed, every headline
-    metric, the verdicts, the status. A point already in the store is not run again (an
+    metric, the verdicts, the status. Only the stages the verdicts need run (steps, pump,
+    settling, limit_cycle, design): the other metrics are null unless --stages all (or a
+    comma-separated list) asks for them. A point already in the store is not run again (an
     interrupted sweep resumes); a point that fails is a row with its error. Exit 0 when
     the sweep ran, 2 bad input, 3 the store could not be written or a worker died (what
     was done is kept), 130 interrupted.
     """
+    from pipeline.analyse import select_stages
     from trials.campaign import DaskEngine, Engine, LocalEngine, Store
     from trials.campaign._sweepwork import POINT_TASK
     from trials.campaign.grid import Sweep, check_size, parse_grid, parse_random
@@ -97,6 +108,12 @@ def sweep(
     )
     check_size(spec, yes=yes)
     _validate(spec)
+    chosen = None if stages is None else [n.strip() for n in stages.split(",")]
+    if chosen is not None:
+        try:
+            select_stages(chosen)
+        except TrialError as exc:
+            raise type(exc)(f"--stages {stages}: {exc}") from None
     engine: Engine
     if dask is not None:
         engine = DaskEngine(dask, task=POINT_TASK)
@@ -109,7 +126,11 @@ def sweep(
         try:
             if isinstance(engine, DaskEngine):
                 engine.connect()
-            kwargs: dict[str, Any] = {"keep_logs": keep_logs, "flush_every": flush_every}
+            kwargs: dict[str, Any] = {
+                "keep_logs": keep_logs,
+                "stages": chosen,
+                "flush_every": flush_every,
+            }
             if sys.stderr.isatty():
                 with _Bar(f"sweep ({engine.describe()})", unit="points") as bar:
                     summary = run_sweep(spec, store, engine, progress=bar, **kwargs)
