@@ -114,9 +114,13 @@ def rows_of(report: Report, key: FileKey, *, provenance: Mapping[str, Any]) -> L
         warning_count=len(log.warnings),
     )
     steps = [_step_row(key, s) for s in report.step_rows()]
+    found = report.steps is not None or report.settling is not None
     run.update(
-        step_count=len(steps),
-        settled_count=sum(1 for s in steps if s["settled"]),
+        # a stage that did not run (a sweep's choice, or it failed) counts nothing: null
+        step_count=len(steps) if found else None,
+        settled_count=(
+            sum(1 for s in steps if s["settled"]) if report.settling is not None else None
+        ),
         settling_time_s=_median([s["settling_time_s"] for s in steps]),
         settling_time_max_s=_largest([s["settling_time_s"] for s in steps]),
         rise_time_s=_median([s["rise_time_s"] for s in steps]),

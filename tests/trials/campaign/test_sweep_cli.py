@@ -152,6 +152,7 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
         (["--grid", "controller.E=1:2:1001", "--grid", "controller.a=1:2:1000"], "give --yes"),
         (["--random", "plant.c0_v=0.8:1.2"], "--random needs --samples"),
         (["--grid", "controller.E=5", "--workers", "0"], "--workers 0"),
+        (["--grid", "controller.E=5", "--stages", "delay,bogus"], "no stage 'bogus'"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_the_store_unchanged(
