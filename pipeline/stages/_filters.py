@@ -35,6 +35,8 @@ from scipy import signal
 
 from trials.wording import count
 
+from ._spectral import local_floors
+
 __all__ = [
     "RemovalKind",
     "RippleRemoval",
@@ -244,7 +246,13 @@ def estimate_fundamental_hz(
     inner = idx[1:-1]
     local_max = inner[(power[inner] >= power[inner - 1]) & (power[inner] >= power[inner + 1])]
     candidates = local_max[np.argsort(power[local_max])[::-1][:12]]
-    lines = [int(j) for j in candidates if _is_line(power, int(j), idx, df, min_prominence)]
+    # the candidates' floors in one pass (one median each cost ~1 ms of a sweep's point)
+    floors = local_floors(power, candidates, halfwidth_bins=_reach(df), guard_bins=2)
+    lines = [
+        int(j)
+        for j, floor in zip(candidates, floors, strict=True)
+        if _is_line(power, int(j), idx, df, min_prominence, floor=float(floor))
+    ]
     if not lines:
         return None
     peak = lines[0]
@@ -258,16 +266,31 @@ def estimate_fundamental_hz(
     return f0
 
 
+def _reach(df_hz: float) -> int:
+    """±5 Hz in bins: the neighbourhood whose median is a line's floor."""
+    return max(4, int(5.0 / df_hz))
+
+
 def _is_line(
-    power: np.ndarray, j: int, band: np.ndarray, df_hz: float, min_prominence: float
+    power: np.ndarray,
+    j: int,
+    band: np.ndarray,
+    df_hz: float,
+    min_prominence: float,
+    *,
+    floor: float | None = None,
 ) -> bool:
     """A local maximum inside the band, ``min_prominence`` times above the median power
-    within ±5 Hz of it (its own ±2 bins left out): a line, not the slope of a spectrum."""
+    within ±5 Hz of it (its own ±2 bins left out): a line, not the slope of a spectrum.
+    ``floor``: that median, when the caller has it (:func:`local_floors`; NaN: none)."""
     if j <= band[0] or j >= band[-1] or power[j] < power[j - 1] or power[j] < power[j + 1]:
         return False
-    reach = max(4, int(5.0 / df_hz))
-    around = np.r_[max(j - reach, 0) : j - 2, j + 3 : min(j + reach + 1, power.shape[0])]
-    floor = float(np.median(power[around])) if around.size else 0.0
+    if floor is None:
+        floor = float(
+            local_floors(power, np.array([j]), halfwidth_bins=_reach(df_hz), guard_bins=2)[0]
+        )
+    if floor != floor:  # no neighbour
+        floor = 0.0
     return bool(power[j] > min_prominence * max(floor, float(np.finfo(float).tiny)))
 
 

@@ -10,6 +10,7 @@ times, so they need no uniform grid at all.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -23,12 +24,14 @@ __all__ = [
     "HarmonicFit",
     "Segments",
     "band_mask",
+    "butter_sos",
     "excerpt",
     "fit_harmonics",
     "harmonic_waveform_pp",
     "line_mask",
     "local_floor_ratio",
     "local_floor_ratios",
+    "local_floors",
     "refine_fundamental",
     "segments_of",
     "sos_filter_segments",
@@ -93,6 +96,24 @@ def sos_filter_segments(
     return out, kept
 
 
+def butter_sos(
+    order: int, cutoff_hz: float | tuple[float, float], btype: str, rate_hz: float
+) -> np.ndarray:
+    """``scipy.signal.butter(order, cutoff_hz, btype, fs=rate_hz, output="sos")``, designed
+    once per process for each set of arguments (a copy: scipy's filters want a writable
+    array). A design costs ~2 ms, and the stages ask for the same few filters for every
+    log of a campaign or a sweep."""
+    return _butter_sos(order, cutoff_hz, btype, rate_hz).copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _butter_sos(
+    order: int, cutoff_hz: float | tuple[float, float], btype: str, rate_hz: float
+) -> np.ndarray:
+    sos: np.ndarray = signal.butter(order, cutoff_hz, btype=btype, fs=rate_hz, output="sos")
+    return sos
+
+
 def notch_sos(rate_hz: float, freqs_hz: Sequence[float], halfwidth_hz: float) -> np.ndarray:
     """A cascade of second-order band-stops, one per line below Nyquist."""
     sections = []
@@ -100,7 +121,7 @@ def notch_sos(rate_hz: float, freqs_hz: Sequence[float], halfwidth_hz: float) ->
         lo, hi = f - halfwidth_hz, f + halfwidth_hz
         if lo <= 0 or hi >= 0.5 * rate_hz:
             continue
-        sections.append(signal.butter(1, [lo, hi], btype="bandstop", fs=rate_hz, output="sos"))
+        sections.append(butter_sos(1, (lo, hi), "bandstop", rate_hz))
     if not sections:
         return np.empty((0, 6))
     return np.vstack(sections)
@@ -173,6 +194,29 @@ def local_floor_ratio(
     if floor <= 0:
         return float("inf") if psd[i] > 0 else float("nan")
     return float(psd[i] / floor)
+
+
+def local_floors(
+    psd: np.ndarray, idx: np.ndarray, *, halfwidth_bins: int, guard_bins: int
+) -> np.ndarray:
+    """The median of ``psd`` over each bin's neighbourhood ``[i - halfwidth_bins, i -
+    guard_bins)`` and ``(i + guard_bins, i + halfwidth_bins]`` (cut at the spectrum's ends;
+    NaN where that is empty): the same numbers as one median a bin, from one 2-D gather
+    for the bins whose neighbourhood fits in the spectrum."""
+    idx = np.asarray(idx, dtype=np.intp)
+    out = np.full(idx.size, np.nan)
+    offsets = np.arange(-halfwidth_bins, halfwidth_bins + 1)
+    offsets = offsets[np.abs(offsets) > guard_bins]
+    inner = (idx >= halfwidth_bins) & (idx + halfwidth_bins < psd.size)
+    if offsets.size and inner.any():
+        out[inner] = np.median(psd[idx[inner, None] + offsets[None, :]], axis=1)
+    for j in np.flatnonzero(~inner):
+        i = int(idx[j])
+        lo, hi = max(0, i - halfwidth_bins), min(psd.size, i + halfwidth_bins + 1)
+        neigh = np.concatenate((psd[lo : max(lo, i - guard_bins)], psd[i + guard_bins + 1 : hi]))
+        if neigh.size:
+            out[j] = float(np.median(neigh))
+    return out
 
 
 def local_floor_ratios(

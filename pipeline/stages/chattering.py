@@ -19,13 +19,13 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Self
 
 import numpy as np
-from scipy import signal
 
 from pipeline.log import TrialLog
 from pipeline.stages._check import Check, Status
 from pipeline.stages._result import build, one_row_frame
 from pipeline.stages._spectral import (
     Segments,
+    butter_sos,
     excerpt,
     line_mask,
     notch_sos,
@@ -264,7 +264,7 @@ def chattering(
     switches = hf_ratio is not None and switching_hz >= params.min_switching_hz
 
     # What the switching leaves: high-passed, pump lines notched, zero-phase per segment.
-    sos = signal.butter(4, params.cutoff_hz, btype="highpass", fs=rate, output="sos")
+    sos = butter_sos(4, params.cutoff_hz, "highpass", rate)
     notch = notch_sos(rate, lines, halfwidth)
     sos_all = np.vstack([sos, notch]) if notch.size else sos
     win = max(4, round(params.window_s * rate))

@@ -38,6 +38,7 @@ from pipeline.stages._pressure_spectra import LazySpectrogram, PressurePsd, Spec
 from pipeline.stages._result import build
 from pipeline.stages._spectral import (
     Segments,
+    butter_sos,
     excerpt,
     fit_harmonics,
     harmonic_waveform_pp,
@@ -336,8 +337,13 @@ def _track(
     rate_hz: float,
     orders: list[int],
     params: HarmonicsParams,
+    *,
+    min_found_frac: float = 0.0,
 ) -> tuple[list[TrackPoint], int]:
-    """The fundamental in sliding windows, and how many windows were looked at."""
+    """The fundamental in sliding windows, and how many windows were looked at. A caller
+    that drops a tracking which found the line in fewer than ``min_found_frac`` of the
+    windows gets what was found as soon as that is certain (on a log without a pump,
+    most windows hold no line: half of them need not be searched)."""
     win = round(params.track_window_s * rate_hz)
     hop = max(1, round(params.track_hop_s * rate_hz))
     starts = [i for s, e in segs for i in range(s, e - win + 1, hop)]
@@ -349,8 +355,11 @@ def _track(
     nfft = 1 << math.ceil(math.log2(8 * win))  # zero padding: 8× finer peak grid
     window = signal.windows.hann(win)
     f = np.fft.rfftfreq(nfft, 1.0 / rate_hz)
-    out = []
-    for i in starts:
+    out: list[TrackPoint] = []
+    need = min_found_frac * len(starts)
+    for done, i in enumerate(starts):
+        if len(out) + len(starts) - done < need:
+            break
         seg = hp[i : i + win]
         spec = np.abs(np.fft.rfft((seg - seg.mean()) * window, nfft)) ** 2
         line = _strongest_line(
@@ -412,7 +421,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     if longest < nperseg or longest < 4 * rate / lo_hz:
         return _none(f"no gap-free stretch of {4 / lo_hz:.2f} s or more in the pressure", params)
 
-    sos = signal.butter(4, 0.5 * lo_hz, btype="highpass", fs=rate, output="sos")
+    sos = butter_sos(4, 0.5 * lo_hz, "highpass", rate)
     hp, segs = sos_filter_segments(p, segs, sos)
     spec_segs = excerpt(
         segs, max_samples=int(params.max_spectral_s * rate), piece_samples=4 * nperseg
@@ -448,8 +457,10 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
     line = _strongest_line(
         f, pxx, (lo_hz, hi_hz), params.min_line_snr, resolution_hz=rate / nperseg
     )
-    tracking, n_windows = _track(t_s, hp, segs, rate, orders, params)
-    if line is None and len(tracking) < 0.5 * n_windows:
+    # without a line in the average spectrum, a line in half the windows at least is one
+    need = 0.5 if line is None else 0.0
+    tracking, n_windows = _track(t_s, hp, segs, rate, orders, params, min_found_frac=need)
+    if line is None and len(tracking) < need * n_windows:
         tracking = []  # a line in a few windows only is not a pump
     if line is None and not tracking:
         return _none(

@@ -23,6 +23,7 @@ from pipeline.log import TrialLog
 from pipeline.stages._check import Check, Status
 from pipeline.stages._result import build
 from pipeline.stages._spectral import (
+    butter_sos,
     fit_harmonics,
     harmonic_waveform_pp,
     notch_sos,
@@ -218,7 +219,7 @@ def limit_cycle(
             lo, hi = pump.fundamental_range_hz
             halfwidth = max(halfwidth, 0.5 * (hi - lo) * 3)
     hi = min(params.band_hz[1], 0.2 * rate)
-    sos = signal.butter(4, min(2 * hi, 0.4 * rate), btype="lowpass", fs=rate, output="sos")
+    sos = butter_sos(4, min(2 * hi, 0.4 * rate), "lowpass", rate)
     notch = notch_sos(rate, lines, halfwidth)
     sos = np.vstack([sos, notch]) if notch.size else sos
     results = [_window(log, a, b, rate, sos, params) for a, b in wins]
