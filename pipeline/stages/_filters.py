@@ -31,11 +31,10 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
-from scipy import signal
 
 from trials.wording import count
 
-from ._spectral import local_floors
+from ._spectral import local_floors, welch
 
 __all__ = [
     "RemovalKind",
@@ -237,7 +236,7 @@ def estimate_fundamental_hz(
         return None
     hp = x - _smooth_edges(x, 0.2 * fs_hz)
     nper = int(min(n, max(256, 2 ** int(np.log2(4 * fs_hz)))))
-    freqs, power = signal.welch(hp, fs=fs_hz, nperseg=nper)
+    freqs, power, _, _ = welch(hp, rate_hz=fs_hz, nperseg=nper)
     sel = (freqs >= band_hz[0]) & (freqs <= min(band_hz[1], 0.45 * fs_hz))
     if np.count_nonzero(sel) < 8:
         return None

@@ -35,6 +35,7 @@ __all__ = [
     "refine_fundamental",
     "segments_of",
     "sos_filter_segments",
+    "welch",
     "welch_segments",
 ]
 
@@ -127,6 +128,45 @@ def notch_sos(rate_hz: float, freqs_hz: Sequence[float], halfwidth_hz: float) ->
     return np.vstack(sections)
 
 
+def welch(
+    x: np.ndarray, *, rate_hz: float, nperseg: int, y: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """``(f, Pxx, Pyy, Pxy)``: ``scipy.signal.welch`` of ``x`` (and of ``y``, and
+    ``scipy.signal.csd(x, y)``) with its defaults: a periodic Hann window, 50 % overlap,
+    each segment's mean removed, one-sided densities (the same numbers to rounding). One
+    FFT of each signal's segments serves all three: scipy takes one for ``welch`` and two
+    for ``csd``, through a general short-time FFT whose set-up costs more than these
+    transforms (a ~2 ms a call on the 4 s blocks the ripple probe looks at)."""
+    step = nperseg - nperseg // 2
+    window = _hann(nperseg)
+    scale = 1.0 / (rate_hz * float(np.sum(window * window)))
+
+    def spectra(v: np.ndarray) -> np.ndarray:
+        frames = np.lib.stride_tricks.sliding_window_view(v, nperseg)[::step]
+        frames = frames - frames.mean(axis=1, keepdims=True)
+        return np.fft.rfft(frames * window, axis=1)
+
+    fx = spectra(np.asarray(x, dtype=np.float64))
+    twice = slice(1, None if nperseg % 2 else -1)  # one-sided: all but DC and Nyquist
+    pxx = np.mean(fx.real**2 + fx.imag**2, axis=0) * scale
+    pxx[twice] *= 2
+    f = np.fft.rfftfreq(nperseg, 1.0 / rate_hz)
+    if y is None:
+        return f, pxx, None, None
+    fy = spectra(np.asarray(y, dtype=np.float64))
+    pyy = np.mean(fy.real**2 + fy.imag**2, axis=0) * scale
+    pxy = np.mean(np.conj(fx) * fy, axis=0) * scale
+    pyy[twice] *= 2
+    pxy[twice] *= 2
+    return f, pxx, pyy, pxy
+
+
+@functools.lru_cache(maxsize=16)
+def _hann(n: int) -> np.ndarray:
+    window: np.ndarray = signal.get_window("hann", n)
+    return window
+
+
 def welch_segments(
     x: np.ndarray,
     segments: Segments,
@@ -150,12 +190,11 @@ def welch_segments(
         if n < nperseg:
             continue
         k = 1 + (n - nperseg) // (nperseg // 2)  # Welch averages in this segment
-        kw = {"fs": rate_hz, "nperseg": nperseg, "noverlap": nperseg // 2, "detrend": "constant"}
-        f, pxx = signal.welch(x[s:e], **kw)
+        f, pxx, pyy, pxy = welch(
+            x[s:e], rate_hz=rate_hz, nperseg=nperseg, y=None if y is None else y[s:e]
+        )
         pxx_sum = pxx * k if pxx_sum is None else pxx_sum + pxx * k
-        if y is not None:
-            _, pyy = signal.welch(y[s:e], **kw)
-            _, pxy = signal.csd(x[s:e], y[s:e], **kw)
+        if pyy is not None and pxy is not None:
             pyy_sum = pyy * k if pyy_sum is None else pyy_sum + pyy * k
             pxy_sum = pxy * k if pxy_sum is None else pxy_sum + pxy * k
         weight += k
