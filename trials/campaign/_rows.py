@@ -149,7 +149,8 @@ def rows_of(report: Report, key: FileKey, *, provenance: Mapping[str, Any]) -> L
         )
     )
     checks = []
-    for number, check in enumerate(report.checks(), start=1):
+    found_checks = report.checks()  # computed once: each call re-derives every stage's
+    for number, check in enumerate(found_checks, start=1):
         row = _blank(CHECK_COLUMNS)
         row.update(
             _key(key),
@@ -159,7 +160,9 @@ def rows_of(report: Report, key: FileKey, *, provenance: Mapping[str, Any]) -> L
             detail=check.detail,
         )
         checks.append(row)
-    counts = report.check_counts
+    counts = dict.fromkeys(Status, 0)
+    for check in found_checks:
+        counts[check.status] += 1
     run.update(
         checks_passed=counts[Status.PASS],
         checks_warned=counts[Status.WARN],

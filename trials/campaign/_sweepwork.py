@@ -11,10 +11,12 @@ from the report through :func:`trials.campaign._rows.rows_of`, as a log's do in
 
 from __future__ import annotations
 
+import copy
+import functools
 import time
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from trials.campaign._local import Task
 from trials.campaign._rows import FileKey
@@ -22,7 +24,10 @@ from trials.campaign._schema import RUN_COLUMNS
 from trials.campaign._work import warm
 from trials.campaign.grid import PointKey
 
-__all__ = ["KEEP_LOGS", "POINT_TASK", "STAGES", "simulate_point", "warm_sweep"]
+if TYPE_CHECKING:
+    from trials.plans import Plan
+
+__all__ = ["KEEP_LOGS", "POINT_TASK", "STAGES", "plan_of", "simulate_point", "warm_sweep"]
 
 #: The provenance key naming the folder where ``--keep-logs`` writes each point's MCAP.
 KEEP_LOGS = "keep_logs"
@@ -41,6 +46,24 @@ def warm_sweep() -> None:
     plan = load_plan("theorem2", ["duration_s=0.002"])
     for _block in SimSource(plan).blocks():
         pass
+
+
+@functools.lru_cache(maxsize=4)
+def _base_plan(text: str, origin: str) -> Plan:
+    from trials.plans import plan_from_text
+
+    return plan_from_text(text, origin=origin)
+
+
+def plan_of(key: PointKey) -> Plan:
+    """The plan of ``key``: the sweep's base plan (parsed once per worker: every point of a
+    sweep carries the same text) with the point's overrides and seed applied, the plan
+    ``plan_from_text(key.plan_text, overrides=...)`` gives."""
+    from trials.plans import apply_overrides, parse_plan
+
+    base = _base_plan(key.plan_text, key.plan_name)
+    doc = apply_overrides(copy.deepcopy(dict(base.raw)), [*key.overrides, f"seed={key.seed}"])
+    return parse_plan(doc, origin=key.plan_name)
 
 
 def _blank(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
@@ -69,15 +92,12 @@ def simulate_point(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
     from recorder.writer import write_log
     from trials.campaign._memlog import log_of_blocks
     from trials.campaign._rows import rows_of
-    from trials.plans import plan_from_text
 
     stamp = {**provenance, "analysed_at": datetime.now(UTC).isoformat(timespec="seconds")}
     name = f"{key.plan_name} [{', '.join(key.overrides)}] seed={key.seed}"
     try:
         t0 = time.perf_counter()
-        plan = plan_from_text(
-            key.plan_text, origin=key.plan_name, overrides=[*key.overrides, f"seed={key.seed}"]
-        )
+        plan = plan_of(key)
         source = SimSource(plan, block_ticks=max(plan.ticks, 1))
         blocks = list(source.blocks())
         t1 = time.perf_counter()
