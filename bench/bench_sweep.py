@@ -1,19 +1,25 @@
 """Benchmark: ``trial sweep`` of a ``theorem2`` plan on 1 and 2 local workers (points/s,
-simulation and analysis in memory), the first-point latency of a worker (imports and the
-numba kernel loaded from its cache), and optionally a big sweep on a dask LocalCluster.
+simulation and analysis in memory, the sweep's default stages), the first-point latency of
+a fresh worker (imports and the numba kernel loaded from its cache), the CPU a point costs
+and where it goes, and optionally a big sweep on a dask LocalCluster of 2 workers.
 
-    python bench/bench_sweep.py [--points 20] [--duration-s 20] [--dask 0]
+    python bench/bench_sweep.py [--points 300] [--duration-s 20] [--stages all|LIST]
+                                [--dask-points 10000]
 
-Each sweep runs in a fresh subprocess, as a user runs it, into a fresh store; the figures
-come from the sweep's own summary line (wall time of the whole command, start-up
-included) and from the store (each point's ``simulation_s`` and ``analysis_s``). Prints
-the figures; not a timed test.
+Each sweep runs in a fresh subprocess, as a user runs it, into a fresh store: its wall
+time (start-up included), the sweep's own time from its summary line, and the CPU of the
+whole process tree (the command and its workers, ``RUSAGE_CHILDREN``). Then one fresh
+worker process is timed in CPU seconds (``time.process_time``: on a shared machine wall
+time measures the others): its warm-up, its first point, the CPU a point over ``--points``
+points, and a second pass split into plan, simulation, in-memory log, each stage and the
+row. Prints the figures; not a timed test.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -24,117 +30,164 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def sweep(store: Path, points: int, duration_s: float, *engine: str) -> tuple[float, str]:
+def _children_cpu_s() -> float:
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
+
+
+def sweep(
+    store: Path, points: int, duration_s: float, stages: str | None, *engine: str
+) -> tuple[float, float, str]:
+    """(wall s, CPU s of the command and its workers, the summary line)."""
     cmd = [sys.executable, "-m", "trials", "sweep", "theorem2", "--set", f"duration_s={duration_s}"]
     cmd += ["--grid", f"controller.E=2:9:{points}", "--store", str(store), *engine]
+    cmd += ["--stages", stages] if stages else []
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    t0 = time.perf_counter()
+    cpu0, t0 = _children_cpu_s(), time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
-    return time.perf_counter() - t0, done.stderr.strip().splitlines()[-1]
+    wall_s, cpu_s = time.perf_counter() - t0, _children_cpu_s() - cpu0
+    return wall_s, cpu_s, done.stderr.strip().splitlines()[-1]
+
+
+def sweep_seconds(line: str) -> float:
+    """The sweep's own time, from its summary line (``...; 12.3 s, 24.4 points/s``)."""
+    return float(line.rsplit("; ", 1)[1].split(" s")[0])
 
 
 #: A fresh worker process: warm-up, the first point, then ``points`` more, each phase timed
-#: in CPU seconds (``time.process_time``: on a shared machine wall time measures the others).
+#: in CPU seconds; then a second pass phase by phase, each stage timed by wrapping the
+#: function ``pipeline.analyse`` calls through its module.
 _CPU_CHILD = """
-import sys, time
+import sys, time, collections
 t0 = time.process_time()
-from trials.campaign._sweepwork import warm_sweep, simulate_point
+from trials.campaign._sweepwork import warm_sweep, simulate_point, plan_of
 from trials.campaign.grid import Sweep, parse_grid
-from trials.plans import load_plan, plan_from_text
+from trials.plans import load_plan
+duration_s, n, stages = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+warm_sweep()
 from recorder.sim import SimSource
 from trials.campaign._memlog import log_of_blocks
 from trials.campaign._rows import FileKey, rows_of
-from pipeline.analyse import analyse
-duration_s, n = float(sys.argv[1]), int(sys.argv[2])
-p = load_plan("theorem2", [f"duration_s={duration_s}"])
-warm_sweep()
+from pipeline import analyse as an
+from pipeline.stages import chattering, delay, design, harmonics, limit_cycle, sections
+from pipeline.stages import settling, steps
 t1 = time.process_time()
+p = load_plan("theorem2", [f"duration_s={duration_s}"])
+prov = {"stages": ",".join(an.select_stages(None if stages == "all" else stages.split(",")))}
 first = Sweep(p.name, p.to_toml(), p.seed, (parse_grid("controller.E=5"),))
-simulate_point(next(first.points()), {})
+simulate_point(next(first.points()), prov)
 t2 = time.process_time()
 sweep = Sweep(p.name, p.to_toml(), p.seed, (parse_grid(f"controller.E=2:9:{n}"),))
 keys = list(sweep.points())
 c0 = time.process_time()
 for key in keys:
-    simulate_point(key, {})
+    simulate_point(key, prov)
 whole = (time.process_time() - c0) / n
-sim = an = rows = 0.0
+cpu = collections.Counter()
+def timed(name, fn):
+    def run(*args, **kwargs):
+        a = time.process_time()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            cpu[name] += time.process_time() - a
+    return run
+for module, fn, name in [
+    (steps, "find_steps", "steps"), (harmonics, "pump_harmonics", "pump"),
+    (delay, "estimate_delay", "delay"), (settling, "settle_all", "settling"),
+    (sections, "section_changes", "sections"), (chattering, "chattering", "chattering"),
+    (limit_cycle, "limit_cycle", "limit_cycle"), (design, "design_check", "design"),
+]:
+    setattr(module, fn, timed(name, getattr(module, fn)))
+chosen = prov["stages"].split(",")
 for key in keys:
     a = time.process_time()
-    overrides = [*key.overrides, f"seed={key.seed}"]
-    plan = plan_from_text(key.plan_text, origin=key.plan_name, overrides=overrides)
+    plan = plan_of(key)
     source = SimSource(plan, block_ticks=max(plan.ticks, 1))
-    blocks = list(source.blocks())
     b = time.process_time()
-    log = log_of_blocks(blocks, metadata=source.metadata, plan_text=plan.to_toml(), name="x")
-    report = analyse(log, workers=1)
+    blocks = list(source.blocks())
     c = time.process_time()
-    rows_of(report, FileKey("x", key.point, 0, 0), provenance={})
+    log = log_of_blocks(blocks, metadata=source.metadata, plan_text=plan.to_toml(), name="x")
     d = time.process_time()
-    sim, an, rows = sim + (b - a) / n, an + (c - b) / n, rows + (d - c) / n
-print(t1 - t0, t2 - t1, whole, sim, an, rows)
+    report = an.analyse(log, workers=1, stages=chosen)
+    e = time.process_time()
+    rows_of(report, FileKey("x", key.point, 0, 0), provenance={})
+    f = time.process_time()
+    for name, s in (("plan", b - a), ("simulation", c - b), ("log", d - c),
+                    ("analysis", e - d), ("row", f - e)):
+        cpu[name] += s
+print(t1 - t0, t2 - t1, whole, *(f"{k}={v / n}" for k, v in cpu.items()))
 """
 
 
-def cpu_figures(duration_s: float, points: int) -> tuple[float, ...]:
-    """(warm-up, first point, CPU a point, of which simulation, analysis, row), CPU s."""
+def cpu_figures(
+    duration_s: float, points: int, stages: str
+) -> tuple[float, float, float, dict[str, float]]:
+    """(warm-up, first point, CPU a point, {phase or stage: CPU a point}), CPU s."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-c", _CPU_CHILD, str(duration_s), str(points)]
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
-    return tuple(float(v) for v in out.stdout.split())
-
-
-def per_point(store: Path) -> tuple[float, float]:
-    import pyarrow.parquet as pq
-
-    t = pq.read_table(store / "points.parquet").to_pydict()
-    n = len(t["point"])
-    return sum(t["simulation_s"]) / n, sum(t["analysis_s"]) / n
+    cmd = [sys.executable, "-c", _CPU_CHILD, str(duration_s), str(points), stages]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True).stdout.split()
+    split = {k: float(v) for k, v in (item.split("=") for item in out[3:])}
+    return float(out[0]), float(out[1]), float(out[2]), split
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--points", type=int, default=20)
+    ap.add_argument("--points", type=int, default=300)
     ap.add_argument("--duration-s", type=float, default=20.0)
-    ap.add_argument("--dask", type=int, default=0, help="points of a LocalCluster sweep (0: none)")
-    args = ap.parse_args()
-    print(f"load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    warm_s, first_s, cpu_s, sim_cpu_s, an_cpu_s, row_cpu_s = cpu_figures(
-        args.duration_s, args.points
+    ap.add_argument("--stages", default=None, help="trial sweep --stages (default: its own)")
+    ap.add_argument(
+        "--dask-points", type=int, default=0, help="points of a LocalCluster sweep (0: none)"
     )
+    args = ap.parse_args()
+    n, dur = args.points, args.duration_s
+    print(
+        f"load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; {n} points of "
+        f"{dur:g} s, stages {args.stages or 'the sweep default'}"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, 2):
+            store = Path(tmp) / f"w{workers}"
+            wall_s, cpu_s, line = sweep(store, n, dur, args.stages, "--workers", str(workers))
+            inner_s = sweep_seconds(line)
+            print(
+                f"{workers} worker(s): {n / wall_s:.1f} points/s wall with start-up "
+                f"({wall_s:.1f} s), {n / inner_s:.1f} points/s the sweep itself "
+                f"({inner_s:.1f} s, the pool's start included); CPU of the command and its "
+                f"workers {cpu_s:.1f} s, {cpu_s / n * 1e3:.0f} ms a point with start-up"
+            )
+            print(f"  {line}")
+        if args.dask_points:
+            from distributed import LocalCluster
+
+            with LocalCluster(
+                n_workers=2, threads_per_worker=1, dashboard_address=":0", host="127.0.0.1"
+            ) as cluster:
+                store = Path(tmp) / "dask"
+                time.perf_counter()
+                wall_s, cpu_s, line = sweep(
+                    store, args.dask_points, dur, args.stages, "--dask", cluster.scheduler_address
+                )
+            m = args.dask_points
+            print(
+                f"dask LocalCluster, 2 workers: {m} points in {wall_s:.1f} s wall "
+                f"({m / wall_s:.1f} points/s end to end, {m / sweep_seconds(line):.1f} the "
+                f"sweep itself); {line}"
+            )
+    stages = args.stages or "steps,settling,limit_cycle,design"
+    warm_s, first_s, cpu_s, split = cpu_figures(dur, n, stages)
     print(
         f"first point of a fresh worker (CPU): warm-up {warm_s:.2f} s (imports, numba kernel"
         f" from its cache), then the point {first_s:.2f} s"
     )
     print(
-        f"CPU a point after warm-up, one worker: {cpu_s * 1e3:.0f} ms: at most {1 / cpu_s:.1f}"
-        f" points/s a core, {2 / cpu_s:.1f} on 2 idle cores; split (a second pass, phase by "
-        f"phase): simulation {sim_cpu_s * 1e3:.0f} ms, analysis {an_cpu_s * 1e3:.0f} ms, row "
-        f"{row_cpu_s * 1e3:.0f} ms"
+        f"CPU a point after warm-up, one worker: {cpu_s * 1e3:.1f} ms: at most "
+        f"{1 / cpu_s:.1f} points/s a core, {2 / cpu_s:.1f} on 2 idle cores"
     )
-    with tempfile.TemporaryDirectory() as tmp:
-        for workers in (1, 2):
-            store = Path(tmp) / f"w{workers}"
-            wall_s, line = sweep(store, args.points, args.duration_s, "--workers", str(workers))
-            sim_s, an_s = per_point(store)
-            rate = args.points / wall_s
-            print(
-                f"{workers} worker(s): {args.points} points of {args.duration_s:g} s in "
-                f"{wall_s:.1f} s wall (start-up included): {rate:.2f} points/s; per point "
-                f"simulation {sim_s * 1e3:.0f} ms, analysis {an_s * 1e3:.0f} ms"
-            )
-            print(f"  {line}")
-        if args.dask:
-            from distributed import LocalCluster
-
-            with LocalCluster(
-                n_workers=2, threads_per_worker=1, dashboard_address=None, host="127.0.0.1"
-            ) as cluster:
-                store = Path(tmp) / "dask"
-                wall_s, line = sweep(
-                    store, args.dask, args.duration_s, "--dask", cluster.scheduler_address
-                )
-            print(f"dask LocalCluster, 2 workers: {args.dask} points in {wall_s:.1f} s; {line}")
+    phases = ("plan", "simulation", "log", "analysis", "row")
+    print("  split (a second pass): " + ", ".join(f"{k} {split[k] * 1e3:.1f} ms" for k in phases))
+    ran = {k: v for k, v in split.items() if k not in phases and v > 0}
+    print("  analysis by stage: " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in ran.items()))
 
 
 if __name__ == "__main__":

@@ -78,7 +78,7 @@ def test_two_workers_give_the_rows_of_one(one_worker: Path, tmp_path: Path) -> N
 def test_a_local_cluster_gives_the_rows_of_one_worker(one_worker: Path, tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1"
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0", host="127.0.0.1"
     ) as cluster:
         code, _out, err = invoke(
             "sweep", *_SMALL, "--store", str(tmp_path / "dask"), "--dask", cluster.scheduler_address
