@@ -233,8 +233,8 @@ def point_columns(axes: Sequence[tuple[str, pa.DataType]]) -> Columns:
     return (*POINT_KEY_COLUMNS, *axes, ("seed", _I), *rest, *tail)
 
 
-def _point_parts(row: Any) -> Mapping[str, Sequence[Mapping[str, Any]]]:
-    return {"points": [row]}
+def _point_parts(rows: Any) -> Mapping[str, Sequence[Mapping[str, Any]]]:
+    return {"points": list(rows)}  # a sweep's task returns the rows of a few points
 
 
 def sweep_kind(axes: Sequence[tuple[str, pa.DataType]], *, plan: str) -> StoreKind:

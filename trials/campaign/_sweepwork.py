@@ -1,7 +1,7 @@
-"""One task of a sweep: simulate one point and analyse it in memory into its row. Runs in
-a worker (local pool or dask), so it takes a :class:`~trials.campaign.grid.PointKey` (a
-plan's text and a few overrides) and returns one row of ``points`` (a few hundred
-bytes), never the trial's arrays.
+r"""One task of a sweep: simulate a few points and analyse each in memory into its row. Runs
+in a worker (local pool or dask), so it takes :class:`~trials.campaign.grid.PointKey`\ s
+(a plan's text and a few overrides) and returns rows of ``points`` (a few hundred bytes
+each), never the trial's arrays.
 
 The simulator is used through its public API only (``SimSource``, the plan); the
 in-memory log is :func:`trials.campaign._memlog.log_of_blocks`; the row's metrics come
@@ -27,7 +27,15 @@ from trials.campaign.grid import PointKey
 if TYPE_CHECKING:
     from trials.plans import Plan
 
-__all__ = ["KEEP_LOGS", "POINT_TASK", "STAGES", "plan_of", "simulate_point", "warm_sweep"]
+__all__ = [
+    "KEEP_LOGS",
+    "POINT_TASK",
+    "STAGES",
+    "plan_of",
+    "simulate_point",
+    "simulate_points",
+    "warm_sweep",
+]
 
 #: The provenance key naming the folder where ``--keep-logs`` writes each point's MCAP.
 KEEP_LOGS = "keep_logs"
@@ -121,9 +129,18 @@ def simulate_point(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def _killed(key: PointKey, message: str, provenance: dict[str, Any]) -> dict[str, Any]:
-    return _error(key, f"{key.plan_name} point {key.point}: {message}", provenance)
+def simulate_points(keys: tuple[PointKey, ...], provenance: dict[str, Any]) -> list[dict[str, Any]]:
+    """The rows of a few points, one task: a point takes tens of ms, and a task's round
+    trip through a dask scheduler (submit, run, fetch the result) costs about as much."""
+    return [simulate_point(key, provenance) for key in keys]
 
 
-#: ``trial sweep``'s task: one point simulated and analysed into its row.
-POINT_TASK = Task(simulate_point, warm_sweep, _killed, "point")
+def _killed(
+    keys: tuple[PointKey, ...], message: str, provenance: dict[str, Any]
+) -> list[dict[str, Any]]:
+    return [_error(k, f"{k.plan_name} point {k.point}: {message}", provenance) for k in keys]
+
+
+#: ``trial sweep``'s task: a few points (``trial.campaign.sweep`` groups them) simulated and
+#: analysed into their rows.
+POINT_TASK = Task(simulate_points, warm_sweep, _killed, "sweep task")

@@ -39,7 +39,14 @@ from trials.campaign.batch import FLUSH_EVERY, Engine, drain
 from trials.campaign.grid import Sweep
 from trials.campaign.store import Store, StoreError, StoreWriteError
 
-__all__ = ["SWEEP_STAGES", "SweepSummary", "kind_of", "open_sweep_store", "run_sweep"]
+__all__ = [
+    "SWEEP_STAGES",
+    "SweepSummary",
+    "kind_of",
+    "open_sweep_store",
+    "run_sweep",
+    "task_size",
+]
 
 _TYPES = {"double": pa.float64(), "string": pa.string()}
 
@@ -68,6 +75,14 @@ def open_sweep_store(root: Path) -> Store:
     except (KeyError, ValueError, TypeError):
         raise StoreError(f"{root}: a sweep store manifest with bad axes {axes!r}") from None
     return Store.open(root, kind=sweep_kind(columns, plan=str(doc.get("plan"))))
+
+
+def task_size(points: int) -> int:
+    """How many points one task of the engine simulates: one for a small sweep (an
+    interrupt keeps every point done), up to 16 for a big one, so that a task is about a
+    second of work rather than tens of ms, most of which a dask scheduler's round trip
+    would take (each fragment then holds ``flush_every`` tasks)."""
+    return max(1, min(16, points // 64))
 
 
 @dataclass(frozen=True)
@@ -133,14 +148,25 @@ def run_sweep(
         except OSError as exc:
             raise StoreWriteError(f"{logs}: cannot create it ({exc.strerror or exc})") from None
         provenance[KEEP_LOGS] = str(logs.resolve())
-    simulated, interrupted = drain(
-        store, engine, todo, provenance, progress=progress, flush_every=flush_every
+    size = task_size(len(todo))
+    tasks = [tuple(todo[i : i + size]) for i in range(0, len(todo), size)]
+
+    def advance(done: int, _total: int) -> None:
+        if progress is not None:
+            progress(min(done * size, len(todo)), len(todo))
+
+    _tasks, interrupted = drain(
+        store, engine, tasks, provenance, progress=advance, flush_every=flush_every
     )
     wanted = {p.point for p in points}
-    final = store.read("points").select(["point", "status"]).to_pylist()
+    final = store.read("points").select(["point", "status", "params_hash", STAGES]).to_pylist()
+    started = {p.point for p in todo}
+    mine = (current, provenance[STAGES])  # a row this run wrote (not an older one)
     return SweepSummary(
         points=len(points),
-        simulated=simulated,
+        simulated=sum(
+            1 for r in final if r["point"] in started and (r["params_hash"], r[STAGES]) == mine
+        ),
         unchanged=len(points) - len(todo),
         errors=sum(1 for r in final if r["point"] in wanted and r["status"] == "error"),
         store_points=len(final),
