@@ -1,7 +1,7 @@
-r"""One task of a sweep: simulate a few points and analyse each in memory into its row. Runs
-in a worker (local pool or dask), so it takes :class:`~trials.campaign.grid.PointKey`\ s
-(a plan's text and a few overrides) and returns rows of ``points`` (a few hundred bytes
-each), never the trial's arrays.
+"""One task of a sweep: simulate a few points and analyse each in memory into its row.
+Runs in a worker (local pool or dask), so it takes point keys
+(:class:`~trials.campaign.grid.PointKey`: a plan's text and a few overrides) and returns
+rows of ``points`` (a few hundred bytes each), never the trials' arrays.
 
 The simulator is used through its public API only (``SimSource``, the plan); the
 in-memory log is :func:`trials.campaign._memlog.log_of_blocks`; the row's metrics come
