@@ -92,16 +92,18 @@ STAGE_USES: Final[dict[str, tuple[str, ...]]] = {
 }
 
 
-def select_stages(names: Collection[str] | None) -> tuple[str, ...]:
+def select_stages(names: Collection[str] | None, *, origin: str = "") -> tuple[str, ...]:
     """The stages to run for ``names`` (None or ``("all",)``: every stage): those named and
     every stage they need or use (:data:`STAGE_NEEDS`, :data:`STAGE_USES`), in run order.
-    Raises :class:`~trials.errors.AnalysisParamsError` for a name that is no stage."""
+    Raises :class:`~trials.errors.AnalysisParamsError` for a name that is no stage, its
+    message starting with ``origin`` (where the names came from) when given."""
     if names is None or "all" in names:
         return STAGE_ORDER
     unknown = sorted(set(names) - set(STAGE_ORDER))
     if unknown or not names:
         what = f"no stage {', '.join(map(repr, unknown))}" if unknown else "no stage named"
-        raise AnalysisParamsError(f"{what} (the stages: all, {', '.join(STAGE_ORDER)})")
+        lead = f"{origin}: " if origin else ""
+        raise AnalysisParamsError(f"{lead}{what} (the stages: all, {', '.join(STAGE_ORDER)})")
     wanted: set[str] = set()
     todo = list(names)
     while todo:

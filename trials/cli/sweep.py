@@ -109,11 +109,8 @@ def sweep(
     check_size(spec, yes=yes)
     _validate(spec)
     chosen = None if stages is None else [n.strip() for n in stages.split(",")]
-    if chosen is not None:
-        try:
-            select_stages(chosen)
-        except TrialError as exc:
-            raise type(exc)(f"--stages {stages}: {exc}") from None
+    if chosen is not None:  # an unknown stage is bad input before a store is made
+        select_stages(chosen, origin=f"--stages {stages}")
     engine: Engine
     if dask is not None:
         engine = DaskEngine(dask, task=POINT_TASK)
