@@ -10,6 +10,7 @@ times, so they need no uniform grid at all.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -23,15 +24,18 @@ __all__ = [
     "HarmonicFit",
     "Segments",
     "band_mask",
+    "butter_sos",
     "excerpt",
     "fit_harmonics",
     "harmonic_waveform_pp",
     "line_mask",
     "local_floor_ratio",
     "local_floor_ratios",
+    "local_floors",
     "refine_fundamental",
     "segments_of",
     "sos_filter_segments",
+    "welch",
     "welch_segments",
 ]
 
@@ -93,6 +97,24 @@ def sos_filter_segments(
     return out, kept
 
 
+def butter_sos(
+    order: int, cutoff_hz: float | tuple[float, float], btype: str, rate_hz: float
+) -> np.ndarray:
+    """``scipy.signal.butter(order, cutoff_hz, btype, fs=rate_hz, output="sos")``, designed
+    once per process for each set of arguments (a copy: scipy's filters want a writable
+    array). A design costs ~2 ms, and the stages ask for the same few filters for every
+    log of a campaign or a sweep."""
+    return _butter_sos(order, cutoff_hz, btype, rate_hz).copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _butter_sos(
+    order: int, cutoff_hz: float | tuple[float, float], btype: str, rate_hz: float
+) -> np.ndarray:
+    sos: np.ndarray = signal.butter(order, cutoff_hz, btype=btype, fs=rate_hz, output="sos")
+    return sos
+
+
 def notch_sos(rate_hz: float, freqs_hz: Sequence[float], halfwidth_hz: float) -> np.ndarray:
     """A cascade of second-order band-stops, one per line below Nyquist."""
     sections = []
@@ -100,10 +122,49 @@ def notch_sos(rate_hz: float, freqs_hz: Sequence[float], halfwidth_hz: float) ->
         lo, hi = f - halfwidth_hz, f + halfwidth_hz
         if lo <= 0 or hi >= 0.5 * rate_hz:
             continue
-        sections.append(signal.butter(1, [lo, hi], btype="bandstop", fs=rate_hz, output="sos"))
+        sections.append(butter_sos(1, (lo, hi), "bandstop", rate_hz))
     if not sections:
         return np.empty((0, 6))
     return np.vstack(sections)
+
+
+def welch(
+    x: np.ndarray, *, rate_hz: float, nperseg: int, y: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """``(f, Pxx, Pyy, Pxy)``: ``scipy.signal.welch`` of ``x`` (and of ``y``, and
+    ``scipy.signal.csd(x, y)``) with its defaults: a periodic Hann window, 50 % overlap,
+    each segment's mean removed, one-sided densities (the same numbers to rounding). One
+    FFT of each signal's segments serves all three: scipy takes one for ``welch`` and two
+    for ``csd``, through a general short-time FFT whose set-up costs more than these
+    transforms (a ~2 ms a call on the 4 s blocks the ripple probe looks at)."""
+    step = nperseg - nperseg // 2
+    window = _hann(nperseg)
+    scale = 1.0 / (rate_hz * float(np.sum(window * window)))
+
+    def spectra(v: np.ndarray) -> np.ndarray:
+        frames = np.lib.stride_tricks.sliding_window_view(v, nperseg)[::step]
+        frames = frames - frames.mean(axis=1, keepdims=True)
+        return np.fft.rfft(frames * window, axis=1)
+
+    fx = spectra(np.asarray(x, dtype=np.float64))
+    twice = slice(1, None if nperseg % 2 else -1)  # one-sided: all but DC and Nyquist
+    pxx = np.mean(fx.real**2 + fx.imag**2, axis=0) * scale
+    pxx[twice] *= 2
+    f = np.fft.rfftfreq(nperseg, 1.0 / rate_hz)
+    if y is None:
+        return f, pxx, None, None
+    fy = spectra(np.asarray(y, dtype=np.float64))
+    pyy = np.mean(fy.real**2 + fy.imag**2, axis=0) * scale
+    pxy = np.mean(np.conj(fx) * fy, axis=0) * scale
+    pyy[twice] *= 2
+    pxy[twice] *= 2
+    return f, pxx, pyy, pxy
+
+
+@functools.lru_cache(maxsize=16)
+def _hann(n: int) -> np.ndarray:
+    window: np.ndarray = signal.get_window("hann", n)
+    return window
 
 
 def welch_segments(
@@ -129,12 +190,11 @@ def welch_segments(
         if n < nperseg:
             continue
         k = 1 + (n - nperseg) // (nperseg // 2)  # Welch averages in this segment
-        kw = {"fs": rate_hz, "nperseg": nperseg, "noverlap": nperseg // 2, "detrend": "constant"}
-        f, pxx = signal.welch(x[s:e], **kw)
+        f, pxx, pyy, pxy = welch(
+            x[s:e], rate_hz=rate_hz, nperseg=nperseg, y=None if y is None else y[s:e]
+        )
         pxx_sum = pxx * k if pxx_sum is None else pxx_sum + pxx * k
-        if y is not None:
-            _, pyy = signal.welch(y[s:e], **kw)
-            _, pxy = signal.csd(x[s:e], y[s:e], **kw)
+        if pyy is not None and pxy is not None:
             pyy_sum = pyy * k if pyy_sum is None else pyy_sum + pyy * k
             pxy_sum = pxy * k if pxy_sum is None else pxy_sum + pxy * k
         weight += k
@@ -173,6 +233,29 @@ def local_floor_ratio(
     if floor <= 0:
         return float("inf") if psd[i] > 0 else float("nan")
     return float(psd[i] / floor)
+
+
+def local_floors(
+    psd: np.ndarray, idx: np.ndarray, *, halfwidth_bins: int, guard_bins: int
+) -> np.ndarray:
+    """The median of ``psd`` over each bin's neighbourhood ``[i - halfwidth_bins, i -
+    guard_bins)`` and ``(i + guard_bins, i + halfwidth_bins]`` (cut at the spectrum's ends;
+    NaN where that is empty): the same numbers as one median a bin, from one 2-D gather
+    for the bins whose neighbourhood fits in the spectrum."""
+    idx = np.asarray(idx, dtype=np.intp)
+    out = np.full(idx.size, np.nan)
+    offsets = np.arange(-halfwidth_bins, halfwidth_bins + 1)
+    offsets = offsets[np.abs(offsets) > guard_bins]
+    inner = (idx >= halfwidth_bins) & (idx + halfwidth_bins < psd.size)
+    if offsets.size and inner.any():
+        out[inner] = np.median(psd[idx[inner, None] + offsets[None, :]], axis=1)
+    for j in np.flatnonzero(~inner):
+        i = int(idx[j])
+        lo, hi = max(0, i - halfwidth_bins), min(psd.size, i + halfwidth_bins + 1)
+        neigh = np.concatenate((psd[lo : max(lo, i - guard_bins)], psd[i + guard_bins + 1 : hi]))
+        if neigh.size:
+            out[j] = float(np.median(neigh))
+    return out
 
 
 def local_floor_ratios(

@@ -1,7 +1,7 @@
-"""One task of a sweep: simulate one point and analyse it in memory into its row. Runs in
-a worker (local pool or dask), so it takes a :class:`~trials.campaign.grid.PointKey` (a
-plan's text and a few overrides) and returns one row of ``points`` (a few hundred
-bytes), never the trial's arrays.
+"""One task of a sweep: simulate a few points and analyse each in memory into its row.
+Runs in a worker (local pool or dask), so it takes point keys
+(:class:`~trials.campaign.grid.PointKey`: a plan's text and a few overrides) and returns
+rows of ``points`` (a few hundred bytes each), never the trials' arrays.
 
 The simulator is used through its public API only (``SimSource``, the plan); the
 in-memory log is :func:`trials.campaign._memlog.log_of_blocks`; the row's metrics come
@@ -11,10 +11,12 @@ from the report through :func:`trials.campaign._rows.rows_of`, as a log's do in
 
 from __future__ import annotations
 
+import copy
+import functools
 import time
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from trials.campaign._local import Task
 from trials.campaign._rows import FileKey
@@ -22,10 +24,24 @@ from trials.campaign._schema import RUN_COLUMNS
 from trials.campaign._work import warm
 from trials.campaign.grid import PointKey
 
-__all__ = ["POINT_TASK", "simulate_point", "warm_sweep"]
+if TYPE_CHECKING:
+    from trials.plans import Plan
+
+__all__ = [
+    "KEEP_LOGS",
+    "POINT_TASK",
+    "STAGES",
+    "plan_of",
+    "simulate_point",
+    "simulate_points",
+    "warm_sweep",
+]
 
 #: The provenance key naming the folder where ``--keep-logs`` writes each point's MCAP.
 KEEP_LOGS = "keep_logs"
+#: The provenance key (and ``points`` column) naming the analysis stages a point ran,
+#: comma-separated.
+STAGES = "stages"
 
 
 def warm_sweep() -> None:
@@ -40,10 +56,29 @@ def warm_sweep() -> None:
         pass
 
 
+@functools.lru_cache(maxsize=4)
+def _base_plan(text: str, origin: str) -> Plan:
+    from trials.plans import plan_from_text
+
+    return plan_from_text(text, origin=origin)
+
+
+def plan_of(key: PointKey) -> Plan:
+    """The plan of ``key``: the sweep's base plan (parsed once per worker: every point of a
+    sweep carries the same text) with the point's overrides and seed applied, the plan
+    ``plan_from_text(key.plan_text, overrides=...)`` gives."""
+    from trials.plans import apply_overrides, parse_plan
+
+    base = _base_plan(key.plan_text, key.plan_name)
+    doc = apply_overrides(copy.deepcopy(dict(base.raw)), [*key.overrides, f"seed={key.seed}"])
+    return parse_plan(doc, origin=key.plan_name)
+
+
 def _blank(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {name: None for name, _ in RUN_COLUMNS}
     row.update({k: v for k, v in provenance.items() if k in row})
     row.update(point=key.point, plan=key.plan_name, seed=key.seed, simulation_s=None)
+    row[STAGES] = provenance.get(STAGES)
     row.update(dict(key.values))
     return row
 
@@ -65,15 +100,12 @@ def simulate_point(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
     from recorder.writer import write_log
     from trials.campaign._memlog import log_of_blocks
     from trials.campaign._rows import rows_of
-    from trials.plans import plan_from_text
 
     stamp = {**provenance, "analysed_at": datetime.now(UTC).isoformat(timespec="seconds")}
     name = f"{key.plan_name} [{', '.join(key.overrides)}] seed={key.seed}"
     try:
         t0 = time.perf_counter()
-        plan = plan_from_text(
-            key.plan_text, origin=key.plan_name, overrides=[*key.overrides, f"seed={key.seed}"]
-        )
+        plan = plan_of(key)
         source = SimSource(plan, block_ticks=max(plan.ticks, 1))
         blocks = list(source.blocks())
         t1 = time.perf_counter()
@@ -84,7 +116,8 @@ def simulate_point(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
             write_log(target, blocks, metadata=source.metadata, plan_text=plan_text, force=True)
         log = log_of_blocks(blocks, metadata=source.metadata, plan_text=plan_text, name=name)
         # one stage thread: the pool's processes already use every core
-        report = analyse(log, workers=1)
+        stages = provenance.get(STAGES)
+        report = analyse(log, workers=1, stages=stages.split(",") if stages else None)
         t2 = time.perf_counter()
     except Exception as exc:
         text = str(exc).splitlines()[0] if str(exc) else ""
@@ -96,9 +129,18 @@ def simulate_point(key: PointKey, provenance: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def _killed(key: PointKey, message: str, provenance: dict[str, Any]) -> dict[str, Any]:
-    return _error(key, f"{key.plan_name} point {key.point}: {message}", provenance)
+def simulate_points(keys: tuple[PointKey, ...], provenance: dict[str, Any]) -> list[dict[str, Any]]:
+    """The rows of a few points, one task: a point takes tens of ms, and a task's round
+    trip through a dask scheduler (submit, run, fetch the result) costs about as much."""
+    return [simulate_point(key, provenance) for key in keys]
 
 
-#: ``trial sweep``'s task: one point simulated and analysed into its row.
-POINT_TASK = Task(simulate_point, warm_sweep, _killed, "point")
+def _killed(
+    keys: tuple[PointKey, ...], message: str, provenance: dict[str, Any]
+) -> list[dict[str, Any]]:
+    return [_error(k, f"{k.plan_name} point {k.point}: {message}", provenance) for k in keys]
+
+
+#: ``trial sweep``'s task: a few points (``trial.campaign.sweep`` groups them) simulated and
+#: analysed into their rows.
+POINT_TASK = Task(simulate_points, warm_sweep, _killed, "sweep task")

@@ -78,7 +78,7 @@ def test_two_workers_give_the_rows_of_one(one_worker: Path, tmp_path: Path) -> N
 def test_a_local_cluster_gives_the_rows_of_one_worker(one_worker: Path, tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1"
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0", host="127.0.0.1"
     ) as cluster:
         code, _out, err = invoke(
             "sweep", *_SMALL, "--store", str(tmp_path / "dask"), "--dask", cluster.scheduler_address
@@ -152,6 +152,7 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
         (["--grid", "controller.E=1:2:1001", "--grid", "controller.a=1:2:1000"], "give --yes"),
         (["--random", "plant.c0_v=0.8:1.2"], "--random needs --samples"),
         (["--grid", "controller.E=5", "--workers", "0"], "--workers 0"),
+        (["--grid", "controller.E=5", "--stages", "delay,bogus"], "no stage 'bogus'"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_the_store_unchanged(
