@@ -1,8 +1,9 @@
-"""``trial query``: SQL (DuckDB) over a campaign store's tables.
+"""``trial query``: SQL (DuckDB) over a store's tables.
 
-The tables are views named ``runs``, ``steps`` and ``checks`` over the store's Parquet
-files, so any DuckDB SQL works (joins, window functions, ``COPY ... TO``); the store is
-only read. A store before its first batch has the views, empty, with their columns.
+The tables are views named ``runs``, ``steps`` and ``checks`` (a campaign store) or
+``points`` (a sweep store) over the store's Parquet files, so any DuckDB SQL works (joins,
+window functions, ``COPY ... TO``); the store is only read. A store before its first batch
+has the views, empty, with their columns.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from trials.campaign._schema import TABLES
 from trials.campaign.store import Store
 from trials.errors import TrialError
 
@@ -56,7 +56,7 @@ def connect(store: Store) -> Any:
     import duckdb
 
     con = duckdb.connect(":memory:")
-    for name in TABLES:
+    for name in store.kind.tables:
         path = store.table_path(name)
         if path.is_file():
             literal = str(path).replace("'", "''")

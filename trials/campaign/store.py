@@ -107,6 +107,17 @@ def _read_parquet(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
         return fh.read(columns=list(columns) if columns is not None else None)
 
 
+def _conform(table: pa.Table, schema: pa.Schema) -> pa.Table:
+    """``table`` with ``schema``'s columns, in its order and types. A column the table
+    lacks is null: a store written by an earlier version of the same schema version (columns
+    are only ever added within one) reads as if that column had not been computed, and its
+    rows are analysed again anyway, since their parameters' hash covers the code."""
+    for column in schema:
+        if column.name not in table.column_names:
+            table = table.append_column(column, pa.nulls(table.num_rows, type=column.type))
+    return table.select(schema.names).cast(schema)
+
+
 @dataclass(frozen=True)
 class Store:
     """An open store at ``root`` (see the module docstring)."""
@@ -269,9 +280,14 @@ class Store:
             table = _read_parquet(path, columns)
         except (OSError, pa.ArrowInvalid) as exc:
             raise StoreError(f"{path}: unreadable table ({exc})") from None
+        schema = self.kind.schema(name)
         missing = [c for c in columns or () if c not in table.column_names]
-        if missing:  # ParquetFile.read leaves out a column it does not find
-            raise StoreError(f"{path}: no column {', '.join(missing)}; the store is damaged")
+        unknown = [c for c in missing if c not in schema.names]
+        if unknown:  # ParquetFile.read leaves out a column it does not find
+            raise StoreError(f"{path}: no column {', '.join(unknown)}; the store is damaged")
+        if missing or (columns is None and table.column_names != schema.names):
+            whole = _conform(table, schema)
+            table = whole if columns is None else whole.select(list(columns))
         return table
 
     # -- writing ------------------------------------------------------------------------
@@ -324,8 +340,7 @@ class Store:
                     table = self.read(name)
                 else:
                     table = _read_parquet(folder / f"{number:06d}.{name}.parquet")
-                schema = self.kind.schema(name)
-                table = table.select(schema.names).cast(schema)
+                table = _conform(table, self.kind.schema(name))
                 rank_col = pa.array([rank] * table.num_rows, type=pa.int64())
                 sources[name].append(table.append_column(_SOURCE, rank_col))
         last = list(self.kind.tables)[-1]

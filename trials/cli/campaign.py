@@ -126,22 +126,29 @@ def _console() -> Any:
 
 def query(
     store_dir: StoreArgument,
-    sql: Annotated[str, typer.Argument(metavar="SQL", help="DuckDB SQL on runs, steps, checks.")],
+    sql: Annotated[
+        str, typer.Argument(metavar="SQL", help="DuckDB SQL on runs, steps, checks (or points).")
+    ],
     csv_out: Annotated[bool, typer.Option("--csv", help="Print CSV instead of a table.")] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON records.")] = False,
 ) -> None:
-    """Run SQL (DuckDB) on a campaign store: its tables are the views runs, steps, checks.
+    """Run SQL (DuckDB) on a store: a campaign's views runs, steps, checks; a sweep's points.
 
     Example: trial query STORE "SELECT plan, median(settling_time_s) FROM runs GROUP BY
     plan". A bad query is one line and exit 2.
     """
     from trials.campaign import Store
+    from trials.campaign._schema import SWEEP_FORMAT
     from trials.campaign.query import run_query
     from trials.campaign.render import query_table
+    from trials.campaign.store import MANIFEST
+    from trials.campaign.sweep import open_sweep_store
 
     if csv_out and json_out:
         raise TrialError("give --csv or --json, not both")
-    result = run_query(Store.open(store_dir), sql)
+    manifest = store_dir / MANIFEST
+    swept = manifest.is_file() and Store.read_manifest(store_dir).get("format") == SWEEP_FORMAT
+    result = run_query(open_sweep_store(store_dir) if swept else Store.open(store_dir), sql)
     if json_out:
         sys.stdout.write(json.dumps(result.records(), indent=2, allow_nan=False) + "\n")
     elif csv_out:

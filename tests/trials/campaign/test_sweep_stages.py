@@ -98,3 +98,29 @@ def test_an_unknown_stage_is_one_line_exit_2_and_no_store(tmp_path: Path) -> Non
     assert "--stages steps,setling: no stage 'setling'" in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not store.exists()
+
+
+def test_a_store_from_before_a_column_was_added_resumes_and_is_queried(
+    stores: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """An earlier version wrote ``points.parquet`` without the ``stages`` column (columns
+    are only added within one store schema version): the store still resumes, the points
+    are run again (nothing says which stages they ran), and ``trial query`` reads it."""
+    import shutil
+
+    import pyarrow.compute as pc
+
+    default, _full = stores
+    old = tmp_path / "old"
+    shutil.copytree(default, old)
+    table = pq.read_table(old / "points.parquet")
+    pq.write_table(table.drop_columns(["stages"]), old / "points.parquet")
+    code, _out, err = invoke("sweep", *_GRID, "--store", str(old))
+    assert code == 0, err
+    assert "4 points, 4 simulated, 0 unchanged" in err
+    rows = _rows(old)
+    assert len(rows) == 4 and {r["stages"] for r in rows} == {_DEFAULT}
+    code, out, err = invoke("query", str(old), "SELECT count(*) AS n FROM points", "--csv")
+    assert code == 0, err
+    assert out.split() == ["n", "4"]
+    assert pc.sum(pq.read_table(old / "points.parquet").column("step_count")).as_py() > 0
