@@ -6,13 +6,16 @@
 - ``record_short``: a short plan recorded through ``recorder.record``, as ``trial record``
   does (a path);
 - ``campaign``: a folder of a few such recordings and the bad files a real campaign
-  folder holds."""
+  folder holds;
+- ``SMALL_SWEEP``: the ``trial sweep`` arguments of a short sweep (2 delays x 2 gains of
+  a 6 s theorem2 trial, a step at 1 s: stable and limit-cycling points)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 
@@ -23,6 +26,16 @@ from recorder.sim import SimSource
 from recorder.writer import write_log
 from trials.plans import load_plan
 from trials.source import Block
+
+SMALL_SWEEP: Final = (
+    "theorem2",
+    "--set",
+    "duration_s=6",
+    "--grid",
+    "plant.delay_up_s,plant.delay_down_s=0.1,0.2",
+    "--grid",
+    "controller.E=6,17.5",
+)
 
 #: f(t_s from the start) -> bar added to /sprayer/state.pressure_bar
 Addition = Callable[[np.ndarray], np.ndarray]

@@ -19,19 +19,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from tests.support.cli import invoke
+from tests.support.simulated import SMALL_SWEEP
 
 #: When and how long: the only columns that differ between two runs of one sweep.
 _WHEN = ("analysed_at", "analysis_s", "simulation_s")
-#: A short sweep: 2 delays x 2 gains of a 6 s theorem2 trial (a step at 1 s).
-_SMALL = [
-    "theorem2",
-    "--set",
-    "duration_s=6",
-    "--grid",
-    "plant.delay_up_s,plant.delay_down_s=0.1,0.2",
-    "--grid",
-    "controller.E=6,17.5",
-]
+_SMALL = list(SMALL_SWEEP)
 
 
 def rows(store: Path) -> list[dict[str, object]]:

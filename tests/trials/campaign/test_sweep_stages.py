@@ -11,20 +11,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from tests.support.cli import invoke
+from tests.support.simulated import SMALL_SWEEP
 from trials.campaign._schema import COLUMN_STAGES
 
-#: 2 delays x 2 gains of a 6 s theorem2 trial: stable and limit-cycling points.
-_GRID = [
-    "theorem2",
-    "--set",
-    "duration_s=6",
-    "--grid",
-    "plant.delay_up_s,plant.delay_down_s=0.1,0.2",
-    "--grid",
-    "controller.E=6,17.5",
-    "--workers",
-    "1",
-]
+_GRID = [*SMALL_SWEEP, "--workers", "1"]
 _DEFAULT = "steps,pump,settling,limit_cycle,design"
 #: The columns trial stability and trial robustness read.
 _VERDICTS = ("status", "limit_cycle", "step_count", "settled_count", "settling_time_s")
