@@ -19,7 +19,7 @@ from typing import Annotated, Any
 import typer
 
 from trials.cli._common import handles_errors
-from trials.cli._feedback import EXIT_INTERRUPTED, interrupted_line
+from trials.cli._feedback import EXIT_INTERRUPTED, forget_unhandled_interrupt, interrupted_line
 from trials.cli._help import TrialCommand, TrialGroup
 
 try:  # typer 0.2x carries its own click
@@ -123,6 +123,7 @@ def main() -> None:
     try:
         code = app(prog_name="trial", standalone_mode=False)  # `python -m trials` too
     except KeyboardInterrupt:  # before a command took over (see trials.cli._feedback)
+        forget_unhandled_interrupt()
         print(interrupted_line(), file=sys.stderr)
         raise SystemExit(EXIT_INTERRUPTED) from None
     except NoArgsIsHelpError as exc:  # `trial` alone: its help, as `trial --help` gives
@@ -137,6 +138,7 @@ def main() -> None:
         print(f"error: {exc.format_message()}{hint or ' (trial --help)'}", file=sys.stderr)
         raise SystemExit(exc.exit_code) from None
     except typer.Abort:
+        forget_unhandled_interrupt()
         print(interrupted_line(), file=sys.stderr)
         raise SystemExit(EXIT_INTERRUPTED) from None
     raise SystemExit(code if isinstance(code, int) else 0)

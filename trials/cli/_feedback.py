@@ -90,10 +90,24 @@ def interruptible(func: Callable[P, R]) -> Callable[P, R]:
         try:
             return func(*args, **kwargs)
         except KeyboardInterrupt:
+            forget_unhandled_interrupt()
             print(interrupted_line(), file=sys.stderr, flush=True)
             raise typer.Exit(EXIT_INTERRUPTED) from None
 
     return wrapper
+
+
+def forget_unhandled_interrupt() -> None:
+    """Call where a Ctrl-C has been handled, so that the process exits with its own code.
+
+    CPython (3.11) marks a KeyboardInterrupt that leaves any ``exec`` of a string as
+    unhandled, and a ``python -m`` process then kills itself with SIGINT at exit, however
+    the exception was handled afterwards; a Ctrl-C during an import lands there often
+    (``dataclasses`` builds every ``__init__`` with ``exec``), so ``python -m trials
+    regress`` died by the signal instead of exiting 130. The next ``exec`` of a string
+    resets that mark.
+    """
+    exec("")
 
 
 def _on_terminal() -> bool:

@@ -180,3 +180,30 @@ def test_other_commands_stopped_by_ctrl_c_say_interrupted_and_exit_130(tmp_path:
     assert code == 130
     assert stdout == ""
     assert "interrupted: nothing written" in shown and "Traceback" not in shown
+
+
+def test_ctrl_c_inside_an_exec_still_exits_130_not_by_the_signal(tmp_path: Path) -> None:
+    """A real SIGINT that lands inside an ``exec`` of a string (as one during an import
+    does: ``dataclasses`` builds methods with ``exec``) made CPython kill a ``python -m``
+    process with SIGINT at exit, after the command had said "interrupted" and chosen 130
+    (``python -m trials regress`` stopped by Ctrl-C exited -2 in about a third of tries on
+    a busy machine). Here the signal is sent inside the exec every time, in a module run
+    with ``-m`` as ``python -m trials`` is."""
+    (tmp_path / "probe.py").write_text(
+        "import sys, typer\n"
+        "from trials.cli._feedback import interruptible\n"
+        "@interruptible\n"
+        "def command():\n"
+        "    exec('import os, signal, time; os.kill(os.getpid(), signal.SIGINT); "
+        "time.sleep(60)')\n"
+        "try:\n"
+        "    command()\n"
+        "except typer.Exit as stop:\n"
+        "    sys.exit(stop.exit_code)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "probe"], capture_output=True, text=True, timeout=120,
+        cwd=tmp_path, env={**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ROOT}"},
+    )  # fmt: skip
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip() == "interrupted: nothing written"
