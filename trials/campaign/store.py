@@ -272,7 +272,9 @@ class Store:
         only ``columns`` if given."""
         path = self.table_path(name)
         if not path.exists():
-            empty = self.kind.schema(name).empty_table()
+            # not Schema.empty_table(): it goes through pyarrow's pandas shim, which
+            # imports pandas (0.4 s) in a batch that never needs it
+            empty = pa.Table.from_batches([], schema=self.kind.schema(name))
             return empty if columns is None else empty.select(list(columns))
         if not path.is_file():
             raise StoreError(f"{path}: not a table file; the store is damaged")

@@ -68,6 +68,38 @@ def test_a_pool_batch_into_a_new_store_imports_no_stage_here(tmp_path: Path) -> 
     assert set(store.read("runs", ["params_hash"]).column(0).to_pylist()) == {params_hash()}
 
 
+_WHAT_THE_START_WAITED_FOR = """
+import sys
+from pathlib import Path
+from trials.campaign import LocalEngine, Store, run_batch
+
+class Noting(LocalEngine):
+    def start(self):
+        print("pandas" in sys.modules, "pipeline.analyse" in sys.modules)
+        super().start()
+
+run_batch([Path(sys.argv[1])], Store.open(sys.argv[2], create=True), Noting(2))
+"""
+
+
+def test_a_pool_batch_starts_its_workers_before_importing_pandas(tmp_path: Path) -> None:
+    """The workers start as soon as the store says there is work: reading a new store
+    (an empty table) does not wait for pandas (0.4 s, which pyarrow's pandas shim imports
+    on the first array it builds; the parent's first fragment does, later)."""
+    logs = tmp_path / "logs"
+    C.record_short(logs / "a.mcap")
+    C.record_short(logs / "b.mcap", controller__E=5)
+    done = subprocess.run(
+        [sys.executable, "-c", _WHAT_THE_START_WAITED_FOR, str(logs), str(tmp_path / "store")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["False", "False"]
+
+
 class _Recording(LocalEngine):
     """The local engine, keeping the order its keys came in."""
 
