@@ -145,7 +145,10 @@ def population_tables(out: Path) -> None:
         t, o = d["settling_time_s"], d["overshoot_pct"]
         share = f"{d['settled']}/{ran} ({100 * d['fraction_settled']:.0f} %)"
         times = f"{_f(t['median'])} / {_f(t['p90'])}"
-        print(f"| {DESIGNS[name]} | {share} | {off[name]} | {d['limit_cycles']} | {rest} | "
+        if d["off_setpoint"] != off[name]:  # trial robustness's count against the re-analysis
+            print(f"({DESIGNS[name]}: robustness counts {d['off_setpoint']} off the set point, "
+                  f"the re-recorded logs {off[name]})")  # fmt: skip
+        print(f"| {DESIGNS[name]} | {share} | {d['off_setpoint']} | {d['limit_cycles']} | {rest} | "
               f"{d['errors']} | {times} | {_f(o['median'], 1)} / {_f(o['p90'], 1)} |")  # fmt: skip
     print()
     # a joined key (c0 and c1 move together) is one column of ρ, under its first name
@@ -169,9 +172,7 @@ def _paired(out: Path) -> None:
     axes = [k.split(",")[0] for k in POP_RANDOM]
     stable: dict[str, dict[tuple[float, ...], bool]] = {}
     for name in POPULATIONS:
-        stable[name] = {
-            tuple(r[a] for a in axes): verdict(r) is Verdict.STABLE for r in _rows(out / name)
-        }
+        stable[name] = {tuple(r[a] for a in axes): verdict(r).settles for r in _rows(out / name)}
     plants = sorted(set.intersection(*(set(s) for s in stable.values())))
     e7, e30, pid = stable["pop-smc-e7"], stable["pop-smc-e30"], stable["pop-pid"]
     print(f"{len(plants)} plants in all three populations (same draws).")
@@ -183,7 +184,7 @@ def _paired(out: Path) -> None:
               f"only {label} {only_o}, neither {len(plants) - both - only7 - only_o}")  # fmt: skip
     print()
     for name in POPULATIONS:
-        bad = [r for r in _rows(out / name) if verdict(r) is not Verdict.STABLE]
+        bad = [r for r in _rows(out / name) if not verdict(r).settles]
         print(f"{DESIGNS[name]}: {len(bad)} plants not settled" + (":" if bad else ""))
         for r in bad[:6]:
             what = ", ".join(f"{a.split('.')[1]} {r[a]:.3g}" for a in axes)
@@ -264,7 +265,7 @@ def _first_limit_cycle(rows: list[dict[str, Any]], xkey: str, x: float) -> float
 
 
 def _smallest_settled(rows: list[dict[str, Any]], xkey: str, x: float) -> float | None:
-    es = [r["controller.E"] for r in rows if r[xkey] == x and verdict(r) is Verdict.STABLE]
+    es = [r["controller.E"] for r in rows if r[xkey] == x and verdict(r).settles]
     return min(es) if es else None
 
 

@@ -105,8 +105,8 @@ class CampaignPage:
 @dataclass(frozen=True)
 class SweepMap:
     """A stability map: every point at (x, y) with its verdict (``stable``,
-    ``limit_cycle``, ``not_settled``, ``error``). With ``bounds`` (x is a delay h in s,
-    y the gain E in 1/s) the renderer draws E = π/(2h), 1/h and 3/(2h). A sweep of one
+    ``off_setpoint``, ``limit_cycle``, ``not_settled``, ``error``). With ``bounds`` (x is a
+    delay h in s, y the gain E in 1/s) the renderer draws E = π/(2h), 1/h and 3/(2h). A sweep of one
     numeric key has ``y_key`` ``settling_time_s`` (a plot, not a map) and no boundary."""
 
     x_key: str

@@ -33,6 +33,7 @@ _GRID: Final = (
 #: their settling time and amplitude instead.
 _VERDICTS: Final = {
     "stable": ("circle", "#1a7f37", "stable (colour: settling time, s)"),
+    "off_setpoint": ("diamond", "#9a6700", "settled off a set point"),
     "limit_cycle": ("x", "#cf222e", "limit cycle (colour: amplitude, bar p-p)"),
     "not_settled": ("triangle", "#8250df", "not settled"),
     "error": ("square", "#999999", "error"),

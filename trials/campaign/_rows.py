@@ -121,6 +121,12 @@ def rows_of(report: Report, key: FileKey, *, provenance: Mapping[str, Any]) -> L
         settled_count=(
             sum(1 for s in steps if s["settled"]) if report.settling is not None else None
         ),
+        # settled, but about a final value beside the set point (settling's on_setpoint)
+        off_setpoint_count=(
+            sum(1 for s in steps if s["settled"] and s["on_setpoint"] is False)
+            if report.settling is not None
+            else None
+        ),
         settling_time_s=_median([s["settling_time_s"] for s in steps]),
         settling_time_max_s=_largest([s["settling_time_s"] for s in steps]),
         rise_time_s=_median([s["rise_time_s"] for s in steps]),

@@ -86,6 +86,7 @@ RUN_COLUMNS: Final = (
     # headline metrics
     ("step_count", _I),
     ("settled_count", _I),
+    ("off_setpoint_count", _I),
     ("settling_time_s", _F),
     ("settling_time_max_s", _F),
     ("rise_time_s", _F),
@@ -121,6 +122,7 @@ RUN_COLUMNS: Final = (
 COLUMN_STAGES: Final = {
     "step_count": "steps",
     "settled_count": "settling",
+    "off_setpoint_count": "settling",
     "settling_time_s": "settling",
     "settling_time_max_s": "settling",
     "rise_time_s": "settling",
@@ -155,6 +157,8 @@ STEP_COLUMNS: Final = (
     ("undershoot_pct", _F),
     ("peak_bar", _F),
     ("steady_state_error_bar", _F),
+    ("on_setpoint", _B),
+    ("setpoint_error_bar", _F),
     ("iae_bar_s", _F),
     ("reason", _S),
 )

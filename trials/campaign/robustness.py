@@ -4,9 +4,11 @@ A ``trial sweep ... --random KEY=LOW:HIGH --samples N`` store holds one row per 
 drawn; this module reduces it to what a designer asks of a population
 (``docs/simulator.md``, "Robustness over a population of plants"):
 
-- the fraction of points that settle (the verdict ``stable`` of
+- the fraction of points that settle (the verdicts ``stable`` and ``off_setpoint`` of
   :func:`trials.campaign.stability.verdict`: every step settled, no limit cycle), over
-  the points that ran (error rows are counted apart, never as failures);
+  the points that ran (error rows are counted apart, never as failures), and of those
+  the points that settled beside a set point (``off_setpoint``: the valve stuck in the
+  dead zone);
 - the distribution of the settling time (``settling_time_max_s``, the slowest step of a
   run) and of the overshoot (``overshoot_pct``), median and 90th percentile, over the
   points that settled (an unsettled run has no settling time: null, never 0);
@@ -23,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from trials.campaign.stability import Verdict, verdict
+from trials.campaign.stability import VERDICT_COLUMNS, Verdict, verdict
 from trials.campaign.store import Store
 from trials.errors import TrialError
 
@@ -55,6 +57,8 @@ class Robustness:
     points: int
     errors: int
     settled: int
+    #: of the settled points, those with a step settled beside its set point
+    off_setpoint: int
     limit_cycles: int
     settling_time_s: Distribution
     overshoot_pct: Distribution
@@ -101,19 +105,17 @@ def robustness(store: Store) -> Robustness:
     ]
     if not keys:
         raise TrialError(f"{store.root}: no numeric swept key; robustness needs a --random sweep")
-    columns = [*keys, "status", "limit_cycle", "step_count", "settled_count"]
+    columns = [*keys, *VERDICT_COLUMNS]
     columns += ["settling_time_max_s", "overshoot_pct"]
     rows = store.read("points").select(columns).to_pylist()
     if not rows:
         raise TrialError(f"{store.root}: no points yet (run 'trial sweep' first)")
     verdicts = [verdict(r) for r in rows]
     ran = [(r, v) for r, v in zip(rows, verdicts, strict=True) if v is not Verdict.ERROR]
-    good = [r for r, v in ran if v is Verdict.STABLE]
+    good = [r for r, v in ran if v.settles]
     sensitivity = []
     for key in keys:
-        pairs = [
-            (r[key], 1.0 if v is Verdict.STABLE else 0.0) for r, v in ran if r[key] is not None
-        ]
+        pairs = [(r[key], 1.0 if v.settles else 0.0) for r, v in ran if r[key] is not None]
         timed = [(r[key], r["settling_time_max_s"]) for r in good]
         timed = [(k, t) for k, t in timed if k is not None and t is not None]
         sensitivity.append(
@@ -128,6 +130,7 @@ def robustness(store: Store) -> Robustness:
         points=len(rows),
         errors=len(rows) - len(ran),
         settled=len(good),
+        off_setpoint=sum(v is Verdict.OFF_SETPOINT for v in verdicts),
         limit_cycles=sum(v is Verdict.LIMIT_CYCLE for v in verdicts),
         settling_time_s=_distribution(
             [r["settling_time_max_s"] for r in good if r["settling_time_max_s"] is not None]

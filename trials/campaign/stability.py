@@ -4,18 +4,23 @@ empirical boundary per value of the first.
 A point is
 
 - ``stable``: its run settled (every set-point step settled within the 2 % band, the
-  settling stage's definition) and no sustained limit cycle was found;
+  settling stage's definition) on its set points, and no sustained limit cycle was found;
+- ``off_setpoint``: the same, but at least one step settled about a final value beside
+  its set point (the settling stage's ``on_setpoint`` false: y∞ further than 2 % of the
+  step from it; the valve stuck in the dead zone). It settled: for the boundary it is
+  not unstable, but it is not ``stable`` either;
 - ``limit_cycle``: the limit-cycle stage found a sustained oscillation;
 - ``not_settled``: no limit cycle, but a step did not settle before the trial ended (a
   slowly decaying oscillation near the boundary is one: a longer trial may settle it);
 - ``error``: the point did not simulate or analyse (left out of the boundary).
 
 The boundary, for each ``x`` of the grid: ``y_max_stable``, the largest ``y`` at which
-every point (every seed) is stable, and ``y_min_unstable``, the smallest ``y`` at which a
-point is a limit cycle or not settled; the true boundary lies between (the grid step is
-its uncertainty). Either is ``None`` where the grid holds no such point. When the map is
-not monotonic (a stable point above an unstable one) both are still as defined, and
-``y_max_stable > y_min_unstable`` shows it.
+every point (every seed) settles (``stable`` or ``off_setpoint``), and
+``y_min_unstable``, the smallest ``y`` at which a point is a limit cycle or not settled;
+the true boundary lies between (the grid step is its uncertainty). Either is ``None``
+where the grid holds no such point. When the map is not monotonic (a settling point
+above an unstable one) both are still as defined, and ``y_max_stable > y_min_unstable``
+shows it.
 """
 
 from __future__ import annotations
@@ -23,19 +28,42 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 from trials.campaign.store import Store
 from trials.errors import TrialError
 
-__all__ = ["BoundaryRow", "MapPoint", "StabilityMap", "Verdict", "stability_map", "verdict"]
+__all__ = [
+    "VERDICT_COLUMNS",
+    "BoundaryRow",
+    "MapPoint",
+    "StabilityMap",
+    "Verdict",
+    "stability_map",
+    "verdict",
+]
+
+#: The columns of a ``points`` row that :func:`verdict` reads.
+VERDICT_COLUMNS: Final = (
+    "status",
+    "limit_cycle",
+    "step_count",
+    "settled_count",
+    "off_setpoint_count",
+)
 
 
 class Verdict(enum.StrEnum):
     STABLE = "stable"
+    OFF_SETPOINT = "off_setpoint"
     LIMIT_CYCLE = "limit_cycle"
     NOT_SETTLED = "not_settled"
     ERROR = "error"
+
+    @property
+    def settles(self) -> bool:
+        """Every step settled and no limit cycle: on the set points or beside one."""
+        return self in (Verdict.STABLE, Verdict.OFF_SETPOINT)
 
 
 def verdict(row: dict[str, Any]) -> Verdict:
@@ -45,7 +73,10 @@ def verdict(row: dict[str, Any]) -> Verdict:
     if row.get("limit_cycle"):
         return Verdict.LIMIT_CYCLE
     steps, settled = row.get("step_count") or 0, row.get("settled_count") or 0
-    return Verdict.STABLE if steps > 0 and settled == steps else Verdict.NOT_SETTLED
+    if steps == 0 or settled != steps:
+        return Verdict.NOT_SETTLED
+    # null in a store written before the column: not known to be off, as it was read then
+    return Verdict.OFF_SETPOINT if row.get("off_setpoint_count") else Verdict.STABLE
 
 
 @dataclass(frozen=True)
@@ -89,9 +120,9 @@ def _boundary(points: list[MapPoint]) -> tuple[BoundaryRow, ...]:
     rows = []
     for x in sorted({p.x for p in points}):
         here = [p for p in points if p.x == x and p.verdict is not Verdict.ERROR]
-        unstable = [p.y for p in here if p.verdict is not Verdict.STABLE]
+        unstable = [p.y for p in here if not p.verdict.settles]
         ys = sorted({p.y for p in here})
-        stable = [y for y in ys if all(p.verdict is Verdict.STABLE for p in here if p.y == y)]
+        stable = [y for y in ys if all(p.verdict.settles for p in here if p.y == y)]
         rows.append(
             BoundaryRow(
                 x=x,
@@ -116,7 +147,7 @@ def stability_map(store: Store, *, x: str, y: str) -> StabilityMap:
             raise TrialError(f"{key}: its values are not numbers; a map needs numbers")
     if x == y:
         raise TrialError(f"--x and --y are both {x}: give two swept keys")
-    columns = [x, y, "status", "limit_cycle", "step_count", "settled_count"]
+    columns = [x, y, *VERDICT_COLUMNS]
     columns += ["settling_time_s", "limit_cycle_pp_bar"]
     rows = store.read("points").select(columns).to_pylist()
     points = [

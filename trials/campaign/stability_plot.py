@@ -20,6 +20,7 @@ __all__ = ["draw_map"]
 #: (marker, colour map or colour, label) per verdict.
 _STYLE = {
     Verdict.STABLE: ("o", "viridis", "stable (colour: settling time, s)"),
+    Verdict.OFF_SETPOINT: ("D", "tab:olive", "settled off a set point"),
     Verdict.LIMIT_CYCLE: ("X", "autumn_r", "limit cycle (colour: amplitude, bar p-p)"),
     Verdict.NOT_SETTLED: ("^", "tab:purple", "not settled"),
     Verdict.ERROR: ("s", "0.6", "error"),

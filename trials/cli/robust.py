@@ -39,7 +39,8 @@ def robustness(
     ran = r.points - r.errors
     print(
         f"points {r.points} (errors {r.errors}); settled {r.settled}/{ran} = "
-        f"{_num(r.fraction_settled, '.1%')}; limit cycles {r.limit_cycles}"
+        f"{_num(r.fraction_settled, '.1%')} (of which off a set point {r.off_setpoint}); "
+        f"limit cycles {r.limit_cycles}"
     )
     for name, d in (("settling_time_s", r.settling_time_s), ("overshoot_pct", r.overshoot_pct)):
         print(f"{name}: median {_num(d.median)}, p90 {_num(d.p90)} (of {d.count})")

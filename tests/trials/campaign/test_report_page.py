@@ -315,11 +315,11 @@ def test_the_sweep_page_in_a_browser_shows_the_map(
     browser.open(page)
     assert browser.errors() == [] and browser.requests() == []
     drawn = browser.evaluate(
-        "['stable', 'limit_cycle', 'not_settled', 'error'].map(k => {"
+        "['stable', 'off_setpoint', 'limit_cycle', 'not_settled', 'error'].map(k => {"
         " const s = Bokeh.documents[0].get_model_by_name('map0_' + k);"
         " return s ? s.data.x.length : 0; })"
     )
-    assert sum(drawn) == 4 and drawn[0] >= 1 and drawn[1] >= 1
+    assert sum(drawn) == 4 and drawn[0] >= 1 and drawn[2] >= 1
     px = _pixels(browser, "plot-map0")
     assert len(np.unique(px.reshape(-1, 3), axis=0)) > 20
     assert _share(px, (0, 0, 0)) > 200  # the bound curves

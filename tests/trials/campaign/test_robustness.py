@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from trials.campaign.robustness import robustness
-from trials.campaign.stability import Verdict, verdict
+from trials.campaign.stability import verdict
 from trials.campaign.sweep import open_sweep_store
 from trials.cli import app
 
@@ -35,7 +35,7 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_the_gain_that_crosses_the_boundary_ranks_first(store: Path) -> None:
     r = robustness(open_sweep_store(store))
     rows = pq.read_table(store / "points.parquet").to_pylist()
-    stable = [row for row in rows if verdict(row) is Verdict.STABLE]
+    stable = [row for row in rows if verdict(row).settles]
     assert r.points == len(rows) == 12 and r.errors == 0
     assert r.settled == len(stable) and 0 < r.settled < 12
     assert [s.key for s in r.sensitivity] == ["controller.E", "noise.pressure_sd_bar"]
