@@ -133,8 +133,12 @@ def _changed(key: FileKey, by_path: dict[str, dict[str, Any]]) -> bool:
     )
 
 
-class _Interrupted(Exception):
-    pass
+class _Interrupted(BaseException):
+    """SIGTERM, raised where the process is, as Ctrl-C raises KeyboardInterrupt: a
+    BaseException, so that no ``except Exception`` swallows it. One worker runs the work
+    in this process, where a stage's, a point's or numba's compiler's ``except
+    Exception`` did: the log being analysed became a failed check, and the batch or the
+    sweep went on to its end, exit 0."""
 
 
 def _raise_interrupt(_signum: int, _frame: Any) -> None:

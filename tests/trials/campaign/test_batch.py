@@ -276,19 +276,33 @@ def _resume(proc: subprocess.Popen[str]) -> None:
     os.killpg(proc.pid, signal.SIGCONT)
 
 
-def test_ctrl_c_keeps_what_is_done_and_the_next_run_resumes(folder: Path, tmp_path: Path) -> None:
+def _but_the_file(store: Path) -> list[dict[str, object]]:
+    """The runs, less what tells copies of one log apart (path, mtime) and when."""
+    return without_when(pq.read_table(store / "runs.parquet").drop_columns(["path", "mtime_ns"]))
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_signal_keeps_what_is_done_and_the_next_run_resumes(
+    folder: Path, tmp_path: Path, signum: int
+) -> None:
+    """One worker analyses in the batch's own process, where the signal lands mid-log:
+    that log is dropped, not stored as a failure (a SIGTERM once became a failed check
+    of the log being analysed, and the batch went on to its end)."""
     proc, logs, store = _batch_past_its_first_fragment(folder, tmp_path, workers=1)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _resume(proc)
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
-    done = pq.read_table(store / "runs.parquet").num_rows
-    assert 1 <= done < _COPIES
+    kept = _but_the_file(store)
+    assert 1 <= len(kept) < _COPIES
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
     assert code == 0, err
-    assert f"{_COPIES - done} analysed, {done} unchanged" in err
-    assert pq.read_table(store / "runs.parquet").num_rows == _COPIES
+    assert f"{_COPIES - len(kept)} analysed, {len(kept)} unchanged" in err
+    every = _but_the_file(store)
+    assert len(every) == _COPIES
+    assert all(r == every[0] for r in every) and every[0]["status"] == "ok"
+    assert kept == every[: len(kept)]  # copies of one log: each the same row
 
 
 def _pool_workers(parent: int) -> list[int]:

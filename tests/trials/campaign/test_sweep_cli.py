@@ -89,7 +89,10 @@ def test_a_grown_grid_runs_only_the_new_points(one_worker: Path, tmp_path: Path)
     assert len(rows(store)) == 6
 
 
-def test_ctrl_c_keeps_what_is_done_and_the_next_sweep_resumes(tmp_path: Path) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_signal_keeps_what_is_done_and_the_next_sweep_resumes(
+    tmp_path: Path, signum: int
+) -> None:
     store = tmp_path / "store"
     grid = ["--grid", "controller.E=3,4,5,6,7,8,9,10"]
     args = ["theorem2", "--set", "duration_s=4", *grid, "--store", str(store)]
@@ -106,7 +109,7 @@ def test_ctrl_c_keeps_what_is_done_and_the_next_sweep_resumes(tmp_path: Path) ->
     while not list((store / "fragments").glob("*.points.parquet")) and proc.poll() is None:
         assert time.monotonic() < deadline, "no fragment written"
         time.sleep(0.02)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _out, err = proc.communicate(timeout=180)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
