@@ -6,6 +6,11 @@ default (a field without one is required). Each class checks its own values when
 built (:class:`PlanError` naming ``controller.<key>``), so a gain that reaches the
 simulator is valid whoever built it. The simulator packs them into its kernel's slots
 in one place (``recorder.sim.source.controller_vector``).
+
+The SMC's ``design_*`` fields are its design model (Km, c0, c1, u_d of eqs 21 and 39):
+None, the default, is "the plant's own value" (``plant.<key>``), so a controller left
+alone is redesigned for every plant a sweep draws; a value keeps one fixed design while
+the plant varies (``trial robustness`` of one design, not of the design method).
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from trials.errors import PlanError
 __all__ = [
     "CONTROLLERS",
     "CONTROLLER_KEYS",
+    "DESIGN_KEYS",
+    "REQUIRED",
     "ControllerGains",
     "OpenLoopGains",
     "PidGains",
@@ -34,7 +41,7 @@ def _check_gains(gains: ControllerGains, *, positive: tuple[str, ...] = ("u_max_
     for f in fields(gains):
         value = getattr(gains, f.name)
         if isinstance(value, bool) or not isinstance(value, int | float):
-            continue  # sign_zero, voltage_schedule: checked by their class
+            continue  # sign_zero, voltage_schedule, an unset design key: checked by their class
         if not math.isfinite(value):
             raise PlanError(f"controller.{f.name}: must be finite, got {value!r}")
         if f.name in positive and value <= 0.0:
@@ -60,9 +67,23 @@ class SmcGains:
     sign_zero: str = "zero"
     #: The applied voltage saturates at ±u_max_v [V].
     u_max_v: float = 14.0
+    #: The design model's motor gain Km of eqs 21 and 39 [°/(V·s)]; None: plant.Km_deg_per_vs.
+    design_Km_deg_per_vs: float | None = None
+    #: The design model's dead-zone offset c0 of eq 17 [V]; None: plant.c0_v.
+    design_c0_v: float | None = None
+    #: The design model's dead-zone threshold c1 of eq 17 [V]; None: plant.c1_v.
+    design_c1_v: float | None = None
+    #: The design model's switching gain u_d of eq 39 [°/s]; None: plant.u_d_deg_s.
+    design_u_d_deg_s: float | None = None
 
     def __post_init__(self) -> None:
-        _check_gains(self)
+        _check_gains(self, positive=("u_max_v", "design_Km_deg_per_vs"))
+        c0, c1 = self.design_c0_v, self.design_c1_v
+        if c0 is not None and c1 is not None and c1 < c0:
+            raise PlanError(
+                f"controller.design_c1_v: must be >= design_c0_v ({c0:g}), as eq 17 requires, "
+                f"got {c1!r}"
+            )
         if self.sign_zero not in SIGN_ZERO_CHOICES:
             raise PlanError(
                 f"controller.sign_zero: expected 'zero' or 'one', got {self.sign_zero!r}"
@@ -118,13 +139,21 @@ CONTROLLERS: Final[dict[str, type[SmcGains] | type[PidGains] | type[OpenLoopGain
     cls.KIND: cls for cls in (SmcGains, PidGains, OpenLoopGains)
 }
 
-#: The keys each controller kind takes, with their defaults (None: required).
+#: The default of a key a plan must give (:data:`CONTROLLER_KEYS`).
+REQUIRED: Final = MISSING
+
+#: The keys each controller kind takes, with their defaults (:data:`REQUIRED`: none; None:
+#: the plant's own value, a ``design_*`` key).
 CONTROLLER_KEYS: Final[dict[str, dict[str, Any]]] = {
-    kind: {f.name: (None if f.default is MISSING else f.default) for f in fields(cls)}
-    for kind, cls in CONTROLLERS.items()
+    kind: {f.name: f.default for f in fields(cls)} for kind, cls in CONTROLLERS.items()
 }
+
+#: The SMC's design-model keys, each named ``design_`` + the plant key it stands for.
+DESIGN_KEYS: Final = tuple(k for k in CONTROLLER_KEYS["smc"] if k.startswith("design_"))
 
 
 def gains_table(gains: ControllerGains) -> dict[str, Any]:
-    """The gains as a ``[controller]`` table without ``kind``: field name → value."""
-    return {f.name: getattr(gains, f.name) for f in fields(gains)}
+    """The gains as a ``[controller]`` table without ``kind``: field name → value; a
+    design key left to the plant's value (None, not a TOML value) is absent."""
+    table = {f.name: getattr(gains, f.name) for f in fields(gains)}
+    return {k: v for k, v in table.items() if v is not None}

@@ -52,7 +52,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Final
 
-from trials.controllers import CONTROLLER_KEYS, CONTROLLERS, ControllerGains, gains_table
+from trials.controllers import (
+    CONTROLLER_KEYS,
+    CONTROLLERS,
+    REQUIRED,
+    ControllerGains,
+    gains_table,
+)
 from trials.errors import PlanError
 
 __all__ = [
@@ -308,7 +314,7 @@ def _controller(doc: Mapping[str, Any], origin: str) -> ControllerGains:
     for key, default in spec.items():
         where = f"{origin}: controller.{key}"
         if key not in table:
-            if default is None:
+            if default is REQUIRED:
                 raise PlanError(f"{origin}: controller.{key} is required for a {kind} controller")
         elif isinstance(default, str):
             if not isinstance(table[key], str):

@@ -189,7 +189,11 @@ C_A: Final = _c.take()
 C_HHAT_TICKS: Final = _c.take()
 C_SIGN_ZERO: Final = _c.take()  # value of sign(0): 0.0 or 1.0
 C_UMAX: Final = _c.take()
+# the SMC's design model (eqs 21, 39): controller.design_* or, unset, the plant's values
 C_UD: Final = _c.take()
+C_KM_DEG: Final = _c.take()
+C_C0: Final = _c.take()
+C_C1: Final = _c.take()
 C_KP: Final = _c.take()
 C_KI: Final = _c.take()
 C_KD: Final = _c.take()

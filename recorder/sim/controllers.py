@@ -54,7 +54,10 @@ def smc_step(
     c1: float,
     T: float,
 ) -> tuple[float, float, float]:
-    """One SMC sample: (applied voltage, x̂1, s). Advances x̂1 and its delay ring."""
+    """One SMC sample: (applied voltage, x̂1, s). Advances x̂1 and its delay ring.
+
+    ``km``, ``c0``, ``c1`` (and ``ctrl[C_UD]``) are the design model's, not the plant's
+    when the plan fixes them (``controller.design_*``)."""
     nh_ring = hbuf.shape[0]
     xhat = st[S_XHAT]
     # the ring is h_hat + 2 long, so the read index is within one length below 0: a

@@ -37,7 +37,10 @@ import math
 import numpy as np
 
 from recorder.sim._layout import (
+    C_C0,
+    C_C1,
     C_KIND,
+    C_KM_DEG,
     C_UMAX,
     I_DIR,
     I_LAG,
@@ -119,7 +122,7 @@ from recorder.sim.motor import (
 #: only, so a change there would silently keep running the old compiled kernel: the test
 #: tests/test_sim_cache_stamp.py fails until this stamp is updated, and updating it
 #: changes this file, which invalidates the cache.
-DEPENDENCY_STAMP = "a48dce517c66ce89"
+DEPENDENCY_STAMP = "ce59ad84520e24fe"
 
 _DEG = math.pi / 180.0
 #: degrees per radian: the angle in degrees by a product, not a division, 5 times a tick
@@ -272,6 +275,10 @@ def run_ticks(
     km = p[P_KM_DEG]
     c0 = p[P_C0]
     c1 = p[P_C1]
+    # the SMC's design model, apart from the plant's own motion (km, c0, c1 above)
+    design_km = ctrl[C_KM_DEG]
+    design_c0 = ctrl[C_C0]
+    design_c1 = ctrl[C_C1]
     nx = xbuf.shape[0]
     kind = int(ctrl[C_KIND])
     umax = ctrl[C_UMAX]
@@ -324,7 +331,9 @@ def run_ticks(
             xdes = _angle_from_sqrt_p(math.sqrt(max(sp, 0.0) * 1e5), alpha, beta, gamma)
         # ---- the controller ---------------------------------------------------------
         if kind == ControllerKind.SMC:
-            u, xhat_out, s_out = smc_step(st, ist, hbuf, ctrl, x1m, xdes, km, c0, c1, T)
+            u, xhat_out, s_out = smc_step(
+                st, ist, hbuf, ctrl, x1m, xdes, design_km, design_c0, design_c1, T
+            )
         elif kind == ControllerKind.PID:
             u = pid_step(st, ist, ctrl, sp, y_bar, x1m, xdes, T)
             xhat_out = math.nan

@@ -11,6 +11,7 @@ import itertools
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -24,7 +25,15 @@ from trials.errors import PlanError, SimulationError
 from trials.plans import Plan
 from trials.source import Block, TrialEvent
 
-__all__ = ["SimSource", "controller_vector", "initial_state", "pack_params", "simulate"]
+__all__ = [
+    "DesignModel",
+    "SimSource",
+    "controller_vector",
+    "design_model",
+    "initial_state",
+    "pack_params",
+    "simulate",
+]
 
 
 def _fmt(x: float) -> str:
@@ -214,6 +223,46 @@ def _pack_gap(p: np.ndarray) -> None:
         p[block + K.G_E : block + K.G_E + 4] = e
 
 
+class DesignModel(NamedTuple):
+    """The plant model an SMC was designed with (eqs 21 and 39), keyed as the plant's."""
+
+    Km_deg_per_vs: float
+    c0_v: float
+    c1_v: float
+    u_d_deg_s: float
+
+
+def design_model(
+    gains: ControllerGains, params: PlantParams, *, origin: str = "plan"
+) -> DesignModel:
+    """The SMC's design model: each ``controller.design_*`` key, or the plant's value
+    where the plan leaves it out (every other controller: the plant's values).
+
+    Raises :class:`PlanError` (naming ``origin``) when the dead zone it gives has
+    c1 < c0 (eq 17)."""
+    model = DesignModel(params.Km_deg_per_vs, params.c0_v, params.c1_v, params.u_d_deg_s)
+    if not isinstance(gains, SmcGains):
+        return model
+    given = {
+        key: value
+        for key in DesignModel._fields
+        if (value := getattr(gains, f"design_{key}")) is not None
+    }
+    model = model._replace(**given)
+    if model.c1_v < model.c0_v:
+        # one of the two is the plan's design key (the pair is checked by SmcGains), the
+        # other the plant's: name the plan's
+        if "c0_v" in given:
+            key, rule = "design_c0_v", f"<= plant.c1_v ({model.c1_v:g})"
+        else:
+            key, rule = "design_c1_v", f">= plant.c0_v ({model.c0_v:g})"
+        value = given[key.removeprefix("design_")]
+        raise PlanError(
+            f"{origin}: controller.{key} = {value:g}: must be {rule}, as eq 17 requires"
+        )
+    return model
+
+
 def controller_vector(
     gains: ControllerGains, params: PlantParams, *, sample_rate_hz: float
 ) -> np.ndarray:
@@ -221,7 +270,11 @@ def controller_vector(
     controller's typed gains become slots."""
     c = np.zeros(K.N_CTRL)
     c[K.C_UMAX] = gains.u_max_v
-    c[K.C_UD] = params.u_d_deg_s
+    model = design_model(gains, params)
+    c[K.C_UD] = model.u_d_deg_s
+    c[K.C_KM_DEG] = model.Km_deg_per_vs
+    c[K.C_C0] = model.c0_v
+    c[K.C_C1] = model.c1_v
     if isinstance(gains, SmcGains):
         c[K.C_KIND] = float(ControllerKind.SMC)
         c[K.C_E] = gains.E
@@ -340,6 +393,7 @@ class SimSource:
         self._p = pack_params(self.params, full=self._full, sample_rate_hz=plan.sample_rate_hz)
         # the kernel's scratch for the delay of each sub-step (it allocates nothing itself)
         self._lags = np.zeros(self.params.substeps_per_tick, dtype=np.int64)
+        design_model(plan.gains, self.params, origin=plan.name)  # its one-line PlanError
         self._c = controller_vector(plan.gains, self.params, sample_rate_hz=plan.sample_rate_hz)
         self.expected_ticks: int | None = plan.ticks
         self._period_ns = round(1e9 / plan.sample_rate_hz)
@@ -380,6 +434,9 @@ class SimSource:
         }
         if smc:
             md["sign_zero"] = smc.sign_zero
+            # what the controller was designed with: the plan's design_* or the plant's
+            for key, value in design_model(smc, prm)._asdict().items():
+                md[f"controller_design_{key}"] = _fmt(value)
         if prm.delay_model is DelayModel.PURE:
             md["delay_up_s"] = _fmt(prm.delay_up_s)
             md["delay_down_s"] = _fmt(prm.delay_down_s)

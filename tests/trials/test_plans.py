@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from trials.controllers import REQUIRED
 from trials.errors import PlanError
 from trials.plans import (
     CONTROLLER_KEYS,
@@ -159,9 +160,10 @@ def test_relief_pressure_is_the_paper_s_7_bar() -> None:
 
 def test_defaults_fill_every_controller_key() -> None:
     for kind, spec in CONTROLLER_KEYS.items():
-        required = {k: 1.0 for k, v in spec.items() if v is None}
+        required = {k: 1.0 for k, v in spec.items() if v is REQUIRED}
         plan = parse_plan({**MINIMAL, "controller": {"kind": kind, **required}})
-        assert set(plan.controller) == set(spec)
+        # a design key left to the plant's value is not in the table (None is not TOML)
+        assert set(plan.controller) == {k for k, v in spec.items() if v is not None}
 
 
 def test_malformed_toml_names_file_and_line(tmp_path: Path) -> None:
