@@ -7,7 +7,8 @@ docs quote:
 
 1. **Populations** (``pop-*``): 200 plants drawn by one Latin hypercube (the same
    ``--random`` ranges and plan seed, so the same 200 plants and the same sensor noise)
-   under the SMC with E = 7 (the paper's design, a = 10, ĥ = 0), the SMC with E = 30 and
+   under the SMC with E = 7 (the paper's design, a = 10, ĥ = 0; once designed for each
+   plant drawn, once with its design model fixed at Table II), the SMC with E = 30 and
    the PID baseline (``paper-fig4``'s gains), all on paper-fig2's set-point schedule,
    2 → 3 bar at 10 s and 3 → 2 bar at 20 s, 30 s, every run starting at rest at 2 bar.
    The plant: c0 = c1 ±20 % (together: Table II has c1 = c0; and the same friction felt
@@ -23,9 +24,10 @@ docs quote:
    ``bench/sim_delay_models.py`` does (±8 V after a reversal).
 
 Run from the repository root: ``python bench/sweep_science.py OUT`` (``--tables`` only
-prints the tables of an OUT already made). About 2,200 points, 0.15–0.3 s of CPU each:
-537 s CPU in all, 1361 s wall at a load of 6–9 (2026-12-17); about 10 minutes on two quiet
-cores.
+prints the tables of an OUT already made). About 2,400 points, 0.15–0.3 s of CPU each:
+537 s CPU in all, 1361 s wall at a load of 6–9 (2026-12-17), before the fixed-design
+population (200 points, 31 s CPU of its own sweep at a load of 1.5); about 10 minutes on
+two quiet cores.
 """
 
 from __future__ import annotations
@@ -68,13 +70,25 @@ POP_RANDOM = {
     "nozzles.shut": (0.5, 3.5),
 }
 POP_SAMPLES = 200
+#: The SMC's design model fixed at Table II (recorder/sim/params.py PlantParams), so that
+#: the controller does not follow the plant drawn (controller.design_*).
+FIXED_DESIGN = [
+    "--set", "controller.design_Km_deg_per_vs=1.71", "--set", "controller.design_c0_v=2.72",
+    "--set", "controller.design_c1_v=2.72", "--set", "controller.design_u_d_deg_s=6.84",
+]  # fmt: skip
 POPULATIONS = {
     "pop-smc-e7": ("paper-fig2", ["--set", "controller.E=7"]),
+    "pop-smc-e7-fixed": ("paper-fig2", ["--set", "controller.E=7", *FIXED_DESIGN]),
     "pop-smc-e30": ("paper-fig2", ["--set", "controller.E=30"]),
     # the PID plan starts with the valve open; here at rest at 2 bar like the SMC
     "pop-pid": ("paper-fig4", ["--set", "plant.initial_angle_deg=nan"]),
 }
-DESIGNS = {"pop-smc-e7": "SMC E = 7", "pop-smc-e30": "SMC E = 30", "pop-pid": "PID (Fig. 4)"}
+DESIGNS = {
+    "pop-smc-e7": "SMC E = 7",
+    "pop-smc-e7-fixed": "SMC E = 7, fixed design",
+    "pop-smc-e30": "SMC E = 30",
+    "pop-pid": "PID (Fig. 4)",
+}
 
 #: paper-fig3 as it is (2 → 3 bar at 5 s, 20 s), E and the delay model's size swept
 MAP_SETS: list[str] = []
@@ -175,8 +189,9 @@ def _paired(out: Path) -> None:
         stable[name] = {tuple(r[a] for a in axes): verdict(r).settles for r in _rows(out / name)}
     plants = sorted(set.intersection(*(set(s) for s in stable.values())))
     e7, e30, pid = stable["pop-smc-e7"], stable["pop-smc-e30"], stable["pop-pid"]
-    print(f"{len(plants)} plants in all three populations (same draws).")
-    for label, other in (("E = 30", e30), ("the PID", pid)):
+    fixed = stable["pop-smc-e7-fixed"]
+    print(f"{len(plants)} plants in all populations (same draws).")
+    for label, other in (("E = 30", e30), ("the PID", pid), ("the fixed design", fixed)):
         both = sum(e7[p] and other[p] for p in plants)
         only7 = sum(e7[p] and not other[p] for p in plants)
         only_o = sum(other[p] and not e7[p] for p in plants)
@@ -191,6 +206,7 @@ def _paired(out: Path) -> None:
             lc = f", limit cycle {r['limit_cycle_pp_bar']:.3f} bar p-p" if r["limit_cycle"] else ""
             print(f"  - {verdict(r).value}{lc}: {what}")
     print()
+    _fixed_design(out)
     _amplitude(out, axes)
     print("E = 30 settles, by thirds of each key's range (the lower / middle / upper third):")
     print()
@@ -208,6 +224,44 @@ def _paired(out: Path) -> None:
             cells.append(" / ".join(parts))
         print(f"| `{key}` [{lo:g}, {hi:g}] | " + " | ".join(cells) + " |")
     print()
+
+
+def _fixed_design(out: Path) -> None:
+    """E = 7 designed for each plant against E = 7 designed for Table II: the overshoot and
+    settling time by thirds of the plant's Km (the design's error), over the settled
+    points of each population."""
+    key = "plant.Km_deg_per_vs"
+    lo, hi = POP_RANDOM[key]
+    print(f"E = 7, overshoot / settling time median by thirds of `{key}` [{lo:g}, {hi:g}]:")
+    print()
+    print("| design | low third | mid third | high third | ρ(Km, overshoot) |")
+    print("|---|---|---|---|---|")
+    for name in ("pop-smc-e7", "pop-smc-e7-fixed"):
+        rows = [r for r in _rows(out / name) if verdict(r).settles]
+        cells = []
+        for third in range(3):
+            a, b = lo + (hi - lo) * third / 3, lo + (hi - lo) * (third + 1) / 3
+            here = [r for r in rows if a <= r[key] < b or (third == 2 and r[key] == hi)]
+            ovs = statistics.median(r["overshoot_pct"] for r in here)
+            st = statistics.median(r["settling_time_max_s"] for r in here)
+            cells.append(f"{ovs:.1f} % / {st:.2f} s ({len(here)})")
+        rho = _spearman([r[key] for r in rows], [r["overshoot_pct"] for r in rows])
+        print(f"| {DESIGNS[name]} | " + " | ".join(cells) + f" | {_f(rho)} |")
+    print()
+
+
+def _spearman(x: list[float], y: list[float]) -> float:
+    """Spearman's ρ (no ties in a Latin hypercube's draws or in an overshoot)."""
+
+    def ranks(v: list[float]) -> list[int]:
+        order = sorted(range(len(v)), key=v.__getitem__)
+        out = [0] * len(v)
+        for rank, i in enumerate(order):
+            out[i] = rank
+        return out
+
+    rx, ry = ranks(x), ranks(y)
+    return statistics.correlation([float(r) for r in rx], [float(r) for r in ry])
 
 
 def _recheck(out: Path, name: str, axes: list[str]) -> int:

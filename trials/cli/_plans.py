@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Final
 
 from trials.contract import PLAN_ATTACHMENT_MEDIA_TYPE
+from trials.controllers import CONTROLLER_KEYS
 from trials.errors import PlanError
 from trials.plans import Plan, bundled_plan_names, load_plan, plan_from_text, set_keys
 
@@ -64,6 +65,12 @@ def describe_plan(plan: Plan) -> str:
     lines.append(f"# --set KEY=VALUE takes these keys (trial record --plan {plan.name} --set ...):")
     for key, value, default in set_keys(plan):
         lines.append(f"#   {key}={value}" + ("  (default)" if default else ""))
+    unset = [k for k in CONTROLLER_KEYS[plan.controller_kind] if k not in plan.controller]
+    if unset:  # the SMC's design model: no value of its own, the plant's by default
+        lines.append(
+            "# and, the plant's own value unless set (the SMC's design model): "
+            + ", ".join(f"controller.{k}" for k in unset)
+        )
     return "\n".join(lines)
 
 

@@ -15,6 +15,7 @@ from recorder.writer import write_log
 from tests.support import written_logs as L
 from tests.support.cli import invoke
 from trials.contract import PLAN_ATTACHMENT_MEDIA_TYPE
+from trials.controllers import DESIGN_KEYS
 from trials.plans import bundled_plan_names, load_plan
 
 
@@ -119,3 +120,17 @@ def test_emulate_without_interface_uses_the_virtual_bus(tmp_path: Path) -> None:
     assert stdout.startswith("recorded 500 ticks")
     log = load(out)
     assert log.metadata["source"] == "can" and len(log.state) == 500
+
+
+def test_plans_name_lists_the_smc_s_design_keys_and_the_pid_none() -> None:
+    _code, smc, _ = invoke("plans", "paper-fig2")
+    (line,) = [ln for ln in smc.splitlines() if "design model" in ln]
+    assert line.startswith("# and, the plant's own value unless set")
+    assert all(f"controller.{k}" in line for k in DESIGN_KEYS)
+    _code, fixed, _ = invoke("plans", "paper-fig2", "--set", "controller.design_c0_v=2.5")
+    assert ("controller.design_c0_v", "2.5") in _keys(fixed)
+    assert "controller.design_c0_v" not in next(
+        ln for ln in fixed.splitlines() if "design" in ln and ln.startswith("# and")
+    )
+    _code, pid, _ = invoke("plans", "paper-fig4")
+    assert "design" not in pid
