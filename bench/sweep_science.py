@@ -226,28 +226,56 @@ def _paired(out: Path) -> None:
     print()
 
 
+def _in_third(x: float, lo: float, hi: float, third: int) -> bool:
+    """x in the lower (0), middle (1) or upper (2) third of [lo, hi]."""
+    a, b = lo + (hi - lo) * third / 3, lo + (hi - lo) * (third + 1) / 3
+    return a <= x < b or (third == 2 and x == hi)
+
+
 def _fixed_design(out: Path) -> None:
     """E = 7 designed for each plant against E = 7 designed for Table II: the overshoot and
-    settling time by thirds of the plant's Km (the design's error), over the settled
-    points of each population."""
-    key = "plant.Km_deg_per_vs"
-    lo, hi = POP_RANDOM[key]
-    print(f"E = 7, overshoot / settling time median by thirds of `{key}` [{lo:g}, {hi:g}]:")
+    settling time by thirds of the plant's Km and c0 (the design's errors), over the
+    settled points of each population, and the change plant by plant (the points that
+    settle in both)."""
+    axes = [k.split(",")[0] for k in POP_RANDOM]
+    names = ("pop-smc-e7", "pop-smc-e7-fixed")
+    settled = [
+        {tuple(r[a] for a in axes): r for r in _rows(out / name) if verdict(r).settles}
+        for name in names
+    ]
+    both = sorted(set(settled[0]) & set(settled[1]))
+    change = [
+        settled[1][p]["settling_time_max_s"] - settled[0][p]["settling_time_max_s"] for p in both
+    ]
+    faster = sum(c < 0 for c in change)
+    print(f"E = 7 fixed against redesigned, {len(both)} plants settled by both: settling time "
+          f"change median {statistics.median(change):+.2f} s, {faster} faster")  # fmt: skip
     print()
-    print("| design | low third | mid third | high third | ρ(Km, overshoot) |")
-    print("|---|---|---|---|---|")
-    for name in ("pop-smc-e7", "pop-smc-e7-fixed"):
-        rows = [r for r in _rows(out / name) if verdict(r).settles]
-        cells = []
+    for key in ("plant.Km_deg_per_vs", "plant.c0_v"):
+        joined = next(k for k in POP_RANDOM if k.split(",")[0] == key)
+        lo, hi = POP_RANDOM[joined]
+        i = axes.index(key)
+        print(f"Overshoot / settling time median (points) by thirds of `{key}` [{lo:g}, {hi:g}]:")
+        print()
+        print(f"| design | low third | mid third | high third | ρ({key}, overshoot) |")
+        print("|---|---|---|---|---|")
+
+        for name, rows in zip(names, settled, strict=True):
+            cells = []
+            for third in range(3):
+                here = [r for p, r in rows.items() if _in_third(p[i], lo, hi, third)]
+                ovs = statistics.median(r["overshoot_pct"] for r in here)
+                st = statistics.median(r["settling_time_max_s"] for r in here)
+                cells.append(f"{ovs:.1f} % / {st:.2f} s ({len(here)})")
+            rho = _spearman([p[i] for p in rows], [r["overshoot_pct"] for r in rows.values()])
+            print(f"| {DESIGNS[name]} | " + " | ".join(cells) + f" | {_f(rho)} |")
+        diffs = []
         for third in range(3):
-            a, b = lo + (hi - lo) * third / 3, lo + (hi - lo) * (third + 1) / 3
-            here = [r for r in rows if a <= r[key] < b or (third == 2 and r[key] == hi)]
-            ovs = statistics.median(r["overshoot_pct"] for r in here)
-            st = statistics.median(r["settling_time_max_s"] for r in here)
-            cells.append(f"{ovs:.1f} % / {st:.2f} s ({len(here)})")
-        rho = _spearman([r[key] for r in rows], [r["overshoot_pct"] for r in rows])
-        print(f"| {DESIGNS[name]} | " + " | ".join(cells) + f" | {_f(rho)} |")
-    print()
+            d = [settled[1][p]["overshoot_pct"] - settled[0][p]["overshoot_pct"] for p in both]
+            d = [x for p, x in zip(both, d, strict=True) if _in_third(p[i], lo, hi, third)]
+            diffs.append(f"{statistics.median(d):+.1f}")
+        print(f"| fixed − redesigned, plant by plant (overshoot, median) | {' | '.join(diffs)} | |")
+        print()
 
 
 def _spearman(x: list[float], y: list[float]) -> float:
