@@ -1,6 +1,8 @@
 """Stage 7: the controller's gains against the paper's stability bounds.
 
-From the ``trial`` metadata (Table II of the paper and the gains E, a of the SMC):
+From the ``trial`` metadata (Table II of the paper and the gains E, a of the SMC; u_d,
+Km, c0, c1 those the controller was designed with, ``controller_design_*`` when the log
+has them, else the log's ``u_d_deg_s`` …):
 
 - Theorem 1 (LMI (31), solved by hand in eq 34): E < 1/h_max.
 - Theorem 2 (eq 35, proof eqs 48–53): E < π/(2·h_max). Exact for a *constant* delay h_max.
@@ -352,6 +354,15 @@ def _num(meta: Mapping[str, str], key: str) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _design_num(meta: Mapping[str, str], key: str) -> float | None:
+    """``key`` of the model the controller was designed with: the simulator writes it as
+    ``controller_design_KEY`` (the plan's ``controller.design_*``, else the plant's value)
+    beside the plant's own ``KEY``; a rig's log and an older one carry ``KEY`` alone (a
+    rig announces the values its controller is configured with)."""
+    designed = _num(meta, f"controller_design_{key}")
+    return designed if designed is not None else _num(meta, key)
+
+
 def _bounds(
     h: float | None, c0: float | None, c1: float | None, delta: float | None
 ) -> tuple[float | None, float | None, float | None, float | None]:
@@ -409,9 +420,10 @@ def design_check(
     params: DesignParams = DesignParams(),
 ) -> DesignCheck:
     """The SMC's gains (metadata ``E``, ``a``, ``u_d_deg_s``, ``Km_deg_per_vs``, ``c0_v``,
-    ``c1_v``, ``h_min_s``, ``h_max_s``) against Theorems 1, 2 and 4, the 3/2 theorem and
-    eqs 29–30, then Theorem 2 and the 3/2 theorem with the plant's slowest dead time:
-    ``plant`` when given (an identified plant), else what the metadata declares
+    ``c1_v`` — each the ``controller_design_`` one when given —, ``h_min_s``,
+    ``h_max_s``) against Theorems 1, 2 and 4, the 3/2 theorem and eqs 29–30, then
+    Theorem 2 and the 3/2 theorem with the plant's slowest dead time: ``plant`` when given
+    (an identified plant), else what the metadata declares
     (:func:`plant_delay_from_metadata`). ``closed_loop_lag_s`` (stage 3) is only carried
     along. ``max_delay_theorem2_s`` = π/(2E) is the longest constant delay the gain
     tolerates. Non-SMC logs: ``applies`` false.
@@ -421,10 +433,10 @@ def design_check(
     a = _num(metadata, "a")
     h_min = _num(metadata, "h_min_s")
     h_max = _num(metadata, "h_max_s")
-    u_d = _num(metadata, "u_d_deg_s")
-    km = _num(metadata, "Km_deg_per_vs")
-    c0 = _num(metadata, "c0_v")
-    c1 = _num(metadata, "c1_v")
+    u_d = _design_num(metadata, "u_d_deg_s")
+    km = _design_num(metadata, "Km_deg_per_vs")
+    c0 = _design_num(metadata, "c0_v")
+    c1 = _design_num(metadata, "c1_v")
     sign_zero = metadata.get("sign_zero") or None
     applies = controller in (None, "smc") and e is not None
     reason: str | None = None

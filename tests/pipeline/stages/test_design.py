@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,3 +164,25 @@ def test_lmi31_supremum_is_eq34() -> None:
         assert d.lmi31_max_E == pytest.approx(5.0, rel=0.01)
     off = design_check(TABLE2_META, params=DesignParams(lmi=False))
     assert off.lmi31_max_E is None and off.lmi31_reason == "not requested"
+
+
+def test_the_controllers_design_model_is_checked_not_the_plants() -> None:
+    """A simulated log carries the model its SMC was designed with beside the plant's own
+    values: the design check reads the designed ones."""
+    meta = {**TABLE2_META, "controller_design_u_d_deg_s": "4.0"}
+    d = design_check(meta)
+    assert d.u_d_deg_s == 4.0 and _status(d, "m1") is Status.FAIL
+    assert design_check(TABLE2_META).u_d_deg_s == float(TABLE2_META["u_d_deg_s"])
+
+
+def test_a_log_recorded_with_a_design_model_is_checked_on_it(tmp_path: Path) -> None:
+    from pipeline.analyse import analyse
+    from tests.support.simulated import simulate
+
+    sets = ["duration_s=2", "controller.design_u_d_deg_s=4.0", "controller.design_c0_v=2.0"]
+    log = simulate(tmp_path / "designed.mcap", "paper-fig2", sets)
+    assert log.metadata["u_d_deg_s"] != "4"  # the plant's own value stays
+    design = analyse(log, stages=["design"]).design
+    assert design is not None
+    assert (design.u_d_deg_s, design.c0_v) == (4.0, 2.0)
+    assert design.m1_deg_s is not None and design.m1_deg_s < 0
