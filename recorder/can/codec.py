@@ -215,8 +215,10 @@ class RigCodec:
 
 
 def _param_value(metadata: Mapping[str, str], key: str) -> float:
+    """``key`` as the rig's controller is configured: of u_d, Km, c0, c1 the values the
+    simulated controller was designed with (``controller_design_KEY``), not the plant's."""
     try:
-        return float(metadata.get(key, "nan"))
+        return float(metadata.get(f"controller_design_{key}", metadata.get(key, "nan")))
     except ValueError:
         return math.nan
 

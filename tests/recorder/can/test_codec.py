@@ -386,3 +386,17 @@ def test_ticks_at_another_pace_are_stamped_in_the_rigs_time(speed: float) -> Non
     assert int(nozzles["time_ns"][1]) == int(time_ns[600])  # the change at 0.6 s
     stop = next(e for e in events if e.kind == "stop")
     assert stop.time_ns == int(time_ns[-1])
+
+
+def test_an_emulated_rig_announces_its_controllers_design_model(codec: RigCodec) -> None:
+    """A rig announces what its controller is configured with: of a simulated SMC with a
+    design model apart from the plant, the design's u_d, Km, c0, c1, not the plant's."""
+    plan = load_plan("paper-fig2", ["duration_s=0.01", "controller.design_Km_deg_per_vs=1.5"])
+    sim = SimSource(plan)
+    meta = dict(sim.metadata)
+    assert meta["Km_deg_per_vs"] != meta["controller_design_Km_deg_per_vs"]
+    enc = RigEncoder(codec, metadata=meta, sample_rate_hz=1000.0)
+    frames = _stamp([f for b in sim.blocks() for f in enc.frames(b)])
+    _out, dec = _decode(codec, frames)
+    assert dec.params["Km_deg_per_vs"] == pytest.approx(1.5, rel=1e-6)
+    assert dec.params["c0_v"] == pytest.approx(float(meta["controller_design_c0_v"]), rel=1e-6)
