@@ -12,9 +12,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
-from ._spectral import Segments
+from ._spectral import Segments, periodogram_hann
 
 __all__ = ["LazySpectrogram", "PressurePsd", "Spectrogram", "window_samples"]
 
@@ -90,9 +89,7 @@ class LazySpectrogram:
             pick = np.linspace(0, starts.size - 1, self._max_windows).astype(np.int64)
             starts = starts[pick]
         frames = self._pressure_bar[starts[:, None] + np.arange(nper)[None, :]]
-        freq, pxx = signal.periodogram(
-            frames, fs=self._rate_hz, window="hann", detrend="linear", axis=-1
-        )
+        freq, pxx = periodogram_hann(frames, rate_hz=self._rate_hz)
         keep = freq <= self._max_hz
         centres = self._time_ns[starts + nper // 2]
         return Spectrogram(

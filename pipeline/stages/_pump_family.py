@@ -10,9 +10,9 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
-from scipy import signal
 
 from pipeline.log import TrialLog
+from pipeline.stages._iir import sosfreqz
 from pipeline.stages._spectral import (
     Segments,
     fit_harmonics,
@@ -213,7 +213,7 @@ def shaft_amplitudes(
     the high-pass gain; medians of per-window fits when the speed is not steady)."""
     if not orders:
         return np.zeros(0)
-    gain = signal.sosfreqz(sos, worN=[k * shaft_hz for k in orders], fs=rate)[1]
+    gain = sosfreqz(sos, [k * shaft_hz for k in orders], rate)
     hp_gain = np.maximum(np.abs(gain) ** 2, 1e-6)
     if steady:
         fit_segs = centre_span(segs, int(params.fit_span_s * rate))
@@ -315,7 +315,7 @@ def speed_segments_of(
         if idx.size < 4 or not ks:
             amps = np.full(len(ks), np.nan)
         else:
-            gain = signal.sosfreqz(sos, worN=[k * shaft for k in ks], fs=rate)[1]
+            gain = sosfreqz(sos, [k * shaft for k in ks], rate)
             fit = fit_harmonics(t_s[idx], hp[idx], shaft, orders=ks)
             amps = fit.amplitudes / np.maximum(np.abs(gain) ** 2, 1e-6)
         by_k = dict(zip(ks, amps, strict=True))

@@ -15,23 +15,27 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
-from scipy.optimize import minimize_scalar
 
 from pipeline.timebase import Timebase
+
+from . import _iir
+from ._fminbound import minimize_bounded
 
 __all__ = [
     "HarmonicFit",
     "Segments",
     "band_mask",
     "butter_sos",
+    "correlate_valid",
     "excerpt",
     "fit_harmonics",
+    "hann",
     "harmonic_waveform_pp",
     "line_mask",
     "local_floor_ratio",
     "local_floor_ratios",
     "local_floors",
+    "periodogram_hann",
     "refine_fundamental",
     "segments_of",
     "sos_filter_segments",
@@ -92,7 +96,7 @@ def sos_filter_segments(
     for s, e in segments:
         if e - s < need:
             continue
-        out[s:e] = signal.sosfiltfilt(sos, x[s:e])
+        out[s:e] = _iir.sosfiltfilt(sos, x[s:e])
         kept.append((s, e))
     return out, kept
 
@@ -100,10 +104,10 @@ def sos_filter_segments(
 def butter_sos(
     order: int, cutoff_hz: float | tuple[float, float], btype: str, rate_hz: float
 ) -> np.ndarray:
-    """``scipy.signal.butter(order, cutoff_hz, btype, fs=rate_hz, output="sos")``, designed
-    once per process for each set of arguments (a copy: scipy's filters want a writable
-    array). A design costs ~2 ms, and the stages ask for the same few filters for every
-    log of a campaign or a sweep."""
+    """``scipy.signal.butter(order, cutoff_hz, btype, fs=rate_hz, output="sos")``
+    (:func:`pipeline.stages._iir.butter`), designed once per process for each set of
+    arguments (a copy, so that a caller may change it). The stages ask for the same few
+    filters for every log of a campaign or a sweep."""
     return _butter_sos(order, cutoff_hz, btype, rate_hz).copy()
 
 
@@ -111,8 +115,7 @@ def butter_sos(
 def _butter_sos(
     order: int, cutoff_hz: float | tuple[float, float], btype: str, rate_hz: float
 ) -> np.ndarray:
-    sos: np.ndarray = signal.butter(order, cutoff_hz, btype=btype, fs=rate_hz, output="sos")
-    return sos
+    return _iir.butter(order, cutoff_hz, btype, rate_hz)
 
 
 def notch_sos(rate_hz: float, freqs_hz: Sequence[float], halfwidth_hz: float) -> np.ndarray:
@@ -163,8 +166,56 @@ def welch(
 
 @functools.lru_cache(maxsize=16)
 def _hann(n: int) -> np.ndarray:
-    window: np.ndarray = signal.get_window("hann", n)
-    return window
+    return hann(n, sym=False)
+
+
+def hann(n: int, *, sym: bool = True) -> np.ndarray:
+    """The Hann window of ``n`` samples: ``scipy.signal.windows.hann(n)`` (symmetric, zero
+    at both ends), or with ``sym=False`` ``scipy.signal.get_window("hann", n)`` (periodic:
+    the first ``n`` of ``n + 1``, for spectra). The same numbers: 0.5 + 0.5·cos of
+    ``linspace(-π, π)``, as scipy's general cosine window computes them."""
+    if n <= 1:
+        return np.ones(max(n, 0))
+    m = n if sym else n + 1
+    window: np.ndarray = 0.5 + 0.5 * np.cos(np.linspace(-np.pi, np.pi, m))
+    return window if sym else window[:-1]
+
+
+def periodogram_hann(frames: np.ndarray, *, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(f, Pxx)``: ``scipy.signal.periodogram(frames, fs=rate_hz, window="hann",
+    detrend="linear", axis=-1)``: each row's least-squares line removed, a periodic Hann
+    taper, one-sided density (bar²/Hz for bar) scaled by 1/(fs·Σw²), all bins but DC and
+    (for an even length) Nyquist doubled."""
+    x = np.asarray(frames, dtype=np.float64)
+    n = x.shape[-1]
+    t = np.arange(n, dtype=np.float64) - 0.5 * (n - 1)
+    mean = x.mean(axis=-1, keepdims=True)
+    slope = (x @ t)[..., None] / float(t @ t) if n > 1 else np.zeros_like(mean)
+    window = _hann(n)
+    spec = np.fft.rfft((x - mean - slope * t) * window, axis=-1)
+    pxx = (spec.real**2 + spec.imag**2) / (rate_hz * float(np.sum(window * window)))
+    pxx[..., 1 : None if n % 2 else -1] *= 2
+    return np.fft.rfftfreq(n, 1.0 / rate_hz), pxx
+
+
+def correlate_valid(m: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``scipy.signal.correlate(m, r, mode="valid")`` of 1-D real arrays, len(m) >=
+    len(r): ``out[k] = Σ_n m[n + k]·r[n]`` for k = 0 .. len(m) - len(r). Direct sums
+    (``np.correlate``) while they cost less than an FFT of the whole, as scipy chooses;
+    above that by FFT (the same numbers to rounding)."""
+    m = np.asarray(m, dtype=np.float64)
+    r = np.asarray(r, dtype=np.float64)
+    n_out = m.size - r.size + 1
+    if n_out * r.size <= _DIRECT_MACS:
+        out: np.ndarray = np.correlate(m, r, mode="valid")
+        return out
+    nfft = 1 << (m.size + r.size - 2).bit_length()
+    full = np.fft.irfft(np.fft.rfft(m, nfft) * np.fft.rfft(r[::-1], nfft), nfft)
+    return full[r.size - 1 : r.size - 1 + n_out]
+
+
+#: Above this many multiply-adds an FFT correlation is cheaper (measured: ~4 M).
+_DIRECT_MACS = 4_000_000
 
 
 def welch_segments(
@@ -386,13 +437,12 @@ def refine_fundamental(
         z = z * dz
     power[grid <= 0] = -1.0
     best = float(grid[int(np.argmax(power))])
-    res = minimize_scalar(
+    res = minimize_bounded(
         lambda f: -fit_harmonics(t_s, x, f, orders=orders).explained,
-        bounds=(best - step, best + step),
-        method="bounded",
-        options={"xatol": xatol_hz},
+        (best - step, best + step),
+        xatol=xatol_hz,
     )
-    return float(res.x) if res.success else best
+    return res.x if res.success else best
 
 
 def harmonic_waveform_pp(fit: HarmonicFit, *, points: int = 1024) -> float:

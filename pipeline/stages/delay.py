@@ -53,7 +53,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Self
 
 import numpy as np
-from scipy import signal
 
 from pipeline.log import TrialLog
 from trials.wording import count
@@ -67,6 +66,7 @@ from ._filters import (
     plan_removal,
 )
 from ._result import build
+from ._spectral import correlate_valid
 
 __all__ = ["DelayParams", "DelayResult", "DirectionDelay", "estimate_delay"]
 
@@ -558,7 +558,7 @@ def _correlate(
         r = ref_rate[a:b]
         if not (np.isfinite(m).all() and np.isfinite(r).all()):
             continue
-        cross += signal.correlate(m, r, mode="valid")
+        cross += correlate_valid(m, r)
         sq = np.concatenate(([0.0], np.cumsum(m * m)))
         energy_m += sq[b - a :] - sq[:n_lags]
         energy_r += float(np.dot(r, r))

@@ -30,10 +30,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Self
 
 import numpy as np
-from scipy import signal
 
 from pipeline.log import TrialLog
 from pipeline.stages._check import Check, Status
+from pipeline.stages._iir import sosfreqz
 from pipeline.stages._pressure_spectra import LazySpectrogram, PressurePsd, Spectrogram
 from pipeline.stages._result import build
 from pipeline.stages._spectral import (
@@ -41,6 +41,7 @@ from pipeline.stages._spectral import (
     butter_sos,
     excerpt,
     fit_harmonics,
+    hann,
     harmonic_waveform_pp,
     local_floor_ratios,
     refine_fundamental,
@@ -354,7 +355,7 @@ def _track(
         pick = np.linspace(0, len(starts) - 1, params.max_track_windows).astype(int)
         starts = [starts[i] for i in pick]
     nfft = 1 << math.ceil(math.log2(8 * win))  # zero padding: 8× finer peak grid
-    window = signal.windows.hann(win)
+    window = hann(win)
     f = np.fft.rfftfreq(nfft, 1.0 / rate_hz)
     out: list[TrackPoint] = []
     need = min_found_frac * len(starts)
@@ -486,7 +487,7 @@ def pump_harmonics(log: TrialLog, *, params: HarmonicsParams = HarmonicsParams()
         return _none("no pump line", params, spectra)
     orders = [k for k in orders if k * guess < 0.95 * nyq]
 
-    gain = signal.sosfreqz(sos, worN=[k * guess for k in orders], fs=rate)[1]
+    gain = sosfreqz(sos, [k * guess for k in orders], rate)
     hp_gain = np.abs(gain) ** 2  # filtfilt applies the filter twice
     if steady:
         fit_segs = centre_span(segs, int(params.fit_span_s * rate))

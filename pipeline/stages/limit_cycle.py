@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, Self
 
 import numpy as np
-from scipy import signal
 
 from pipeline.log import TrialLog
 from pipeline.stages._check import Check, Status
@@ -25,6 +24,7 @@ from pipeline.stages._result import build
 from pipeline.stages._spectral import (
     butter_sos,
     fit_harmonics,
+    hann,
     harmonic_waveform_pp,
     notch_sos,
     refine_fundamental,
@@ -314,7 +314,7 @@ def _window(
     k = np.round((t - t[0]) * rate_d).astype(int)
     grid = np.zeros(k[-1] + 1)
     grid[k] = y
-    grid *= signal.windows.hann(grid.size)
+    grid *= hann(grid.size)
     nfft = 1 << math.ceil(math.log2(8 * grid.size))
     f = np.fft.rfftfreq(nfft, 1.0 / rate_d)
     pw = np.abs(np.fft.rfft(grid, nfft)) ** 2
