@@ -21,7 +21,8 @@ import numpy as np
 
 __all__ = ["butter", "sosfilt", "sosfilt_zi", "sosfiltfilt", "sosfreqz"]
 
-#: Samples per block of the all-pole solve, and blocks per super-block (see _all_pole).
+#: Samples per block of the all-pole solve, and blocks per super-block (see _all_pole):
+#: the fastest on 30 s logs at 1 kHz of the sizes tried (8-32, 16-64).
 _BLOCK = 16
 _SUPER = 32
 
@@ -178,13 +179,21 @@ def _all_pole(w: np.ndarray, a1: float, a2: float) -> np.ndarray:
 
     Blocks of L = ``_BLOCK`` samples: a block's response to its own input is the
     convolution with the impulse response g[0..L-1] (one matrix product for all blocks,
-    with the Toeplitz matrix of g); the outputs before it enter as the impulses
-    u0 = -a1 y[-1] - a2 y[-2] at k = 0 and u1 = -a2 y[-1] at k = 1 (y_h[k] = u0 g[k] +
-    u1 g[k-1]). Only a block's last two outputs carry over: s_j = D_j + M s_{j-1}, a
-    2×2 linear recurrence over the blocks, solved the same way over super-blocks of
-    ``_SUPER`` blocks (powers of M instead of g), and only the super-blocks' last states
-    in a Python loop: a one-hour log at 1 kHz is ~7000 iterations of a few float
-    operations. Nothing is truncated: every response is exact over its block."""
+    with the Toeplitz matrix of g); the two outputs before it add the homogeneous
+    response to that history. Only a block's last two outputs carry over: the state
+    s_j = D_j + M s_{j-1} (D_j: the block's end from rest), a 2×2 linear recurrence over
+    the blocks, solved the same way over super-blocks of ``_SUPER`` blocks (powers of M
+    in place of g), and only the super-blocks' last states in a Python loop: a one-hour
+    log at 1 kHz is ~7000 iterations of a few float operations. Nothing is truncated.
+
+    The state is (y, y - y_prev) rather than (y, y_prev): for poles near z = 1 the two
+    last outputs are nearly equal, and powers of M in the second form cancel in all
+    but their last digits (1e-8 off where scipy is 1e-10 off a long-double reference,
+    on a 0.1 Hz high-pass at 1 kHz; 3e-12 in this form). M and the responses to the
+    unit states come from running the recursion itself over one block.
+
+    (Folding the FIR part into the same product, with the section's impulse response,
+    was slower here and lost digits on a high-pass of a signal with an offset.)"""
     n_b, n_s = _BLOCK, _SUPER
     n = w.size
     blocks = -(-n // n_b)
@@ -193,8 +202,10 @@ def _all_pole(w: np.ndarray, a1: float, a2: float) -> np.ndarray:
     padded[:n] = w
     k = _kernel(a1, a2)
     y = padded.reshape(supers * n_s, n_b) @ k.toeplitz
-    ends = y[:, n_b - 2 :][:, ::-1].reshape(supers, 2 * n_s)  # (y[L-1], y[L-2]) per block
-    zero_state = ends @ k.powers  # each super-block's block-end states, from rest
+    ends = np.empty((supers * n_s, 2))  # each block's own (y, y - y_prev) at its end
+    ends[:, 0] = y[:, -1]
+    np.subtract(y[:, -1], y[:, -2], out=ends[:, 1])
+    zero_state = ends.reshape(supers, 2 * n_s) @ k.powers  # block-end states from rest
     carry = np.empty((supers, 2))
     last0 = zero_state[:, -2].tolist()
     last1 = zero_state[:, -1].tolist()
@@ -214,17 +225,22 @@ class _Kernel:
 
     def __init__(self, a1: float, a2: float) -> None:
         n_b, n_s = _BLOCK, _SUPER
-        g = [1.0, -a1]
-        for _ in range(2, n_b):
-            g.append(-a1 * g[-1] - a2 * g[-2])  # the recursion itself: g as sosfilt sees it
-        ga = np.array(g)
+
+        def run(y1: float, y2: float, x0: float) -> np.ndarray:
+            # the recursion itself over one block, from (y[-1], y[-2]) and the input x0·δ
+            out = []
+            for i in range(n_b):
+                y1, y2 = (x0 if i == 0 else 0.0) - a1 * y1 - a2 * y2, y1
+                out.append(y1)
+            return np.array(out)
+
+        g = run(0.0, 0.0, 1.0)
         lag = np.arange(n_b)[None, :] - np.arange(n_b)[:, None]
-        self.toeplitz = np.where(lag >= 0, ga[np.clip(lag, 0, None)], 0.0)
-        u = np.array([[-a1, -a2], [-a2, 0.0]])  # (y[-1], y[-2]) -> (u0, u1)
-        g2 = np.vstack((ga, np.concatenate(([0.0], ga[:-1]))))
-        self.from_state = u.T @ g2  # row vector of a state -> its response over a block
-        ends = np.array([[ga[-1], ga[-2]], [ga[-2], ga[-3]]])
-        m = ends @ u  # one block's jump of the state (y[L-1], y[L-2])
+        self.toeplitz = np.where(lag >= 0, g[np.clip(lag, 0, None)], 0.0)
+        # responses to the unit states (y, y - y_prev) = (1, 0) and (0, 1)
+        self.from_state = np.vstack((run(1.0, 1.0, 0.0), run(0.0, -1.0, 0.0)))
+        r = self.from_state
+        m = np.array([[r[0, -1], r[1, -1]], [r[0, -1] - r[0, -2], r[1, -1] - r[1, -2]]])
         power = [np.eye(2)]
         for _ in range(n_s):
             power.append(m @ power[-1])

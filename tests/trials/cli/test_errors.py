@@ -105,9 +105,9 @@ def test_a_bus_option_missing_is_bad_input_not_a_fault(tmp_path: Path) -> None:
 def test_a_missing_log_is_refused_before_the_analysis_is_imported(
     argv: list[str], tmp_path: Path
 ) -> None:
-    """The check comes first: a typo costs a line, not the ~2 s of CPU of importing scipy.
-    Run in a fresh interpreter, which is the only place an import can be seen not to
-    happen."""
+    """The check comes first: a typo costs a line, not the ~0.5 s of CPU of importing the
+    analysis. Run in a fresh interpreter, which is the only place an import can be seen
+    not to happen (the analysis no longer imports scipy: the probe looks for itself)."""
     import subprocess
     import sys
 
@@ -122,7 +122,7 @@ def test_a_missing_log_is_refused_before_the_analysis_is_imported(
         "try:\n"
         "    main()\n"
         "except SystemExit as stop:\n"
-        "    print('exit', stop.code, 'scipy' in sys.modules)\n"
+        "    print('exit', stop.code, 'pipeline.analyse' in sys.modules)\n"
     )
     done = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120
