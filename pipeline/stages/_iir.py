@@ -196,26 +196,30 @@ def _all_pole(w: np.ndarray, a1: float, a2: float) -> np.ndarray:
     was slower here and lost digits on a high-pass of a signal with an offset.)"""
     n_b, n_s = _BLOCK, _SUPER
     n = w.size
-    blocks = -(-n // n_b)
-    supers = -(-blocks // n_s)
-    padded = np.zeros(supers * n_s * n_b)
-    padded[:n] = w
+    supers = -(-n // (n_b * n_s))
+    blocks = supers * n_s
     k = _kernel(a1, a2)
-    y = padded.reshape(supers * n_s, n_b) @ k.toeplitz
-    ends = np.empty((supers * n_s, 2))  # each block's own (y, y - y_prev) at its end
-    ends[:, 0] = y[:, -1]
-    np.subtract(y[:, -1], y[:, -2], out=ends[:, 1])
+    # a row a block: its inputs, then the state of the block before it (filled below)
+    rows = np.empty((blocks, n_b + 2))
+    full = n // n_b
+    rows[:full, :n_b] = w[: full * n_b].reshape(full, n_b)
+    rows[full:, :n_b] = 0.0
+    rows[full, : n - full * n_b] = w[full * n_b :]
+    rows[0, n_b:] = 0.0  # the first block starts from rest
+    end2 = rows[:, :n_b] @ k.last_two  # (y[L-2], y[L-1]) of each block from rest
+    ends = np.empty((blocks, 2))  # as the state (y, y - y_prev)
+    ends[:, 0] = end2[:, 1]
+    np.subtract(end2[:, 1], end2[:, 0], out=ends[:, 1])
     zero_state = ends.reshape(supers, 2 * n_s) @ k.powers  # block-end states from rest
-    carry = np.empty((supers, 2))
-    last0 = zero_state[:, -2].tolist()
-    last1 = zero_state[:, -1].tolist()
     (m00, m01), (m10, m11) = k.jump
     s0 = s1 = 0.0
-    for j in range(supers):
-        carry[j] = s0, s1
-        s0, s1 = last0[j] + m00 * s0 + m01 * s1, last1[j] + m10 * s0 + m11 * s1
-    states = (zero_state + carry @ k.from_carry).reshape(supers * n_s, 2)
-    y[1:] += states[:-1] @ k.from_state
+    carry = [(s0, s1)]  # each super-block's start: the end of the one before it
+    for e0, e1 in zero_state[:-1, -2:].tolist():
+        s0, s1 = e0 + m00 * s0 + m01 * s1, e1 + m10 * s0 + m11 * s1
+        carry.append((s0, s1))
+    states = (zero_state + np.array(carry) @ k.from_carry).reshape(blocks, 2)
+    rows[1:, n_b:] = states[:-1]
+    y = rows @ k.block_response
     out: np.ndarray = y.reshape(-1)[:n]
     return out
 
@@ -240,6 +244,8 @@ class _Kernel:
         # responses to the unit states (y, y - y_prev) = (1, 0) and (0, 1)
         self.from_state = np.vstack((run(1.0, 1.0, 0.0), run(0.0, -1.0, 0.0)))
         r = self.from_state
+        self.last_two = self.toeplitz[:, -2:].copy()
+        self.block_response = np.vstack((self.toeplitz, self.from_state))
         m = np.array([[r[0, -1], r[1, -1]], [r[0, -1] - r[0, -2], r[1, -1] - r[1, -2]]])
         power = [np.eye(2)]
         for _ in range(n_s):
