@@ -204,7 +204,8 @@ def _all_pole(w: np.ndarray, a1: float, a2: float) -> np.ndarray:
     full = n // n_b
     rows[:full, :n_b] = w[: full * n_b].reshape(full, n_b)
     rows[full:, :n_b] = 0.0
-    rows[full, : n - full * n_b] = w[full * n_b :]
+    if n > full * n_b:
+        rows[full, : n - full * n_b] = w[full * n_b :]
     rows[0, n_b:] = 0.0  # the first block starts from rest
     end2 = rows[:, :n_b] @ k.last_two  # (y[L-2], y[L-1]) of each block from rest
     ends = np.empty((blocks, 2))  # as the state (y, y - y_prev)
