@@ -83,7 +83,7 @@ def test_frequency_response_and_initial_state_are_scipys(
     assert _relerr(_iir.sosfilt_zi(sos), ref) < 1e-9
 
 
-@pytest.mark.parametrize("n", [2, 3, 15, 16, 17, 511, 512, 513, 1024, 4097, 20_001])
+@pytest.mark.parametrize("n", [2, 3, 15, 16, 17, 511, 512, 513, 1024, 20_001, 65_538, 150_001])
 def test_sosfilt_with_a_state_is_scipys_on_random_input(n: int) -> None:
     rng = np.random.default_rng(n)
     sos = np.vstack([_ref_sos(4, 20.0, "highpass"), _ref_sos(1, (45.0, 47.0), "bandstop")])
