@@ -218,7 +218,7 @@ def _all_pole(w: np.ndarray, a1: float, a2: float) -> np.ndarray:
     ends = np.empty((blocks, 2))  # as the state (y, y - y_prev)
     ends[:, 0] = end2[:, 1]
     np.subtract(end2[:, 1], end2[:, 0], out=ends[:, 1])
-    zero_state = ends.reshape(supers, 2 * n_s) @ k.powers  # block-end states from rest
+    zero_state = _product(ends.reshape(supers, 2 * n_s), k.powers)  # block-end states
     (m00, m01), (m10, m11) = k.jump
     s0 = s1 = 0.0
     carry = [(s0, s1)]  # each super-block's start: the end of the one before it
@@ -227,8 +227,23 @@ def _all_pole(w: np.ndarray, a1: float, a2: float) -> np.ndarray:
         carry.append((s0, s1))
     states = (zero_state + np.array(carry) @ k.from_carry).reshape(blocks, 2)
     rows[1:, n_b:] = states[:-1]
-    y = rows @ k.block_response
+    y = _product(rows, k.block_response)
     out: np.ndarray = y.reshape(-1)[:n]
+    return out
+
+
+def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` in row groups of fewer than 2**18 multiply-adds each: below that OpenBLAS
+    computes a product on the calling thread. Above it, with its default of a thread a
+    core, these small products waited on a busy core: 127 ms for the chattering stage's
+    cascade on 30 s at 1 kHz, against 5.5 ms on one thread."""
+    rows = max(1, (1 << 18) // (b.shape[0] * b.shape[1]) - 1)
+    if a.shape[0] <= rows:
+        small: np.ndarray = a @ b
+        return small
+    out = np.empty((a.shape[0], b.shape[1]))
+    for i in range(0, a.shape[0], rows):
+        np.matmul(a[i : i + rows], b, out=out[i : i + rows])
     return out
 
 
