@@ -22,10 +22,11 @@ import numpy as np
 __all__ = ["butter", "sosfilt", "sosfilt_zi", "sosfiltfilt", "sosfreqz"]
 
 #: Samples per block of the all-pole solve, and blocks per super-block (see _all_pole):
-#: the fastest on 30 s logs at 1 kHz of the sizes tried (8-32, 16-64). Samples a chunk.
-_CHUNK = 65_536
+#: the fastest on 30 s logs at 1 kHz of the sizes tried (8-32, 16-64).
 _BLOCK = 16
 _SUPER = 32
+#: Samples that go through every section before the next ones do (see sosfilt).
+_CHUNK = 65_536
 
 
 def butter(
