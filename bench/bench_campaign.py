@@ -2,7 +2,8 @@
 ``trial campaign`` and the dask engine, in wall time and in CPU time.
 
     python bench/bench_campaign.py [--logs 200] [--duration-s 30] [--keep DIR]
-                                   [--overhead-logs 20] [--parts overhead,local,...]
+                                   [--overhead-logs 20] [--rounds 1]
+                                   [--parts overhead,local,...]
                                    [--skip-dask] [--skip-hour] [--dask-profile]
 
 Makes ``--logs`` logs of ``--duration-s`` with the simulator (paper-fig2: several gains,
@@ -12,8 +13,10 @@ them), then:
 - the overhead per log (everything but load and analysis): a one-worker batch of the
   first ``--overhead-logs`` logs run in this process, its wall and CPU time less the
   wall and CPU time spent inside ``analyse_file`` (load + stages), over the logs;
-- in fresh ``trial batch`` subprocesses, as a user runs them: 1 and 2 local workers,
-  the second run over the unchanged folder, a dask LocalCluster of 2 workers; for each
+- in fresh ``trial batch`` subprocesses, as a user runs them: 1 and 2 local workers
+  (``--rounds`` times, interleaved), and beside them the machine's ceiling: two
+  one-worker batches over half the logs each, side by side; the second run over the
+  unchanged folder, a dask LocalCluster of 2 workers; for each
   the wall time and the CPU seconds of the whole process tree (the batch and its
   workers: ``RUSAGE_CHILDREN`` of a wrapper process), so that CPU time per log for 1
   and 2 workers can be compared on a busy machine where wall times cannot;
@@ -42,7 +45,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -282,12 +285,81 @@ def _cpu_line(label: str, r: dict[str, Any], n: int) -> str:
 PARTS = ("overhead", "local", "second", "query", "dask", "hour")
 
 
+def _halves(work: Path, found: list[Path]) -> tuple[Path, Path]:
+    """The logs split in two folders, alternately (each half the same mix)."""
+    halves = (work / "half_a", work / "half_b")
+    for h in halves:
+        h.mkdir(exist_ok=True)
+    for i, p in enumerate(found):
+        target = halves[i % 2] / p.name
+        if not target.exists():
+            os.link(p, target)
+    return halves
+
+
+def local_rounds(
+    work: Path, found: list[Path], logs: Path, rounds: int
+) -> dict[str, dict[str, Any]]:
+    """1 and 2 local workers, ``rounds`` times interleaved, and the machine's ceiling:
+    two independent one-worker batches, each over half the logs, run side by side (no
+    engine can beat two processes that share nothing: what is left is the cores' own
+    slow-down when both are busy). Returns the last round's 1- and 2-worker figures."""
+    n = len(found)
+    pair = work / "pair"  # two logs: the start of a batch (with a pool of 2: its workers)
+    pair.mkdir(exist_ok=True)
+    for p in found[:2]:
+        if not (pair / p.name).exists():
+            os.link(p, pair / p.name)
+    half_a, half_b = _halves(work, found)
+    speedups, ceilings, whole_of = [], [], {}
+    for r in range(rounds):
+        marginal = {}
+        for workers in ("1", "2"):
+            start = batch(pair, work / f"pair{workers}_{r}", "--workers", workers)
+            whole = batch(logs, work / f"batch{workers}_{r}", "--workers", workers)
+            marginal[workers] = (whole["cpu_s"] - start["cpu_s"]) / (n - 2)
+            print(
+                _cpu_line(f"batch of {n}, {workers} local worker(s)", whole, n)
+                + f"; {marginal[workers] * 1000:.0f} CPU ms a log past the start (the batch "
+                f"of 2 logs: {start['wall_s']:.1f} s wall, {start['cpu_s']:.1f} CPU s)"
+            )
+            whole_of[workers] = whole
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            runs = [
+                pool.submit(batch, h, work / f"{h.name}_store{r}", "--workers", "1")
+                for h in (half_a, half_b)
+            ]
+            side = [f.result() for f in runs]
+        walls = ", ".join(f"{s['wall_s']:.1f}" for s in side)
+        both = max(s["wall_s"] for s in side)
+        one, two = whole_of["1"], whole_of["2"]
+        speedups.append(one["wall_s"] / two["wall_s"])
+        ceilings.append(one["wall_s"] / both)
+        print(
+            f"  speed-up {speedups[-1]:.2f}x (floor >= 1.8x); CPU a log past the start, "
+            f"2 workers / 1 worker: {marginal['2'] / marginal['1']:.2f} (1.00: nothing is "
+            "serialised or spent twice); the machine's ceiling, two one-worker batches of "
+            f"{n // 2} logs side by side: {both:.1f} s wall "
+            f"({walls}), "
+            f"{ceilings[-1]:.2f}x the one-worker batch: the pool reaches "
+            f"{speedups[-1] / ceilings[-1]:.0%} of it"
+        )
+    if rounds > 1:
+        print(
+            f"  over {rounds} rounds: speed-up median {statistics.median(speedups):.2f}x "
+            f"({min(speedups):.2f}-{max(speedups):.2f}), the ceiling median "
+            f"{statistics.median(ceilings):.2f}x ({min(ceilings):.2f}-{max(ceilings):.2f})"
+        )
+    return whole_of
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=200)
     ap.add_argument("--duration-s", type=float, default=30.0)
     ap.add_argument("--keep", type=Path, default=None, help="Keep (and reuse) logs here.")
     ap.add_argument("--overhead-logs", type=int, default=20)
+    ap.add_argument("--rounds", type=int, default=1, help="Rounds of the local part.")
     ap.add_argument("--parts", default=",".join(PARTS), help="Comma-separated: " + ",".join(PARTS))
     ap.add_argument("--skip-dask", action="store_true")
     ap.add_argument("--skip-hour", action="store_true")
@@ -323,28 +395,7 @@ def main() -> None:
 
     whole_of: dict[str, dict[str, Any]] = {}
     if "local" in parts:
-        pair = work / "pair"  # two logs: the start of a batch (with a pool of 2: its workers)
-        pair.mkdir()
-        for p in found[:2]:
-            os.link(p, pair / p.name)
-        marginal = {}
-        for workers in ("1", "2"):
-            start = batch(pair, work / f"pair{workers}", "--workers", workers)
-            whole = batch(logs, work / f"batch{workers}", "--workers", workers)
-            marginal[workers] = (whole["cpu_s"] - start["cpu_s"]) / (n - 2)
-            print(
-                _cpu_line(f"batch of {n}, {workers} local worker(s)", whole, n)
-                + f"; {marginal[workers] * 1000:.0f} CPU ms a log past the start (the batch "
-                f"of 2 logs: {start['wall_s']:.1f} s wall, {start['cpu_s']:.1f} CPU s)"
-            )
-            whole_of[workers] = whole
-        one, two = whole_of["1"], whole_of["2"]
-        print(
-            f"  speed-up {one['wall_s'] / two['wall_s']:.2f}x (floor >= 1.8x); CPU a log past "
-            f"the start, 2 workers / 1 worker: {marginal['2'] / marginal['1']:.2f} (1.00: "
-            "nothing is serialised or spent twice, so the wall floor holds where two cores "
-            "are free)"
-        )
+        whole_of = local_rounds(work, found, logs, args.rounds)
     elif parts & {"second", "query", "dask"}:
         whole_of["2"] = batch(logs, work / "batch2", "--workers", "2")
         print(_cpu_line(f"batch of {n}, 2 local workers (for the parts below)", whole_of["2"], n))

@@ -76,7 +76,22 @@ __all__ = [
     "metadata_records",
     "open_log",
     "topics",
+    "use_read_ahead",
 ]
+
+#: Whether chunks are decompressed on a helper thread ahead of their decoding (see
+#: :func:`_decompressed`). The thread pays where a core is idle (one analysis: ~10 % less
+#: wall time); in a pool with a process on every core there is none to use, and it only
+#: costs (200 logs of 30 s on 2 workers: 2.5 % more wall, 1.2 s more CPU).
+_read_ahead = True
+
+
+def use_read_ahead(on: bool) -> None:
+    """Decompress on a helper thread (``True``, the default) or inline, for the rest of
+    the process: a campaign worker with a sibling on every core turns it off."""
+    global _read_ahead
+    _read_ahead = on
+
 
 #: Fields a topic must have for the analysis to read it (by name, any order, extras ok).
 REQUIRED_FIELDS: dict[str, tuple[str, ...]] = {t.name: t.required for t in TOPICS if t.loaded}
@@ -138,7 +153,8 @@ def _unindexed(
 
 
 def _decompressed(s: mc.Scan, *, ahead: int = 4) -> Iterator[tuple[mc.ChunkRef, bytes | None, str]]:
-    """The chunks in file order, decompressed by a worker thread a few chunks ahead.
+    """The chunks in file order, decompressed by a worker thread a few chunks ahead
+    (inline after ``use_read_ahead(False)``).
 
     zstd releases the GIL, so decompression overlaps the numpy gathers of the chunk
     before; a bounded look-ahead keeps memory at a few chunks, not the whole file.
@@ -151,6 +167,10 @@ def _decompressed(s: mc.Scan, *, ahead: int = 4) -> Iterator[tuple[mc.ChunkRef, 
         except mc.DamagedChunk as exc:
             return None, str(exc)
 
+    if not _read_ahead:
+        for c in s.chunks:
+            yield c, *job(c)
+        return
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending: deque[tuple[mc.ChunkRef, Future[tuple[bytes | None, str]]]] = deque()
         it = iter(s.chunks)

@@ -56,11 +56,23 @@ def _started() -> None:
     """A no-op call: submitted once a worker, it makes the pool start them all."""
 
 
-def _init_worker(warm_up: Callable[[], None]) -> None:
+def _init_worker(warm_up: Callable[[], None], every_core: bool) -> None:
     # Ctrl-C reaches the whole process group: only the parent acts on it (it keeps what
     # is done and stops the pool); a worker interrupted mid-log would break the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if every_core:  # no idle core for the loader's read-ahead thread to use
+        from pipeline.loader import use_read_ahead
+
+        use_read_ahead(False)
     warm_up()
+
+
+def _cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 class LocalEngine:
@@ -101,7 +113,7 @@ class LocalEngine:
             max_workers=workers,
             mp_context=context,
             initializer=_init_worker,
-            initargs=(self.task.warm,),
+            initargs=(self.task.warm, workers >= _cores()),
         )
         # A spawning pool starts a process per submit while none is idle (Python >= 3.9):
         # one call each starts them all at once, not one by one as tasks come.

@@ -14,6 +14,8 @@ from collections.abc import Generator, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tests.support import simulated as C
 from tests.support.paths import ROOT
 from trials.campaign import LocalEngine, Store, run_batch
@@ -124,3 +126,37 @@ def test_the_largest_logs_go_first(tmp_path: Path) -> None:
     by_name = {p.name: p.stat().st_size for p in logs.iterdir()}
     assert by_name["b.mcap"] > by_name["c.mcap"] > by_name["a.mcap"]
     assert engine.sizes == [by_name["b.mcap"], by_name["c.mcap"], by_name["a.mcap"]]
+
+
+def _reads_ahead() -> bool:
+    from pipeline import loader
+
+    return loader._read_ahead
+
+
+def test_a_pool_on_every_core_decompresses_inline_and_loads_the_same(tmp_path: Path) -> None:
+    """The loader's read-ahead thread uses an idle core; a pool with a worker on every
+    core has none, so its workers decompress inline (the same log either way)."""
+    from pipeline.loader import load, use_read_ahead
+    from trials.campaign._local import _cores
+
+    engine = LocalEngine(max(2, _cores()))
+    try:
+        engine.start()
+        assert engine.call(_reads_ahead) is False
+    finally:
+        engine.close()
+    assert LocalEngine(1).call(_reads_ahead) is True  # this process: a core may be idle
+    log = C.record_short(tmp_path / "a.mcap")
+    ahead = load(log)
+    use_read_ahead(False)
+    try:
+        inline = load(log)
+    finally:
+        use_read_ahead(True)
+    for topic in ("state", "plant"):
+        a, b = getattr(ahead, topic), getattr(inline, topic)
+        assert a is not None and b is not None and list(a.columns) == list(b.columns)
+        np.testing.assert_array_equal(a.time_ns, b.time_ns)
+        for name in a.columns:
+            np.testing.assert_array_equal(a[name], b[name])
