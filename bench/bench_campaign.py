@@ -316,7 +316,9 @@ def local_rounds(
         marginal = {}
         for workers in ("1", "2"):
             start = batch(pair, work / f"pair{workers}_{r}", "--workers", workers)
-            whole = batch(logs, work / f"batch{workers}_{r}", "--workers", workers)
+            last = r == rounds - 1  # its stores are the parts' below
+            store = work / (f"batch{workers}" if last else f"batch{workers}_{r}")
+            whole = batch(logs, store, "--workers", workers)
             marginal[workers] = (whole["cpu_s"] - start["cpu_s"]) / (n - 2)
             print(
                 _cpu_line(f"batch of {n}, {workers} local worker(s)", whole, n)
