@@ -49,19 +49,25 @@ print(summary.analysed, "pipeline.analyse" in sys.modules, "scipy" in sys.module
 """
 
 
-def test_a_pool_batch_into_a_new_store_imports_no_stage_here(tmp_path: Path) -> None:
+def _batch_two_new_logs(script: str, tmp_path: Path) -> list[str]:
+    """``script`` in a fresh interpreter with a folder of two new logs and a new store's
+    path as its arguments: the words it printed."""
     logs = tmp_path / "logs"
     C.record_short(logs / "a.mcap")
     C.record_short(logs / "b.mcap", controller__E=5)
     done = subprocess.run(
-        [sys.executable, "-c", _NEW_STORE_ON_A_POOL, str(logs), str(tmp_path / "store")],
+        [sys.executable, "-c", script, str(logs), str(tmp_path / "store")],
         capture_output=True,
         text=True,
         timeout=600,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.split() == ["2", "False", "False"]
+    return done.stdout.split()
+
+
+def test_a_pool_batch_into_a_new_store_imports_no_stage_here(tmp_path: Path) -> None:
+    assert _batch_two_new_logs(_NEW_STORE_ON_A_POOL, tmp_path) == ["2", "False", "False"]
     # and the hash a worker computed is the one this process computes
     from trials.campaign._work import code_fingerprint, params_hash
 
@@ -88,18 +94,7 @@ def test_a_pool_batch_starts_its_workers_before_importing_pandas(tmp_path: Path)
     """The workers start as soon as the store says there is work: reading a new store
     (an empty table) does not wait for pandas (0.4 s, which pyarrow's pandas shim imports
     on the first array it builds; the parent's first fragment does, later)."""
-    logs = tmp_path / "logs"
-    C.record_short(logs / "a.mcap")
-    C.record_short(logs / "b.mcap", controller__E=5)
-    done = subprocess.run(
-        [sys.executable, "-c", _WHAT_THE_START_WAITED_FOR, str(logs), str(tmp_path / "store")],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.split() == ["False", "False"]
+    assert _batch_two_new_logs(_WHAT_THE_START_WAITED_FOR, tmp_path) == ["False", "False"]
 
 
 class _Recording(LocalEngine):
