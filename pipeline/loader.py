@@ -80,9 +80,10 @@ __all__ = [
 ]
 
 #: Whether chunks are decompressed on a helper thread ahead of their decoding (see
-#: :func:`_decompressed`). The thread pays where a core is idle (one analysis: ~10 % less
-#: wall time); in a pool with a process on every core there is none to use, and it only
-#: costs (200 logs of 30 s on 2 workers: 2.5 % more wall, 1.2 s more CPU).
+#: :func:`_decompressed`). The thread pays where a core is idle (a one-worker batch of 200
+#: logs of 30 s on 2 cores: 40.3 s, against 44.7 s inline); in a pool with a process on
+#: every core there is none to use, and it only costs (the same logs on 2 workers: 2.5 %
+#: more wall, 1.2 s more CPU).
 _read_ahead = True
 
 
