@@ -86,11 +86,15 @@ def outlier_table(summary: CampaignSummary) -> Table | None:
 
 
 def boundary_table(result: StabilityMap) -> Table:
-    """The empirical boundary per x: largest stable y, smallest unstable y, and π/(2x)."""
+    """The empirical boundary per x: largest stable y, smallest unstable y, and π/(2x)
+    where the paper's bound applies (x a delay, y the gain E)."""
     table = Table(show_edge=False, header_style="bold")
-    for name in (result.x, f"{result.y} max stable", f"{result.y} min unstable", "π/(2x)"):
+    names = [result.x, f"{result.y} max stable", f"{result.y} min unstable"]
+    for name in [*names, "π/(2x)"] if result.bounds else names:
         table.add_column(name, justify="right")
     for row in result.boundary:
-        cells = (row.x, row.y_max_stable, row.y_min_unstable, row.theorem2_y)
+        cells = [row.x, row.y_max_stable, row.y_min_unstable]
+        if result.bounds:
+            cells.append(row.theorem2_y)
         table.add_row(*(_cell(v) for v in cells))
     return table

@@ -40,6 +40,7 @@ __all__ = [
     "StabilityMap",
     "Verdict",
     "stability_map",
+    "theorem_axes",
     "verdict",
 ]
 
@@ -64,6 +65,13 @@ class Verdict(enum.StrEnum):
     def settles(self) -> bool:
         """Every step settled and no limit cycle: on the set points or beside one."""
         return self in (Verdict.STABLE, Verdict.OFF_SETPOINT)
+
+
+def theorem_axes(x: str, y: str) -> bool:
+    """Whether the paper's bounds apply to a map of ``y`` over ``x``: x a delay h (a key
+    with ``delay`` in its last part, in s) and y the gain ``E`` (1/s). Over another x (the
+    play, a stiffness) E = π/(2x) means nothing."""
+    return "delay" in x.rsplit(".", 1)[-1] and y.rsplit(".", 1)[-1] == "E"
 
 
 def verdict(row: dict[str, Any]) -> Verdict:
@@ -110,13 +118,15 @@ class StabilityMap:
     y: str
     points: tuple[MapPoint, ...]
     boundary: tuple[BoundaryRow, ...]
+    #: :func:`theorem_axes`: the bound curves and π/(2x) apply
+    bounds: bool = False
 
     def boundary_dict(self) -> dict[str, Any]:
         """``{"x": KEY, "y": KEY, "boundary": [{"x", "y_max_stable", "y_min_unstable"}]}``."""
         return {"x": self.x, "y": self.y, "boundary": [b.to_dict() for b in self.boundary]}
 
 
-def _boundary(points: list[MapPoint]) -> tuple[BoundaryRow, ...]:
+def _boundary(points: list[MapPoint], *, bounds: bool = True) -> tuple[BoundaryRow, ...]:
     rows = []
     for x in sorted({p.x for p in points}):
         here = [p for p in points if p.x == x and p.verdict is not Verdict.ERROR]
@@ -128,7 +138,7 @@ def _boundary(points: list[MapPoint]) -> tuple[BoundaryRow, ...]:
                 x=x,
                 y_max_stable=max(stable) if stable else None,
                 y_min_unstable=min(unstable) if unstable else None,
-                theorem2_y=math.pi / (2 * x) if x > 0 else None,
+                theorem2_y=math.pi / (2 * x) if bounds and x > 0 else None,
             )
         )
     return tuple(rows)
@@ -163,4 +173,7 @@ def stability_map(store: Store, *, x: str, y: str) -> StabilityMap:
     ]
     if not points:
         raise TrialError(f"{store.root}: no points yet (run 'trial sweep' first)")
-    return StabilityMap(x=x, y=y, points=tuple(points), boundary=_boundary(points))
+    bounds = theorem_axes(x, y)
+    return StabilityMap(
+        x=x, y=y, points=tuple(points), boundary=_boundary(points, bounds=bounds), bounds=bounds
+    )

@@ -1,21 +1,23 @@
 """The stability map as a PNG (matplotlib, the Agg canvas: no display, no pyplot state).
 
 It draws what :func:`trials.campaign.stability.stability_map` found and computes nothing
-else but the three bound curves over the map's x range, with x the delay h (s) and y the
-gain E (1/s): E = π/(2h) (Theorem 2, constant delay), E = 1/h (Theorem 1, conservative)
-and E·h = 3/2 (the classical bound for a time-varying delay).
+else but the three bound curves over the map's x range when x is the delay h (s) and y
+the gain E (1/s) (``StabilityMap.bounds``): E = π/(2h) (Theorem 2, constant delay),
+E = 1/h (Theorem 1, conservative) and E·h = 3/2 (the classical bound for a time-varying
+delay).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from trials.campaign.stability import StabilityMap, Verdict
 from trials.output import replacing
 
-__all__ = ["draw_map"]
+__all__ = ["draw_map", "map_figure"]
 
 #: (marker, colour map or colour, label) per verdict.
 _STYLE = {
@@ -30,6 +32,13 @@ _STYLE = {
 def draw_map(result: StabilityMap, path: Path) -> None:
     """Write the map of ``result`` to ``path`` (PNG), over a file there, whole or not at
     all (:func:`trials.output.replacing`); :class:`OutputWriteError` if it cannot be."""
+    fig = map_figure(result)
+    with replacing(path, force=True) as tmp:
+        fig.savefig(tmp, format="png")
+
+
+def map_figure(result: StabilityMap) -> Any:
+    """The map of ``result`` as a matplotlib Figure (on the Agg canvas)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -53,7 +62,7 @@ def draw_map(result: StabilityMap, path: Path) -> None:
             ax.scatter(xs, ys, color=colour, marker=marker, s=36, label=label)
     xs_all = np.array([p.x for p in result.points])
     lo, hi = float(xs_all.min()), float(xs_all.max())
-    if lo > 0:
+    if result.bounds and lo > 0:
         h = np.linspace(lo, hi, 200)
         ax.plot(h, np.pi / (2 * h), "k-", label="E = π/(2h)  (Theorem 2)")
         ax.plot(h, 1 / h, "k--", label="E = 1/h  (Theorem 1)")
@@ -65,5 +74,4 @@ def draw_map(result: StabilityMap, path: Path) -> None:
     ax.set_title(f"stability map: {len(result.points)} points")
     ax.legend(loc="upper right", fontsize="small")
     fig.tight_layout()
-    with replacing(path, force=True) as tmp:
-        fig.savefig(tmp, format="png")
+    return fig

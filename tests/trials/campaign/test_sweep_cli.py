@@ -213,7 +213,7 @@ def test_stability_finds_the_theorem2_boundary_on_a_coarse_grid(tmp_path: Path) 
     ]
     for row in doc["boundary"]:  # Theorem 2's bound lies inside the bracket the grid gives
         assert row["y_max_stable"] < math.pi / (2 * row["x"]) < row["y_min_unstable"]
-    assert "17.5" in out
+    assert "17.5" in out and "π/(2x)" in out  # the bound applies: x is a delay, y E
     code, _out, err = invoke(
         "stability",
         str(store),
