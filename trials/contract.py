@@ -56,6 +56,8 @@ __all__ = [
     "EndedBy",
     "TopicSpec",
     "TrialEnd",
+    "design_metadata_key",
+    "designed_value",
     "log_duration_s",
 ]
 
@@ -273,6 +275,21 @@ PLANT_METADATA_KEYS: Final = (
 #: cannot show its switching: the chattering stage says so).
 OPTIONAL_METADATA_KEYS: Final = ("pump_pistons", "control_rate_hz")
 PLAN_ATTACHMENT_MEDIA_TYPE: Final = "application/toml"
+
+
+def design_metadata_key(key: str) -> str:
+    """The metadata key of the controller's design value of plant ``key`` (u_d, Km, c0,
+    c1): a simulated SMC's log carries ``controller_design_KEY`` (the plan's
+    ``controller.design_*``, else the plant's value) beside the plant's own ``KEY``."""
+    return f"controller_design_{key}"
+
+
+def designed_value(metadata: Mapping[str, str], key: str) -> str | None:
+    """Plant ``key`` as the controller was designed with: ``controller_design_KEY``, else
+    ``KEY`` (a rig's log, whose rig announces its controller's values, or an older one);
+    None when neither is there."""
+    return metadata.get(design_metadata_key(key), metadata.get(key))
+
 
 #: The metadata record written when a recording ends (:class:`TrialEnd`).
 END_METADATA_NAME: Final = "trial_end"

@@ -39,6 +39,7 @@ import numpy as np
 
 from pipeline.stages._check import Check, Status
 from pipeline.stages._result import build, one_row_frame
+from trials.contract import designed_value
 
 __all__ = [
     "DesignCheck",
@@ -347,9 +348,15 @@ def _varying_check(
 
 
 def _num(meta: Mapping[str, str], key: str) -> float | None:
+    return _finite(meta.get(key))
+
+
+def _finite(text: str | None) -> float | None:
+    if text is None:
+        return None
     try:
-        x = float(meta[key])
-    except (KeyError, ValueError, TypeError):
+        x = float(text)
+    except ValueError:
         return None
     return x if math.isfinite(x) else None
 
@@ -359,8 +366,7 @@ def _design_num(meta: Mapping[str, str], key: str) -> float | None:
     ``controller_design_KEY`` (the plan's ``controller.design_*``, else the plant's value)
     beside the plant's own ``KEY``; a rig's log and an older one carry ``KEY`` alone (a
     rig announces the values its controller is configured with)."""
-    designed = _num(meta, f"controller_design_{key}")
-    return designed if designed is not None else _num(meta, key)
+    return _finite(designed_value(meta, key))
 
 
 def _bounds(

@@ -25,6 +25,7 @@ import cantools
 import numpy as np
 from cantools.database.can import Database, Message
 
+from trials.contract import designed_value
 from trials.errors import TrialError
 from trials.source import Block, CanFrame
 
@@ -218,7 +219,7 @@ def _param_value(metadata: Mapping[str, str], key: str) -> float:
     """``key`` as the rig's controller is configured: of u_d, Km, c0, c1 the values the
     simulated controller was designed with (``controller_design_KEY``), not the plant's."""
     try:
-        return float(metadata.get(f"controller_design_{key}", metadata.get(key, "nan")))
+        return float(designed_value(metadata, key) or "nan")
     except ValueError:
         return math.nan
 

@@ -19,7 +19,13 @@ from recorder.sim import _layout as K
 from recorder.sim._layout import ControllerKind, DelayModel
 from recorder.sim.kernel import run_ticks
 from recorder.sim.params import PlantParams
-from trials.contract import NOZZLE_DTYPE, PLANT_DTYPE, SCHEMA_VERSION_TEXT, STATE_DTYPE
+from trials.contract import (
+    NOZZLE_DTYPE,
+    PLANT_DTYPE,
+    SCHEMA_VERSION_TEXT,
+    STATE_DTYPE,
+    design_metadata_key,
+)
 from trials.controllers import ControllerGains, OpenLoopGains, PidGains, SmcGains
 from trials.errors import PlanError, SimulationError
 from trials.plans import Plan
@@ -436,7 +442,7 @@ class SimSource:
             md["sign_zero"] = smc.sign_zero
             # what the controller was designed with: the plan's design_* or the plant's
             for key, value in design_model(smc, prm)._asdict().items():
-                md[f"controller_design_{key}"] = _fmt(value)
+                md[design_metadata_key(key)] = _fmt(value)
         if prm.delay_model is DelayModel.PURE:
             md["delay_up_s"] = _fmt(prm.delay_up_s)
             md["delay_down_s"] = _fmt(prm.delay_down_s)

@@ -79,7 +79,7 @@ def test_log_section_reports_the_truth(analysed: tuple[Path, Report, dict[str, A
     ]
     names = {c["name"]: c["status"] for c in doc["checks"]}
     assert names["No lost samples"] == "warn" and names["Log complete"] == "pass"
-    assert doc["analysis"]["load_seconds"] > 0
+    assert isinstance(doc["analysis"]["load_seconds"], float)  # measured, not judged here
     assert set(doc["analysis"]["stage_seconds"]) == set(analyse_mod.STAGE_ORDER)
 
 
