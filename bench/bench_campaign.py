@@ -15,7 +15,9 @@ them), then:
   wall and CPU time spent inside ``analyse_file`` (load + stages), over the logs;
 - in fresh ``trial batch`` subprocesses, as a user runs them: 1 and 2 local workers
   (``--rounds`` times, interleaved), and beside them the machine's ceiling: two
-  one-worker batches over half the logs each, side by side; the second run over the
+  one-worker batches over half the logs each, side by side, and before and after each
+  round the cores' own scaling (a numpy loop, one process against two side by side:
+  2.00 when two busy cores run as two idle ones); the second run over the
   unchanged folder, a dask LocalCluster of 2 workers; for each
   the wall time and the CPU seconds of the whole process tree (the batch and its
   workers: ``RUSAGE_CHILDREN`` of a wrapper process), so that CPU time per log for 1
@@ -297,6 +299,34 @@ def _halves(work: Path, found: list[Path]) -> tuple[Path, Path]:
     return halves
 
 
+#: A loop of numpy arithmetic on arrays that fit a core's L2 cache (no I/O, no threads,
+#: nothing shared): the machine's own two-core scaling, as a batch's stages meet it.
+_VECTOR_LOOP = """
+import time, numpy as np
+a = np.random.rand(20000); b = np.random.rand(20000)
+t0 = time.perf_counter()
+for _ in range(40000):
+    c = a * b + a
+print(time.perf_counter() - t0)
+"""
+
+
+def core_scaling() -> float:
+    """What two cores give here now: the vector loop alone, then twice side by side;
+    2 x alone / the slower of the two (2.00: two busy cores run as two idle ones)."""
+
+    def loop() -> float:
+        done = subprocess.run(
+            [sys.executable, "-c", _VECTOR_LOOP], capture_output=True, text=True, check=True
+        )
+        return float(done.stdout)
+
+    alone = loop()
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        side = [f.result() for f in [pool.submit(loop) for _ in range(2)]]
+    return 2 * alone / max(side)
+
+
 def local_rounds(
     work: Path, found: list[Path], logs: Path, rounds: int
 ) -> dict[str, dict[str, Any]]:
@@ -311,8 +341,9 @@ def local_rounds(
         if not (pair / p.name).exists():
             os.link(p, pair / p.name)
     half_a, half_b = _halves(work, found)
-    speedups, ceilings, whole_of = [], [], {}
+    speedups, ceilings, scalings, whole_of = [], [], [], {}
     for r in range(rounds):
+        before = core_scaling()
         marginal = {}
         for workers in ("1", "2"):
             start = batch(pair, work / f"pair{workers}_{r}", "--workers", workers)
@@ -337,6 +368,8 @@ def local_rounds(
         one, two = whole_of["1"], whole_of["2"]
         speedups.append(one["wall_s"] / two["wall_s"])
         ceilings.append(one["wall_s"] / both)
+        after = core_scaling()
+        scalings.append((before + after) / 2)
         print(
             f"  speed-up {speedups[-1]:.2f}x (floor >= 1.8x); CPU a log past the start, "
             f"2 workers / 1 worker: {marginal['2'] / marginal['1']:.2f} (1.00: nothing is "
@@ -344,13 +377,17 @@ def local_rounds(
             f"{n // 2} logs side by side: {both:.1f} s wall "
             f"({walls}), "
             f"{ceilings[-1]:.2f}x the one-worker batch: the pool reaches "
-            f"{speedups[-1] / ceilings[-1]:.0%} of it"
+            f"{speedups[-1] / ceilings[-1]:.0%} of it; the cores' own scaling (a numpy "
+            f"loop, 1 process against 2 side by side) {before:.2f}x before the round, "
+            f"{after:.2f}x after"
         )
     if rounds > 1:
         print(
             f"  over {rounds} rounds: speed-up median {statistics.median(speedups):.2f}x "
             f"({min(speedups):.2f}-{max(speedups):.2f}), the ceiling median "
-            f"{statistics.median(ceilings):.2f}x ({min(ceilings):.2f}-{max(ceilings):.2f})"
+            f"{statistics.median(ceilings):.2f}x ({min(ceilings):.2f}-{max(ceilings):.2f}), "
+            f"the cores' scaling median {statistics.median(scalings):.2f}x "
+            f"({min(scalings):.2f}-{max(scalings):.2f})"
         )
     return whole_of
 

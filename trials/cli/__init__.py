@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
-from importlib import metadata
 from typing import Annotated, Any
 
 import typer
 
+import trials
 from trials.cli._common import handles_errors
 from trials.cli._feedback import EXIT_INTERRUPTED, forget_unhandled_interrupt, interrupted_line
 from trials.cli._help import TrialCommand, TrialGroup
@@ -87,11 +87,8 @@ for _name, _command in _commands():
 
 
 def _version() -> str:
-    """The installed distribution's version; a tree run without installing has none."""
-    try:
-        return metadata.version("trial")
-    except metadata.PackageNotFoundError:
-        return "unknown (not installed)"
+    """The software's version (the one the build reads, ``trials/_version.py``)."""
+    return trials.__version__
 
 
 def _show_version(value: bool) -> None:
