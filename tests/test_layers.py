@@ -33,6 +33,7 @@ PACKAGES = ("trials", "recorder", "pipeline")
 BOTTOM = frozenset(
     {
         "trials",
+        "trials._version",
         "trials.contract",
         "trials.controllers",
         "trials.errors",

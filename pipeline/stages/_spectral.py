@@ -350,6 +350,18 @@ class HarmonicFit:
     explained: float  # sum of squares the sinusoids explain
 
 
+def _unit_phasor(phase_rad: np.ndarray) -> np.ndarray:
+    """``exp(1j * phase_rad)``, as cos + i sin into one complex array: numpy's complex
+    ``exp`` takes the general path (an ``exp`` of the real part too), ~1.7x the time of
+    the two real functions, and the harmonic fits evaluate it dozens of times a log."""
+    phase = np.asarray(phase_rad, dtype=np.float64).ravel()
+    out = np.empty(phase.size, dtype=np.complex128)
+    parts = out.view(np.float64).reshape(-1, 2)
+    np.cos(phase, out=parts[:, 0])
+    np.sin(phase, out=parts[:, 1])
+    return out
+
+
 def _design(t_s: np.ndarray, f0_hz: float, orders: Sequence[int], trend: bool) -> np.ndarray:
     """Columns 1, (t − t̄), cos kωt, sin kωt; the harmonics by complex powers of e^{iωt}
     (one exponential for all orders: the fit is evaluated many times by the search)."""
@@ -358,7 +370,7 @@ def _design(t_s: np.ndarray, f0_hz: float, orders: Sequence[int], trend: bool) -
     a[:, 0] = 1.0
     if trend:
         a[:, 1] = t_s - t_s.mean()
-    z1 = np.exp(2j * np.pi * f0_hz * (t_s - t_s[0] if t_s.size else t_s))
+    z1 = _unit_phasor(2 * np.pi * f0_hz * (t_s - t_s[0] if t_s.size else t_s))
     want = {k: i for i, k in enumerate(orders)}
     z = np.ones_like(z1)
     for k in range(1, max(orders, default=0) + 1):
@@ -429,8 +441,8 @@ def refine_fundamental(
     tt = t_s - t_s[0]
     xc = x - x.mean()
     # |Σ x e^{-iωt}|² along the grid: one complex multiply a grid point (e^{-iΔω t}).
-    z = np.exp(-2j * np.pi * grid[0] * tt)
-    dz = np.exp(-2j * np.pi * step * tt)
+    z = _unit_phasor(-2 * np.pi * grid[0] * tt)
+    dz = _unit_phasor(-2 * np.pi * step * tt)
     power = np.empty(grid.size)
     for i in range(grid.size):
         power[i] = np.hypot(xc @ z.real, xc @ z.imag)  # two real dots: far faster than a mixed one
