@@ -14,7 +14,7 @@ them), then:
   first ``--overhead-logs`` logs run in this process, its wall and CPU time less the
   wall and CPU time spent inside ``analyse_file`` (load + stages), over the logs;
 - in fresh ``trial batch`` subprocesses, as a user runs them: 1 and 2 local workers
-  (``--rounds`` times, interleaved), and beside them the machine's ceiling: two
+  (``--rounds`` times, each round 1, 2, 2 and 1 workers), and beside them the machine's ceiling: two
   one-worker batches over half the logs each, side by side, and before and after each
   round the cores' own scaling (a numpy loop, one process against two side by side:
   2.00 when two busy cores run as two idle ones); the second run over the
@@ -330,9 +330,9 @@ def core_scaling() -> float:
 def local_rounds(
     work: Path, found: list[Path], logs: Path, rounds: int
 ) -> dict[str, dict[str, Any]]:
-    """1 and 2 local workers, ``rounds`` times interleaved, and the machine's ceiling:
-    two independent one-worker batches, each over half the logs, run side by side (no
-    engine can beat two processes that share nothing: what is left is the cores' own
+    """1 and 2 local workers, ``rounds`` times (each round 1, 2, 2, 1), and the machine's
+    ceiling: two independent one-worker batches, each over half the logs, run side by side
+    (no engine can beat two processes that share nothing: what is left is the cores' own
     slow-down when both are busy). Returns the last round's 1- and 2-worker figures."""
     n = len(found)
     pair = work / "pair"  # two logs: the start of a batch (with a pool of 2: its workers)
@@ -344,38 +344,44 @@ def local_rounds(
     speedups, ceilings, scalings, whole_of = [], [], [], {}
     for r in range(rounds):
         before = core_scaling()
-        marginal = {}
-        for workers in ("1", "2"):
-            start = batch(pair, work / f"pair{workers}_{r}", "--workers", workers)
-            last = r == rounds - 1  # its stores are the parts' below
-            store = work / (f"batch{workers}" if last else f"batch{workers}_{r}")
+        walls: dict[str, list[float]] = {"1": [], "2": []}
+        marginals: dict[str, list[float]] = {"1": [], "2": []}
+        # 1, 2, 2, 1 workers: a drift of the machine's speed that is linear over the round
+        # weighs the same on both means
+        for i, workers in enumerate(("1", "2", "2", "1")):
+            start = batch(pair, work / f"pair{workers}_{r}_{i}", "--workers", workers)
+            last = r == rounds - 1 and i >= 2  # its stores are the parts' below
+            store = work / (f"batch{workers}" if last else f"batch{workers}_{r}_{i}")
             whole = batch(logs, store, "--workers", workers)
-            marginal[workers] = (whole["cpu_s"] - start["cpu_s"]) / (n - 2)
+            marginals[workers].append((whole["cpu_s"] - start["cpu_s"]) / (n - 2))
+            walls[workers].append(whole["wall_s"])
             print(
                 _cpu_line(f"batch of {n}, {workers} local worker(s)", whole, n)
-                + f"; {marginal[workers] * 1000:.0f} CPU ms a log past the start (the batch "
-                f"of 2 logs: {start['wall_s']:.1f} s wall, {start['cpu_s']:.1f} CPU s)"
+                + f"; {marginals[workers][-1] * 1000:.0f} CPU ms a log past the start (the "
+                f"batch of 2 logs: {start['wall_s']:.1f} s wall, {start['cpu_s']:.1f} CPU s)"
             )
             whole_of[workers] = whole
+        marginal = {w: statistics.fmean(m) for w, m in marginals.items()}
+        one_s, two_s = statistics.fmean(walls["1"]), statistics.fmean(walls["2"])
         with ThreadPoolExecutor(max_workers=2) as pool:
             runs = [
                 pool.submit(batch, h, work / f"{h.name}_store{r}", "--workers", "1")
                 for h in (half_a, half_b)
             ]
             side = [f.result() for f in runs]
-        walls = ", ".join(f"{s['wall_s']:.1f}" for s in side)
+        side_walls = ", ".join(f"{s['wall_s']:.1f}" for s in side)
         both = max(s["wall_s"] for s in side)
-        one, two = whole_of["1"], whole_of["2"]
-        speedups.append(one["wall_s"] / two["wall_s"])
-        ceilings.append(one["wall_s"] / both)
+        speedups.append(one_s / two_s)
+        ceilings.append(one_s / both)
         after = core_scaling()
         scalings.append((before + after) / 2)
         print(
-            f"  speed-up {speedups[-1]:.2f}x (floor >= 1.8x); CPU a log past the start, "
+            f"  speed-up {speedups[-1]:.2f}x (floor >= 1.8x; the mean of the two 1-worker "
+            f"batches over the mean of the two 2-worker ones); CPU a log past the start, "
             f"2 workers / 1 worker: {marginal['2'] / marginal['1']:.2f} (1.00: nothing is "
             "serialised or spent twice); the machine's ceiling, two one-worker batches of "
             f"{n // 2} logs side by side: {both:.1f} s wall "
-            f"({walls}), "
+            f"({side_walls}), "
             f"{ceilings[-1]:.2f}x the one-worker batch: the pool reaches "
             f"{speedups[-1] / ceilings[-1]:.0%} of it; the cores' own scaling (a numpy "
             f"loop, 1 process against 2 side by side) {before:.2f}x before the round, "
