@@ -14,8 +14,9 @@ them), then:
   first ``--overhead-logs`` logs run in this process, its wall and CPU time less the
   wall and CPU time spent inside ``analyse_file`` (load + stages), over the logs;
 - in fresh ``trial batch`` subprocesses, as a user runs them: 1 and 2 local workers
-  (``--rounds`` times, each round 1, 2, 2 and 1 workers), and beside them the machine's ceiling: two
-  one-worker batches over half the logs each, side by side, and before and after each
+  (``--rounds`` times, each round 1, 2, 2 and 1 workers), and beside them the
+  machine's ceiling: two one-worker batches over half the logs each, side by side, and
+  before and after each
   round the cores' own scaling (a numpy loop, one process against two side by side:
   2.00 when two busy cores run as two idle ones); the second run over the
   unchanged folder, a dask LocalCluster of 2 workers; for each
