@@ -18,9 +18,10 @@ them), then:
   machine's ceiling: two one-worker batches over half the logs each, side by side, and
   before and after each round the cores' own scaling (a numpy loop, one process against
   two side by side: 2.00 when two busy cores run as two idle ones); the second run over
-  the unchanged folder, a dask LocalCluster of 2 workers; for each the wall time and the CPU seconds of the whole process tree (the batch and its
-  workers: ``RUSAGE_CHILDREN`` of a wrapper process), so that CPU time per log for 1
-  and 2 workers can be compared on a busy machine where wall times cannot;
+  the unchanged folder, a dask LocalCluster of 2 workers; for each the wall time and
+  the CPU seconds of the whole process tree (the batch and its workers:
+  ``RUSAGE_CHILDREN`` of a wrapper process), so that CPU time per log for 1 and 2
+  workers can be compared on a busy machine where wall times cannot;
 - a store of 5,000 runs (copies of real rows): the query alone on an open connection,
   the connection with its views, ``trial query`` and ``trial campaign`` as processes;
 - a worker's peak memory (``ru_maxrss``) for a one-hour log (written as
