@@ -23,6 +23,7 @@ still bounded: freed blocks over 32 MiB are unmapped, and a heap whose free top 
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import uuid
@@ -97,6 +98,7 @@ class DaskEngine:
         self.task = task
         self._client: Any = None
         self._threads = 0
+        self._lost = False  # the scheduler went away mid-batch
 
     def connect(self) -> None:
         """Reach the scheduler and wait for a worker; raises :class:`TrialError` (bad
@@ -126,9 +128,22 @@ class DaskEngine:
         self._threads = sum(w.get("nthreads", 1) for w in info["workers"].values())
 
     def close(self) -> None:
-        if self._client is not None:
-            self._client.close()
-            self._client = None
+        if self._client is None:
+            return
+        client, self._client = self._client, None
+        if not self._lost:
+            client.close()
+            return
+        # The client is still trying to reconnect to the lost scheduler; closing cancels
+        # that, and dask's client logs the cancellation as an ERROR with its traceback on
+        # stderr, below the batch's one line that says the scheduler went away.
+        logger = logging.getLogger("distributed.client")
+        level = logger.level
+        logger.setLevel(logging.CRITICAL)
+        try:
+            client.close()
+        finally:
+            logger.setLevel(level)
 
     def describe(self) -> str:
         return f"dask {self.address}, {self._threads} worker threads"
@@ -182,8 +197,12 @@ class DaskEngine:
                     why = "killed its dask worker on every try (out of memory?)"
                     yield task.killed(key, why, provenance)
                 except (OSError, TimeoutError, FutureCancelledError) as exc:
+                    self._lost = True
+                    # dask's own message can run over lines ("... connection-lost.\nClient
+                    # lost the connection ..."): its first says what happened
+                    why = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
                     raise EngineFault(
-                        f"--dask {self.address}: lost the scheduler ({exc}); "
+                        f"--dask {self.address}: lost the scheduler ({why}); "
                         f"{len(todo) + len(by_future) + 1} {task.noun}s not done: "
                         "run again to resume"
                     ) from None

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -27,6 +29,8 @@ from trials.campaign._local import Task
 distributed = pytest.importorskip("distributed")
 
 _WHEN = ("analysed_at", "analysis_s")
+#: Logs in the batch whose scheduler is killed: more than the one worker has in flight.
+_COPIES = 8
 
 
 def rows(store: Path) -> dict[str, list[dict[str, object]]]:
@@ -82,8 +86,15 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def scheduler(tmp_path: Path) -> Iterator[str]:
-    """A real ``dask scheduler`` and one ``dask worker`` (one thread), as processes."""
+def scheduler(pair: tuple[str, subprocess.Popen[bytes]]) -> str:
+    """The address of a real ``dask scheduler`` with one ``dask worker``."""
+    return pair[0]
+
+
+@pytest.fixture
+def pair(tmp_path: Path) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """A real ``dask scheduler`` and one ``dask worker`` (one thread), as processes: the
+    scheduler's address and its process."""
     dask_cli = Path(sys.executable).with_name("dask")
     if not dask_cli.exists():
         pytest.skip("the dask command is not installed beside this python")
@@ -137,7 +148,7 @@ def scheduler(tmp_path: Path) -> Iterator[str]:
                 cwd=tmp_path,
             )
         )
-        yield address  # the batch itself waits for the worker to join
+        yield address, procs[0]  # the batch itself waits for the worker to join
     finally:
         for proc in reversed(procs):
             proc.terminate()
@@ -168,6 +179,52 @@ def test_a_scheduler_and_worker_pair_gives_the_store_of_one_worker(
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=os.environ.copy())
     assert done.returncode == 0, done.stderr
     assert rows(store) == rows(one)
+
+
+def test_a_scheduler_that_goes_away_mid_batch_is_one_line_and_exit_3(
+    campaign: tuple[Path, Path], pair: tuple[str, subprocess.Popen[bytes]], tmp_path: Path
+) -> None:
+    """The scheduler killed once the batch has stored a first log: exit 3 with one line
+    (dask's message of a lost connection has two, and its client logged a traceback while
+    it closed), what was done kept."""
+    address, scheduler_proc = pair
+    logs, _one = campaign
+    copies = tmp_path / "logs"
+    copies.mkdir()
+    for i in range(_COPIES):
+        shutil.copy(logs / "e7.mcap", copies / f"run{i:02d}.mcap")
+    store = tmp_path / "store"
+    cmd = [sys.executable, "-m", "trials", "batch", str(copies), "--store", str(store)]
+    cmd += ["--dask", address, "--flush-every", "1"]
+    proc = subprocess.Popen(
+        cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy(), start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 300
+        # Looked at only while stopped: two logs at most are in flight on the one worker,
+        # so the batch has logs left to submit when the scheduler dies.
+        while True:
+            os.killpg(proc.pid, signal.SIGSTOP)
+            if list((store / "fragments").glob("*.runs.parquet")):
+                break
+            assert proc.poll() is None, "the batch ended before its first fragment"
+            assert time.monotonic() < deadline, "no fragment written"
+            os.killpg(proc.pid, signal.SIGCONT)
+            time.sleep(0.02)
+        scheduler_proc.kill()
+        scheduler_proc.wait()
+        os.killpg(proc.pid, signal.SIGCONT)
+        _out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    lines = err.strip().splitlines()
+    assert proc.returncode == 3, err
+    assert len(lines) == 1 and "lost the scheduler" in lines[0], err
+    kept = pq.read_table(store / "runs.parquet").num_rows
+    assert 1 <= kept < _COPIES
+    assert f"{_COPIES - kept} logs not done" in lines[0]
 
 
 def test_a_scheduler_that_does_not_answer_is_one_line(
