@@ -144,6 +144,7 @@ class LocalEngine:
         self._pool = None
         todo = list(reversed(keys))
         running: set[Future[Any]] = set()
+        yielded = 0
         try:
             # At most two tasks a worker in flight: an interrupt has little to cancel.
             while todo or running:
@@ -153,8 +154,10 @@ class LocalEngine:
                 done, running = wait(running, return_when=FIRST_COMPLETED)
                 for fut in done:
                     yield fut.result()
+                    yielded += 1
         except BrokenProcessPool:
-            left = len(todo) + len(running) + 1
+            # every task in flight fails with the pool, several of them in one `done`
+            left = len(keys) - yielded
             raise EngineFault(
                 f"a worker process died (killed, or out of memory); {left} "
                 f"{task.noun}s not done: run it again to resume"

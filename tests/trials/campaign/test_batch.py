@@ -21,6 +21,7 @@ from pipeline.analyse import analyse_file
 from tests.support import simulated as C
 from tests.support.cli import invoke
 from trials.campaign import Store
+from trials.campaign._local import EngineFault, LocalEngine, Task
 from trials.campaign._rows import FileKey, LogRows
 from trials.campaign._work import analyse_log
 
@@ -332,8 +333,39 @@ def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_pa
     assert len(err.strip().splitlines()) == 1
     done = pq.read_table(store / "runs.parquet").num_rows
     assert 1 <= done < _COPIES
+    # every log in flight failed with the pool, not only the first one looked at
+    assert f"; {_COPIES - done} logs not done" in err
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
     assert code == 0 and f"{_COPIES - done} analysed, {done} unchanged" in err
+
+
+def _kill_on_zero(key: int, _provenance: dict[str, object]) -> int:
+    """Key 0 kills its worker (as the OOM killer would); the others never end by
+    themselves: they are still in flight when the pool breaks."""
+    if key == 0:
+        os.kill(os.getpid(), signal.SIGKILL)
+    while True:
+        time.sleep(0.05)
+
+
+def _no_warm_up() -> None:
+    pass
+
+
+def _not_killed(key: object, message: str, _provenance: object) -> object:
+    raise AssertionError(f"{key}: {message}")
+
+
+def test_a_dead_worker_counts_every_log_not_done() -> None:
+    """Every task in flight fails with the pool at once; the message counted only the
+    first one looked at (54 logs "not done" of 57 in a batch of 65 killed here)."""
+    keys = list(range(10))
+    engine = LocalEngine(2, task=Task(_kill_on_zero, _no_warm_up, _not_killed, "log"))
+    done: list[int] = []
+    with pytest.raises(EngineFault) as fault:
+        done.extend(engine.run(keys, {}))
+    assert done == []
+    assert f"; {len(keys)} logs not done" in str(fault.value)
 
 
 def test_a_log_analysed_with_other_parameters_is_analysed_again(
