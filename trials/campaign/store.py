@@ -59,6 +59,8 @@ MANIFEST: Final = "store.json"
 _FRAGMENTS: Final = "fragments"
 _LOCK: Final = ".lock"
 _FRAGMENT_NAME: Final = re.compile(r"^(\d{6})\.(\w+)\.parquet$")
+#: A file :func:`_write_atomic` had not renamed yet when it was stopped.
+_TEMPORARY: Final = re.compile(r"^\..+\.\d+\.tmp$")
 #: What each known ``format`` is called in an error (a store of the wrong kind).
 _KIND_NAMES: Final = {STORE_FORMAT: "a campaign store", SWEEP_FORMAT: "a sweep store"}
 #: A source's rank while compacting: the tables are older than any fragment.
@@ -329,9 +331,24 @@ class Store:
             _write_atomic(_table(self.kind.schema(name), rows), target)
         _fsync_dir(folder)
 
+    def _drop_cut_short(self, complete: Sequence[int]) -> None:
+        """Remove what a fragment write cut short (a full disk, a kill) left: parts of a
+        fragment without its last part, and temporary files. They never count; only the
+        one writer (it holds :meth:`writing`) writes fragments, so none is in progress."""
+        folder = self._fragment_dir()
+        if not folder.is_dir():
+            return
+        keep = set(complete)
+        for p in folder.iterdir():
+            m = _FRAGMENT_NAME.match(p.name)
+            if (int(m[1]) not in keep) if m is not None else _TEMPORARY.match(p.name):
+                p.unlink(missing_ok=True)
+
     def compact(self) -> int:
-        """Merge every complete fragment into the tables; return how many were merged."""
+        """Merge every complete fragment into the tables; return how many were merged.
+        What a cut-short fragment write left is removed."""
         numbers = self._fragments()
+        self._drop_cut_short(numbers)
         if not numbers:
             return 0
         folder = self._fragment_dir()

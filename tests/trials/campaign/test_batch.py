@@ -239,6 +239,32 @@ def test_leftover_fragments_are_compacted_and_not_analysed_again(
     assert tables(store_dir)["runs"].to_pylist() == [rows.run]
 
 
+def test_a_fragment_cut_short_is_removed_by_the_next_batch(folder: Path, tmp_path: Path) -> None:
+    """A batch stopped between a fragment's parts (a full disk on its runs part, a kill)
+    leaves parts without their runs part: they never count, and the next batch removes
+    them (they stayed for good, in a folder said to be empty after a clean batch)."""
+    store_dir = tmp_path / "store"
+    args = ["--store", str(store_dir), "--workers", "1"]
+    assert invoke("batch", str(folder / "e7.mcap"), *args)[0] == 0
+    before = tables(store_dir)
+    store = Store.open(store_dir)
+    path = (folder / "e5.mcap").resolve()
+    st = path.stat()
+    key = FileKey(str(path), "", st.st_size, st.st_mtime_ns)
+    store.write_fragment([analyse_log(key, {"software_version": "x", "params_hash": "y"})])
+    fragments = store_dir / "fragments"
+    (runs_part,) = fragments.glob("*.runs.parquet")
+    runs_part.unlink()  # what the stopped batch did not write
+    (fragments / f".{runs_part.name}.4242.tmp").write_bytes(b"PAR1")  # nor rename
+    assert len(list(fragments.iterdir())) == 3 and store.pending() == 0
+    code, _out, err = invoke("batch", str(folder / "e7.mcap"), *args)
+    assert code == 0 and "0 analysed, 1 unchanged" in err, err
+    assert list(fragments.iterdir()) == []
+    after = tables(store_dir)
+    for name in before:
+        assert after[name].to_pylist() == before[name].to_pylist()
+
+
 def _batch_past_its_first_fragment(
     folder: Path, tmp_path: Path, *, workers: int
 ) -> tuple[subprocess.Popen[str], Path, Path]:
