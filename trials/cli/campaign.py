@@ -23,9 +23,19 @@ StoreArgument = Annotated[Path, typer.Argument(metavar="STORE", help="The campai
 
 
 class _Bar:
-    """Logs (points) done, logs/s and time left on stderr (a terminal only), at most 10 Hz."""
+    """Logs (points) done, logs/s and time left on stderr (a terminal only), at most 10 Hz.
 
-    def __init__(self, label: str, *, unit: str = "logs") -> None:
+    The label (with a dask address, long) is cut to leave the figures their room on the
+    line: rich shrinks every column of a line too long alike, the counts and the time
+    left too ("12… logs  9.9 logs/s -:…" on 80 columns)."""
+
+    #: The cells the figures need besides the unit's name twice: "99999/99999", " ",
+    #: "  12345.6 ", "/s", " ", "0:00:00", the spaces between the columns, a 10-cell bar.
+    _FIGURES_WIDTH = 11 + 1 + 10 + 2 + 1 + 7 + 4 + 10
+
+    def __init__(self, label: str, *, unit: str = "logs", console: Any = None) -> None:
+        from rich.console import Console
+        from rich.markup import escape
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -34,12 +44,18 @@ class _Bar:
             TimeRemainingColumn,
         )
 
+        console = console if console is not None else Console(stderr=True)
+        room = max(10, console.width - self._FIGURES_WIDTH - 2 * len(unit))
+        if len(label) > room:
+            label = label[: room - 1] + "…"
+        bar_width = max(10, min(40, room - len(label) + 10))
         self._progress = Progress(
-            TextColumn(f"[bold]{label}"),
-            BarColumn(),
+            TextColumn(f"[bold]{escape(label)}"),
+            BarColumn(bar_width=bar_width),
             MofNCompleteColumn(),
             TextColumn(f"{unit}  {{task.fields[rate]}} {unit}/s"),
             TimeRemainingColumn(),
+            console=console,
             transient=True,
         )
         self._task = self._progress.add_task(label, total=None, rate="–")
