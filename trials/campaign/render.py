@@ -6,10 +6,12 @@ from __future__ import annotations
 from typing import Any
 
 from rich.table import Table
+from rich.text import Text
 
 from trials.campaign.query import QueryResult
 from trials.campaign.stability import StabilityMap
 from trials.campaign.summary import CampaignSummary
+from trials.wording import count
 
 __all__ = ["boundary_table", "campaign_table", "outlier_table", "query_table"]
 
@@ -25,10 +27,12 @@ def _cell(value: Any) -> str:
 def query_table(result: QueryResult) -> Table:
     table = Table(show_edge=False, header_style="bold")
     for name in result.columns:
-        table.add_column(name)
+        # folded, not cut: a path cut to "/tmp/cam…" in every row tells no run from another
+        table.add_column(name, overflow="fold")
     for row in result.rows:
         table.add_row(*(_cell(v) for v in row))
-    table.caption = f"{len(result.rows)} rows"
+    # on one line below a narrow table too ("1 rows" broke into "1" and "rows")
+    table.caption = Text(count(len(result.rows), "row"), no_wrap=True, overflow="ignore")
     return table
 
 

@@ -64,6 +64,23 @@ def test_query_prints_a_table_csv_and_json(store: Path) -> None:
     assert [r[1] for r in rows[1:]].count("error") == 3
 
 
+def test_a_wide_query_folds_its_cells_instead_of_cutting_them(store: Path) -> None:
+    """Many columns on a 160-column table: every path was cut to the same "/tmp/…";
+    folded, the path column's pieces read back as the paths, in order."""
+    metrics = "settling_time_s, overshoot_pct, loop_delay_s, ripple_pp_bar, checks_passed"
+    sql = f"SELECT path, status, error, plan, controller, {metrics} FROM runs ORDER BY path"
+    code, out, err = invoke("query", str(store), sql)
+    assert code == 0, err
+    assert "…" not in out
+    body = [line for line in out.splitlines() if "│" in line]
+    pieces = "".join(line.split("│")[0].strip() for line in body)
+    paths = pq.read_table(store / "runs.parquet").sort_by("path").column("path").to_pylist()
+    assert pieces == "".join(paths)
+    assert out.rstrip().endswith("6 rows")
+    code, out, err = invoke("query", str(store), "SELECT count(*) AS n FROM runs")
+    assert code == 0 and out.rstrip().endswith("1 row"), out
+
+
 def test_views_join(store: Path) -> None:
     sql = (
         "SELECT r.path, count(*) AS n FROM runs r JOIN checks c USING (path, content_hash) "
