@@ -62,6 +62,11 @@ METADATA_COLUMNS: Final = (
     ("c1_v", _F),
     ("h_min_s", _F),
     ("h_max_s", _F),
+    # a PID's gains (the SMC's are E, a, h_hat_s)
+    ("kp_v_per_bar", _F),
+    ("ki_v_per_bar_s", _F),
+    ("kd_v_s_per_bar", _F),
+    ("inner_kp_v_per_deg", _F),
     ("pump_rpm", _F),
     ("nozzle_sections", _F),
     ("sample_rate_hz", _F),

@@ -97,6 +97,21 @@ def test_batch_builds_the_store(folder: Path, tmp_path: Path) -> None:
     assert not list((store / "fragments").glob("*.parquet"))
 
 
+def test_a_pid_log_has_its_gains_as_columns(folder: Path, tmp_path: Path) -> None:
+    """The issue's "gains" for either controller: a PID's were only inside metadata_json,
+    so "did the new gains move the delay" needed JSON functions for a PID campaign."""
+    pid = C.record_short(tmp_path / "pid.mcap", plan="paper-fig4", controller__kp_v_per_bar=3)
+    store = tmp_path / "store"
+    args = ["--store", str(store), "--workers", "1"]
+    code, _out, err = invoke("batch", str(pid), str(folder / "e7.mcap"), *args)
+    assert code == 0, err
+    runs = {Path(r["path"]).name: r for r in tables(store)["runs"].to_pylist()}
+    gains = ("kp_v_per_bar", "ki_v_per_bar_s", "kd_v_s_per_bar", "inner_kp_v_per_deg")
+    assert [runs["pid.mcap"][g] for g in gains] == [3.0, 5.0, 0.0, 4.0]
+    assert runs["pid.mcap"]["E"] is None
+    assert [runs["e7.mcap"][g] for g in gains] == [None] * 4
+
+
 def test_second_run_analyses_nothing_and_a_changed_log_replaces_its_rows(
     folder: Path, tmp_path: Path
 ) -> None:
