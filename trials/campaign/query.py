@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from trials.campaign.store import Store
+from trials.campaign.store import Store, StoreError
 from trials.errors import TrialError
 
 __all__ = ["QueryError", "QueryResult", "run_query"]
@@ -51,8 +51,14 @@ def _jsonable(value: Any) -> Any:
     return str(value)  # Decimal, UUID, intervals: their text
 
 
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def connect(store: Store) -> Any:
-    """A DuckDB connection (in memory) with the store's tables as views."""
+    """A DuckDB connection (in memory) with the store's tables as views; raises
+    :class:`~trials.campaign.store.StoreError` for a table DuckDB cannot read."""
     import duckdb
 
     con = duckdb.connect(":memory:")
@@ -60,7 +66,11 @@ def connect(store: Store) -> Any:
         path = store.table_path(name)
         if path.is_file():
             literal = str(path).replace("'", "''")
-            con.execute(f"CREATE VIEW {name} AS SELECT * FROM read_parquet('{literal}')")
+            try:
+                con.execute(f"CREATE VIEW {name} AS SELECT * FROM read_parquet('{literal}')")
+            except duckdb.Error as exc:  # DuckDB reads the file's footer here: damaged
+                con.close()
+                raise StoreError(f"{path}: unreadable table ({_first_line(exc)})") from None
         else:
             con.register(f"_{name}_empty", store.read(name))
             con.execute(f"CREATE VIEW {name} AS SELECT * FROM _{name}_empty")
@@ -79,7 +89,6 @@ def run_query(store: Store, sql: str) -> QueryResult:
         columns = tuple(d[0] for d in cursor.description)
         return QueryResult(columns, [tuple(r) for r in cursor.fetchall()])
     except duckdb.Error as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise QueryError(f"query failed: {first}") from None
+        raise QueryError(f"query failed: {_first_line(exc)}") from None
     finally:
         con.close()

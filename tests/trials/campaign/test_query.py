@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 from pathlib import Path
 
 import duckdb
@@ -116,6 +117,19 @@ def test_query_needs_a_store(store: Path, tmp_path: Path) -> None:
     assert code == 2 and "no campaign store" in err
     code, _out, err = invoke("query", str(store), "SELECT 1", "--csv", "--json")
     assert code == 2 and "not both" in err
+
+
+@pytest.mark.parametrize("table", ["runs", "steps", "checks"])
+def test_a_damaged_table_is_one_line(store: Path, tmp_path: Path, table: str) -> None:
+    """A table cut short (a copy that stopped, a disk error): DuckDB's refusal to make
+    its view was a traceback."""
+    damaged = tmp_path / "store"
+    shutil.copytree(store, damaged)
+    data = (damaged / f"{table}.parquet").read_bytes()
+    (damaged / f"{table}.parquet").write_bytes(data[: len(data) // 2])
+    code, _out, err = invoke("query", str(damaged), "SELECT count(*) FROM runs")
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and f"{table}.parquet: unreadable table" in err
 
 
 def test_an_empty_store_has_empty_tables(tmp_path: Path) -> None:
