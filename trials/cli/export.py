@@ -15,8 +15,13 @@ __all__ = ["export"]
 def export(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap); may be unfinished.")],
     fmt: Annotated[
-        str, typer.Option("--format", metavar="csv|parquet", help="The table format.")
-    ] = "parquet",
+        str | None,
+        typer.Option(
+            "--format",
+            metavar="csv|parquet",
+            help="The table format (default: the output's suffix, .csv or '-' CSV; else parquet).",
+        ),
+    ] = None,
     output: Annotated[
         str | None,
         typer.Option("-o", "--output", help="The table to write (default: LOG.csv or .parquet)."),
@@ -36,6 +41,9 @@ def export(
     from pipeline.export import ExportFormat, export_log
     from trials.errors import TrialError
 
+    if fmt is None:  # the name says it: "-o run.csv" was Parquet under a .csv name
+        csv_named = output == "-" or (output is not None and output.lower().endswith(".csv"))
+        fmt = "csv" if csv_named else "parquet"
     try:
         kind = ExportFormat(fmt.lower())
     except ValueError:
