@@ -15,6 +15,7 @@ from typing import Annotated, Any
 import typer
 
 from trials.cli._common import EXIT_CHECKS_FAILED
+from trials.cli._feedback import interruptible
 from trials.errors import TrialError
 
 __all__ = ["batch", "campaign", "query"]
@@ -86,6 +87,7 @@ def _run(paths: list[Path], store: Any, engine: Any, *, force: bool, flush_every
         return run_batch(paths, store, engine, force=force, progress=bar, flush_every=flush_every)
 
 
+@interruptible
 def batch(
     paths: Annotated[list[Path], typer.Argument(help="Logs (.mcap) and folders of logs.")],
     store_dir: Annotated[Path, typer.Option("--store", metavar="DIR", help="The store.")],
@@ -140,6 +142,7 @@ def _console() -> Any:
     return Console(soft_wrap=False, width=160)
 
 
+@interruptible
 def query(
     store_dir: StoreArgument,
     sql: Annotated[
@@ -176,6 +179,7 @@ def query(
         _console().print(query_table(result))
 
 
+@interruptible
 def campaign(
     store_dir: StoreArgument,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,

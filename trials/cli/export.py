@@ -8,10 +8,12 @@ from typing import Annotated
 import typer
 
 from trials.cli._common import ForceOption, check_outputs
+from trials.cli._feedback import interruptible
 
 __all__ = ["export"]
 
 
+@interruptible
 def export(
     log: Annotated[Path, typer.Argument(help="The trial log (.mcap); may be unfinished.")],
     fmt: Annotated[

@@ -227,6 +227,60 @@ def test_a_scheduler_that_goes_away_mid_batch_is_one_line_and_exit_3(
     assert f"{_COPIES - kept} logs not done" in lines[0]
 
 
+def test_ctrl_c_while_waiting_for_a_worker_says_so(
+    campaign: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """A real scheduler with no worker: the batch waits (up to a minute) for one; Ctrl-C
+    there exited 130 in silence (typer turns a KeyboardInterrupt into exit 130 unsaid)."""
+    logs, _one = campaign
+    dask_cli = Path(sys.executable).with_name("dask")
+    if not dask_cli.exists():
+        pytest.skip("the dask command is not installed beside this python")
+    info = tmp_path / "scheduler.json"
+    scheduler_cmd = [str(dask_cli), "scheduler", "--host", "127.0.0.1", "--port", "0"]
+    scheduler_cmd += ["--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
+    sched = subprocess.Popen(
+        [*scheduler_cmd, "--scheduler-file", str(info)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=tmp_path,
+    )
+    proc: subprocess.Popen[str] | None = None
+    try:
+        deadline = time.monotonic() + 120
+        while not (info.exists() and info.stat().st_size):
+            assert sched.poll() is None and time.monotonic() < deadline, "no scheduler"
+            time.sleep(0.05)
+        address = json.loads(info.read_text())["address"]
+        with distributed.Client(address, timeout=30, set_as_default=False) as probe:
+            before = _clients(probe)
+            cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store"]
+            proc = subprocess.Popen(
+                [*cmd, str(tmp_path / "store"), "--dask", address],
+                stderr=subprocess.PIPE,
+                text=True,
+                env=os.environ.copy(),
+            )
+            while _clients(probe) <= before:  # connected: it waits for a worker now
+                assert proc.poll() is None and time.monotonic() < deadline, "never connected"
+                time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=120)
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        sched.terminate()
+        sched.wait(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["interrupted: nothing written"], err
+
+
+def _clients(client: distributed.Client) -> int:
+    """How many clients the scheduler of ``client`` has."""
+    return int(client.run_on_scheduler(lambda dask_scheduler: len(dask_scheduler.clients)))
+
+
 def test_a_scheduler_that_does_not_answer_is_one_line(
     campaign: tuple[Path, Path], tmp_path: Path
 ) -> None:
