@@ -9,6 +9,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -56,7 +57,31 @@ def _started() -> None:
     """A no-op call: submitted once a worker, it makes the pool start them all."""
 
 
-def _init_worker(warm_up: Callable[[], None], every_core: bool) -> None:
+#: prctl(2): the signal a process gets when the thread that started it ends.
+_PR_SET_PDEATHSIG: Final = 1
+
+
+def _die_with(parent: int) -> None:
+    """End this worker when ``parent`` does. A pool's workers all hold both ends of its
+    task queue, so none ever reads an end of file there: when the batch was killed
+    (SIGKILL, the OOM killer) they waited forever, each with the pipeline in memory. Linux
+    only (elsewhere they still wait); the pool starts its workers from the thread that
+    submits, the one whose end the signal follows."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return
+    prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # it ended before the line above
+        os._exit(1)
+
+
+def _init_worker(warm_up: Callable[[], None], every_core: bool, parent: int) -> None:
+    _die_with(parent)
     # Ctrl-C reaches the whole process group: only the parent acts on it (it keeps what
     # is done and stops the pool); a worker interrupted mid-log would break the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -113,7 +138,7 @@ class LocalEngine:
             max_workers=workers,
             mp_context=context,
             initializer=_init_worker,
-            initargs=(self.task.warm, workers >= _cores()),
+            initargs=(self.task.warm, workers >= _cores(), os.getpid()),
         )
         # A spawning pool starts a process per submit while none is idle (Python >= 3.9):
         # one call each starts them all at once, not one by one as tasks come.

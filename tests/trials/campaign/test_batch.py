@@ -4,6 +4,7 @@ rows, bad stores, an interrupted batch that resumes."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -378,6 +379,36 @@ def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_pa
     assert f"; {_COPIES - done} logs not done" in err
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
     assert code == 0 and f"{_COPIES - done} analysed, {done} unchanged" in err
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting for its reaper does not)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
+
+
+def test_the_workers_of_a_killed_batch_end_with_it(folder: Path, tmp_path: Path) -> None:
+    """The batch killed (SIGKILL, as the OOM killer does): its pool workers waited on
+    their task queue forever, each holding the pipeline in memory."""
+    proc, _logs, _store = _batch_past_its_first_fragment(folder, tmp_path, workers=2)
+    workers = _pool_workers(proc.pid)
+    assert workers, "no pool worker found"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    # stopped with the batch, as its resource tracker (it holds stderr too): go on
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGCONT)
+    deadline = time.monotonic() + 60
+    while any(_alive(pid) for pid in workers):
+        if time.monotonic() > deadline:
+            for pid in workers:
+                os.kill(pid, signal.SIGKILL)
+            pytest.fail("the workers outlived the batch")
+        time.sleep(0.05)
+    proc.communicate(timeout=60)  # its stderr, once the tracker has gone with them
 
 
 def _kill_on_zero(key: int, _provenance: dict[str, object]) -> int:
