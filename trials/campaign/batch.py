@@ -20,9 +20,10 @@ does not import the stages for it.
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import time
-from collections.abc import Callable, Generator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
@@ -191,9 +192,27 @@ def drain(
         done.close()  # stops the pool: what is not started is cancelled
         if previous is not None:
             _on_sigterm(previous)
-        store.write_fragment(buffer)  # whatever happened, what is done is kept
-        store.compact()
+        with _signals_ignored():
+            store.write_fragment(buffer)  # whatever happened, what is done is kept
+            store.compact()
     return count, interrupted
+
+
+@contextlib.contextmanager
+def _signals_ignored() -> Iterator[None]:
+    """Ctrl-C and SIGTERM ignored while the last results are written and compacted (well
+    under a second): a second Ctrl-C there, the impatient kind, lost every result the
+    first one had kept. SIGKILL still stops it; the tables stay whole either way."""
+    try:
+        old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread (an embedding application): leave them
+        yield
+        return
+    try:
+        yield
+    finally:
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
 
 
 def run_batch(

@@ -5,6 +5,7 @@ rows, bad stores, an interrupted batch that resumes."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import shutil
@@ -12,7 +13,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -24,7 +27,11 @@ from tests.support.cli import invoke
 from trials.campaign import Store
 from trials.campaign._local import EngineFault, LocalEngine, Task
 from trials.campaign._rows import FileKey, LogRows
+from trials.campaign._schema import campaign_kind
 from trials.campaign._work import analyse_log
+from trials.campaign.batch import drain
+
+_T = TypeVar("_T")
 
 #: Columns that say when and how long, not what: they differ between two analyses.
 _WHEN = ("analysed_at", "analysis_s")
@@ -379,6 +386,58 @@ def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_pa
     assert f"; {_COPIES - done} logs not done" in err
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
     assert code == 0 and f"{_COPIES - done} analysed, {done} unchanged" in err
+
+
+class _FirstCtrlC:
+    """An engine whose run gives its results, then is stopped by Ctrl-C (as the local
+    pool's is, in the process that runs the batch)."""
+
+    def __init__(self, results: list[LogRows]) -> None:
+        self.results = results
+
+    def describe(self) -> str:
+        return "results, then Ctrl-C"
+
+    def close(self) -> None:
+        pass
+
+    def start(self) -> None:
+        pass
+
+    def call(self, fn: Callable[[], _T]) -> _T:
+        return fn()
+
+    def run(self, keys: Sequence[object], provenance: dict[str, object]) -> Iterator[LogRows]:
+        yield from self.results
+        raise KeyboardInterrupt
+
+
+def test_a_second_ctrl_c_while_the_last_results_are_written_keeps_them(
+    folder: Path, tmp_path: Path
+) -> None:
+    """The second Ctrl-C of an impatient user lands while the first one's results are
+    written (here: as the fragment's rows are laid out): they were lost."""
+    path = (folder / "e7.mcap").resolve()
+    st = path.stat()
+    key = FileKey(str(path), "", st.st_size, st.st_mtime_ns)
+    rows = analyse_log(key, {"software_version": "x", "params_hash": "y"})
+    pressed: list[int] = []
+
+    def parts_with_a_ctrl_c(result: LogRows) -> Mapping[str, Sequence[Mapping[str, object]]]:
+        if not pressed:
+            pressed.append(signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+        return campaign_kind().parts(result)
+
+    kind = dataclasses.replace(campaign_kind(), parts=parts_with_a_ctrl_c)
+    store = Store.open(tmp_path / "store", create=True, kind=kind)
+    try:
+        count, interrupted = drain(store, _FirstCtrlC([rows]), [key], {})
+    except KeyboardInterrupt:
+        pytest.fail("the second Ctrl-C stopped the last write")
+    assert pressed and (count, interrupted) == (1, True)
+    assert store.read("runs").to_pylist() == [rows.run]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def _alive(pid: int) -> bool:
