@@ -200,9 +200,9 @@ def drain(
 
 @contextlib.contextmanager
 def _signals_ignored() -> Iterator[None]:
-    """Ctrl-C and SIGTERM ignored while the last results are written and compacted (well
-    under a second): a second Ctrl-C there, the impatient kind, lost every result the
-    first one had kept. SIGKILL still stops it; the tables stay whole either way."""
+    """Ctrl-C and SIGTERM ignored while the last results are written and compacted: a
+    second Ctrl-C there, the impatient kind, lost every result the first one had kept.
+    SIGKILL still stops it; the tables stay whole either way."""
     try:
         old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
     except ValueError:  # not the main thread (an embedding application): leave them
