@@ -53,11 +53,13 @@ from trials.campaign._schema import (
 )
 from trials.errors import EXIT_FAULT, TrialError
 
-__all__ = ["MANIFEST", "Store", "StoreError", "StoreWriteError"]
+__all__ = ["LOCK", "MANIFEST", "Store", "StoreError", "StoreWriteError"]
 
 MANIFEST: Final = "store.json"
 _FRAGMENTS: Final = "fragments"
 _LOCK: Final = ".lock"
+#: The lock file's name (``trial batch`` removes a store it made for nothing).
+LOCK: Final = _LOCK
 _FRAGMENT_NAME: Final = re.compile(r"^(\d{6})\.(\w+)\.parquet$")
 #: A file :func:`_write_atomic` had not renamed yet when it was stopped.
 _TEMPORARY: Final = re.compile(r"^\..+\.\d+\.tmp$")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -112,6 +113,7 @@ def batch(
     store could not be written or a worker died (what was done is kept).
     """
     from trials.campaign import DaskEngine, Engine, LocalEngine, Store, find_logs
+    from trials.campaign.store import MANIFEST
 
     if dask is not None and workers is not None:
         raise TrialError("give --workers or --dask, not both (dask workers are the cluster's)")
@@ -121,11 +123,17 @@ def batch(
     else:
         engine = LocalEngine(workers if workers is not None else (os.cpu_count() or 1))
     find_logs(paths, skip=store_dir)  # a bad path is found before a store is made
+    new_folder, new_store = not store_dir.exists(), not (store_dir / MANIFEST).exists()
     store = Store.open(store_dir, create=True)
     with store.writing():
         try:
             if isinstance(engine, DaskEngine):
-                engine.connect()  # before any work: a scheduler that does not answer
+                try:
+                    engine.connect()  # before any work: a scheduler that does not answer
+                except TrialError:
+                    if new_store:  # bad input leaves no empty store behind
+                        _unmake(store_dir, folder=new_folder)
+                    raise
             summary = _run(paths, store, engine, force=force, flush_every=flush_every)
         finally:
             engine.close()
@@ -134,6 +142,17 @@ def batch(
         raise typer.Exit(130)
     if strict and (summary.errors or summary.logs_with_failed_checks):
         raise typer.Exit(EXIT_CHECKS_FAILED)
+
+
+def _unmake(store_dir: Path, *, folder: bool) -> None:
+    """Remove the store this batch has just made (and its folder, if it made that)."""
+    from trials.campaign.store import LOCK, MANIFEST
+
+    for name in (MANIFEST, LOCK):
+        (store_dir / name).unlink(missing_ok=True)
+    if folder:
+        with contextlib.suppress(OSError):  # not empty after all: leave it
+            store_dir.rmdir()
 
 
 def _console() -> Any:

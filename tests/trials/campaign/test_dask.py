@@ -289,7 +289,10 @@ def test_a_scheduler_that_does_not_answer_is_one_line(
     address = f"tcp://127.0.0.1:{_free_port()}"
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--dask", address)
     assert code == 2 and "does not answer" in err and len(err.strip().splitlines()) == 1
-    assert not (store / "runs.parquet").exists()
+    assert not store.exists()  # no empty store left behind (store.json and .lock were)
+    store.mkdir()
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--dask", address)
+    assert code == 2 and list(store.iterdir()) == []  # an empty folder given stays one
 
 
 @pytest.mark.parametrize(
