@@ -31,9 +31,9 @@ class _Bar:
     line: rich shrinks every column of a line too long alike, the counts and the time
     left too ("12… logs  9.9 logs/s -:…" on 80 columns)."""
 
-    #: The cells the figures need besides the unit's name twice: "99999/99999", " ",
-    #: "  12345.6 ", "/s", " ", "0:00:00", the spaces between the columns, a 10-cell bar.
-    _FIGURES_WIDTH = 11 + 1 + 10 + 2 + 1 + 7 + 4 + 10
+    #: The cells the figures need besides the unit's name twice: "9999/9999", " ",
+    #: "  12345.6 ", "/s", " ", "0:00:00", the spaces between the columns, an 8-cell bar.
+    _FIGURES_WIDTH = 9 + 1 + 10 + 2 + 1 + 7 + 4 + 8
 
     def __init__(self, label: str, *, unit: str = "logs", console: Any = None) -> None:
         from rich.console import Console
@@ -50,7 +50,7 @@ class _Bar:
         room = max(10, console.width - self._FIGURES_WIDTH - 2 * len(unit))
         if len(label) > room:
             label = label[: room - 1] + "…"
-        bar_width = max(10, min(40, room - len(label) + 10))
+        bar_width = max(8, min(40, room - len(label) + 8))
         self._progress = Progress(
             TextColumn(f"[bold]{escape(label)}"),
             BarColumn(bar_width=bar_width),
