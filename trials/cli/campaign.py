@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -15,6 +16,7 @@ from typing import Annotated, Any
 import typer
 
 from trials.cli._common import EXIT_CHECKS_FAILED
+from trials.cli._feedback import interruptible
 from trials.errors import TrialError
 
 __all__ = ["batch", "campaign", "query"]
@@ -23,9 +25,19 @@ StoreArgument = Annotated[Path, typer.Argument(metavar="STORE", help="The campai
 
 
 class _Bar:
-    """Logs (points) done, logs/s and time left on stderr (a terminal only), at most 10 Hz."""
+    """Logs (points) done, logs/s and time left on stderr (a terminal only), at most 10 Hz.
 
-    def __init__(self, label: str, *, unit: str = "logs") -> None:
+    The label (with a dask address, long) is cut to leave the figures their room on the
+    line: rich shrinks every column of a line too long alike, the counts and the time
+    left too ("12… logs  9.9 logs/s -:…" on 80 columns)."""
+
+    #: The cells the figures need besides the unit's name twice: "9999/9999", " ",
+    #: "  12345.6 ", "/s", " ", "0:00:00", the spaces between the columns, an 8-cell bar.
+    _FIGURES_WIDTH = 9 + 1 + 10 + 2 + 1 + 7 + 4 + 8
+
+    def __init__(self, label: str, *, unit: str = "logs", console: Any = None) -> None:
+        from rich.console import Console
+        from rich.markup import escape
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -34,12 +46,18 @@ class _Bar:
             TimeRemainingColumn,
         )
 
+        console = console if console is not None else Console(stderr=True)
+        room = max(10, console.width - self._FIGURES_WIDTH - 2 * len(unit))
+        if len(label) > room:
+            label = label[: room - 1] + "…"
+        bar_width = max(8, min(40, room - len(label) + 8))
         self._progress = Progress(
-            TextColumn(f"[bold]{label}"),
-            BarColumn(),
+            TextColumn(f"[bold]{escape(label)}"),
+            BarColumn(bar_width=bar_width),
             MofNCompleteColumn(),
             TextColumn(f"{unit}  {{task.fields[rate]}} {unit}/s"),
             TimeRemainingColumn(),
+            console=console,
             transient=True,
         )
         self._task = self._progress.add_task(label, total=None, rate="–")
@@ -70,6 +88,7 @@ def _run(paths: list[Path], store: Any, engine: Any, *, force: bool, flush_every
         return run_batch(paths, store, engine, force=force, progress=bar, flush_every=flush_every)
 
 
+@interruptible
 def batch(
     paths: Annotated[list[Path], typer.Argument(help="Logs (.mcap) and folders of logs.")],
     store_dir: Annotated[Path, typer.Option("--store", metavar="DIR", help="The store.")],
@@ -94,6 +113,7 @@ def batch(
     store could not be written or a worker died (what was done is kept).
     """
     from trials.campaign import DaskEngine, Engine, LocalEngine, Store, find_logs
+    from trials.campaign.store import MANIFEST
 
     if dask is not None and workers is not None:
         raise TrialError("give --workers or --dask, not both (dask workers are the cluster's)")
@@ -103,11 +123,17 @@ def batch(
     else:
         engine = LocalEngine(workers if workers is not None else (os.cpu_count() or 1))
     find_logs(paths, skip=store_dir)  # a bad path is found before a store is made
+    new_folder, new_store = not store_dir.exists(), not (store_dir / MANIFEST).exists()
     store = Store.open(store_dir, create=True)
     with store.writing():
         try:
             if isinstance(engine, DaskEngine):
-                engine.connect()  # before any work: a scheduler that does not answer
+                try:
+                    engine.connect()  # before any work: a scheduler that does not answer
+                except TrialError:
+                    if new_store:  # bad input leaves no empty store behind
+                        _unmake(store_dir, folder=new_folder)
+                    raise
             summary = _run(paths, store, engine, force=force, flush_every=flush_every)
         finally:
             engine.close()
@@ -118,12 +144,24 @@ def batch(
         raise typer.Exit(EXIT_CHECKS_FAILED)
 
 
+def _unmake(store_dir: Path, *, folder: bool) -> None:
+    """Remove the store this batch has just made (and its folder, if it made that)."""
+    from trials.campaign.store import LOCK, MANIFEST
+
+    for name in (MANIFEST, LOCK):
+        (store_dir / name).unlink(missing_ok=True)
+    if folder:
+        with contextlib.suppress(OSError):  # not empty after all: leave it
+            store_dir.rmdir()
+
+
 def _console() -> Any:
     from rich.console import Console
 
     return Console(soft_wrap=False, width=160)
 
 
+@interruptible
 def query(
     store_dir: StoreArgument,
     sql: Annotated[
@@ -160,6 +198,7 @@ def query(
         _console().print(query_table(result))
 
 
+@interruptible
 def campaign(
     store_dir: StoreArgument,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,

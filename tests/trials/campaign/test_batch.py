@@ -4,6 +4,8 @@ rows, bad stores, an interrupted batch that resumes."""
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import os
 import shutil
@@ -11,7 +13,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -21,8 +25,13 @@ from pipeline.analyse import analyse_file
 from tests.support import simulated as C
 from tests.support.cli import invoke
 from trials.campaign import Store
+from trials.campaign._local import EngineFault, LocalEngine, Task
 from trials.campaign._rows import FileKey, LogRows
+from trials.campaign._schema import campaign_kind
 from trials.campaign._work import analyse_log
+from trials.campaign.batch import drain
+
+_T = TypeVar("_T")
 
 #: Columns that say when and how long, not what: they differ between two analyses.
 _WHEN = ("analysed_at", "analysis_s")
@@ -94,6 +103,21 @@ def test_batch_builds_the_store(folder: Path, tmp_path: Path) -> None:
         r["path"] for r in runs.values() if r["status"] == "ok"
     }
     assert not list((store / "fragments").glob("*.parquet"))
+
+
+def test_a_pid_log_has_its_gains_as_columns(folder: Path, tmp_path: Path) -> None:
+    """The issue's "gains" for either controller: a PID's were only inside metadata_json,
+    so "did the new gains move the delay" needed JSON functions for a PID campaign."""
+    pid = C.record_short(tmp_path / "pid.mcap", plan="paper-fig4", controller__kp_v_per_bar=3)
+    store = tmp_path / "store"
+    args = ["--store", str(store), "--workers", "1"]
+    code, _out, err = invoke("batch", str(pid), str(folder / "e7.mcap"), *args)
+    assert code == 0, err
+    runs = {Path(r["path"]).name: r for r in tables(store)["runs"].to_pylist()}
+    gains = ("kp_v_per_bar", "ki_v_per_bar_s", "kd_v_s_per_bar", "inner_kp_v_per_deg")
+    assert [runs["pid.mcap"][g] for g in gains] == [3.0, 5.0, 0.0, 4.0]
+    assert runs["pid.mcap"]["E"] is None
+    assert [runs["e7.mcap"][g] for g in gains] == [None] * 4
 
 
 def test_second_run_analyses_nothing_and_a_changed_log_replaces_its_rows(
@@ -238,6 +262,32 @@ def test_leftover_fragments_are_compacted_and_not_analysed_again(
     assert tables(store_dir)["runs"].to_pylist() == [rows.run]
 
 
+def test_a_fragment_cut_short_is_removed_by_the_next_batch(folder: Path, tmp_path: Path) -> None:
+    """A batch stopped between a fragment's parts (a full disk on its runs part, a kill)
+    leaves parts without their runs part: they never count, and the next batch removes
+    them (they stayed for good, in a folder said to be empty after a clean batch)."""
+    store_dir = tmp_path / "store"
+    args = ["--store", str(store_dir), "--workers", "1"]
+    assert invoke("batch", str(folder / "e7.mcap"), *args)[0] == 0
+    before = tables(store_dir)
+    store = Store.open(store_dir)
+    path = (folder / "e5.mcap").resolve()
+    st = path.stat()
+    key = FileKey(str(path), "", st.st_size, st.st_mtime_ns)
+    store.write_fragment([analyse_log(key, {"software_version": "x", "params_hash": "y"})])
+    fragments = store_dir / "fragments"
+    (runs_part,) = fragments.glob("*.runs.parquet")
+    runs_part.unlink()  # what the stopped batch did not write
+    (fragments / f".{runs_part.name}.4242.tmp").write_bytes(b"PAR1")  # nor rename
+    assert len(list(fragments.iterdir())) == 3 and store.pending() == 0
+    code, _out, err = invoke("batch", str(folder / "e7.mcap"), *args)
+    assert code == 0 and "0 analysed, 1 unchanged" in err, err
+    assert list(fragments.iterdir()) == []
+    after = tables(store_dir)
+    for name in before:
+        assert after[name].to_pylist() == before[name].to_pylist()
+
+
 def _batch_past_its_first_fragment(
     folder: Path, tmp_path: Path, *, workers: int
 ) -> tuple[subprocess.Popen[str], Path, Path]:
@@ -332,8 +382,121 @@ def test_a_killed_worker_is_exit_3_and_the_next_run_resumes(folder: Path, tmp_pa
     assert len(err.strip().splitlines()) == 1
     done = pq.read_table(store / "runs.parquet").num_rows
     assert 1 <= done < _COPIES
+    # every log in flight failed with the pool, not only the first one looked at
+    assert f"; {_COPIES - done} logs not done" in err
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--workers", "1")
     assert code == 0 and f"{_COPIES - done} analysed, {done} unchanged" in err
+
+
+class _FirstCtrlC:
+    """An engine whose run gives its results, then is stopped by Ctrl-C (as the local
+    pool's is, in the process that runs the batch)."""
+
+    def __init__(self, results: list[LogRows]) -> None:
+        self.results = results
+
+    def describe(self) -> str:
+        return "results, then Ctrl-C"
+
+    def close(self) -> None:
+        pass
+
+    def start(self) -> None:
+        pass
+
+    def call(self, fn: Callable[[], _T]) -> _T:
+        return fn()
+
+    def run(self, keys: Sequence[object], provenance: dict[str, object]) -> Iterator[LogRows]:
+        yield from self.results
+        raise KeyboardInterrupt
+
+
+def test_a_second_ctrl_c_while_the_last_results_are_written_keeps_them(
+    folder: Path, tmp_path: Path
+) -> None:
+    """The second Ctrl-C of an impatient user lands while the first one's results are
+    written (here: as the fragment's rows are laid out): they were lost."""
+    path = (folder / "e7.mcap").resolve()
+    st = path.stat()
+    key = FileKey(str(path), "", st.st_size, st.st_mtime_ns)
+    rows = analyse_log(key, {"software_version": "x", "params_hash": "y"})
+    pressed: list[int] = []
+
+    def parts_with_a_ctrl_c(result: LogRows) -> Mapping[str, Sequence[Mapping[str, object]]]:
+        if not pressed:
+            pressed.append(signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+        return campaign_kind().parts(result)
+
+    kind = dataclasses.replace(campaign_kind(), parts=parts_with_a_ctrl_c)
+    store = Store.open(tmp_path / "store", create=True, kind=kind)
+    try:
+        count, interrupted = drain(store, _FirstCtrlC([rows]), [key], {})
+    except KeyboardInterrupt:
+        pytest.fail("the second Ctrl-C stopped the last write")
+    assert pressed and (count, interrupted) == (1, True)
+    assert store.read("runs").to_pylist() == [rows.run]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting for its reaper does not)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
+
+
+def test_the_workers_of_a_killed_batch_end_with_it(folder: Path, tmp_path: Path) -> None:
+    """The batch killed (SIGKILL, as the OOM killer does): its pool workers waited on
+    their task queue forever, each holding the pipeline in memory."""
+    proc, _logs, _store = _batch_past_its_first_fragment(folder, tmp_path, workers=2)
+    workers = _pool_workers(proc.pid)
+    assert workers, "no pool worker found"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    # stopped with the batch, as its resource tracker (it holds stderr too): go on
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGCONT)
+    deadline = time.monotonic() + 60
+    while any(_alive(pid) for pid in workers):
+        if time.monotonic() > deadline:
+            for pid in workers:
+                os.kill(pid, signal.SIGKILL)
+            pytest.fail("the workers outlived the batch")
+        time.sleep(0.05)
+    proc.communicate(timeout=60)  # its stderr, once the tracker has gone with them
+
+
+def _kill_on_zero(key: int, _provenance: dict[str, object]) -> int:
+    """Key 0 kills its worker (as the OOM killer would); the others never end by
+    themselves: they are still in flight when the pool breaks."""
+    if key == 0:
+        os.kill(os.getpid(), signal.SIGKILL)
+    while True:
+        time.sleep(0.05)
+
+
+def _no_warm_up() -> None:
+    pass
+
+
+def _not_killed(key: object, message: str, _provenance: object) -> object:
+    raise AssertionError(f"{key}: {message}")
+
+
+def test_a_dead_worker_counts_every_log_not_done() -> None:
+    """Every task in flight fails with the pool at once; the message counted only the
+    first one looked at (54 logs "not done" of 57 in a batch of 65 killed here)."""
+    keys = list(range(10))
+    engine = LocalEngine(2, task=Task(_kill_on_zero, _no_warm_up, _not_killed, "log"))
+    done: list[int] = []
+    with pytest.raises(EngineFault) as fault:
+        done.extend(engine.run(keys, {}))
+    assert done == []
+    assert f"; {len(keys)} logs not done" in str(fault.value)
 
 
 def test_a_log_analysed_with_other_parameters_is_analysed_again(

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -27,6 +29,8 @@ from trials.campaign._local import Task
 distributed = pytest.importorskip("distributed")
 
 _WHEN = ("analysed_at", "analysis_s")
+#: Logs in the batch whose scheduler is killed: more than the one worker has in flight.
+_COPIES = 8
 
 
 def rows(store: Path) -> dict[str, list[dict[str, object]]]:
@@ -82,8 +86,15 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def scheduler(tmp_path: Path) -> Iterator[str]:
-    """A real ``dask scheduler`` and one ``dask worker`` (one thread), as processes."""
+def scheduler(pair: tuple[str, subprocess.Popen[bytes]]) -> str:
+    """The address of a real ``dask scheduler`` with one ``dask worker``."""
+    return pair[0]
+
+
+@pytest.fixture
+def pair(tmp_path: Path) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """A real ``dask scheduler`` and one ``dask worker`` (one thread), as processes: the
+    scheduler's address and its process."""
     dask_cli = Path(sys.executable).with_name("dask")
     if not dask_cli.exists():
         pytest.skip("the dask command is not installed beside this python")
@@ -137,7 +148,7 @@ def scheduler(tmp_path: Path) -> Iterator[str]:
                 cwd=tmp_path,
             )
         )
-        yield address  # the batch itself waits for the worker to join
+        yield address, procs[0]  # the batch itself waits for the worker to join
     finally:
         for proc in reversed(procs):
             proc.terminate()
@@ -170,6 +181,106 @@ def test_a_scheduler_and_worker_pair_gives_the_store_of_one_worker(
     assert rows(store) == rows(one)
 
 
+def test_a_scheduler_that_goes_away_mid_batch_is_one_line_and_exit_3(
+    campaign: tuple[Path, Path], pair: tuple[str, subprocess.Popen[bytes]], tmp_path: Path
+) -> None:
+    """The scheduler killed once the batch has stored a first log: exit 3 with one line
+    (dask's message of a lost connection has two, and its client logged a traceback while
+    it closed), what was done kept."""
+    address, scheduler_proc = pair
+    logs, _one = campaign
+    copies = tmp_path / "logs"
+    copies.mkdir()
+    for i in range(_COPIES):
+        shutil.copy(logs / "e7.mcap", copies / f"run{i:02d}.mcap")
+    store = tmp_path / "store"
+    cmd = [sys.executable, "-m", "trials", "batch", str(copies), "--store", str(store)]
+    cmd += ["--dask", address, "--flush-every", "1"]
+    proc = subprocess.Popen(
+        cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy(), start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 300
+        # Looked at only while stopped: two logs at most are in flight on the one worker,
+        # so the batch has logs left to submit when the scheduler dies.
+        while True:
+            os.killpg(proc.pid, signal.SIGSTOP)
+            if list((store / "fragments").glob("*.runs.parquet")):
+                break
+            assert proc.poll() is None, "the batch ended before its first fragment"
+            assert time.monotonic() < deadline, "no fragment written"
+            os.killpg(proc.pid, signal.SIGCONT)
+            time.sleep(0.02)
+        scheduler_proc.kill()
+        scheduler_proc.wait()
+        os.killpg(proc.pid, signal.SIGCONT)
+        _out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    lines = err.strip().splitlines()
+    assert proc.returncode == 3, err
+    assert len(lines) == 1 and "lost the scheduler" in lines[0], err
+    kept = pq.read_table(store / "runs.parquet").num_rows
+    assert 1 <= kept < _COPIES
+    assert f"{_COPIES - kept} logs not done" in lines[0]
+
+
+def test_ctrl_c_while_waiting_for_a_worker_says_so(
+    campaign: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """A real scheduler with no worker: the batch waits (up to a minute) for one; Ctrl-C
+    there exited 130 in silence (typer turns a KeyboardInterrupt into exit 130 unsaid)."""
+    logs, _one = campaign
+    dask_cli = Path(sys.executable).with_name("dask")
+    if not dask_cli.exists():
+        pytest.skip("the dask command is not installed beside this python")
+    info = tmp_path / "scheduler.json"
+    scheduler_cmd = [str(dask_cli), "scheduler", "--host", "127.0.0.1", "--port", "0"]
+    scheduler_cmd += ["--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
+    sched = subprocess.Popen(
+        [*scheduler_cmd, "--scheduler-file", str(info)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=tmp_path,
+    )
+    proc: subprocess.Popen[str] | None = None
+    try:
+        deadline = time.monotonic() + 120
+        while not (info.exists() and info.stat().st_size):
+            assert sched.poll() is None and time.monotonic() < deadline, "no scheduler"
+            time.sleep(0.05)
+        address = json.loads(info.read_text())["address"]
+        with distributed.Client(address, timeout=30, set_as_default=False) as probe:
+            before = _clients(probe)
+            cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store"]
+            proc = subprocess.Popen(
+                [*cmd, str(tmp_path / "store"), "--dask", address],
+                stderr=subprocess.PIPE,
+                text=True,
+                env=os.environ.copy(),
+            )
+            while _clients(probe) <= before:  # connected: it waits for a worker now
+                assert proc.poll() is None and time.monotonic() < deadline, "never connected"
+                time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=120)
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        sched.terminate()
+        sched.wait(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["interrupted: nothing written"], err
+
+
+def _clients(client: distributed.Client) -> int:
+    """How many clients the scheduler of ``client`` has."""
+    return int(client.run_on_scheduler(lambda dask_scheduler: len(dask_scheduler.clients)))
+
+
 def test_a_scheduler_that_does_not_answer_is_one_line(
     campaign: tuple[Path, Path], tmp_path: Path
 ) -> None:
@@ -178,7 +289,10 @@ def test_a_scheduler_that_does_not_answer_is_one_line(
     address = f"tcp://127.0.0.1:{_free_port()}"
     code, _out, err = invoke("batch", str(logs), "--store", str(store), "--dask", address)
     assert code == 2 and "does not answer" in err and len(err.strip().splitlines()) == 1
-    assert not (store / "runs.parquet").exists()
+    assert not store.exists()  # no empty store left behind (store.json and .lock were)
+    store.mkdir()
+    code, _out, err = invoke("batch", str(logs), "--store", str(store), "--dask", address)
+    assert code == 2 and list(store.iterdir()) == []  # an empty folder given stays one
 
 
 @pytest.mark.parametrize(

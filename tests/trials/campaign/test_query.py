@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 from pathlib import Path
 
 import duckdb
@@ -64,6 +65,23 @@ def test_query_prints_a_table_csv_and_json(store: Path) -> None:
     assert [r[1] for r in rows[1:]].count("error") == 3
 
 
+def test_a_wide_query_folds_its_cells_instead_of_cutting_them(store: Path) -> None:
+    """Many columns on a 160-column table: every path was cut to the same "/tmp/…";
+    folded, the path column's pieces read back as the paths, in order."""
+    metrics = "settling_time_s, overshoot_pct, loop_delay_s, ripple_pp_bar, checks_passed"
+    sql = f"SELECT path, status, error, plan, controller, {metrics} FROM runs ORDER BY path"
+    code, out, err = invoke("query", str(store), sql)
+    assert code == 0, err
+    assert "…" not in out
+    body = [line for line in out.splitlines() if "│" in line]
+    pieces = "".join(line.split("│")[0].strip() for line in body)
+    paths = pq.read_table(store / "runs.parquet").sort_by("path").column("path").to_pylist()
+    assert pieces == "".join(paths)
+    assert out.rstrip().endswith("6 rows")
+    code, out, err = invoke("query", str(store), "SELECT count(*) AS n FROM runs")
+    assert code == 0 and out.rstrip().endswith("1 row"), out
+
+
 def test_views_join(store: Path) -> None:
     sql = (
         "SELECT r.path, count(*) AS n FROM runs r JOIN checks c USING (path, content_hash) "
@@ -99,6 +117,19 @@ def test_query_needs_a_store(store: Path, tmp_path: Path) -> None:
     assert code == 2 and "no campaign store" in err
     code, _out, err = invoke("query", str(store), "SELECT 1", "--csv", "--json")
     assert code == 2 and "not both" in err
+
+
+@pytest.mark.parametrize("table", ["runs", "steps", "checks"])
+def test_a_damaged_table_is_one_line(store: Path, tmp_path: Path, table: str) -> None:
+    """A table cut short (a copy that stopped, a disk error): DuckDB's refusal to make
+    its view was a traceback."""
+    damaged = tmp_path / "store"
+    shutil.copytree(store, damaged)
+    data = (damaged / f"{table}.parquet").read_bytes()
+    (damaged / f"{table}.parquet").write_bytes(data[: len(data) // 2])
+    code, _out, err = invoke("query", str(damaged), "SELECT count(*) FROM runs")
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and f"{table}.parquet: unreadable table" in err
 
 
 def test_an_empty_store_has_empty_tables(tmp_path: Path) -> None:
