@@ -17,7 +17,15 @@ from typing import Any
 
 from trials.campaign._rows import FileKey, LogRows, error_rows, rows_of
 
-__all__ = ["analyse_log", "code_fingerprint", "hash_file", "params_hash", "warm"]
+__all__ = [
+    "ANALYSIS_PACKAGES",
+    "SWEEP_PACKAGES",
+    "analyse_log",
+    "code_fingerprint",
+    "hash_file",
+    "params_hash",
+    "warm",
+]
 
 
 def hash_file(path: Path) -> str:
@@ -42,38 +50,65 @@ def warm() -> None:
     threadpool_limits(1)  # for the rest of the process: it is a worker now
 
 
-def params_hash() -> str:
-    """What makes two analyses of one file the same: the stage parameters and the
-    software version (a new version may compute a metric differently)."""
+ANALYSIS_PACKAGES = ("pipeline",)
+"""The packages whose code decides a batch's rows (loader, stages, report)."""
+SWEEP_PACKAGES = ("pipeline", "recorder")
+"""A sweep's rows also depend on the simulator (``recorder.sim``)."""
+
+
+def _analysis_sources(packages: tuple[str, ...]) -> list[tuple[Path, Path]]:
+    """(folder, file) for every module whose code decides a store's rows: every module
+    of ``packages`` and the modules that turn a report into rows (``_rows``,
+    ``_schema``). ``find_spec`` of a top-level package does not import it."""
+    from importlib.util import find_spec
+
+    found = []
+    for package in packages:
+        spec = find_spec(package)
+        for folder in (spec.submodule_search_locations or [] if spec else []):
+            found += [(Path(folder), path) for path in sorted(Path(folder).rglob("*.py"))]
+    here = Path(__file__).parent
+    return found + [(here, here / name) for name in ("_rows.py", "_schema.py")]
+
+
+def params_hash(packages: tuple[str, ...] = ANALYSIS_PACKAGES) -> str:
+    """What makes two analyses of one file the same: the stage parameters, the software
+    version and the analysis code itself (the content of every module of
+    :func:`_analysis_sources`). A version covers a release, not a checkout: between two
+    releases a metric computed differently, or a new column, would otherwise leave the
+    store's rows as the older code made them until ``--force``."""
     import dataclasses
-    import hashlib
     import json
 
     import trials
     from pipeline.analyse import AnalysisParams
     from pipeline.report import jsonable
 
+    code = hashlib.blake2b(digest_size=16)
+    for folder, path in _analysis_sources(packages):
+        code.update(f"{folder.name}/{path.relative_to(folder)}\0".encode())
+        code.update(path.read_bytes())
     params = jsonable(dataclasses.asdict(AnalysisParams()))
-    text = json.dumps({"params": params, "version": trials.__version__}, sort_keys=True)
+    text = json.dumps(
+        {"params": params, "version": trials.__version__, "code": code.hexdigest()},
+        sort_keys=True,
+    )
     return hashlib.blake2b(text.encode(), digest_size=8).hexdigest()
 
 
-def code_fingerprint() -> str:
+def code_fingerprint(packages: tuple[str, ...] = ANALYSIS_PACKAGES) -> str:
     """A fingerprint of the analysis code as installed: the name, size and modification
-    time of every module of ``pipeline`` and the software version. Computing
-    :func:`params_hash` imports every stage (scipy: seconds); a batch with nothing new
-    to analyse looks this up in the store's manifest instead (microseconds)."""
-    import hashlib
-    from importlib.util import find_spec
-
+    time of every module of :func:`_analysis_sources` and the software version.
+    Computing :func:`params_hash` imports every stage (about half a second); a batch with
+    nothing new to analyse looks this up in the store's manifest instead (a
+    millisecond)."""
     import trials
 
-    spec = find_spec("pipeline")
     digest = hashlib.blake2b(trials.__version__.encode(), digest_size=8)
-    for folder in spec.submodule_search_locations or [] if spec else []:
-        for path in sorted(Path(folder).rglob("*.py")):
-            st = path.stat()
-            digest.update(f"{path.relative_to(folder)}:{st.st_size}:{st.st_mtime_ns};".encode())
+    for folder, path in _analysis_sources(packages):
+        st = path.stat()
+        name = f"{folder.name}/{path.relative_to(folder)}"
+        digest.update(f"{name}:{st.st_size}:{st.st_mtime_ns};".encode())
     return digest.hexdigest()
 
 

@@ -73,7 +73,12 @@ class BatchSummary:
     logs_with_failed_checks: int
     store_runs: int
     elapsed_s: float
-    interrupted: bool = False
+    stopped_by: int = 0
+    """The signal that stopped the batch (``signal.SIGINT``, ``signal.SIGTERM``), 0 if none."""
+
+    @property
+    def interrupted(self) -> bool:
+        return self.stopped_by != 0
 
     def line(self, store: Path) -> str:
         stop = " (interrupted: run it again to resume)" if self.interrupted else ""
@@ -141,9 +146,13 @@ class _Interrupted(BaseException):
     Exception`` did: the log being analysed became a failed check, and the batch or the
     sweep went on to its end, exit 0."""
 
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
 
-def _raise_interrupt(_signum: int, _frame: Any) -> None:
-    raise _Interrupted
+
+def _raise_interrupt(signum: int, _frame: Any) -> None:
+    raise _Interrupted(signum)
 
 
 def _on_sigterm(handler: Any) -> Any:
@@ -162,15 +171,16 @@ def drain(
     *,
     progress: Callable[[int, int], None] | None = None,
     flush_every: int = FLUSH_EVERY,
-) -> tuple[int, bool]:
+) -> tuple[int, int]:
     """Run ``todo`` on ``engine`` into ``store``: results go to a fragment every
     ``flush_every`` (or :data:`FLUSH_AFTER_S`), and whatever ends the run (the end,
     Ctrl-C, SIGTERM, an engine's fault) the last fragment is written and the store
-    compacted. Returns (results, interrupted by a signal); an engine's fault propagates
+    compacted. Returns (results, the signal that stopped the run: ``signal.SIGINT`` for
+    Ctrl-C, ``signal.SIGTERM``, or 0 when it ran to its end); an engine's fault propagates
     after that. ``trial batch`` and ``trial sweep`` both run through here."""
     buffer: list[Any] = []
     count = 0
-    interrupted = False
+    stopped_by = 0
     last_flush = time.monotonic()
     previous = _on_sigterm(_raise_interrupt)
     done = engine.run(todo, provenance)
@@ -186,8 +196,10 @@ def drain(
                 last_flush = time.monotonic()
             if progress is not None:
                 progress(count, len(todo))
-    except (KeyboardInterrupt, _Interrupted):
-        interrupted = True
+    except KeyboardInterrupt:
+        stopped_by = signal.SIGINT
+    except _Interrupted as exc:
+        stopped_by = exc.signum
     finally:
         done.close()  # stops the pool: what is not started is cancelled
         if previous is not None:
@@ -195,7 +207,7 @@ def drain(
         with _signals_ignored():
             store.write_fragment(buffer)  # whatever happened, what is done is kept
             store.compact()
-    return count, interrupted
+    return count, stopped_by
 
 
 @contextlib.contextmanager
@@ -254,10 +266,10 @@ def run_batch(
     ]
     todo.sort(key=lambda k: -k.size_bytes)  # the largest first: the shortest tail
     provenance = {"software_version": trials.__version__, "params_hash": current}
-    analysed, interrupted = 0, False
+    analysed, stopped_by = 0, 0
     final = by_path
     if todo:  # nothing to do: no engine started, no table rewritten or read again
-        analysed, interrupted = drain(
+        analysed, stopped_by = drain(
             store, engine, todo, provenance, progress=progress, flush_every=flush_every
         )
         final = {
@@ -273,5 +285,5 @@ def run_batch(
         logs_with_failed_checks=sum(1 for r in named if (r["checks_failed"] or 0) > 0),
         store_runs=len(final),
         elapsed_s=time.perf_counter() - t0,
-        interrupted=interrupted,
+        stopped_by=stopped_by,
     )

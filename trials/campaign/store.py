@@ -115,7 +115,8 @@ def _conform(table: pa.Table, schema: pa.Schema) -> pa.Table:
     """``table`` with ``schema``'s columns, in its order and types. A column the table
     lacks is null: a store written by an earlier version of the same schema version (columns
     are only ever added within one) reads as if that column had not been computed, and its
-    rows are analysed again anyway, since their parameters' hash covers the code."""
+    rows are analysed again anyway, since their parameters' hash covers the analysis code
+    (:func:`trials.campaign._work.params_hash`)."""
     for column in schema:
         if column.name not in table.column_names:
             table = table.append_column(column, pa.nulls(table.num_rows, type=column.type))

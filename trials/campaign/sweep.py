@@ -5,8 +5,8 @@ logs (:class:`~trials.campaign.LocalEngine`, :class:`~trials.campaign.DaskEngine
 the point task of :mod:`trials.campaign._sweepwork`), and their rows to a store of the
 same mechanism (fragments, atomic compaction), of the kind ``trial-sweep-store``: one
 table, ``points.parquet``, one row per point, keyed by the point's hash. The rules of
-``trial batch`` hold: a point already in the store with the same analysis parameters
-(and software version) is not run again, so an interrupted sweep resumes; a point that
+``trial batch`` hold: a point already in the store with the same analysis parameters,
+software version and code (here the simulator's too) is not run again, so an interrupted sweep resumes; a point that
 fails is a row with its error.
 
 Same plan, grid, samples and seeds give the same rows bit for bit whatever the engine or
@@ -34,7 +34,7 @@ import pyarrow as pa
 import trials
 from trials.campaign._schema import StoreKind, sweep_kind
 from trials.campaign._sweepwork import KEEP_LOGS, STAGES
-from trials.campaign._work import code_fingerprint, params_hash
+from trials.campaign._work import SWEEP_PACKAGES, code_fingerprint, params_hash
 from trials.campaign.batch import FLUSH_EVERY, Engine, drain
 from trials.campaign.grid import Sweep
 from trials.campaign.store import Store, StoreError, StoreWriteError
@@ -93,7 +93,12 @@ class SweepSummary:
     errors: int
     store_points: int
     elapsed_s: float
-    interrupted: bool = False
+    stopped_by: int = 0
+    """The signal that stopped the sweep (``signal.SIGINT``, ``signal.SIGTERM``), 0 if none."""
+
+    @property
+    def interrupted(self) -> bool:
+        return self.stopped_by != 0
 
     def line(self, store: Path) -> str:
         stop = " (interrupted: run it again to resume)" if self.interrupted else ""
@@ -125,8 +130,8 @@ def run_sweep(
     t0 = time.perf_counter()
     ran = select_stages(SWEEP_STAGES if stages is None else stages)
     store.compact()  # an interrupted sweep's fragments first: they count as done
-    fingerprint = code_fingerprint()
-    current = store.known_params_hash(fingerprint) or params_hash()
+    fingerprint = code_fingerprint(SWEEP_PACKAGES)
+    current = store.known_params_hash(fingerprint) or params_hash(SWEEP_PACKAGES)
     store.remember_params_hash(fingerprint, current)
     held = store.read("points").select(["point", "params_hash", STAGES]).to_pylist()
     done = {
@@ -155,7 +160,7 @@ def run_sweep(
         if progress is not None:
             progress(min(done * size, len(todo)), len(todo))
 
-    _tasks, interrupted = drain(
+    _tasks, stopped_by = drain(
         store, engine, tasks, provenance, progress=advance, flush_every=flush_every
     )
     wanted = {p.point for p in points}
@@ -171,5 +176,5 @@ def run_sweep(
         errors=sum(1 for r in final if r["point"] in wanted and r["status"] == "error"),
         store_points=len(final),
         elapsed_s=time.perf_counter() - t0,
-        interrupted=interrupted,
+        stopped_by=stopped_by,
     )

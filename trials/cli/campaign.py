@@ -107,10 +107,11 @@ def batch(
 ) -> None:
     """Analyse every .mcap under PATHS into a campaign store of Parquet tables, once.
 
-    A log already in the store with the same content and analysis parameters is not
-    analysed again. A log that cannot be analysed is a row with status 'error'. Exit 0
-    when the batch ran, 1 with --strict when a log or a check failed, 2 bad input, 3 the
-    store could not be written or a worker died (what was done is kept).
+    A log already in the store with the same content, analysis parameters and analysis
+    code is not analysed again. A log that cannot be analysed is a row with status
+    'error'. Exit 0 when the batch ran, 1 with --strict when a log or a check failed, 2
+    bad input, 3 the store could not be written or a worker died, 130 Ctrl-C, 143
+    SIGTERM (what was done is kept: run it again to resume).
     """
     from trials.campaign import DaskEngine, Engine, LocalEngine, Store, find_logs
     from trials.campaign.store import MANIFEST
@@ -139,7 +140,7 @@ def batch(
             engine.close()
     print(summary.line(store_dir), file=sys.stderr)
     if summary.interrupted:
-        raise typer.Exit(130)
+        raise typer.Exit(128 + summary.stopped_by)  # 130 Ctrl-C, 143 SIGTERM
     if strict and (summary.errors or summary.logs_with_failed_checks):
         raise typer.Exit(EXIT_CHECKS_FAILED)
 

@@ -84,7 +84,7 @@ def sweep(
     comma-separated list) asks for them. A point already in the store is not run again (an
     interrupted sweep resumes); a point that fails is a row with its error. Exit 0 when
     the sweep ran, 2 bad input, 3 the store could not be written or a worker died (what
-    was done is kept), 130 interrupted.
+    was done is kept), 130 interrupted by Ctrl-C, 143 by SIGTERM.
     """
     from pipeline.analyse import select_stages
     from trials.campaign import DaskEngine, Engine, LocalEngine, Store
@@ -138,7 +138,7 @@ def sweep(
             engine.close()
     print(summary.line(store_dir), file=sys.stderr)
     if summary.interrupted:
-        raise typer.Exit(130)
+        raise typer.Exit(128 + summary.stopped_by)  # 130 Ctrl-C, 143 SIGTERM
 
 
 def stability(

@@ -342,7 +342,7 @@ def test_a_signal_keeps_what_is_done_and_the_next_run_resumes(
     proc.send_signal(signum)
     _resume(proc)
     _out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 128 + signum, err  # 130 Ctrl-C, 143 SIGTERM
     assert "interrupted" in err and "Traceback" not in err
     kept = _but_the_file(store)
     assert 1 <= len(kept) < _COPIES
@@ -435,7 +435,7 @@ def test_a_second_ctrl_c_while_the_last_results_are_written_keeps_them(
         count, interrupted = drain(store, _FirstCtrlC([rows]), [key], {})
     except KeyboardInterrupt:
         pytest.fail("the second Ctrl-C stopped the last write")
-    assert pressed and (count, interrupted) == (1, True)
+    assert pressed and (count, interrupted) == (1, signal.SIGINT)
     assert store.read("runs").to_pylist() == [rows.run]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 

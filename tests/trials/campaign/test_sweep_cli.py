@@ -111,7 +111,7 @@ def test_a_signal_keeps_what_is_done_and_the_next_sweep_resumes(
         time.sleep(0.02)
     proc.send_signal(signum)
     _out, err = proc.communicate(timeout=180)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 128 + signum, err  # 130 Ctrl-C, 143 SIGTERM
     assert "interrupted" in err and "Traceback" not in err
     done = pq.read_table(store / "points.parquet").num_rows
     assert 1 <= done < 8
