@@ -5,6 +5,7 @@
                                    [--overhead-logs 20] [--rounds 1]
                                    [--parts overhead,local,...]
                                    [--skip-dask] [--skip-hour] [--dask-profile]
+                                   [--dask-rounds 1]
 
 Makes ``--logs`` logs of ``--duration-s`` with the simulator (paper-fig2: several gains,
 pump speeds and seeds, a step every 5 s; on every core; ``--keep DIR`` keeps and reuses
@@ -30,7 +31,9 @@ them), then:
 ``--parts`` runs some of them only (comma-separated, default all: ``overhead``,
 ``local`` (1 and 2 workers), ``second`` (the second run), ``query``, ``dask``, ``hour``);
 a part that needs a store or the pool of 2's figure for its comparison makes it first
-(``second``, ``query``, ``dask``: a 2-worker batch, reported as such).
+(``second``, ``query``: a 2-worker batch, reported as such). The dask part runs its own
+pools of 2 beside it: rounds (``--dask-rounds``) of pool, dask, dask, pool, compared by
+their means, as the local part's rounds are.
 ``--dask-profile`` leaves the dask workers' statistical profiler on.
 
 Prints the figures with the load average; not a timed test.
@@ -398,6 +401,54 @@ def local_rounds(
     return whole_of
 
 
+def dask_batch(logs: Path, store: Path, *, profile: bool) -> dict[str, Any]:
+    """``trial batch --dask`` on a LocalCluster of 2 started for it (see _DASK): the
+    cluster's start is not timed, its scheduler's and nannies' CPU is counted."""
+    cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store", str(store)]
+    env = {**_env(), "BENCH_DASK_PROFILE": "1" if profile else "0"}
+    out = subprocess.run(
+        [sys.executable, "-c", _DASK, *cmd], capture_output=True, text=True, env=env
+    )
+    d: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
+    if d["code"] != 0:
+        sys.exit(f"dask batch failed:\n{d['stderr']}")
+    return d
+
+
+def dask_rounds(work: Path, logs: Path, n: int, rounds: int, *, profile: bool) -> None:
+    """Rounds of a pool of 2, the dask engine twice, a pool of 2 again, each into a new
+    store, compared by the means of each round: the machine's speed drifts by tens of
+    per cent over minutes here, and a dask batch timed minutes after the pool's it is
+    compared with measured the drift as much as the engine."""
+    ratios = []
+    for r in range(rounds):
+        pools, dasks = [], []
+        for i, kind in enumerate(("pool", "dask", "dask", "pool")):
+            store = work / f"dask_round{r}" / f"{kind}{i}"
+            if kind == "pool":
+                pools.append(batch(logs, store, "--workers", "2"))
+            else:
+                dasks.append(dask_batch(logs, store, profile=profile))
+        pool_wall = statistics.mean(x["wall_s"] for x in pools)
+        dask_wall = statistics.mean(x["wall_s"] for x in dasks)
+        pool_cpu = statistics.mean(x["cpu_s"] for x in pools)
+        dask_cpu = statistics.mean(x["cpu_s"] for x in dasks)
+        ratios.append(dask_wall / pool_wall)
+        walls = ", ".join(f"{x['wall_s']:.1f}" for x in (pools[0], *dasks, pools[1]))
+        print(
+            f"batch, dask LocalCluster of 2 (profiler {'on' if profile else 'off'}) against "
+            f"the local pool of 2, round {r + 1} (pool, dask, dask, pool: {walls} s wall): "
+            f"dask {dask_wall:.1f} s wall, {dask_cpu / n * 1000:.0f} CPU ms a log with the "
+            f"cluster's own; {ratios[-1]:.2f}x the pool's wall (floor <= 1.2x), "
+            f"{dask_cpu / pool_cpu:.2f}x its CPU"
+        )
+    if rounds > 1:
+        print(
+            f"  over {rounds} rounds: dask / pool median {statistics.median(ratios):.2f}x "
+            f"({min(ratios):.2f}-{max(ratios):.2f})"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=200)
@@ -409,6 +460,7 @@ def main() -> None:
     ap.add_argument("--skip-dask", action="store_true")
     ap.add_argument("--skip-hour", action="store_true")
     ap.add_argument("--dask-profile", action="store_true", help="Keep dask's profiler on.")
+    ap.add_argument("--dask-rounds", type=int, default=1, help="Rounds of the dask part.")
     args = ap.parse_args()
     parts = set(args.parts.split(","))
     if unknown := parts - set(PARTS):
@@ -441,7 +493,7 @@ def main() -> None:
     whole_of: dict[str, dict[str, Any]] = {}
     if "local" in parts:
         whole_of = local_rounds(work, found, logs, args.rounds)
-    elif parts & {"second", "query", "dask"}:
+    elif parts & {"second", "query"}:
         whole_of["2"] = batch(logs, work / "batch2", "--workers", "2")
         print(_cpu_line(f"batch of {n}, 2 local workers (for the parts below)", whole_of["2"], n))
     if "second" in parts:
@@ -459,21 +511,7 @@ def main() -> None:
         query_figures(work / "big")
 
     if "dask" in parts:
-        two = whole_of["2"]
-        cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store", str(work / "dask")]
-        env = {**_env(), "BENCH_DASK_PROFILE": "1" if args.dask_profile else "0"}
-        out = subprocess.run(
-            [sys.executable, "-c", _DASK, *cmd], capture_output=True, text=True, env=env
-        )
-        d = json.loads(out.stdout.strip().splitlines()[-1])
-        if d["code"] != 0:
-            sys.exit(f"dask batch failed:\n{d['stderr']}")
-        profiler = "on" if args.dask_profile else "off"
-        print(
-            _cpu_line(f"batch, dask LocalCluster of 2 (profiler {profiler})", d, n)
-            + f" (with the cluster's own); {d['wall_s'] / two['wall_s']:.2f}x the local "
-            f"pool of 2's wall (floor <= 1.2x), {d['cpu_s'] / two['cpu_s']:.2f}x its CPU"
-        )
+        dask_rounds(work, logs, n, args.dask_rounds, profile=args.dask_profile)
     if "hour" in parts:
         hour_memory(work, found[0])
     print(

@@ -65,7 +65,7 @@ def _analysis_sources(packages: tuple[str, ...]) -> list[tuple[Path, Path]]:
     found = []
     for package in packages:
         spec = find_spec(package)
-        for folder in (spec.submodule_search_locations or [] if spec else []):
+        for folder in spec.submodule_search_locations or [] if spec else []:
             found += [(Path(folder), path) for path in sorted(Path(folder).rglob("*.py"))]
     here = Path(__file__).parent
     return found + [(here, here / name) for name in ("_rows.py", "_schema.py")]

@@ -6,8 +6,8 @@ the point task of :mod:`trials.campaign._sweepwork`), and their rows to a store 
 same mechanism (fragments, atomic compaction), of the kind ``trial-sweep-store``: one
 table, ``points.parquet``, one row per point, keyed by the point's hash. The rules of
 ``trial batch`` hold: a point already in the store with the same analysis parameters,
-software version and code (here the simulator's too) is not run again, so an interrupted sweep resumes; a point that
-fails is a row with its error.
+software version and code (here the simulator's too) is not run again, so an
+interrupted sweep resumes; a point that fails is a row with its error.
 
 Same plan, grid, samples and seeds give the same rows bit for bit whatever the engine or
 the number of workers, but for the provenance columns that say when and how long

@@ -19,12 +19,13 @@ from tests.support.paths import ROOT
 def _batch(code: Path, log: Path, store: Path) -> str:
     """``trial batch LOG --store STORE --workers 1`` with ``code`` first on the path:
     its summary line."""
+    args = ["batch", str(log), "--store", str(store), "--workers", "1"]
     done = subprocess.run(
-        [sys.executable, "-m", "trials", "batch", str(log), "--store", str(store)]
-        + ["--workers", "1"],
+        [sys.executable, "-m", "trials", *args],
         capture_output=True,
         text=True,
         timeout=600,
+        cwd=code,  # `python -m` puts the working folder first on the path, before PYTHONPATH
         env={**os.environ, "PYTHONPATH": os.pathsep.join([str(code), str(ROOT)])},
     )
     assert done.returncode == 0, done.stderr[-2000:]
@@ -51,3 +52,19 @@ def test_a_change_to_the_analysis_code_analyses_the_logs_again(tmp_path: Path) -
     stage.write_text(stage.read_text() + "\n# a changed line of the analysis\n")
     assert "1 analysed, 0 unchanged" in _batch(code, log, store)
     assert "0 analysed, 1 unchanged" in _batch(code, log, store)
+
+
+def test_a_sweep_point_also_follows_the_simulator_code() -> None:
+    from trials.campaign._work import (
+        ANALYSIS_PACKAGES,
+        SWEEP_PACKAGES,
+        _analysis_sources,
+        params_hash,
+    )
+
+    sweep = {path.relative_to(ROOT).as_posix() for _f, path in _analysis_sources(SWEEP_PACKAGES)}
+    batch = {path.relative_to(ROOT).as_posix() for _f, path in _analysis_sources(ANALYSIS_PACKAGES)}
+    assert "recorder/sim/kernel.py" in sweep and "pipeline/stages/steps.py" in sweep
+    assert not any(name.startswith("recorder/") for name in batch)
+    assert "trials/campaign/_rows.py" in batch
+    assert params_hash(SWEEP_PACKAGES) != params_hash(ANALYSIS_PACKAGES)
