@@ -36,7 +36,8 @@ pools of 2 beside it: rounds (``--dask-rounds``) of pool, dask, dask, pool, comp
 their means, as the local part's rounds are.
 ``--dask-profile`` leaves the dask workers' statistical profiler on.
 
-Prints the figures with the load average; not a timed test.
+Compiles the project's modules to bytecode first (``compile_bytecode``: as an installed
+package has them). Prints the figures with the load average; not a timed test.
 """
 
 from __future__ import annotations
@@ -449,6 +450,18 @@ def dask_rounds(work: Path, logs: Path, n: int, rounds: int, *, profile: bool) -
         )
 
 
+def compile_bytecode() -> None:
+    """Compile the project's modules to bytecode first, as ``pip install .`` does at
+    install and as Python does at a module's first import: where PYTHONDONTWRITEBYTECODE
+    is set (this sandbox sets it) no ``__pycache__`` is ever written for an editable
+    install, and every worker process compiled the pipeline from source (84 modules,
+    0.27-0.37 s of CPU a process), a start-up cost no user's install has."""
+    import compileall
+
+    for package in ("pipeline", "recorder", "trials"):
+        compileall.compile_dir(ROOT / package, quiet=1, workers=1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=200)
@@ -468,6 +481,7 @@ def main() -> None:
     parts -= {"dask"} if args.skip_dask else set()
     parts -= {"hour"} if args.skip_hour else set()
     t_start = time.perf_counter()
+    compile_bytecode()
     work = Path(tempfile.mkdtemp(prefix="bench_campaign_"))
     logs = args.keep or work / "logs"
     print(f"{os.cpu_count()} cores; load average at start {os.getloadavg()[0]:.1f}")
