@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import socket
 import subprocess
 import sys
@@ -28,6 +29,22 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
 def trial_argv(*args: str) -> list[str]:
     """``python -m trials ARGS`` as a process's command line (this interpreter)."""
     return [sys.executable, "-m", "trials", *args]
+
+
+def batch_of_copies(
+    log: Path, tmp_path: Path, copies: int, *engine: str
+) -> tuple[Path, Path, list[str]]:
+    """``copies`` copies of ``log`` in ``tmp_path/logs`` (distinct logs to a store: their
+    path is the key) and the command line of a ``trial batch`` over them into
+    ``tmp_path/store`` with ``engine`` (``--workers N`` or ``--dask ADDRESS``), one
+    fragment a log: (the logs' folder, the store, the command)."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for i in range(copies):
+        shutil.copy(log, logs / f"run{i:02d}.mcap")
+    store = tmp_path / "store"
+    cmd = trial_argv("batch", str(logs), "--store", str(store), *engine, "--flush-every", "1")
+    return logs, store, cmd
 
 
 def emulated_can_recording(duration_s: str, out: Path) -> list[str]:

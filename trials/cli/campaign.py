@@ -129,12 +129,13 @@ def batch(
     with store.writing():
         try:
             if isinstance(engine, DaskEngine):
+                connected = False
                 try:
                     engine.connect()  # before any work: a scheduler that does not answer
-                except TrialError:
-                    if new_store:  # bad input leaves no empty store behind
+                    connected = True
+                finally:
+                    if not connected and new_store:  # bad input leaves no empty store
                         _unmake(store_dir, folder=new_folder)
-                    raise
             summary = _run(paths, store, engine, force=force, flush_every=flush_every)
         finally:
             engine.close()

@@ -11,7 +11,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -24,6 +23,7 @@ import pytest
 from pipeline.analyse import analyse_file
 from tests.support import simulated as C
 from tests.support.cli import invoke
+from tests.support.processes import batch_of_copies
 from trials.campaign import Store
 from trials.campaign._local import EngineFault, LocalEngine, Task
 from trials.campaign._rows import FileKey, LogRows
@@ -298,13 +298,9 @@ def _batch_past_its_first_fragment(
     It runs in short slices and is looked at only while stopped, so it cannot finish
     between the look that finds the fragment and the caller's signal (a whole batch of
     cheap logs did, on a loaded machine, when it ran free)."""
-    logs = tmp_path / "logs"
-    logs.mkdir()
-    for i in range(_COPIES):
-        shutil.copy(folder / "e7.mcap", logs / f"run{i:02d}.mcap")
-    store = tmp_path / "store"
-    cmd = [sys.executable, "-m", "trials", "batch", str(logs), "--store", str(store)]
-    cmd += ["--workers", str(workers), "--flush-every", "1"]
+    logs, store, cmd = batch_of_copies(
+        folder / "e7.mcap", tmp_path, _COPIES, "--workers", str(workers)
+    )
     proc = subprocess.Popen(
         cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy(), start_new_session=True
     )

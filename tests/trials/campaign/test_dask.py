@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -22,6 +21,7 @@ import pytest
 
 from tests.support import simulated as C
 from tests.support.cli import invoke
+from tests.support.processes import batch_of_copies
 from trials.campaign import DaskEngine
 from trials.campaign._dask import _run_task
 from trials.campaign._local import Task
@@ -189,13 +189,7 @@ def test_a_scheduler_that_goes_away_mid_batch_is_one_line_and_exit_3(
     it closed), what was done kept."""
     address, scheduler_proc = pair
     logs, _one = campaign
-    copies = tmp_path / "logs"
-    copies.mkdir()
-    for i in range(_COPIES):
-        shutil.copy(logs / "e7.mcap", copies / f"run{i:02d}.mcap")
-    store = tmp_path / "store"
-    cmd = [sys.executable, "-m", "trials", "batch", str(copies), "--store", str(store)]
-    cmd += ["--dask", address, "--flush-every", "1"]
+    _copies, store, cmd = batch_of_copies(logs / "e7.mcap", tmp_path, _COPIES, "--dask", address)
     proc = subprocess.Popen(
         cmd, stderr=subprocess.PIPE, text=True, env=os.environ.copy(), start_new_session=True
     )
