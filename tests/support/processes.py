@@ -23,7 +23,10 @@ def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
     finally:
         if proc.poll() is None:
             proc.kill()
-            proc.wait()
+            # communicate, not wait: it closes the pipes too, whose file objects a timed-out
+            # test left open; their ResourceWarning, raised where the garbage collector
+            # ran, failed an unrelated later test
+            proc.communicate()
 
 
 def trial_argv(*args: str) -> list[str]:
