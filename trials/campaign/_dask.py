@@ -99,6 +99,7 @@ class DaskEngine:
         self._client: Any = None
         self._threads = 0
         self._lost = False  # the scheduler went away mid-batch
+        self._batched_level: int | None = None  # distributed.batched's, while connected
 
     def connect(self) -> None:
         """Reach the scheduler and wait for a worker; raises :class:`TrialError` (bad
@@ -123,6 +124,12 @@ class DaskEngine:
             raise TrialError(
                 f"--dask {self.address}: no worker joined in {WORKER_TIMEOUT_S:g} s"
             ) from None
+        # When the scheduler goes away, the client's background sender logs "Batched Comm
+        # Closed" with its traceback on stderr (at INFO, dask's default level), at a moment
+        # that depends on what it was sending: the batch says it in one line instead.
+        batched = logging.getLogger("distributed.batched")
+        self._batched_level = batched.level
+        batched.setLevel(logging.WARNING)
         self._client.run(prepare_worker, self.task.warm)
         info = self._client.scheduler_info(n_workers=-1)
         self._threads = sum(w.get("nthreads", 1) for w in info["workers"].values())
@@ -131,6 +138,14 @@ class DaskEngine:
         if self._client is None:
             return
         client, self._client = self._client, None
+        try:
+            self._close(client)
+        finally:
+            if self._batched_level is not None:
+                logging.getLogger("distributed.batched").setLevel(self._batched_level)
+                self._batched_level = None
+
+    def _close(self, client: Any) -> None:
         if not self._lost:
             client.close()
             return
