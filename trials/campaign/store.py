@@ -57,9 +57,8 @@ __all__ = ["LOCK", "MANIFEST", "Store", "StoreError", "StoreWriteError"]
 
 MANIFEST: Final = "store.json"
 _FRAGMENTS: Final = "fragments"
-_LOCK: Final = ".lock"
 #: The lock file's name (``trial batch`` removes a store it made for nothing).
-LOCK: Final = _LOCK
+LOCK: Final = ".lock"
 _FRAGMENT_NAME: Final = re.compile(r"^(\d{6})\.(\w+)\.parquet$")
 #: A file :func:`_write_atomic` had not renamed yet when it was stopped.
 _TEMPORARY: Final = re.compile(r"^\..+\.\d+\.tmp$")
@@ -236,7 +235,7 @@ class Store:
         import fcntl
 
         try:
-            fh = (self.root / _LOCK).open("a+")
+            fh = (self.root / LOCK).open("a+")
         except OSError as exc:
             raise StoreWriteError(f"{self.root}: cannot lock it ({exc.strerror or exc})") from None
         with fh:
