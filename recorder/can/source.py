@@ -184,7 +184,9 @@ class CanSource:
                         reason = f"emulator failed ({type(emu.error).__name__}: {emu.error})"
                         yield self._last_block(now, reason=reason, fault=True)
                         raise BusFault(reason)
-                    yield self._last_block(now, reason="emulation finished", fault=False)
+                    # the stop frame the emulator sent last may arrive only in _settle()
+                    reason = "rig sent stop" if self.decoder.rig_stopped else "emulation finished"
+                    yield self._last_block(now, reason=reason, fault=False)
                     return
                 fault = self._fault_reason()
                 if fault is not None:
