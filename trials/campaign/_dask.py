@@ -1,12 +1,16 @@
 """The dask engine (``--dask tcp://host:8786``): the same tasks as the local pool,
 submitted to a running dask.distributed scheduler.
 
-A task is one log: its path goes out (the file is read where it lies, on a path every
-worker sees), its rows come back (a few kB), never the log's arrays. Before the first
-task every worker imports the pipeline once (:func:`~trials.campaign._work.warm`). A log
-whose task kills its worker every time dask retries it (out of memory, say) becomes an
-error row, as a log that does not load does; a scheduler that goes away mid-batch stops
-the batch with what was done kept.
+A task is one log, or a few small ones (:mod:`~trials.campaign._grouping`: a task's round
+trip through the scheduler costs about a tenth of a 30 s log's analysis): the paths go
+out (each file is read where it lies, on a path every worker sees), the rows come back
+(a few kB a log), never a log's arrays. Before the first task every worker imports the
+pipeline once (:func:`~trials.campaign._work.warm`). A log whose task kills its worker
+every time dask retries it (out of memory, say) becomes an error row, as a log that does
+not load does. A worker's death counts against every task it held, so the keys of a
+killed task that ran beside others (its group, the tasks queued on the same worker) are
+each run again alone on the cluster, and only one that kills its worker alone is the
+culprit. A scheduler that goes away mid-batch stops the batch with what was done kept.
 
 Every worker process is prepared once (:func:`prepare_worker`), by ``client.run`` when
 the batch connects and again by its first task if it joined later or was restarted:
@@ -30,6 +34,7 @@ import uuid
 from collections.abc import Callable, Generator, Sequence
 from typing import Any, Final, TypeVar
 
+from trials.campaign._grouping import take_group
 from trials.campaign._local import LOG_TASK, EngineFault, Task
 from trials.errors import TrialError
 
@@ -80,11 +85,11 @@ def prepare_worker(warm: Callable[[], None]) -> None:
         _prepared = True
 
 
-def _run_task(task: Task, key: Any, provenance: dict[str, Any]) -> Any:
+def _run_task(task: Task, keys: list[Any], provenance: dict[str, Any]) -> list[Any]:
     # A worker that joined after the batch connected, or that its nanny restarted (a
     # killed task), was not prepared by client.run: its first task prepares it.
     prepare_worker(task.warm)
-    return task.work(key, provenance)
+    return [task.work(key, provenance) for key in keys]
 
 
 class DaskEngine:
@@ -163,7 +168,7 @@ class DaskEngine:
     def describe(self) -> str:
         return f"dask {self.address}, {self._threads} worker threads"
 
-    def start(self) -> None:
+    def start(self, keys: int | None = None) -> None:
         """Nothing to start: the cluster's workers run already (:meth:`connect` warms
         them)."""
 
@@ -182,47 +187,62 @@ class DaskEngine:
 
         client = self._client
         task = self.task
-        by_future: dict[Any, Any] = {}
+        by_future: dict[Any, tuple[list[Any], bool]] = {}  # its keys, whether run alone
         todo = list(reversed(keys))
+        # Keys of a task that killed its worker beside other tasks: each is run again
+        # alone on the cluster, since a worker's death counts against every task it held.
+        suspects: list[Any] = []
 
-        def submit() -> Any:
-            key = todo.pop()
+        def submit(group: list[Any], *, alone: bool = False) -> Any:
             fut = client.submit(
                 _run_task,
                 task,
-                key,
+                group,
                 provenance,
                 pure=False,
                 key=f"trial-{task.noun}-{uuid.uuid4().hex}",
             )
-            by_future[fut] = key
+            by_future[fut] = (group, alone)
             return fut
+
+        def more() -> list[Any]:
+            if suspects:  # one at a time, once nothing else is in flight
+                return [] if by_future else [submit([suspects.pop()], alone=True)]
+            new = []
+            while todo and len(by_future) < window:
+                new.append(submit(take_group(todo, self._threads, task.size_bytes)))
+            return new
 
         # A bounded number in flight: an interrupt has little to cancel, and the
         # scheduler holds a few hundred small results at most.
         window = max(2, 2 * self._threads)
-        first = [submit() for _ in range(min(window, len(todo)))]
-        pending = as_completed(first, loop=client.loop)  # type: ignore[no-untyped-call]
+        pending = as_completed(more(), loop=client.loop)  # type: ignore[no-untyped-call]
         try:
             for fut in pending:
-                key = by_future.pop(fut)
+                group, alone = by_future.pop(fut)
                 try:
-                    yield fut.result()
+                    results = fut.result()
                 except KilledWorker:
-                    why = "killed its dask worker on every try (out of memory?)"
-                    yield task.killed(key, why, provenance)
+                    results = []
+                    if alone:  # nothing else ran beside it: it is the one
+                        why = "killed its dask worker on every try (out of memory?)"
+                        results = [task.killed(group[0], why, provenance)]
+                    else:
+                        suspects.extend(reversed(group))
                 except (OSError, TimeoutError, FutureCancelledError) as exc:
                     self._lost = True
                     # dask's own message can run over lines ("... connection-lost.\nClient
                     # lost the connection ..."): its first says what happened
                     why = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+                    held = sum(len(g) for g, _alone in by_future.values())
+                    left = len(todo) + len(suspects) + held + len(group)
                     raise EngineFault(
                         f"--dask {self.address}: lost the scheduler ({why}); "
-                        f"{len(todo) + len(by_future) + 1} {task.noun}s not done: "
-                        "run again to resume"
+                        f"{left} {task.noun}s not done: run again to resume"
                     ) from None
-                if todo:
-                    pending.add(submit())  # type: ignore[no-untyped-call]
+                for new in more():
+                    pending.add(new)  # type: ignore[no-untyped-call]
+                yield from results
         finally:
             for fut in list(by_future):
                 fut.cancel()

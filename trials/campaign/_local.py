@@ -13,11 +13,13 @@ import sys
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Final, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, Any, Final, NamedTuple, TypeVar
 
-from trials.campaign._rows import FileKey, LogRows, error_rows
 from trials.campaign._work import analyse_log, warm
 from trials.errors import EXIT_FAULT, TrialError
+
+if TYPE_CHECKING:  # the rows (numpy under them) load in the worker, with its first log
+    from trials.campaign._rows import FileKey, LogRows
 
 __all__ = ["LOG_TASK", "EngineFault", "LocalEngine", "Task"]
 
@@ -31,20 +33,29 @@ class Task(NamedTuple):
     """What an engine runs: ``work(key, provenance)`` per key (module-level functions, so
     that they pickle by name), ``warm()`` once per worker before its first key, and
     ``killed(key, message, provenance)``: the result of a key whose task killed its
-    worker on every retry. ``noun`` names a key in messages (``log``, ``point``)."""
+    worker on every retry. ``noun`` names a key in messages (``log``, ``point``).
+    ``size_bytes(key)``, when given, lets an engine whose every task costs a round trip
+    (dask) put several small keys in one task (:mod:`trials.campaign._grouping`)."""
 
     work: Callable[[Any, dict[str, Any]], Any]
     warm: Callable[[], None]
     killed: Callable[[Any, str, dict[str, Any]], Any]
     noun: str
+    size_bytes: Callable[[Any], int] | None = None
 
 
 def _killed_log(key: FileKey, message: str, provenance: dict[str, Any]) -> LogRows:
+    from trials.campaign._rows import error_rows
+
     return error_rows(key, f"{key.path}: {message}", provenance=provenance)
 
 
+def _log_bytes(key: FileKey) -> int:
+    return key.size_bytes
+
+
 #: ``trial batch``'s task: one log analysed into its rows.
-LOG_TASK: Final = Task(analyse_log, warm, _killed_log, "log")
+LOG_TASK: Final = Task(analyse_log, warm, _killed_log, "log", _log_bytes)
 
 
 class EngineFault(TrialError, RuntimeError):
@@ -120,12 +131,15 @@ class LocalEngine:
     def describe(self) -> str:
         return f"{self.workers} local worker{'s' if self.workers != 1 else ''}"
 
-    def start(self) -> None:
-        """Start every worker now, so that they import the pipeline while the caller goes
-        on (it hashes, reads the store, waits for :meth:`call`); :meth:`run` uses them.
-        Nothing to start for one worker (the calling process does the work)."""
-        if self.workers > 1 and self._pool is None:
-            self._pool = self._start(self.workers)
+    def start(self, keys: int | None = None) -> None:
+        """Start every worker now (no more than ``keys``, when the caller knows how many
+        it has), so that they import the pipeline while the caller goes on (it imports
+        the store, hashes, reads the store, waits for :meth:`call`); :meth:`run` uses
+        them. Nothing to start for one worker or one key (the calling process does the
+        work)."""
+        workers = self.workers if keys is None else min(self.workers, keys)
+        if workers > 1 and self._pool is None:
+            self._pool = self._start(workers)
 
     def _start(self, workers: int) -> ProcessPoolExecutor:
         # One BLAS thread a worker, set before the workers start: a spawned worker loads

@@ -10,14 +10,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
-import pyarrow as pa
+if TYPE_CHECKING:  # pyarrow is imported where a table is built, not by a worker's rows
+    import pyarrow as pa
 
 __all__ = [
     "CHECK_COLUMNS",
     "COLUMN_STAGES",
     "KEY_COLUMNS",
+    "MANIFEST",
     "METADATA_COLUMNS",
     "RUN_COLUMNS",
     "STEP_COLUMNS",
@@ -29,10 +31,13 @@ __all__ = [
     "StoreKind",
     "campaign_kind",
     "point_columns",
+    "schema_for",
     "schema_of",
     "sweep_kind",
 ]
 
+#: The store's manifest, in its folder: JSON, its ``format`` one of the two below.
+MANIFEST: Final = "store.json"
 #: The manifest's ``format``: what tells a store from any other folder.
 STORE_FORMAT: Final = "trial-campaign-store"
 #: The manifest's ``format`` of a sweep's store (``trial sweep``: ``points.parquet``).
@@ -40,7 +45,9 @@ SWEEP_FORMAT: Final = "trial-sweep-store"
 #: Bumped when a column changes meaning or disappears (adding one does not bump it).
 STORE_SCHEMA_VERSION: Final = 1
 
-_S, _F, _I, _B = pa.string(), pa.float64(), pa.int64(), pa.bool_()
+#: A column's type, by pyarrow's name of it (``pa.type_for_alias``): a worker turns a report
+#: into rows with these names without importing pyarrow (0.1 s of its start).
+_S, _F, _I, _B = "string", "double", "int64", "bool"
 
 KEY_COLUMNS: Final = (("path", _S), ("content_hash", _S))
 
@@ -181,11 +188,18 @@ CHECK_COLUMNS: Final = (
 TABLES: Final = {"steps": STEP_COLUMNS, "checks": CHECK_COLUMNS, "runs": RUN_COLUMNS}
 
 
-Columns = Sequence[tuple[str, pa.DataType]]
+Columns = Sequence[tuple[str, str]]
+"""A table's columns: (name, type by pyarrow's alias: ``double``, ``string``, ...)."""
+
+
+def schema_for(columns: Columns) -> pa.Schema:
+    import pyarrow as pa
+
+    return pa.schema([pa.field(name, pa.type_for_alias(kind)) for name, kind in columns])
 
 
 def schema_of(table: str) -> pa.Schema:
-    return pa.schema([pa.field(name, kind) for name, kind in TABLES[table]])
+    return schema_for(TABLES[table])
 
 
 @dataclass(frozen=True)
@@ -204,7 +218,7 @@ class StoreKind:
     parts: Callable[[Any], Mapping[str, Sequence[Mapping[str, Any]]]]
 
     def schema(self, table: str) -> pa.Schema:
-        return pa.schema([pa.field(name, kind) for name, kind in self.tables[table]])
+        return schema_for(self.tables[table])
 
 
 def _log_parts(rows: Any) -> Mapping[str, Sequence[Mapping[str, Any]]]:
@@ -230,7 +244,7 @@ _NOT_A_POINT: Final = {"path", "content_hash", "size_bytes", "mtime_ns", "seed",
 POINT_KEY_COLUMNS: Final = (("point", _S),)
 
 
-def point_columns(axes: Sequence[tuple[str, pa.DataType]]) -> Columns:
+def point_columns(axes: Columns) -> Columns:
     """``points``: the point's key (blake2b of its plan, overrides and seed), one
     column per swept key (named by the key, ``controller.E``), the seed, then the columns
     of ``runs`` that a simulated trial fills (status, metrics, verdicts, provenance), the
@@ -246,7 +260,7 @@ def _point_parts(rows: Any) -> Mapping[str, Sequence[Mapping[str, Any]]]:
     return {"points": list(rows)}  # a sweep's task returns the rows of a few points
 
 
-def sweep_kind(axes: Sequence[tuple[str, pa.DataType]], *, plan: str) -> StoreKind:
+def sweep_kind(axes: Columns, *, plan: str) -> StoreKind:
     """The store of ``trial sweep`` over ``axes`` (key, type) of ``plan``: one table,
     ``points``, keyed by ``point`` and sorted by the axes then the seed."""
     return StoreKind(
@@ -254,6 +268,6 @@ def sweep_kind(axes: Sequence[tuple[str, pa.DataType]], *, plan: str) -> StoreKi
         tables={"points": point_columns(axes)},
         key="point",
         sort={"points": (*(name for name, _ in axes), "seed", "point")},
-        extra={"plan": plan, "axes": [[name, str(kind)] for name, kind in axes]},
+        extra={"plan": plan, "axes": [[name, kind] for name, kind in axes]},
         parts=_point_parts,
     )

@@ -13,9 +13,10 @@ import os
 import time
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from trials.campaign._rows import FileKey, LogRows, error_rows, rows_of
+if TYPE_CHECKING:  # loaded with the first log: the engine that imports this starts light
+    from trials.campaign._rows import FileKey, LogRows
 
 __all__ = [
     "ANALYSIS_PACKAGES",
@@ -118,6 +119,7 @@ def analyse_log(key: FileKey, provenance: dict[str, Any]) -> LogRows:
     is the one place outside the CLI that catches every error, on purpose: here an error
     is data about the log, not a failure of the command."""
     from pipeline.analyse import analyse_file
+    from trials.campaign._rows import error_rows, rows_of
 
     stamp = {**provenance, "analysed_at": datetime.now(UTC).isoformat(timespec="seconds")}
     try:

@@ -29,10 +29,10 @@ from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 import trials
+from trials.campaign._find import find_logs
 from trials.campaign._rows import FileKey
 from trials.campaign._work import code_fingerprint, hash_file, params_hash
 from trials.campaign.store import Store
-from trials.errors import TrialError
 
 __all__ = ["BatchSummary", "Engine", "drain", "find_logs", "hash_file", "run_batch"]
 
@@ -50,8 +50,9 @@ class Engine(Protocol):
         """Release the engine (a cluster connection); :meth:`run` also does at its end."""
         ...
 
-    def start(self) -> None:
-        """Start the workers ahead of :meth:`run`, if the engine has any to start."""
+    def start(self, keys: int | None = None) -> None:
+        """Start the workers ahead of :meth:`run` (no more than ``keys``, when known), if
+        the engine has any to start; a second call does nothing."""
         ...
 
     def call(self, fn: Callable[[], _T]) -> _T:
@@ -87,26 +88,6 @@ class BatchSummary:
             f"{self.errors} errors, {self.logs_with_failed_checks} with a failed check; "
             f"{store}: {self.store_runs} runs; {self.elapsed_s:.1f} s{stop}"
         )
-
-
-def find_logs(paths: Sequence[Path], *, skip: Path | None = None) -> list[Path]:
-    """Every ``.mcap`` under the folders of ``paths`` (recursively) and every file named,
-    each once, in path order. Raises :class:`TrialError` for a path that does not exist
-    or when nothing is found."""
-    found: dict[Path, None] = {}
-    for path in paths:
-        if path.is_dir():
-            for p in sorted(path.rglob("*.mcap")):
-                inside = skip is not None and p.resolve().is_relative_to(skip.resolve())
-                if p.is_file() and not inside:
-                    found[p.resolve()] = None
-        elif path.exists():
-            found[path.resolve()] = None
-        else:
-            raise TrialError(f"{path}: no such file or folder")
-    if not found:
-        raise TrialError(f"no .mcap logs under {', '.join(str(p) for p in paths)}")
-    return sorted(found)
 
 
 def _keys(logs: Sequence[Path], known: dict[str, tuple[str, int, int]]) -> list[FileKey]:
@@ -256,7 +237,7 @@ def run_batch(
             # There is work: the workers start (importing the pipeline, seconds) while
             # the first of them computes the parameters' hash; the parent never imports
             # the stages for it.
-            engine.start()
+            engine.start(len(keys))
         current = engine.call(params_hash)
         store.remember_params_hash(fingerprint, current)
     todo = [

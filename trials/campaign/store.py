@@ -45,6 +45,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from trials.campaign._schema import (
+    MANIFEST,
     STORE_FORMAT,
     STORE_SCHEMA_VERSION,
     SWEEP_FORMAT,
@@ -55,7 +56,6 @@ from trials.errors import EXIT_FAULT, TrialError
 
 __all__ = ["LOCK", "MANIFEST", "Store", "StoreError", "StoreWriteError"]
 
-MANIFEST: Final = "store.json"
 _FRAGMENTS: Final = "fragments"
 #: The lock file's name (``trial batch`` removes a store it made for nothing).
 LOCK: Final = ".lock"

@@ -29,8 +29,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
-import pyarrow as pa
-
 import trials
 from trials.campaign._schema import StoreKind, sweep_kind
 from trials.campaign._sweepwork import KEEP_LOGS, STAGES
@@ -48,7 +46,8 @@ __all__ = [
     "task_size",
 ]
 
-_TYPES = {"double": pa.float64(), "string": pa.string()}
+#: The types a swept key's column may have (pyarrow's aliases, as the manifest holds them).
+_AXIS_TYPES: Final = frozenset({"double", "string"})
 
 #: The stages a sweep runs by default: those that fill what ``points`` is read for (the
 #: verdicts of ``trial stability`` and ``trial robustness``: step and settled counts,
@@ -59,8 +58,7 @@ SWEEP_STAGES: Final = ("steps", "settling", "limit_cycle", "design")
 
 def kind_of(sweep: Sweep) -> StoreKind:
     """The kind of store ``sweep`` writes: its swept keys are the columns."""
-    axes = [(key, _TYPES[kind]) for key, kind in sweep.column_types()]
-    return sweep_kind(axes, plan=sweep.plan_name)
+    return sweep_kind(sweep.column_types(), plan=sweep.plan_name)
 
 
 def open_sweep_store(root: Path) -> Store:
@@ -71,9 +69,11 @@ def open_sweep_store(root: Path) -> Store:
         Store.open(root, kind=sweep_kind([], plan=""))  # raises the right one-line error
         raise StoreError(f"{root}: not a sweep store")
     try:
-        columns = [(str(k), _TYPES[str(t)]) for k, t in axes]
-    except (KeyError, ValueError, TypeError):
-        raise StoreError(f"{root}: a sweep store manifest with bad axes {axes!r}") from None
+        columns = [(str(k), str(t)) for k, t in axes]
+    except (ValueError, TypeError):
+        columns = []
+    if len(columns) != len(axes) or any(t not in _AXIS_TYPES for _k, t in columns):
+        raise StoreError(f"{root}: a sweep store manifest with bad axes {axes!r}")
     return Store.open(root, kind=sweep_kind(columns, plan=str(doc.get("plan"))))
 
 

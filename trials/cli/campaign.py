@@ -11,13 +11,16 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from trials.cli._common import EXIT_CHECKS_FAILED
 from trials.cli._feedback import interruptible
 from trials.errors import TrialError
+
+if TYPE_CHECKING:
+    from trials.campaign.batch import Engine
 
 __all__ = ["batch", "campaign", "query"]
 
@@ -113,8 +116,12 @@ def batch(
     bad input, 3 the store could not be written or a worker died, 130 Ctrl-C, 143
     SIGTERM (what was done is kept: run it again to resume).
     """
-    from trials.campaign import DaskEngine, Engine, LocalEngine, Store, find_logs
-    from trials.campaign.store import MANIFEST
+    # Only the engines and the paths first (no pyarrow, no numpy: 0.3 s): a batch that
+    # surely has work starts its workers before it imports the store.
+    from trials.campaign._dask import DaskEngine
+    from trials.campaign._find import find_logs
+    from trials.campaign._local import LocalEngine
+    from trials.campaign._schema import MANIFEST
 
     if dask is not None and workers is not None:
         raise TrialError("give --workers or --dask, not both (dask workers are the cluster's)")
@@ -123,27 +130,53 @@ def batch(
         engine = DaskEngine(dask)
     else:
         engine = LocalEngine(workers if workers is not None else (os.cpu_count() or 1))
-    find_logs(paths, skip=store_dir)  # a bad path is found before a store is made
+    found = find_logs(paths, skip=store_dir)  # a bad path is found before a store is made
     new_folder, new_store = not store_dir.exists(), not (store_dir / MANIFEST).exists()
-    store = Store.open(store_dir, create=True)
-    with store.writing():
-        try:
-            if isinstance(engine, DaskEngine):
-                connected = False
-                try:
-                    engine.connect()  # before any work: a scheduler that does not answer
-                    connected = True
-                finally:
-                    if not connected and new_store:  # bad input leaves no empty store
-                        _unmake(store_dir, folder=new_folder)
-            summary = _run(paths, store, engine, force=force, flush_every=flush_every)
-        finally:
-            engine.close()
+    try:
+        if new_store or force:  # every log is to analyse: the workers import meanwhile
+            engine.start(len(found))
+        summary = _batch_into(
+            store_dir,
+            engine,
+            paths,
+            new=(new_store, new_folder),
+            force=force,
+            flush_every=flush_every,
+        )
+    finally:
+        engine.close()
     print(summary.line(store_dir), file=sys.stderr)
     if summary.interrupted:
         raise typer.Exit(128 + summary.stopped_by)  # 130 Ctrl-C, 143 SIGTERM
     if strict and (summary.errors or summary.logs_with_failed_checks):
         raise typer.Exit(EXIT_CHECKS_FAILED)
+
+
+def _batch_into(
+    store_dir: Path,
+    engine: Any,
+    paths: list[Path],
+    *,
+    new: tuple[bool, bool],
+    force: bool,
+    flush_every: int,
+) -> Any:
+    """Open (or make) the store, connect a dask engine, run the batch. ``new``: whether
+    the store, and its folder, did not exist before this batch."""
+    from trials.campaign import DaskEngine, Store
+
+    new_store, new_folder = new
+    store = Store.open(store_dir, create=True)
+    with store.writing():
+        if isinstance(engine, DaskEngine):
+            connected = False
+            try:
+                engine.connect()  # before any work: a scheduler that does not answer
+                connected = True
+            finally:
+                if not connected and new_store:  # bad input leaves no empty store
+                    _unmake(store_dir, folder=new_folder)
+        return _run(paths, store, engine, force=force, flush_every=flush_every)
 
 
 def _unmake(store_dir: Path, *, folder: bool) -> None:

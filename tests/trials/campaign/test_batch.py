@@ -397,7 +397,7 @@ class _FirstCtrlC:
     def close(self) -> None:
         pass
 
-    def start(self) -> None:
+    def start(self, keys: int | None = None) -> None:
         pass
 
     def call(self, fn: Callable[[], _T]) -> _T:

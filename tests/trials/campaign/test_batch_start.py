@@ -82,9 +82,9 @@ from pathlib import Path
 from trials.campaign import LocalEngine, Store, run_batch
 
 class Noting(LocalEngine):
-    def start(self):
+    def start(self, keys=None):
         print("pandas" in sys.modules, "pipeline.analyse" in sys.modules)
-        super().start()
+        super().start(keys)
 
 run_batch([Path(sys.argv[1])], Store.open(sys.argv[2], create=True), Noting(2))
 """
@@ -155,3 +155,32 @@ def test_a_pool_on_every_core_decompresses_inline_and_loads_the_same(tmp_path: P
         np.testing.assert_array_equal(a.time_ns, b.time_ns)
         for name in a.columns:
             np.testing.assert_array_equal(a[name], b[name])
+
+
+_WHEN_THE_CLI_STARTS = """
+import sys
+import trials.campaign._local as local
+
+real = local.LocalEngine.start
+
+def start(self, keys=None):
+    print("pyarrow" in sys.modules, "trials.campaign.store" in sys.modules, keys, flush=True)
+    real(self, keys)
+
+local.LocalEngine.start = start
+from trials.cli import main
+
+sys.argv = ["trial", "batch", sys.argv[1], "--store", sys.argv[2], "--workers", "2"]
+main()
+"""
+
+
+def test_trial_batch_into_a_new_store_starts_its_workers_before_the_store_loads(
+    tmp_path: Path,
+) -> None:
+    """Every log of a new store is to analyse: ``trial batch`` starts the pool before it
+    imports the store and pyarrow under it (0.25 s of the ``trial`` process that the
+    workers' start no longer waits for); the pool has no more workers than logs."""
+    words = _batch_two_new_logs(_WHEN_THE_CLI_STARTS, tmp_path)
+    assert words[:3] == ["False", "False", "2"]
+    assert Store.open(tmp_path / "store").read("runs", ["path"]).num_rows == 2

@@ -79,6 +79,47 @@ def test_a_local_cluster_gives_the_store_of_one_worker(
     assert rows(tmp_path / "dask") == rows(one)
 
 
+#: Copies of one log: more than four a worker thread, so that the first tasks group them.
+_GROUPED: Final = 20
+
+
+class _TaskCount(distributed.diagnostics.plugin.SchedulerPlugin):  # type: ignore[misc]
+    """The batch's tasks the scheduler saw."""
+
+    def __init__(self) -> None:
+        self.keys: set[str] = set()
+
+    def transition(self, key: str, start: str, finish: str, *args: object, **kw: object) -> None:
+        if str(key).startswith("trial-log-"):
+            self.keys.add(str(key))
+
+
+def test_small_logs_share_dask_tasks_and_give_the_store_of_one_worker(
+    campaign: tuple[Path, Path], tmp_path: Path
+) -> None:
+    logs, _one = campaign
+    copies, one, cmd = batch_of_copies(logs / "e7.mcap", tmp_path, _GROUPED, "--workers", "1")
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=os.environ.copy())
+    assert done.returncode == 0, done.stderr
+    tasks = _TaskCount()
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, dashboard_address="127.0.0.1:0", host="127.0.0.1"
+    ) as cluster:
+        cluster.scheduler.add_plugin(tasks)
+        code, _out, err = invoke(
+            "batch",
+            str(copies),
+            "--store",
+            str(tmp_path / "dask"),
+            "--dask",
+            cluster.scheduler_address,
+        )
+    assert code == 0, err
+    assert f"{_GROUPED} analysed" in err
+    assert 1 < len(tasks.keys) < _GROUPED  # several logs a task at first, one at the end
+    assert rows(tmp_path / "dask") == rows(one)
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -360,5 +401,56 @@ def test_the_engine_gives_a_dask_worker_back_its_reuse_of_freed_memory() -> None
         client.restart()  # fresh worker processes, not prepared by any client.run
         workers = list(client.scheduler_info(n_workers=-1)["workers"])  # their new addresses
         assert len(workers) == 2
-        again = [client.submit(_run_task, _PROBE, 0, {}, workers=[w], pure=False) for w in workers]
-        assert max(client.gather(again)) < _FEW
+        again = [
+            client.submit(_run_task, _PROBE, [0], {}, workers=[w], pure=False) for w in workers
+        ]
+        assert max(faults for [faults] in client.gather(again)) < _FEW
+
+
+#: The key whose task kills its worker (a real SIGKILL to the worker process).
+_KILLER: Final = 1
+
+
+def _kill_on_one(key: int, provenance: dict[str, str]) -> int:
+    with open(provenance["tally"], "a") as fh:  # each run of a key, wherever it ran
+        fh.write(f"{key}\n")
+    if key == _KILLER:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return key * 10
+
+
+def _killed_key(key: int, message: str, _provenance: object) -> tuple[int, str]:
+    return key, message
+
+
+def _one_byte(_key: int) -> int:
+    return 1
+
+
+_KILLING: Final = Task(_kill_on_one, _no_warm_up, _killed_key, "key", _one_byte)
+
+
+def test_a_key_that_kills_its_worker_in_a_group_is_found_alone(tmp_path: Path) -> None:
+    """Small keys share a task; when one of them kills its worker on every try, each key of
+    that group is run alone again: the culprit becomes its ``killed`` result, the others
+    their own results, each key exactly once among the results."""
+    import dask
+
+    tally = tmp_path / "tally"
+    with (
+        dask.config.set({"distributed.scheduler.allowed-failures": 0}),
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, dashboard_address=":0", host="127.0.0.1"
+        ) as cluster,
+    ):
+        engine = DaskEngine(cluster.scheduler_address, task=_KILLING)
+        keys = list(range(12))  # 12 // (4 x 1 thread): the first task takes keys 0, 1, 2
+        results = list(engine.run(keys, {"tally": str(tally)}))
+    killed = [r for r in results if isinstance(r, tuple)]
+    assert len(killed) == 1 and killed[0][0] == _KILLER and "killed its dask" in killed[0][1]
+    assert sorted(r for r in results if not isinstance(r, tuple)) == [
+        k * 10 for k in keys if k != _KILLER
+    ]
+    runs = [int(line) for line in tally.read_text().split()]
+    # key 0 ran in the group (before key 1 killed it) and again alone
+    assert runs.count(0) == 2 and runs.count(_KILLER) == 2
