@@ -224,6 +224,7 @@ def run_batch(
     """
     t0 = time.perf_counter()
     logs = find_logs(paths, skip=store.root)
+    store.verify()  # a damaged table stops the batch now, not after its work
     store.compact()  # an interrupted batch's fragments first: they count as done
     columns = ("path", "content_hash", "size_bytes", "mtime_ns", "params_hash")
     runs = store.read("runs", [*columns, "status", "checks_failed"]).to_pylist()

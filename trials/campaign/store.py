@@ -296,6 +296,25 @@ class Store:
             table = whole if columns is None else whole.select(list(columns))
         return table
 
+    def verify(self) -> None:
+        """Raise :class:`StoreError` if a table is damaged: not a file, not Parquet, cut
+        short, or without the key column. Only each file's footer is read (a millisecond
+        a table), so that a batch stops before its work, not at its last compaction, and
+        a batch with nothing to analyse, which reads only ``runs``, still says so."""
+        for name in self.kind.tables:
+            path = self.table_path(name)
+            if not path.exists():
+                continue
+            if not path.is_file():
+                raise StoreError(f"{path}: not a table file; the store is damaged")
+            try:
+                with pq.ParquetFile(path) as fh:
+                    names = fh.schema_arrow.names
+            except (OSError, pa.ArrowInvalid) as exc:
+                raise StoreError(f"{path}: unreadable table ({exc})") from None
+            if self.kind.key not in names:
+                raise StoreError(f"{path}: no column {self.kind.key}; the store is damaged")
+
     # -- writing ------------------------------------------------------------------------
 
     def _fragment_dir(self) -> Path:

@@ -129,6 +129,7 @@ def run_sweep(
 
     t0 = time.perf_counter()
     ran = select_stages(SWEEP_STAGES if stages is None else stages)
+    store.verify()  # a damaged table stops the sweep now, not after its work
     store.compact()  # an interrupted sweep's fragments first: they count as done
     fingerprint = code_fingerprint(SWEEP_PACKAGES)
     current = store.known_params_hash(fingerprint) or params_hash(SWEEP_PACKAGES)

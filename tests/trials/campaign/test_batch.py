@@ -235,6 +235,26 @@ def test_a_damaged_store_is_one_line(folder: Path, tmp_path: Path) -> None:
     assert code == 2 and "not a table file" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("table", ["steps", "checks", "runs"])
+@pytest.mark.parametrize("work", [False, True], ids=["nothing to analyse", "a new log"])
+def test_a_table_cut_short_stops_the_batch_before_its_work(
+    folder: Path, tmp_path: Path, table: str, work: bool
+) -> None:
+    """A batch with nothing to analyse read only ``runs`` and exited 0 over a damaged
+    ``steps`` or ``checks``; one with work found the damage at its last compaction, after
+    analysing every log."""
+    store = tmp_path / "store"
+    args = ("--store", str(store), "--workers", "1")
+    assert invoke("batch", str(folder / "e7.mcap"), *args)[0] == 0
+    data = (store / f"{table}.parquet").read_bytes()
+    (store / f"{table}.parquet").write_bytes(data[: len(data) // 2])
+    logs = [str(folder / "e7.mcap"), *([str(folder / "e5.mcap")] if work else [])]
+    code, _out, err = invoke("batch", *logs, *args)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and f"{table}.parquet: unreadable table" in err
+    assert not (store / "fragments").exists() or not any((store / "fragments").iterdir())
+
+
 def test_a_log_that_vanished_is_an_error_row(tmp_path: Path) -> None:
     key = FileKey(str(tmp_path / "gone.mcap"), "0" * 32, 10, 0)
     rows = analyse_log(key, {"software_version": "x", "params_hash": "y"})
