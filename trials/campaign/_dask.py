@@ -12,9 +12,12 @@ killed task that ran beside others (its group, the tasks queued on the same work
 each run again alone on the cluster, and only one that kills its worker alone is the
 culprit. A scheduler that goes away mid-batch stops the batch with what was done kept.
 
-Every worker process is prepared once (:func:`prepare_worker`), by ``client.run`` when
-the batch connects and again by its first task if it joined later or was restarted:
-the task's warm-up, and glibc's allocator given back its reuse of freed memory. A dask
+Every worker process is prepared once (:func:`prepare_worker`), by its first task: the
+task's warm-up, and glibc's allocator given back its reuse of freed memory. (Not by a
+``client.run`` when the batch connects: that runs on each worker's event loop and the
+batch waited for it, 0.5 s, before it even read its store; the first tasks, one a worker,
+warm them all at once in their task threads, and so does a worker that joins later or
+that its nanny restarted.) A dask
 nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (its
 ``distributed.nanny.pre-spawn-environ``, to hand memory back to the OS early); setting
 that variable also fixes glibc's mmap threshold at 128 kB, so every array over 128 kB is
@@ -86,9 +89,7 @@ def prepare_worker(warm: Callable[[], None]) -> None:
 
 
 def _run_task(task: Task, keys: list[Any], provenance: dict[str, Any]) -> list[Any]:
-    # A worker that joined after the batch connected, or that its nanny restarted (a
-    # killed task), was not prepared by client.run: its first task prepares it.
-    prepare_worker(task.warm)
+    prepare_worker(task.warm)  # once a worker process: at its first task
     return [task.work(key, provenance) for key in keys]
 
 
@@ -135,7 +136,6 @@ class DaskEngine:
         batched = logging.getLogger("distributed.batched")
         self._batched_level = batched.level
         batched.setLevel(logging.WARNING)
-        self._client.run(prepare_worker, self.task.warm)
         info = self._client.scheduler_info(n_workers=-1)
         self._threads = sum(w.get("nthreads", 1) for w in info["workers"].values())
 
@@ -169,12 +169,16 @@ class DaskEngine:
         return f"dask {self.address}, {self._threads} worker threads"
 
     def start(self, keys: int | None = None) -> None:
-        """Nothing to start: the cluster's workers run already (:meth:`connect` warms
+        """Nothing to start: the cluster's workers run already (their first tasks warm
         them)."""
 
     def call(self, fn: Callable[[], _T]) -> _T:
-        """``fn()`` here: a round trip to a worker would save nothing."""
-        return fn()
+        """``fn()`` on a worker (the code that will analyse: the analysis parameters'
+        hash, whose stages a worker imports anyway and this process then never does),
+        or here before :meth:`connect`."""
+        if self._client is None:
+            return fn()
+        return self._client.submit(fn, pure=False).result()  # type: ignore[no-any-return]
 
     def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
         if not keys:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from tests.support import simulated as C
 from tests.support.paths import ROOT
@@ -74,6 +75,34 @@ def test_a_pool_batch_into_a_new_store_imports_no_stage_here(tmp_path: Path) -> 
     store = Store.open(tmp_path / "store")
     assert store.known_params_hash(code_fingerprint()) == params_hash()
     assert set(store.read("runs", ["params_hash"]).column(0).to_pylist()) == {params_hash()}
+
+
+_NEW_STORE_ON_DASK = """
+import sys
+from pathlib import Path
+from distributed import LocalCluster
+from trials.campaign import DaskEngine, Store, run_batch
+if __name__ == "__main__":
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, dashboard_address="127.0.0.1:0", host="127.0.0.1"
+    ) as cluster:
+        engine = DaskEngine(cluster.scheduler_address)
+        engine.connect()
+        store = Store.open(sys.argv[2], create=True)
+        summary = run_batch([Path(sys.argv[1])], store, engine)
+    print(summary.analysed, "pipeline.analyse" in sys.modules, "scipy" in sys.modules)
+"""
+
+
+def test_a_dask_batch_into_a_new_store_imports_no_stage_here(tmp_path: Path) -> None:
+    """The parameters' hash comes from a dask worker too (it imported the stages 0.35 s
+    here, before the first task went out)."""
+    pytest.importorskip("distributed")
+    assert _batch_two_new_logs(_NEW_STORE_ON_DASK, tmp_path) == ["2", "False", "False"]
+    from trials.campaign._work import code_fingerprint, params_hash
+
+    store = Store.open(tmp_path / "store")
+    assert store.known_params_hash(code_fingerprint()) == params_hash()
 
 
 _WHAT_THE_START_WAITED_FOR = """
