@@ -12,12 +12,12 @@ killed task that ran beside others (its group, the tasks queued on the same work
 each run again alone on the cluster, and only one that kills its worker alone is the
 culprit. A scheduler that goes away mid-batch stops the batch with what was done kept.
 
-Every worker process is prepared once (:func:`prepare_worker`), by its first task: the
-task's warm-up, and glibc's allocator given back its reuse of freed memory. (Not by a
-``client.run`` when the batch connects: that runs on each worker's event loop and the
-batch waited for it, 0.5 s, before it even read its store; the first tasks, one a worker,
-warm them all at once in their task threads, and so does a worker that joins later or
-that its nanny restarted.) A dask
+Every worker process is prepared once (:func:`prepare_worker`): the task's warm-up, and
+glibc's allocator given back its reuse of freed memory. When the batch connects it
+submits one warm-up task to each worker and goes on (it reads its store meanwhile); a
+``client.run`` did this on each worker's event loop, and the batch waited for it, 0.5 s,
+before it even read its store. A worker that joins later, or that its nanny restarted,
+is prepared by its first task. A dask
 nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (its
 ``distributed.nanny.pre-spawn-environ``, to hand memory back to the OS early); setting
 that variable also fixes glibc's mmap threshold at 128 kB, so every array over 128 kB is
@@ -105,6 +105,7 @@ class DaskEngine:
         self._client: Any = None
         self._threads = 0
         self._lost = False  # the scheduler went away mid-batch
+        self._warming: list[Any] = []  # the warm-up tasks, held until the batch ends
         self._batched_level: int | None = None  # distributed.batched's, while connected
 
     def connect(self) -> None:
@@ -138,11 +139,25 @@ class DaskEngine:
         batched.setLevel(logging.WARNING)
         info = self._client.scheduler_info(n_workers=-1)
         self._threads = sum(w.get("nthreads", 1) for w in info["workers"].values())
+        # Every worker warms now, in a task of its own (not a client.run on its event
+        # loop), while this process reads the store: not waited for here.
+        self._warming = [
+            self._client.submit(
+                prepare_worker,
+                self.task.warm,
+                workers=[address],
+                allow_other_workers=False,
+                pure=False,
+                key=f"trial-warm-{uuid.uuid4().hex}",
+            )
+            for address in info["workers"]
+        ]
 
     def close(self) -> None:
         if self._client is None:
             return
         client, self._client = self._client, None
+        self._warming = []
         try:
             self._close(client)
         finally:
@@ -243,6 +258,12 @@ class DaskEngine:
                     raise EngineFault(
                         f"--dask {self.address}: lost the scheduler ({why}); "
                         f"{left} {task.noun}s not done: run again to resume"
+                    ) from None
+                except Exception as exc:  # outside the work's own catch: a worker's set-up
+                    why = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                    raise EngineFault(
+                        f"--dask {self.address}: a worker failed outside the analysis "
+                        f"({type(exc).__name__}: {why}); is trial installed there?"
                     ) from None
                 for new in more():
                     pending.add(new)  # type: ignore[no-untyped-call]

@@ -24,7 +24,7 @@ from tests.support.cli import invoke
 from tests.support.processes import batch_of_copies
 from trials.campaign import DaskEngine
 from trials.campaign._dask import _run_task
-from trials.campaign._local import Task
+from trials.campaign._local import EngineFault, Task
 
 distributed = pytest.importorskip("distributed")
 
@@ -454,3 +454,27 @@ def test_a_key_that_kills_its_worker_in_a_group_is_found_alone(tmp_path: Path) -
     runs = [int(line) for line in tally.read_text().split()]
     # key 0 ran in the group (before key 1 killed it) and again alone
     assert runs.count(0) == 2 and runs.count(_KILLER) == 2
+
+
+def _warm_fails() -> None:
+    raise ImportError("No module named 'pipeline'")
+
+
+def _never_runs(key: int, _provenance: object) -> int:
+    raise AssertionError(key)
+
+
+_UNPREPARED: Final = Task(_never_runs, _warm_fails, _killed_key, "key", _one_byte)
+
+
+def test_a_worker_that_cannot_warm_up_is_one_engine_fault() -> None:
+    """A worker without the pipeline (another environment on a cluster) fails the warm-up
+    of its first task: one line, not the worker's traceback."""
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, dashboard_address=":0", host="127.0.0.1"
+    ) as cluster:
+        engine = DaskEngine(cluster.scheduler_address, task=_UNPREPARED)
+        with pytest.raises(EngineFault) as caught:
+            list(engine.run([1, 2, 3], {}))
+    message = str(caught.value)
+    assert "ImportError: No module named 'pipeline'" in message and "\n" not in message
