@@ -116,7 +116,7 @@ def batch(
     bad input, 3 the store could not be written or a worker died, 130 Ctrl-C, 143
     SIGTERM (what was done is kept: run it again to resume).
     """
-    # Only the engines and the paths first (no pyarrow, no numpy: 0.3 s): a batch that
+    # Only the engines and the paths first (no pyarrow: 0.25 s): a batch that
     # surely has work starts its workers before it imports the store.
     from trials.campaign._dask import DaskEngine
     from trials.campaign._find import find_logs
