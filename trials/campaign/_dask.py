@@ -193,7 +193,17 @@ class DaskEngine:
         or here before :meth:`connect`."""
         if self._client is None:
             return fn()
-        return self._client.submit(fn, pure=False).result()  # type: ignore[no-any-return]
+        try:
+            return self._client.submit(fn, pure=False).result()  # type: ignore[no-any-return]
+        except Exception as exc:  # the function's own failure, or the worker's set-up
+            raise self._worker_failed(exc) from None
+
+    def _worker_failed(self, exc: Exception) -> EngineFault:
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        return EngineFault(
+            f"--dask {self.address}: a worker failed outside the analysis "
+            f"({type(exc).__name__}: {why}); is trial installed there?"
+        )
 
     def run(self, keys: Sequence[Any], provenance: dict[str, Any]) -> Generator[Any, None, None]:
         if not keys:
@@ -260,11 +270,7 @@ class DaskEngine:
                         f"{left} {task.noun}s not done: run again to resume"
                     ) from None
                 except Exception as exc:  # outside the work's own catch: a worker's set-up
-                    why = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-                    raise EngineFault(
-                        f"--dask {self.address}: a worker failed outside the analysis "
-                        f"({type(exc).__name__}: {why}); is trial installed there?"
-                    ) from None
+                    raise self._worker_failed(exc) from None
                 for new in more():
                     pending.add(new)  # type: ignore[no-untyped-call]
                 yield from results

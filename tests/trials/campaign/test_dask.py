@@ -478,3 +478,24 @@ def test_a_worker_that_cannot_warm_up_is_one_engine_fault() -> None:
             list(engine.run([1, 2, 3], {}))
     message = str(caught.value)
     assert "ImportError: No module named 'pipeline'" in message and "\n" not in message
+
+
+def _hash_fails() -> str:
+    raise ModuleNotFoundError("No module named 'trials'")
+
+
+def test_a_worker_that_cannot_compute_the_parameters_hash_is_one_engine_fault() -> None:
+    """``call`` runs the parameters' hash on a worker: its failure there (another
+    environment) was the worker's traceback in the ``trial`` process."""
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, dashboard_address=":0", host="127.0.0.1"
+    ) as cluster:
+        engine = DaskEngine(cluster.scheduler_address, task=_UNPREPARED)
+        engine.connect()
+        try:
+            with pytest.raises(EngineFault) as caught:
+                engine.call(_hash_fails)
+        finally:
+            engine.close()
+    message = str(caught.value)
+    assert "ModuleNotFoundError: No module named 'trials'" in message and "\n" not in message
